@@ -1,0 +1,77 @@
+"""Result objects returned by the relaxation drivers."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.optimize import OptimizeResult
+
+__all__ = ["RelaxResult", "History"]
+
+
+class History:
+    """Per-iteration record of a relaxation.
+
+    Columns (all 1-D float arrays of length ``nit + 1`` once frozen):
+    ``time`` (s since start), ``energy``, ``grad_norm`` (max-norm),
+    ``radius`` (trust radius, NaN where not applicable) and ``shift``
+    (the lambda or 1/dt added to the Hessian diagonal, NaN where not applicable).
+    """
+
+    columns = ("time", "energy", "grad_norm", "radius", "shift")
+
+    def __init__(self):
+        self._rows = []
+
+    def append(self, time, energy, grad_norm, radius=np.nan, shift=np.nan):
+        """Record one iteration."""
+        self._rows.append((float(time), float(energy), float(grad_norm), float(radius), float(shift)))
+
+    def __len__(self):
+        return len(self._rows)
+
+    def __getitem__(self, name):
+        j = self.columns.index(name)
+        return np.array([r[j] for r in self._rows], dtype=float)
+
+    def as_dict(self):
+        """Return the history as a dict of 1-D arrays, one per column."""
+        return {c: self[c] for c in self.columns}
+
+    def __repr__(self):
+        return f"History({len(self)} rows: {', '.join(self.columns)})"
+
+
+class RelaxResult(OptimizeResult):
+    """Outcome of :func:`springfem.relax`, in the style of scipy's ``OptimizeResult``.
+
+    Attributes
+    ----------
+    x : ndarray, shape (N, 3)
+        Final node positions (constraints applied), in units of length.
+    energy : float
+        Energy at ``x`` (units of k a^2).
+    grad_norm : float
+        Max-norm of the gradient over the free coordinates (units of k a).
+    nit : int
+        Iterations taken.
+    nfactor : int
+        Sparse factorisations performed (0 for gradient-only methods).
+    converged : bool
+        True only if ``grad_norm <= gtol``.
+    status : int
+        0 converged, 1 max iterations, 2 no progress, 3 stopped by callback, 4 failed.
+    message : str
+        Why the run stopped.
+    method, backend : str
+        What ran.
+    history : History
+        Per-iteration time, energy, gradient max-norm, trust radius and shift.
+    """
+
+    STATUS_MESSAGES = {
+        0: "converged: gradient max-norm <= gtol",
+        1: "maximum number of iterations reached",
+        2: "no further progress possible",
+        3: "stopped by callback",
+        4: "failed",
+    }
