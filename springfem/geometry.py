@@ -1,0 +1,686 @@
+"""Geometry of triangulated sheets: curvature, rigid alignment, mid-planes and the shaping error.
+
+Pure, vectorised functions over numpy arrays; nothing here knows about energies or solvers.
+Shapes used throughout:
+
+- ``x`` : (N, 3) float, node positions (units of length, the lattice spacing ``a`` unless
+  said otherwise);
+- ``triangles`` : (T, 3) int, node indices, consistently oriented;
+- ``hinges`` : (H, 4) int, rows ``(a, b, c, d)`` with shared edge ``b-c``, triangle 1 =
+  ``(a, b, c)`` and triangle 2 = ``(d, c, b)``, both consistently oriented.
+
+The shaping protocol (MODEL.md section 4) uses :func:`fit_midplane`, :func:`area_per_node`,
+:func:`wrap_on_cylinder`, :func:`row_profile`, :func:`align_to_arc` and :func:`eta`. All of
+them share one placement of the goal cylinder: its axis is the x axis and the arc of the
+(y, z) profile is ``R (sin phi, -cos phi)`` for ``|phi| <= angle / 2``, i.e. symmetric about
+the z axis, lowest point at ``(0, -R)``, opening towards +z.
+"""
+
+import numpy as np
+from scipy.optimize import least_squares
+
+__all__ = [
+    "angular_deficit",
+    "boundary_nodes",
+    "dihedral_angles",
+    "mean_curvature",
+    "kabsch",
+    "align",
+    "ipr",
+    "dihedral_change_ipr",
+    "fit_midplane",
+    "projected_area",
+    "area_per_node",
+    "wrap_on_cylinder",
+    "goal_profile",
+    "row_profile",
+    "arc_distance",
+    "align_to_arc",
+    "eta",
+]
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _as_points(x, d=3):
+    x = np.asarray(x, dtype=float)
+    if x.ndim != 2 or x.shape[1] != d:
+        raise ValueError(f"expected an array of shape (n, {d}), got {x.shape}")
+    return x
+
+
+def _as_triangles(triangles):
+    t = np.asarray(triangles)
+    if t.ndim != 2 or t.shape[1] != 3 or not np.issubdtype(t.dtype, np.integer):
+        raise ValueError(f"triangles must be an int array of shape (T, 3), got {t.shape}")
+    return t
+
+
+def _corner_geometry(x, triangles):
+    """Edge vectors and corner angles of every triangle.
+
+    Returns ``e`` (T, 3, 3), where ``e[:, k]`` is the edge opposite corner k, running from
+    corner k+1 to corner k+2, and ``angles`` (T, 3), the interior angle at each corner.
+    """
+    p = x[triangles]  # (T, 3, 3): corner, xyz
+    e = np.roll(p, -2, axis=1) - np.roll(p, -1, axis=1)  # p[k+2] - p[k+1]
+    u = np.roll(p, -1, axis=1) - p  # corner k -> k+1
+    v = np.roll(p, -2, axis=1) - p  # corner k -> k+2
+    cross = np.linalg.norm(np.cross(u, v), axis=-1)
+    angles = np.arctan2(cross, np.einsum("tki,tki->tk", u, v))
+    return e, angles
+
+
+def _scatter(index, values, n):
+    """Sum rows of ``values`` (m, d) into an (n, d) array at rows ``index`` (m,)."""
+    return np.stack([np.bincount(index, values[:, i], minlength=n)
+                     for i in range(values.shape[1])], axis=1)
+
+
+def boundary_nodes(triangles, n_nodes):
+    """Flag the nodes that lie on a boundary edge.
+
+    Parameters
+    ----------
+    triangles : ndarray of int, shape (T, 3)
+        Triangle node indices.
+    n_nodes : int
+        Number of nodes N.
+
+    Returns
+    -------
+    boundary : ndarray of bool, shape (N,)
+        True for nodes on an edge that belongs to a single triangle, and for nodes that
+        belong to no triangle at all.
+
+    Examples
+    --------
+    >>> boundary_nodes(np.array([[0, 1, 2], [0, 2, 3]]), 4).tolist()
+    [True, True, True, True]
+    """
+    t = _as_triangles(triangles)
+    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
+    key = edges[:, 0].astype(np.int64) * n_nodes + edges[:, 1]  # 1-D keys: fast unique
+    uniq, counts = np.unique(key, return_counts=True)
+    once = uniq[counts == 1]
+    boundary = np.zeros(n_nodes, dtype=bool)
+    boundary[once // n_nodes] = True
+    boundary[once % n_nodes] = True
+    boundary[np.bincount(t.ravel(), minlength=n_nodes) == 0] = True
+    return boundary
+
+
+# --------------------------------------------------------------------------- curvature
+
+
+def angular_deficit(x, triangles):
+    """Angular deficit (discrete Gaussian curvature times area) at every node.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+    triangles : ndarray of int, shape (T, 3)
+        Triangle node indices (orientation does not matter).
+
+    Returns
+    -------
+    deficit : ndarray, shape (N,)
+        ``2 pi - sum`` of the triangle angles at each interior node, in radians: positive at
+        apexes (cone-like), negative at saddles, 0 where the sheet is locally flat. Boundary
+        nodes get NaN: the interior deficit is meaningless there, and NaN keeps them out of
+        any sum or plot by accident (use ``np.nansum`` or ``deficit[~boundary]``).
+    boundary : ndarray of bool, shape (N,)
+        Nodes on an edge with a single triangle (see :func:`boundary_nodes`).
+
+    Notes
+    -----
+    On a closed surface the deficits sum to ``2 pi chi`` (Gauss-Bonnet, ``chi = 2`` for a
+    sphere).
+
+    Examples
+    --------
+    >>> x = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=float)
+    >>> d, b = angular_deficit(x, np.array([[0, 1, 2]]))
+    >>> bool(np.isnan(d).all()), b.tolist()
+    (True, [True, True, True])
+    """
+    x = _as_points(x)
+    t = _as_triangles(triangles)
+    _, angles = _corner_geometry(x, t)
+    total = np.bincount(t.ravel(), weights=angles.ravel(), minlength=len(x))
+    boundary = boundary_nodes(t, len(x))
+    deficit = 2.0 * np.pi - total
+    deficit[boundary] = np.nan
+    return deficit, boundary
+
+
+def dihedral_angles(x, hinges):
+    """Signed dihedral angle of every hinge.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+    hinges : ndarray of int, shape (H, 4)
+        Hinge rows ``(a, b, c, d)``: shared edge ``b-c``, triangles ``(a, b, c)`` and
+        ``(d, c, b)``.
+
+    Returns
+    -------
+    theta : ndarray, shape (H,)
+        ``atan2((n1 x n2) . e, n1 . n2)`` in radians, in (-pi, pi], with ``n1``, ``n2`` the
+        triangle normals and ``e`` the unit vector along ``c - b``; 0 when flat. Computed by
+        :func:`springfem.elements.hinges.dihedral_angle`, the same function the hinge energy
+        uses.
+    """
+    from springfem.elements.hinges import dihedral_angle  # elements sit below geometry
+
+    x = _as_points(x)
+    h = np.asarray(hinges)
+    if h.ndim != 2 or h.shape[1] != 4:
+        raise ValueError(f"hinges must have shape (H, 4), got {h.shape}")
+    return np.asarray(dihedral_angle(x[h]), dtype=float)
+
+
+def _mixed_area(e, angles, cot, tri_area, triangles, n_nodes):
+    """Mixed Voronoi/barycentric area per node (Meyer et al. 2003, figure 4)."""
+    l2 = np.einsum("tki,tki->tk", e, e)  # squared length of the edge opposite corner k
+    # Voronoi part at corner k: edges k-(k+1) (opposite k+2) and k-(k+2) (opposite k+1).
+    voronoi = (np.roll(l2, -2, axis=1) * np.roll(cot, -2, axis=1)
+               + np.roll(l2, -1, axis=1) * np.roll(cot, -1, axis=1)) / 8.0
+    obtuse = angles > np.pi / 2
+    any_obtuse = obtuse.any(axis=1, keepdims=True)
+    area = np.where(any_obtuse, np.where(obtuse, 0.5, 0.25) * tri_area[:, None], voronoi)
+    return np.bincount(triangles.ravel(), weights=area.ravel(), minlength=n_nodes)
+
+
+def mean_curvature(x, triangles):
+    """Discrete mean curvature at every node from the cotangent Laplacian.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+    triangles : ndarray of int, shape (T, 3)
+        Triangle node indices, consistently oriented (they define the normals).
+
+    Returns
+    -------
+    H : ndarray, shape (N,)
+        Mean curvature (units of 1 / length): ``|L x_i| / 2`` with
+        ``L x_i = 1 / (2 A_i) sum_j (cot alpha_ij + cot beta_ij) (x_j - x_i)`` the cotangent
+        Laplacian and ``A_i`` the mixed Voronoi/barycentric area (Meyer, Desbrun, Schroeder
+        and Barr 2003). Sign: positive when the surface bends away from the node normal
+        ``n_i`` (area-weighted average of the triangle normals), i.e. ``H_i`` has the sign of
+        ``-(L x_i) . n_i``; a sphere with outward-oriented triangles has ``H = +1 / R``, a
+        cylinder ``+-1 / (2 R)``. Boundary nodes get NaN (the cotangent formula needs a
+        closed fan of triangles).
+
+    Examples
+    --------
+    >>> x = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [-1, 0, 0], [0, -1, 0]], float)
+    >>> t = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 4], [0, 4, 1]])
+    >>> float(mean_curvature(x, t)[0])
+    0.0
+    """
+    x = _as_points(x)
+    t = _as_triangles(triangles)
+    n = len(x)
+    e, angles = _corner_geometry(x, t)
+    cot = 1.0 / np.tan(angles)
+    # The edge opposite corner k runs p[k+1] -> p[k+2]: it pulls p[k+1] along +e, p[k+2] along -e.
+    contrib = (cot[..., None] * e).reshape(-1, 3)
+    lap = _scatter(np.roll(t, -1, axis=1).ravel(), contrib, n)
+    lap -= _scatter(np.roll(t, -2, axis=1).ravel(), contrib, n)
+    fn = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])  # 2 * area * unit normal
+    area = _mixed_area(e, angles, cot, 0.5 * np.linalg.norm(fn, axis=1), t, n)
+    normal = _scatter(t.ravel(), np.repeat(fn, 3, axis=0), n)
+    boundary = boundary_nodes(t, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        lap /= 2.0 * area[:, None]
+        H = -np.sign(np.einsum("ni,ni->n", lap, normal)) * np.linalg.norm(lap, axis=1) / 2.0 + 0.0
+    H[boundary] = np.nan
+    return H
+
+
+# --------------------------------------------------------------------------- rigid motions
+
+
+def kabsch(x, y, weights=None, reflection=False):
+    """Best rigid motion ``R x + t`` onto ``y`` in the weighted least-squares sense.
+
+    Parameters
+    ----------
+    x, y : ndarray, shape (n, d)
+        Corresponding point sets, ``d`` = 2 or 3 (any ``d >= 1`` works).
+    weights : ndarray, shape (n,), optional
+        Non-negative weights, default all 1.
+    reflection : bool, default False
+        If False, ``R`` is a proper rotation (``det R = +1``). If True, ``R`` may also be an
+        improper orthogonal matrix (``det R = -1``) when a reflection fits better.
+
+    Returns
+    -------
+    R : ndarray, shape (d, d)
+        Orthogonal matrix; the aligned points are ``x @ R.T + t``.
+    t : ndarray, shape (d,)
+        Translation.
+    rmsd : float
+        Weighted root-mean-square distance ``sqrt(sum w |R x + t - y|^2 / sum w)`` after
+        alignment.
+
+    Examples
+    --------
+    >>> x = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 2.0]])
+    >>> R, t, rmsd = kabsch(x, x[:, ::-1] * [-1, 1] + 3.0)
+    >>> np.allclose(R, [[0, -1], [1, 0]]), np.allclose(t, 3.0), rmsd < 1e-12
+    (True, True, True)
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    if x.ndim != 2 or x.shape != y.shape:
+        raise ValueError(f"x and y must have the same shape (n, d), got {x.shape}, {y.shape}")
+    w = np.ones(len(x)) if weights is None else np.asarray(weights, dtype=float)
+    if w.shape != (len(x),) or np.any(w < 0) or not w.sum() > 0:
+        raise ValueError("weights must be non-negative, shape (n,), with a positive sum")
+    xc = w @ x / w.sum()
+    yc = w @ y / w.sum()
+    cov = (x - xc).T @ (w[:, None] * (y - yc))
+    U, _, Vt = np.linalg.svd(cov)
+    D = np.ones(x.shape[1])
+    if not reflection and np.linalg.det(Vt.T @ U.T) < 0:
+        D[-1] = -1.0
+    R = Vt.T @ (D[:, None] * U.T)
+    t = yc - R @ xc
+    res = x @ R.T + t - y
+    rmsd = float(np.sqrt(w @ np.einsum("ni,ni->n", res, res) / w.sum()))
+    return R, t, rmsd
+
+
+def align(x, y, weights=None, reflection=False):
+    """Move ``x`` rigidly onto ``y``; see :func:`kabsch`.
+
+    Returns
+    -------
+    x_aligned : ndarray, shape (n, d)
+        ``x @ R.T + t``.
+    """
+    R, t, _ = kabsch(x, y, weights=weights, reflection=reflection)
+    return np.asarray(x, dtype=float) @ R.T + t
+
+
+# --------------------------------------------------------------------------- localisation
+
+
+def ipr(psi):
+    """Inverse participation ratio ``1 / sum psi_i^4`` of ``psi`` normalised to unit norm.
+
+    Parameters
+    ----------
+    psi : array_like, shape (H,)
+        A change per element, e.g. of each hinge's dihedral angle (any scale).
+
+    Returns
+    -------
+    float
+        Between 1 (one element carries everything) and ``H`` (spread evenly).
+
+    Raises
+    ------
+    ValueError
+        If ``psi`` is all zero (no change) or not finite.
+
+    Examples
+    --------
+    >>> ipr([0.0, 3.0, 0.0]), ipr([1.0, -1.0, 1.0, -1.0])
+    (1.0, 4.0)
+    """
+    p = np.asarray(psi, dtype=float).ravel()
+    if not np.all(np.isfinite(p)):
+        raise ValueError("ipr: psi must be finite")
+    s = p @ p
+    if s == 0:
+        raise ValueError("ipr: psi is all zero, the participation ratio is undefined")
+    q = p * p / s
+    return float(1.0 / (q @ q))
+
+
+def dihedral_change_ipr(x0, x1, hinges, atol=1e-12):
+    """IPR of the change of the hinges' dihedral angles between two configurations.
+
+    Parameters
+    ----------
+    x0, x1 : ndarray, shape (N, 3)
+        Node positions before and after.
+    hinges : ndarray of int, shape (H, 4)
+        Hinge rows, see :func:`dihedral_angles`.
+    atol : float, default 1e-12
+        Changes with ``|psi_i| <= atol`` (radians) are round-off and set to exactly 0, so a
+        rigid motion counts as no change rather than as a random IPR of noise.
+
+    Returns
+    -------
+    ipr : float
+        :func:`ipr` of ``psi``.
+    psi : ndarray, shape (H,)
+        Raw (not normalised) change ``theta(x1) - theta(x0)`` in radians, wrapped to
+        [-pi, pi), round-off zeroed; divide by ``np.linalg.norm(psi)`` for the normalised vector.
+
+    Raises
+    ------
+    ValueError
+        If no dihedral angle changed by more than ``atol``.
+    """
+    psi = dihedral_angles(x1, hinges) - dihedral_angles(x0, hinges)
+    psi = (psi + np.pi) % (2.0 * np.pi) - np.pi
+    psi[np.abs(psi) <= atol] = 0.0
+    return ipr(psi), psi
+
+
+# --------------------------------------------------------------------------- planes and areas
+
+
+def fit_midplane(x):
+    """Least-squares plane through a point cloud (SVD of the centred positions).
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+
+    Returns
+    -------
+    centroid : ndarray, shape (3,)
+        Mean position, a point of the plane.
+    normal : ndarray, shape (3,)
+        Unit normal: the direction of least variance. Oriented so that its z component is
+        positive (if the z component is 0, its largest component is positive).
+    basis : ndarray, shape (3, 2)
+        Orthonormal in-plane directions (columns, largest variance first), with
+        ``basis[:, 0] x basis[:, 1] = normal``.
+
+    Examples
+    --------
+    >>> c, n, b = fit_midplane(np.array([[0, 0, 1], [2, 0, 1], [0, 1, 1], [2, 1, 1.0]]))
+    >>> c.tolist(), n.tolist()
+    ([1.0, 0.5, 1.0], [0.0, 0.0, 1.0])
+    """
+    x = _as_points(x)
+    centroid = x.mean(axis=0)
+    _, _, Vt = np.linalg.svd(x - centroid, full_matrices=True)
+    normal = Vt[2]
+    ref = normal[2] if abs(normal[2]) > 1e-12 else normal[np.argmax(np.abs(normal))]
+    if ref < 0:
+        normal = -normal
+    b0 = Vt[0]
+    b1 = np.cross(normal, b0)
+    return centroid, normal + 0.0, np.stack([b0, b1], axis=1)
+
+
+def projected_area(x, triangles, normal=None):
+    """Area of the triangulation projected on a plane.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+    triangles : ndarray of int, shape (T, 3)
+        Triangle node indices, consistently oriented.
+    normal : ndarray, shape (3,), optional
+        Normal of the projection plane; default the mid-plane of :func:`fit_midplane`.
+
+    Returns
+    -------
+    float
+        ``|sum_t (n . ((x_b - x_a) x (x_c - x_a))) / 2|``: the signed projected areas summed,
+        so triangles that fold over cancel and the result is the area of the sheet's shadow
+        on the plane (for a sheet whose projection does not overlap itself). Needs
+        consistently oriented triangles.
+    """
+    x = _as_points(x)
+    t = _as_triangles(triangles)
+    n = fit_midplane(x)[1] if normal is None else np.asarray(normal, dtype=float)
+    n = n / np.linalg.norm(n)
+    fn = np.cross(x[t[:, 1]] - x[t[:, 0]], x[t[:, 2]] - x[t[:, 0]])
+    return float(abs(np.sum(fn @ n)) / 2.0)
+
+
+def area_per_node(x, triangles, normal=None):
+    """Projected area (see :func:`projected_area`) divided by the number of nodes N.
+
+    Returns
+    -------
+    float
+        Units of length^2. For a flat patch of an equilateral lattice of spacing ``a`` this
+        is ``a^2`` times a number fixed by the patch's shape; it tends to ``sqrt(3) / 2 a^2``
+        for large patches.
+    """
+    return projected_area(x, triangles, normal=normal) / len(x)
+
+
+# --------------------------------------------------------------------------- shaping
+
+
+def wrap_on_cylinder(points2d, angle):
+    """Wrap flat positions isometrically onto a cylinder whose axis is the x axis.
+
+    Parameters
+    ----------
+    points2d : ndarray, shape (N, 2) or (N, 3)
+        Flat positions ``(x, y)``; a third column (z) is ignored.
+    angle : float
+        Angle (radians, ``0 < angle``) subtended by the wrapped sheet; the y extent ``W``
+        of the points maps onto an arc of that angle, so ``R = W / angle``.
+
+    Returns
+    -------
+    x3d : ndarray, shape (N, 3)
+        ``(x, R sin phi, -R cos phi)`` with ``phi = (y - y_mid) / R`` and ``y_mid`` the middle
+        of the y range: x is unchanged, arc length along y is preserved, every node is at
+        distance R from the x axis, and the arc is symmetric about the z axis with its lowest
+        point at ``z = -R`` (the placement of :func:`goal_profile`).
+    R : float
+        Cylinder radius (units of length).
+
+    Examples
+    --------
+    >>> x3d, R = wrap_on_cylinder(np.array([[0.0, 0.0], [0.0, np.pi]]), np.pi)
+    >>> float(R), (np.round(x3d, 12) + 0.0).tolist()
+    (1.0, [[0.0, -1.0, 0.0], [0.0, 1.0, 0.0]])
+    """
+    p = np.asarray(points2d, dtype=float)
+    if p.ndim != 2 or p.shape[1] not in (2, 3):
+        raise ValueError(f"points2d must have shape (N, 2) or (N, 3), got {p.shape}")
+    if not angle > 0:
+        raise ValueError("angle must be positive")
+    y = p[:, 1]
+    width = y.max() - y.min()
+    if not width > 0:
+        raise ValueError("the points have no extent along y")
+    R = width / angle
+    phi = (y - 0.5 * (y.max() + y.min())) / R
+    return np.stack([p[:, 0], R * np.sin(phi), -R * np.cos(phi)], axis=1), float(R)
+
+
+def goal_profile(n_rows, R, angle):
+    """Equally spaced points along the goal arc, in the placement of :func:`wrap_on_cylinder`.
+
+    Returns
+    -------
+    ndarray, shape (n_rows, 2)
+        ``R (sin phi_k, -cos phi_k)`` in the (y, z) plane, ``phi_k`` from ``-angle / 2`` to
+        ``angle / 2``; these are exactly the row positions of a wrapped lattice whose rows are
+        equally spaced in y.
+    """
+    phi = np.linspace(-angle / 2.0, angle / 2.0, n_rows)
+    return R * np.stack([np.sin(phi), -np.cos(phi)], axis=1)
+
+
+def row_profile(x, rows):
+    """Average the nodes of each row into one (y, z) point.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+    rows : ndarray of int, shape (N,)
+        Row index of each node (the lattice's ``row`` point data).
+
+    Returns
+    -------
+    ndarray, shape (n_rows, 2)
+        Mean (y, z) of the nodes of each row, ordered by increasing row index (only the rows
+        that occur).
+
+    Examples
+    --------
+    >>> x = np.array([[0, 0, 0], [1, 0, 2], [0, 1, 1], [1, 1, 1.0]])
+    >>> row_profile(x, np.array([0, 0, 1, 1])).tolist()
+    [[0.0, 1.0], [1.0, 1.0]]
+    """
+    x = _as_points(x)
+    rows = np.asarray(rows)
+    if rows.shape != (len(x),):
+        raise ValueError(f"rows must have shape ({len(x)},), got {rows.shape}")
+    _, inv = np.unique(rows, return_inverse=True)
+    inv = inv.ravel()
+    count = np.bincount(inv)
+    return np.stack([np.bincount(inv, x[:, 1]) / count, np.bincount(inv, x[:, 2]) / count],
+                    axis=1)
+
+
+def _arc_residual(p, R, angle):
+    """Signed distance to the goal arc: + outside the circle, - inside; magnitude exact."""
+    half = min(angle, 2.0 * np.pi) / 2.0
+    r = np.hypot(p[:, 0], p[:, 1])
+    phi = np.arctan2(p[:, 0], -p[:, 1])  # 0 at the arc's lowest point (0, -R)
+    ends = R * np.array([[np.sin(half), -np.cos(half)], [-np.sin(half), -np.cos(half)]])
+    d_end = np.min(np.linalg.norm(p[:, None, :] - ends[None], axis=2), axis=1)
+    sign = np.where(r >= R, 1.0, -1.0)
+    return np.where(np.abs(phi) <= half, r - R, sign * d_end)
+
+
+def arc_distance(points2d, R, angle):
+    """Distance from points of the (y, z) plane to the goal arc.
+
+    Parameters
+    ----------
+    points2d : ndarray, shape (n, 2)
+        Points ``(y, z)``.
+    R : float
+        Arc radius.
+    angle : float
+        Angle subtended by the arc (radians; values above ``2 pi`` mean the full circle).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Distance to the nearest point of the arc ``R (sin phi, -cos phi)``,
+        ``|phi| <= angle / 2``: ``| |p| - R |`` when the nearest point of the full circle
+        lies on the arc, otherwise the distance to the nearer end point.
+
+    Examples
+    --------
+    >>> arc_distance(np.array([[0.0, -2.0], [0.0, 0.0], [0.0, 1.0]]), 1.0, np.pi).tolist()
+    [1.0, 1.0, 1.4142135623730951]
+    """
+    return np.abs(_arc_residual(_as_points(points2d, 2), R, angle))
+
+
+def _rotate2d(p, theta):
+    c, s = np.cos(theta), np.sin(theta)
+    return p @ np.array([[c, -s], [s, c]]).T
+
+
+def align_to_arc(points2d, R, angle):
+    """Best 2D rigid alignment of a profile to the goal arc.
+
+    Minimises ``sum_i Z_i^2`` over rotations and translations of the (y, z) plane (no
+    reflection), with ``Z_i`` the :func:`arc_distance` of point i (nearest point of the arc;
+    no point-to-point correspondence is imposed).
+
+    Starts: the Kabsch alignment of point i onto the i-th of n equally spaced points of the arc
+    (:func:`goal_profile`), the same onto the reversed arc (profile in the reverse
+    orientation), and both of these rotated by pi about the arc's centroid. Each start is
+    refined by ``scipy.optimize.least_squares`` over (rotation angle, ty, tz), the rotation
+    about the start's centroid; the lowest cost wins (first start on ties). Deterministic.
+
+    Parameters
+    ----------
+    points2d : ndarray, shape (n, 2)
+        Profile points ``(y, z)``, in order along the profile.
+    R, angle : float
+        Goal arc, see :func:`arc_distance`.
+
+    Returns
+    -------
+    aligned : ndarray, shape (n, 2)
+        The moved profile.
+    Z : ndarray, shape (n,)
+        Distance of each aligned point to the arc.
+    """
+    p = _as_points(points2d, 2)
+    goal = goal_profile(len(p), R, angle)
+    gc = goal.mean(axis=0)
+    starts = []
+    for target in (goal, goal[::-1]):
+        s = align(p, target)
+        starts += [s, 2.0 * gc - s]  # the second: rotated by pi about gc
+    best, best_cost = None, np.inf
+    for s in starts:
+        c = s.mean(axis=0)
+
+        def residual(q, s=s, c=c):
+            return _arc_residual(_rotate2d(s - c, q[0]) + c + R * q[1:], R, angle)
+
+        sol = least_squares(residual, np.zeros(3), xtol=1e-14, ftol=1e-14, gtol=1e-14)
+        moved = _rotate2d(s - c, sol.x[0]) + c + R * sol.x[1:]
+        cost = np.sum(arc_distance(moved, R, angle) ** 2)
+        if cost < best_cost:
+            best, best_cost = moved, cost
+    return best, arc_distance(best, R, angle)
+
+
+def eta(x_shaped, x_flat, rows, R, angle):
+    """Shaping error eta of MODEL.md section 4.
+
+    Both relaxed sheets are reduced to a (y, z) profile by :func:`row_profile` (the mean (y, z)
+    of the nodes of each row: "averaging along x", the rows being the lines of constant y of
+    the flat lattice). Each profile is aligned to the goal arc independently by
+    :func:`align_to_arc` (best 2D rotation + translation, no reflection, minimising the sum of
+    squared distances), and ``Z_i`` is the distance of aligned point i to the nearest point of
+    the arc (end points included). Then ``eta = sum Z_i^2 / sum Z0_i^2``.
+
+    Parameters
+    ----------
+    x_shaped : ndarray, shape (N, 3)
+        Relaxed shaped sheet (wrapped on the goal cylinder, then relaxed), in a frame where its
+        rows run along x (as built: cylinder axis along x).
+    x_flat : ndarray, shape (N, 3)
+        Relaxed flat sheet, same nodes and same frame convention.
+    rows : ndarray of int, shape (N,)
+        Row index of each node.
+    R, angle : float
+        Goal arc: radius and subtended angle (see :func:`wrap_on_cylinder`).
+
+    Returns
+    -------
+    dict
+        ``eta`` (float; NaN if ``sum Z0^2 = 0``), ``Z`` and ``Z0`` (n_rows,) the distances of
+        the shaped and flat profiles, ``profile`` and ``profile0`` (n_rows, 2) the aligned
+        profiles. eta near 0: shape kept; near 1: the sheet sprang back flat; exactly 1 when
+        both sheets are the same.
+
+    Notes
+    -----
+    Only the (y, z) coordinates of the row means are used, so a residual 3D rotation of a sheet
+    about the y or z axis shows up only at second order (and as a translation at first order);
+    rotations about x and all translations are removed by the alignment.
+    """
+    profile, Z = align_to_arc(row_profile(x_shaped, rows), R, angle)
+    profile0, Z0 = align_to_arc(row_profile(x_flat, rows), R, angle)
+    den = float(Z0 @ Z0)
+    value = float(Z @ Z) / den if den > 0 else float("nan")
+    return {"eta": value, "Z": Z, "Z0": Z0, "profile": profile, "profile0": profile0}
