@@ -1,1 +1,15 @@
-"""springfem."""
+"""springfem: sparse mechanics of spring lattices.
+
+Lattices of bars and hinges embedded in 3-D (:mod:`springfem.lattices`), their energy
+assembled sparse (:class:`Model`), relaxed by trust-region Newton with sparse Cholesky or by
+the implicit gradient flow (:func:`relax`), and written for ParaView (:mod:`springfem.io`).
+"""
+
+from springfem import lattices
+from springfem.constraints import Constraints
+from springfem.model import Model
+from springfem.relax import METHODS, relax
+
+__version__ = "0.1.0"
+
+__all__ = ["lattices", "Model", "relax", "Constraints", "METHODS", "__version__"]

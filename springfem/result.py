@@ -24,7 +24,8 @@ class History:
 
     def append(self, time, energy, grad_norm, radius=np.nan, shift=np.nan):
         """Record one iteration."""
-        self._rows.append((float(time), float(energy), float(grad_norm), float(radius), float(shift)))
+        row = (time, energy, grad_norm, radius, shift)
+        self._rows.append(tuple(float(v) for v in row))
 
     def __len__(self):
         return len(self._rows)

@@ -1,0 +1,247 @@
+"""Sparse global assembly of energy, gradient and Hessian from batched element kernels.
+
+The sparsity pattern of the 3N x 3N Hessian and the map from every element's node-pair
+blocks into it are computed once per topology (:class:`Assembler`); each evaluation then only
+runs the kernels chunk by chunk and scatters their output with ``np.bincount`` into the
+``data`` array of a CSR matrix on that fixed pattern.
+
+Layout: coordinate ``3 * i + c`` is component ``c`` of node ``i``. The Hessian is stored as a
+CSR matrix made of dense 3 x 3 node blocks; within block row ``I`` the blocks are sorted by
+column node, so the CSR column indices are sorted and the matrix is symmetric in pattern and
+values (a CSR of a symmetric matrix is also its CSC, which is what CHOLMOD reads).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from springfem.elements import DegenerateElementError
+
+__all__ = ["Term", "Assembler"]
+
+#: Target number of scattered Hessian entries per chunk (bounds temporary memory).
+CHUNK_ENTRIES = 1 << 22
+
+
+@dataclass
+class Term:
+    """One energy term: a batch of elements of one family over fixed node tuples.
+
+    Parameters
+    ----------
+    name : str
+        Label used in error messages (e.g. ``"bars"``, ``"paper hinges"``).
+    nodes : ndarray of int, shape (n_elem, m)
+        Node indices of each element, in the order the kernel expects.
+    kernel : callable
+        ``kernel(xe, *args, order=order, **kwargs) -> (e, g, H)`` with ``xe`` of shape
+        (n, m, 3); returns ``e`` (n,), ``g`` (n, 3m) or None, ``H`` (n, 3m, 3m) or None.
+    args : tuple of ndarray or float
+        Per-element parameter arrays (length n_elem) or scalars, sliced per chunk.
+    kwargs : dict
+        Constant keyword arguments for the kernel.
+    hessian : bool
+        False for terms whose Hessian is identically zero (linear loads); they then add
+        nothing to the sparsity pattern.
+    """
+
+    name: str
+    nodes: np.ndarray
+    kernel: Callable
+    args: tuple = ()
+    kwargs: dict = field(default_factory=dict)
+    hessian: bool = True
+
+    def __post_init__(self):
+        self.nodes = np.ascontiguousarray(self.nodes, dtype=np.int64)
+        if self.nodes.ndim != 2:
+            raise ValueError(f"{self.name}: nodes must be a 2-D array (n_elem, m)")
+        n = len(self.nodes)
+        args = []
+        for a in self.args:
+            a = np.asarray(a, dtype=float)
+            if a.ndim > 0 and len(a) != n:
+                raise ValueError(f"{self.name}: parameter of length {len(a)} for {n} elements")
+            args.append(a)
+        self.args = tuple(args)
+
+    @property
+    def n_elem(self):
+        """Number of elements."""
+        return len(self.nodes)
+
+    @property
+    def m(self):
+        """Nodes per element."""
+        return self.nodes.shape[1]
+
+    def call(self, x, sel, order):
+        """Run the kernel on the elements ``sel`` (a slice or index array) at positions x."""
+        xe = x[self.nodes[sel]]
+        args = [a if a.ndim == 0 else a[sel] for a in self.args]
+        try:
+            return self.kernel(xe, *args, order=order, **self.kwargs)
+        except DegenerateElementError as err:
+            glob = np.arange(self.n_elem)[sel][err.indices]
+            shown = ", ".join(str(i) for i in glob[:10]) + (", ..." if len(glob) > 10 else "")
+            new = DegenerateElementError(glob, err.reason)
+            new.args = (f"{self.name}: {len(glob)} degenerate element(s) ({err.reason}) at "
+                        f"element indices [{shown}]; nodes of the first: "
+                        f"{self.nodes[glob[0]].tolist()}",)
+            raise new from None
+
+
+class Assembler:
+    """Fixed sparsity pattern and scatter maps for a set of terms over N nodes.
+
+    Parameters
+    ----------
+    n_nodes : int
+        Number of nodes N; the unknowns are the 3N coordinates.
+    terms : sequence of Term
+        The energy terms. Their node tuples define the pattern; diagonal blocks of every
+        node are always present so that shifted matrices ``H + lambda I`` fit the pattern.
+
+    Attributes
+    ----------
+    shape : tuple
+        ``(3N, 3N)``.
+    indptr, indices : ndarray
+        CSR structure of the Hessian (int64 / int32).
+    nnz : int
+        Stored entries of the Hessian.
+    diagonal : ndarray, shape (3N,)
+        Positions of the diagonal entries in ``data``.
+    """
+
+    def __init__(self, n_nodes, terms):
+        self.n_nodes = int(n_nodes)
+        self.terms = list(terms)
+        for t in self.terms:
+            if t.n_elem and (t.nodes.min() < 0 or t.nodes.max() >= self.n_nodes):
+                raise ValueError(f"{t.name}: node index out of range [0, {self.n_nodes})")
+        self.shape = (3 * self.n_nodes, 3 * self.n_nodes)
+        self._build_pattern()
+
+    # ------------------------------------------------------------------ pattern
+    def _build_pattern(self):
+        N = self.n_nodes
+        rows = [np.arange(N, dtype=np.int64)]
+        cols = [np.arange(N, dtype=np.int64)]
+        for t in self.terms:
+            if t.hessian and t.n_elem:
+                rows.append(np.repeat(t.nodes, t.m, axis=1).ravel())
+                cols.append(np.tile(t.nodes, (1, t.m)).ravel())
+        keys = np.unique(np.concatenate(rows) * N + np.concatenate(cols))
+        brow = keys // N
+        bcol = keys - brow * N
+        nb = np.bincount(brow, minlength=N)
+        bptr = np.zeros(N + 1, dtype=np.int64)
+        np.cumsum(nb, out=bptr[1:])
+        self._keys = keys
+        nblocks = len(keys)
+        # Position of entry (3I + r, 3J + c) of block k (row I) is
+        # off[k] + r * stride[k] + c with off = 9 bptr[I] + 3 (k - bptr[I]), stride = 3 nb[I].
+        k = np.arange(nblocks, dtype=np.int64)
+        self._off = 6 * bptr[brow] + 3 * k
+        self._stride = 3 * nb[brow]
+        self.nnz = 9 * nblocks
+        indptr = np.empty(3 * N + 1, dtype=np.int64)
+        indptr[:-1] = (9 * bptr[:-1, None] + 3 * np.arange(3)[None, :] * nb[:, None]).ravel()
+        indptr[-1] = self.nnz
+        self.indptr = indptr.astype(np.int32) if self.nnz < 2**31 else indptr
+        # Column indices: for each block row I and each r, the columns 3J + c of its blocks.
+        row_cols = 3 * bcol[:, None] + np.arange(3)[None, :]  # (nblocks, 3)
+        idx_type = np.int32 if self.nnz < 2**31 else np.int64
+        indices = np.empty(self.nnz, dtype=idx_type)
+        # For block row I the CSR rows 3I, 3I+1, 3I+2 each hold row_cols of all its blocks.
+        pos = (self._off[:, None, None] + np.arange(3)[None, :, None] * self._stride[:, None, None]
+               + np.arange(3)[None, None, :])
+        indices[pos.ravel()] = np.broadcast_to(row_cols[:, None, :], pos.shape).ravel()
+        self.indices = indices
+        dblock = np.searchsorted(keys, np.arange(N, dtype=np.int64) * (N + 1))
+        self.diagonal = (self._off[dblock][:, None] + np.arange(3)[None, :]
+                         * (self._stride[dblock][:, None] + 1)).ravel()
+        # Per term: elements sorted by their first node (narrow scatter windows), and the
+        # block index of every node pair of every element.
+        self._maps = []
+        for t in self.terms:
+            perm = np.argsort(t.nodes.min(axis=1), kind="stable") if t.n_elem else None
+            blocks = None
+            if t.hessian and t.n_elem:
+                nodes = t.nodes[perm]
+                pair = nodes[:, :, None] * N + nodes[:, None, :]
+                itype = np.int32 if nblocks < 2**31 else np.int64
+                blocks = np.searchsorted(keys, pair).astype(itype)
+            self._maps.append((perm, blocks))
+
+    def empty_hessian(self):
+        """Return a CSR matrix on the pattern with all stored values zero."""
+        data = np.zeros(self.nnz)
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape, copy=False)
+
+    def chunk_size(self, term):
+        """Elements per chunk for ``term``."""
+        return max(1, CHUNK_ENTRIES // (9 * term.m * term.m))
+
+    # --------------------------------------------------------------- evaluation
+    def evaluate(self, x, order=2):
+        """Energy, gradient and Hessian of all terms at positions x.
+
+        Parameters
+        ----------
+        x : array_like, shape (N, 3) or (3N,)
+            Node positions.
+        order : {0, 1, 2}
+            0: energy only; 1: energy and gradient; 2: energy, gradient and Hessian.
+
+        Returns
+        -------
+        E : float
+        g : ndarray, shape (3N,), or None when order < 1
+        H : scipy.sparse.csr_matrix, shape (3N, 3N), or None when order < 2
+        """
+        x = np.asarray(x, dtype=float).reshape(self.n_nodes, 3)
+        E = 0.0
+        g = np.zeros(3 * self.n_nodes) if order >= 1 else None
+        data = np.zeros(self.nnz) if order >= 2 else None
+        for t, (perm, blocks) in zip(self.terms, self._maps):
+            if not t.n_elem:
+                continue
+            step = self.chunk_size(t)
+            for s in range(0, t.n_elem, step):
+                sel = perm[s:s + step]
+                e, ge, He = t.call(x, sel, order)
+                E += float(np.sum(e))
+                if order >= 1:
+                    dofs = (3 * t.nodes[sel][:, :, None] + np.arange(3)).ravel()
+                    _scatter(g, dofs, ge.ravel())
+                if order >= 2 and t.hessian:
+                    self._scatter_hessian(data, blocks[s:s + step], He, t.m)
+        H = None
+        if order >= 2:
+            H = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape, copy=False)
+        return E, g, H
+
+    def _scatter_hessian(self, data, blocks, He, m):
+        """Add element Hessians ``He`` (n, 3m, 3m) into ``data`` through block indices."""
+        off = self._off[blocks]          # (n, m, m)
+        stride = self._stride[blocks]    # (n, m, m)
+        r = np.arange(3)
+        pos = (off[:, :, None, :, None] + r[None, None, :, None, None] * stride[:, :, None, :, None]
+               + r[None, None, None, None, :])
+        vals = He.reshape(len(He), m, 3, m, 3)
+        _scatter(data, pos.ravel(), vals.ravel())
+
+
+def _scatter(out, pos, vals):
+    """``out[pos] += vals`` with repeated positions summed, over the window of ``pos`` only."""
+    if pos.size == 0:
+        return
+    lo = int(pos.min())
+    hi = int(pos.max()) + 1
+    out[lo:hi] += np.bincount(pos - lo, weights=vals, minlength=hi - lo)

@@ -1,0 +1,190 @@
+"""Constraints that remove coordinates from the unknowns, and the reduced problem solvers see.
+
+Nodes can be fixed, held on a line or on a plane through their start position, or held at a
+prescribed position. The positions are written ``x = x_base + T u`` with ``T`` a sparse
+(3N, n) matrix with orthonormal columns (one 3 x d block per node, d = 3, 2, 1 or 0), so the
+constraints hold to round-off and the reduced Hessian is ``T^T H T``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["Constraints", "Problem"]
+
+
+class Constraints:
+    """Declarative node constraints.
+
+    Parameters
+    ----------
+    fixed : iterable of int
+        Nodes held at their start positions.
+    lines : dict {int: array_like (3,)}, optional
+        Nodes that move only along the given direction through their start position.
+    planes : dict {int: array_like (3,)}, optional
+        Nodes that move only in the plane with the given normal through their start position.
+    prescribed : dict {int: array_like (3,)}, optional
+        Nodes held at the given positions (units of length).
+    """
+
+    def __init__(self, fixed=(), lines=None, planes=None, prescribed=None):
+        self.fixed = sorted({int(i) for i in np.atleast_1d(np.asarray(fixed, dtype=np.int64))})
+        self.lines = {int(i): _unit(v, f"line direction of node {i}")
+                      for i, v in (lines or {}).items()}
+        self.planes = {int(i): _unit(v, f"plane normal of node {i}")
+                       for i, v in (planes or {}).items()}
+        self.prescribed = {int(i): np.asarray(v, dtype=float)
+                           for i, v in (prescribed or {}).items()}
+        groups = [set(self.fixed), set(self.lines), set(self.planes), set(self.prescribed)]
+        seen = set()
+        for g in groups:
+            both = seen & g
+            if both:
+                raise ValueError(f"nodes {sorted(both)[:10]} carry more than one constraint")
+            seen |= g
+        for i, p in self.prescribed.items():
+            if p.shape != (3,) or not np.all(np.isfinite(p)):
+                raise ValueError(f"prescribed position of node {i} must be a finite 3-vector")
+
+    @property
+    def nodes(self):
+        """All constrained nodes, sorted."""
+        return sorted(set(self.fixed) | set(self.lines) | set(self.planes) | set(self.prescribed))
+
+    @property
+    def empty(self):
+        """True when nothing is constrained."""
+        return not self.nodes
+
+    @property
+    def selection_only(self):
+        """True when every constrained node is fully held (fixed or prescribed)."""
+        return not self.lines and not self.planes
+
+    def removes_rigid_motions(self):
+        """Whether the constraints alone remove all six rigid-body motions (a rough check)."""
+        dofs_removed = 3 * (len(self.fixed) + len(self.prescribed)) + 2 * len(self.lines) + len(
+            self.planes)
+        return dofs_removed >= 6
+
+
+def _unit(v, name):
+    v = np.asarray(v, dtype=float)
+    n = np.linalg.norm(v)
+    if v.shape != (3,) or not np.isfinite(n) or n == 0:
+        raise ValueError(f"{name} must be a non-zero 3-vector")
+    return v / n
+
+
+def _complement_basis(normal):
+    """Two unit vectors orthogonal to ``normal`` and to each other, shape (3, 2)."""
+    q, _ = np.linalg.qr(np.column_stack([normal, np.eye(3)]))
+    return q[:, 1:3]
+
+
+class Problem:
+    """A model restricted by constraints: what the solvers minimise.
+
+    Parameters
+    ----------
+    model : springfem.Model
+    x0 : array_like, shape (N, 3) or (3N,)
+        Start positions; constrained nodes keep theirs (or take their prescribed ones).
+    constraints : Constraints, optional
+
+    Attributes
+    ----------
+    n : int
+        Number of unknowns.
+    x_base : ndarray, shape (N, 3)
+        Positions at ``u = 0``.
+    """
+
+    def __init__(self, model, x0, constraints=None):
+        self.model = model
+        N = model.n_nodes
+        self.x_base = model._x(x0).copy()
+        self.constraints = constraints or Constraints()
+        c = self.constraints
+        bad = [i for i in c.nodes if not 0 <= i < N]
+        if bad:
+            raise ValueError(f"constrained nodes {bad[:10]} out of range [0, {N})")
+        for i, p in c.prescribed.items():
+            self.x_base[i] = p
+        self._T = None
+        self._free = None
+        if c.empty:
+            self.n = 3 * N
+        elif c.selection_only:
+            held = np.zeros((N, 3), dtype=bool)
+            held[c.fixed + list(c.prescribed)] = True
+            self._free = np.flatnonzero(~held.ravel())
+            self.n = len(self._free)
+            self._hmap = self._selection_map()
+        else:
+            self._T = self._basis()
+            self.n = self._T.shape[1]
+        self.scale = float(np.median(model.lattice.rest_length)) if model.lattice.n_springs else 1.0
+
+    def _basis(self):
+        N = self.model.n_nodes
+        c = self.constraints
+        local = {i: v[:, None] for i, v in c.lines.items()}
+        local.update({i: _complement_basis(v) for i, v in c.planes.items()})
+        ncols = np.full(N, 3)
+        ncols[c.fixed + list(c.prescribed)] = 0
+        for i, b in local.items():
+            ncols[i] = b.shape[1]
+        start = np.concatenate([[0], np.cumsum(ncols)[:-1]])
+        free = np.flatnonzero(ncols == 3)
+        rows = [(3 * free[:, None] + np.arange(3)).ravel()]
+        cols = [(start[free][:, None] + np.arange(3)).ravel()]
+        vals = [np.ones(3 * len(free))]
+        for i, b in local.items():  # constrained nodes only
+            r, k = np.indices(b.shape)
+            rows.append(3 * i + r.ravel())
+            cols.append(start[i] + k.ravel())
+            vals.append(b.ravel())
+        return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(3 * N, int(ncols.sum())))
+
+    def _selection_map(self):
+        """Positions in the full Hessian's data of the reduced Hessian's entries."""
+        a = self.model.assembler
+        probe = sp.csr_matrix((np.arange(1, a.nnz + 1, dtype=float), a.indices, a.indptr),
+                              shape=a.shape)
+        sub = probe[self._free][:, self._free].tocsr()
+        sub.sort_indices()
+        self._sub_indices, self._sub_indptr = sub.indices, sub.indptr
+        return sub.data.astype(np.int64) - 1
+
+    def full(self, u):
+        """Positions (N, 3) of all nodes for unknowns ``u`` (n,)."""
+        u = np.asarray(u, dtype=float)
+        if self._free is None and self._T is None:
+            return self.x_base + u.reshape(-1, 3)
+        x = self.x_base.copy().ravel()
+        if self._free is not None:
+            x[self._free] += u
+        else:
+            x += self._T @ u
+        return x.reshape(-1, 3)
+
+    def evaluate(self, u, order=2):
+        """Energy, reduced gradient (n,) and reduced Hessian (CSR n x n) at unknowns ``u``."""
+        E, g, H = self.model.evaluate(self.full(u), order)
+        if self._free is not None:
+            if g is not None:
+                g = g[self._free]
+            if H is not None:
+                H = sp.csr_matrix((H.data[self._hmap], self._sub_indices, self._sub_indptr),
+                                  shape=(self.n, self.n))
+        elif self._T is not None:
+            if g is not None:
+                g = self._T.T @ g
+            if H is not None:
+                H = (self._T.T @ H @ self._T).tocsr()
+                H.sort_indices()
+        return E, g, H

@@ -1,0 +1,126 @@
+"""The energy model of a lattice: bars, optional hinges and extra terms, assembled sparse."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from springfem.assembly import Assembler, Term
+from springfem.elements import bars, hinges
+
+__all__ = ["Model", "BENDING"]
+
+#: Accepted values of ``bending``.
+BENDING = (None, "none", "paper", "dihedral")
+
+
+class Model:
+    """Energy of a lattice as a sum of terms over one topology.
+
+    Parameters
+    ----------
+    lattice : springfem.lattices.Lattice
+        The sheet: its springs (rest lengths, stiffnesses) become bar elements.
+    bending : {None, "none", "paper", "dihedral"}
+        Hinge energy over every pair of triangles sharing an edge. ``"paper"``:
+        ``C / (offset + n1 . n2)`` (the reference study's form); ``"dihedral"``:
+        ``1/2 k_theta (theta - theta0)^2``. None or ``"none"``: no hinges are built.
+    C : float, optional
+        Paper-hinge constant in units of k a^2. Default ``k a^2 / 3000`` with ``k`` the
+        mean stiffness of the mesh-edge springs and ``a`` the lattice spacing.
+    k_theta : float or array_like of shape (H,), optional
+        Dihedral-hinge stiffness (units of k a^2 per rad^2). Default 1e-3 k a^2.
+    theta0 : float or array_like of shape (H,), optional
+        Dihedral rest angles (rad). Default: the angles of ``lattice.points``.
+    offset : float
+        The 1.1 of the paper hinge.
+    terms : sequence of springfem.assembly.Term
+        Extra terms (external potentials, point forces; see :mod:`springfem.potentials`).
+
+    Examples
+    --------
+    >>> import springfem
+    >>> lat = springfem.lattices.equilateral(4, 4)
+    >>> model = springfem.Model(lat, bending="paper")
+    >>> round(model.energy(lat.points), 12) == round(model.n_hinges * model.C / 2.1, 12)
+    True
+    """
+
+    def __init__(self, lattice, bending=None, *, C=None, k_theta=None, theta0=None,
+                 offset=1.1, terms=()):
+        if bending not in BENDING:
+            raise ValueError(f"bending must be one of {BENDING[1:]}, got {bending!r}")
+        self.lattice = lattice
+        self.bending = None if bending == "none" else bending
+        self.n_nodes = lattice.n_nodes
+        mesh_k = lattice.stiffness[lattice.spring_kind == 0]
+        k_ref = float(np.mean(mesh_k)) if len(mesh_k) else 1.0
+        self.C = None
+        self.k_theta = None
+        self.theta0 = None
+        built = [Term("bars", lattice.springs, bars.evaluate,
+                      (lattice.stiffness, lattice.rest_length))]
+        if self.bending is not None:
+            nodes = lattice.hinges()
+            if self.bending == "paper":
+                self.C = _positive("C", k_ref * lattice.a**2 / 3000 if C is None else C)
+                built.append(Term("paper hinges", nodes, hinges.paper_evaluate, (self.C,),
+                                  {"offset": float(offset)}))
+            else:
+                self.k_theta = _positive("k_theta", 1e-3 * k_ref * lattice.a**2
+                                         if k_theta is None else k_theta)
+                if theta0 is None:
+                    theta0 = hinges.dihedral_angle(lattice.points[nodes]) if len(nodes) else 0.0
+                self.theta0 = np.broadcast_to(np.asarray(theta0, dtype=float), (len(nodes),))
+                built.append(Term("dihedral hinges", nodes, hinges.dihedral_evaluate,
+                                  (self.k_theta, self.theta0)))
+        self.extra_terms = list(terms)
+        self.terms = built + self.extra_terms
+        self.assembler = Assembler(self.n_nodes, self.terms)
+
+    @property
+    def n_hinges(self):
+        """Number of hinge elements (0 without bending)."""
+        return sum(t.n_elem for t in self.terms if "hinges" in t.name)
+
+    def with_terms(self, terms):
+        """Return a model of the same lattice and bending with extra ``terms`` added."""
+        return Model(self.lattice, self.bending, C=self.C, k_theta=self.k_theta,
+                     theta0=self.theta0, terms=self.extra_terms + list(terms))
+
+    def _x(self, x):
+        x = np.asarray(x)
+        if x.size != 3 * self.n_nodes:
+            raise ValueError(f"positions must have shape ({self.n_nodes}, 3) or "
+                             f"({3 * self.n_nodes},), got {x.shape}")
+        x = x.astype(float, copy=False).reshape(self.n_nodes, 3)
+        if not np.all(np.isfinite(x)):
+            bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))
+            raise ValueError(f"non-finite positions at nodes {bad[:10].tolist()}")
+        return x
+
+    def evaluate(self, x, order=2):
+        """Energy, gradient (3N,) and Hessian (CSR, 3N x 3N) up to ``order`` (0, 1 or 2)."""
+        return self.assembler.evaluate(self._x(x), order)
+
+    def energy(self, x):
+        """Total energy at positions ``x`` (N, 3) or (3N,), in units of k a^2."""
+        return self.evaluate(x, 0)[0]
+
+    def gradient(self, x):
+        """Gradient of the energy, shape (3N,), in units of k a."""
+        return self.evaluate(x, 1)[1]
+
+    def hessian(self, x):
+        """Hessian (tangent stiffness), ``scipy.sparse.csr_matrix`` of shape (3N, 3N)."""
+        return self.evaluate(x, 2)[2]
+
+    def __repr__(self):
+        names = ", ".join(f"{t.name} ({t.n_elem})" for t in self.terms)
+        return f"Model({self.n_nodes} nodes: {names})"
+
+
+def _positive(name, value):
+    value = np.asarray(value, dtype=float)
+    if not np.all(np.isfinite(value)) or np.any(value <= 0):
+        raise ValueError(f"{name} must be positive and finite")
+    return float(value) if value.ndim == 0 else value
