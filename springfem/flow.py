@@ -1,0 +1,140 @@
+"""Overdamped gradient flow dx/dt = -grad E, integrated implicitly, ending with Newton.
+
+Each linearly implicit Euler step solves ``(H + I/dt) dx = -g`` with the same sparse
+factorisation machinery as Newton. The step size is adapted by step doubling: one step of
+dt is compared with two steps of dt/2; their difference (max-norm, units of length) is the
+local error estimate of the first-order method and is held below ``tol``; the accepted
+state is the two-half-step one, and dt grows as sqrt(tol / err) (capped at 4x per step) as
+the flow settles. ``H + I/dt`` must be positive definite (dt below 1/|lowest eigenvalue| on
+a saddle): if the factorisation says otherwise dt is cut. Once the Hessian itself is
+positive definite and the Newton step is shorter than ``tol``, the state is inside the
+minimum's basin and trust-region Newton finishes the job.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from springfem.linalg import NotPositiveDefinite
+from springfem.newton import SHIFT_FLOOR, newton
+from springfem.result import History, RelaxResult
+
+__all__ = ["flow"]
+
+
+def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=0.0, atol=1e-3,
+         basin=1e-2, dt=None, extrapolate=True, callback=None, backend=""):
+    """Follow the gradient flow from ``u0`` to a minimum.
+
+    Parameters
+    ----------
+    problem : springfem.constraints.Problem
+    u0 : ndarray, shape (n,)
+    factor : object with ``factor(H, shift)`` (raises NotPositiveDefinite) and ``solve(b)``
+        The linear solver for ``H + I/dt``.
+    subproblem : object
+        Trust-region subproblem for the final Newton phase (shares ``factor``).
+    gtol : float
+        Gradient max-norm for convergence (units of k a).
+    maxiter : int
+        Maximum number of flow steps plus Newton iterations.
+    tol, atol : float
+        Local error allowed per step: ``tol`` times the step's max-norm plus ``atol`` times
+        the lattice spacing (the error estimate is the max-norm difference between one step
+        of dt and two of dt/2).
+    basin : float
+        Hand over to Newton once H is positive definite and the Newton step is shorter than
+        ``basin`` lattice spacings (max-norm).
+    dt : float, optional
+        First time step (units of 1/k with unit mobility). Default ``0.1 / max|diag H|``.
+
+    Returns
+    -------
+    RelaxResult
+        With ``nflow`` (accepted flow steps) and ``flow_time`` (physical time followed).
+    """
+    t0 = time.perf_counter()
+    u = np.array(u0, dtype=float)
+    atol_abs = atol * problem.scale
+    check_basin = True
+    E, g, H = problem.evaluate(u, 2)
+    if not np.isfinite(E) or not np.all(np.isfinite(g)):
+        raise ValueError(f"non-finite energy or gradient at the start (E = {E})")
+    scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
+    dt = 0.1 / scale if dt is None else float(dt)
+    hist = History()
+    gn = np.max(np.abs(g), initial=0.0)
+    hist.append(0.0, E, gn, np.nan, 1.0 / dt)
+    nit = nflow = 0
+    t_phys = 0.0
+    status = None
+    while status is None:
+        if gn <= gtol:
+            status = 0
+            break
+        if nit >= maxiter:
+            status = 1
+            break
+        if check_basin and _in_basin(factor, H, g, scale, basin * problem.scale):
+            break
+        nit += 1
+        try:
+            dx1 = _step(factor, H, g, dt)
+            dxa = _step(factor, H, g, 0.5 * dt)  # first half step
+            ga = problem.evaluate(u + dxa, 1)[1]
+            dxb = factor.solve(-ga)  # second half step, Hessian frozen at the start
+        except NotPositiveDefinite:
+            dt *= 0.25
+            hist.append(time.perf_counter() - t0, E, gn, np.nan, 1.0 / dt)
+            continue
+        dx = dxa + dxb
+        err = float(np.max(np.abs(dx - dx1)))
+        allowed = tol * float(np.max(np.abs(dx))) + atol_abs
+        if err <= allowed:
+            if extrapolate:
+                dx = 2.0 * dx - dx1  # Richardson: second order
+            u = u + dx
+            E, g, H = problem.evaluate(u, 2)
+            gn = np.max(np.abs(g))
+            t_phys += dt
+            nflow += 1
+            grow = 4.0 if err == 0 else min(4.0, 0.9 * np.sqrt(allowed / err))
+            dt *= max(grow, 1.0)
+            check_basin = err < 0.25 * allowed
+        else:
+            dt *= max(0.2, 0.9 * np.sqrt(allowed / err))
+        hist.append(time.perf_counter() - t0, E, gn, np.nan, 1.0 / dt)
+        if callback is not None and callback(RelaxResult(x=problem.full(u), energy=E,
+                                                         grad_norm=gn, nit=nit)):
+            status = 3
+    nfactor = factor.nfactor
+    if status is None:  # in the basin: Newton to the end
+        res = newton(problem, u, subproblem, gtol=gtol, maxiter=maxiter - nit, method="flow",
+                     backend=backend)
+        offset = hist["time"][-1]
+        for row in zip(*(res.history[c] for c in History.columns)):
+            hist.append(row[0] + offset, *row[1:])
+        res.update(nit=nit + res.nit, history=hist, nflow=nflow, flow_time=t_phys,
+                   nfactor=subproblem.nfactor)
+        return res
+    return RelaxResult(x=problem.full(u), u=u, energy=float(E), grad_norm=float(gn), nit=nit,
+                       nfactor=nfactor, converged=status == 0, status=status, success=status == 0,
+                       message=RelaxResult.STATUS_MESSAGES[status], method="flow",
+                       backend=backend, history=hist, nflow=nflow, flow_time=t_phys)
+
+
+def _step(factor, H, g, dt):
+    """Linearly implicit Euler step: solve (H + I/dt) dx = -g."""
+    factor.factor(H, 1.0 / dt)
+    return factor.solve(-g)
+
+
+def _in_basin(factor, H, g, scale, tol_abs):
+    """True when H is positive definite and the Newton step is shorter than ``tol_abs``."""
+    try:
+        factor.factor(H, SHIFT_FLOOR * scale)
+    except NotPositiveDefinite:
+        return False
+    return float(np.max(np.abs(factor.solve(-g)))) <= tol_abs

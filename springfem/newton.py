@@ -1,0 +1,207 @@
+"""Trust-region Newton with a sparse shifted-Cholesky subproblem.
+
+Each iteration assembles g and H and solves ``(H + lambda I) p = -g`` (Nocedal & Wright,
+*Numerical Optimization*, 2nd ed., section 4.3). ``lambda`` is the smallest shift, starting
+from a tiny floor that regularises the rigid-body zero modes of free sheets, for which the
+factorisation succeeds (raised when the sparse Cholesky reports an indefinite matrix) and
+``|p| <= radius`` (a few Newton steps on the secular equation 1/|p(lambda)| = 1/radius,
+equation (4.44), then the step is scaled onto the boundary). The radius follows the ratio
+``rho = actual / predicted`` decrease, equation (4.4). The symbolic analysis of the
+factorisation is done once; each iteration refactorises numerically.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from springfem.linalg import NotPositiveDefinite
+from springfem.result import History, RelaxResult
+
+__all__ = ["newton", "DirectSubproblem"]
+
+#: Relative floor of the shift (times the largest Hessian diagonal).
+SHIFT_FLOOR = 1e-12
+#: First shift tried once the floor is found indefinite (times the largest diagonal).
+SHIFT_START = 1e-4
+
+
+class DirectSubproblem:
+    """Solve the trust-region subproblem with a sparse factorisation of ``H + lambda I``.
+
+    Parameters
+    ----------
+    factor : springfem.linalg.CholmodFactor or ScipyFactor
+        Reused across calls (symbolic analysis once per pattern).
+    max_factor : int
+        Factorisations allowed per subproblem; then the best step found is taken (scaled onto
+        the boundary if it was too long).
+    tol : float
+        A step with ``(1 - tol) radius <= |p| <= (1 + tol) radius`` counts as on the boundary.
+    """
+
+    def __init__(self, factor, max_factor=8, tol=0.2):
+        self.factor = factor
+        self.max_factor = max_factor
+        self.tol = tol
+        self._hint = None  # shift to start from after an indefinite iteration
+
+    @property
+    def nfactor(self):
+        """Factorisations performed so far."""
+        return self.factor.nfactor
+
+    def solve(self, H, g, radius):
+        """Return ``(p, hits_boundary, lam)`` for the model ``g.p + 1/2 p.H.p``, ``|p| <= radius``.
+
+        The shift is bracketed: ``lo`` is the largest shift known to be too small (the
+        factorisation failed, or the step was too long), ``hi`` the smallest known to give a
+        step well inside the region. Between them it moves by Newton steps on the secular
+        equation, safeguarded by geometric bisection (More & Sorensen 1983).
+        """
+        scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
+        floor = SHIFT_FLOOR * scale
+        lam = floor if self._hint is None else max(floor, self._hint)
+        lo, hi = 0.0, np.inf
+        inside = outside = None
+        tries = 0
+        for _ in range(self.max_factor + 60):
+            if tries >= self.max_factor and (inside or outside):
+                break
+            tries += 1
+            try:
+                self.factor.factor(H, lam)
+            except NotPositiveDefinite:
+                lo = lam
+                if np.isfinite(hi):
+                    lam = np.sqrt(lo * hi)
+                else:  # no factorisable shift known yet: grow until one is found
+                    lam = max(4.0 * lam, SHIFT_START * scale)
+                continue
+            p = self.factor.solve(-g)
+            pn = np.linalg.norm(p)
+            if pn <= radius * (1 + 1e-8):
+                inside = (p, lam)
+                if lam <= floor or pn >= (1 - self.tol) * radius:
+                    break
+                hi = lam
+            else:
+                outside = (p * (radius / pn), lam)
+                if pn <= (1 + self.tol) * radius:
+                    break
+                lo = lam
+            # Newton step on 1/|p| - 1/radius, |q|^2 = p.(H + lam I)^{-1} p (eq. 4.44)
+            qn2 = float(p @ self.factor.solve(p))
+            new = lam + (pn * pn / qn2) * (pn - radius) / radius
+            if lo == 0.0 and new <= floor:
+                new = floor
+            lo_safe = lo if lo > 0 else floor
+            stalled = lo > 0 and np.isfinite(hi) and new - lo < 1e-3 * (hi - lo)
+            if not (lo_safe < new < hi) or stalled:
+                new = np.sqrt(lo_safe * hi) if np.isfinite(hi) else 4.0 * lam
+            lam = new
+        if inside is not None and (outside is None or inside[1] <= floor):
+            p, lam = inside
+            hits = np.linalg.norm(p) >= (1 - self.tol) * radius
+        elif outside is not None:
+            (p, lam), hits = outside, True
+        else:
+            raise NotPositiveDefinite("no shift tried made the Hessian factorisable")
+        self._hint = lam / 2 if lam > floor else None
+        return p, hits, lam
+
+
+def _pred(g, H, p):
+    """Predicted decrease of the quadratic model, -(g.p + 1/2 p.H.p)."""
+    return -(g @ p + 0.5 * p @ (H @ p))
+
+
+def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
+           max_radius=None, eta=1e-4, callback=None, method="newton", backend=""):
+    """Minimise ``problem`` from ``u0`` with trust-region Newton.
+
+    Parameters
+    ----------
+    problem : springfem.constraints.Problem
+        Provides ``evaluate(u, order)``, ``full(u)``, ``n`` and ``scale`` (typical length).
+    u0 : ndarray, shape (n,)
+        Start (reduced unknowns).
+    subproblem : DirectSubproblem or springfem.krylov.SteihaugSubproblem
+        ``solve(H, g, radius) -> (p, hits_boundary, shift)`` and ``nfactor``.
+    gtol : float
+        Convergence when the gradient max-norm is <= gtol (units of k a).
+    maxiter : int
+        Maximum number of iterations.
+    radius, max_radius : float, optional
+        Initial and largest trust radius (Euclidean norm over all unknowns, units of length).
+        Defaults: ``0.1 a sqrt(n / 3)`` and 1000 times that, ``a`` the problem's scale.
+    eta : float
+        Steps with ``rho <= eta`` are rejected.
+    callback : callable, optional
+        ``callback(intermediate_result)`` after every iteration; returning True stops.
+
+    Returns
+    -------
+    RelaxResult
+    """
+    t0 = time.perf_counter()
+    u = np.array(u0, dtype=float)
+    base = 0.1 * problem.scale * np.sqrt(max(problem.n, 3) / 3)
+    radius = base if radius is None else float(radius)
+    max_radius = 1e3 * base if max_radius is None else float(max_radius)
+    E, g, H = problem.evaluate(u, 2)
+    _check_finite(E, g, "the start")
+    hist = History()
+    gn = np.max(np.abs(g), initial=0.0)
+    hist.append(0.0, E, gn, radius, 0.0)
+    status, nit, rejected = None, 0, 0
+    while status is None:
+        if gn <= gtol:
+            status = 0
+            break
+        if nit >= maxiter:
+            status = 1
+            break
+        p, hits, lam = subproblem.solve(H, g, radius)
+        pred = _pred(g, H, p)
+        E1, g1, H1 = problem.evaluate(u + p, 2)
+        pn = np.linalg.norm(p)
+        if not (np.isfinite(E1) and np.all(np.isfinite(g1))):
+            rho = -np.inf
+        elif abs(E - E1) <= 1e3 * np.finfo(float).eps * max(abs(E), abs(E1), 1e-300):
+            # Energy change lost in round-off: judge the step by the gradient instead.
+            rho = 1.0 if np.max(np.abs(g1)) < gn else 0.0
+        else:
+            rho = (E - E1) / pred if pred > 0 else -np.inf
+        if rho < 0.25:  # eq. (4.4) ratio test
+            radius = 0.25 * pn
+        elif rho > 0.75 and hits:
+            radius = min(2.0 * radius, max_radius)
+        nit += 1
+        if rho > eta:
+            u, E, g, H = u + p, E1, g1, H1
+            gn = np.max(np.abs(g))
+            rejected = 0
+        else:
+            rejected += 1
+        hist.append(time.perf_counter() - t0, E, gn, radius, lam)
+        if rejected >= 30 or radius <= 1e-15 * (problem.scale + np.linalg.norm(u)):
+            status = 2
+        elif callback is not None and callback(_result(problem, u, E, gn, nit, subproblem, None,
+                                                         hist, method, backend)):
+            status = 3
+    return _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend)
+
+
+def _check_finite(E, g, where):
+    if not np.isfinite(E) or not np.all(np.isfinite(g)):
+        raise ValueError(f"non-finite energy or gradient at {where} (E = {E})")
+
+
+def _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend):
+    msg = RelaxResult.STATUS_MESSAGES.get(status, "running")
+    return RelaxResult(x=problem.full(u), u=u, energy=float(E), grad_norm=float(gn), nit=nit,
+                       nfactor=subproblem.nfactor, converged=status == 0, status=status,
+                       message=msg, success=status == 0, method=method, backend=backend,
+                       history=hist)

@@ -1,0 +1,1 @@
+"""Experimental protocols built on relax: shaping (more arrive with later issues)."""

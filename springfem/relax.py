@@ -1,0 +1,109 @@
+"""``springfem.relax``: one entry point for every minimiser and linear-algebra backend."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from springfem import linalg
+from springfem.constraints import Constraints, Problem
+
+__all__ = ["relax", "METHODS"]
+
+METHODS = ("newton", "flow", "lbfgs", "fire")
+
+_MAXITER = {"newton": 1000, "flow": 2000, "lbfgs": 100_000, "fire": 1_000_000}
+
+
+def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=1e-10,
+          maxiter=None, callback=None, **options):
+    """Relax a model to a nearby local minimum of its energy.
+
+    Parameters
+    ----------
+    model : springfem.Model
+    x0 : array_like, shape (N, 3) or (3N,), optional
+        Start positions (default: the lattice's points).
+    method : {"newton", "flow", "lbfgs", "fire"}
+        ``newton``: trust-region Newton with sparse factorisations (default);
+        ``flow``: implicit overdamped gradient flow, then Newton in the minimum's basin (the
+        physical relaxation: use it when which minimum is found matters);
+        ``lbfgs``: scipy's L-BFGS-B; ``fire``: FIRE (Bitzek et al. 2006).
+    backend : {"cholmod", "krylov", "scipy"}, optional
+        Linear algebra for ``newton`` and ``flow``. Default: ``cholmod`` when scikit-sparse
+        is installed, else a fallback (with one warning).
+    constraints : springfem.Constraints, optional
+        Fixed / line / plane / prescribed nodes, removed from the unknowns.
+    gtol : float
+        Converged when the gradient max-norm over the unknowns is <= gtol (units of k a).
+    maxiter : int, optional
+        Iteration limit (default depends on the method).
+    callback : callable, optional
+        Called with an intermediate :class:`~springfem.result.RelaxResult` after each
+        iteration; returning True stops the run (status 3).
+    **options
+        Method options: ``radius``, ``max_radius`` (newton, flow's final phase), ``tol``
+        and ``dt`` (flow), ``ordering`` (cholmod), ``maxcor`` (lbfgs), ``dt``, ``dt_max``
+        (fire).
+
+    Returns
+    -------
+    RelaxResult
+        ``x`` (N, 3), ``energy``, ``grad_norm``, ``nit``, ``nfactor``, ``converged``,
+        ``status``, ``message``, ``method``, ``backend``, ``history``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if not (np.isfinite(gtol) and gtol > 0):
+        raise ValueError(f"gtol must be positive, got {gtol!r}")
+    if x0 is None:
+        x0 = model.lattice.points
+    if constraints is not None and not isinstance(constraints, Constraints):
+        raise TypeError("constraints must be a springfem.Constraints")
+    problem = Problem(model, x0, constraints)
+    u0 = np.zeros(problem.n)
+    maxiter = _MAXITER[method] if maxiter is None else int(maxiter)
+    if maxiter < 0:
+        raise ValueError("maxiter must be >= 0")
+    if method in ("lbfgs", "fire"):
+        from springfem import baselines
+
+        if backend not in (None, "none"):
+            raise ValueError(f"method {method!r} uses no linear-algebra backend")
+        solver = baselines.lbfgs if method == "lbfgs" else baselines.fire
+        return solver(problem, u0, gtol=gtol, maxiter=maxiter, callback=callback, **options)
+    backend = linalg.default_backend(problem.n) if backend is None else backend
+    if backend not in linalg.BACKENDS:
+        raise ValueError(f"backend must be one of {linalg.BACKENDS}, got {backend!r}")
+    factor, subproblem = _linear_algebra(backend, options)
+    kw = {k: options.pop(k) for k in ("radius", "max_radius") if k in options}
+    if method == "newton":
+        if options:
+            raise TypeError(f"unknown options for newton: {sorted(options)}")
+        from springfem.newton import newton
+
+        return newton(problem, u0, subproblem, gtol=gtol, maxiter=maxiter, callback=callback,
+                      backend=backend, **kw)
+    from springfem.flow import flow
+
+    unknown = set(options) - {"tol", "atol", "basin", "dt", "extrapolate"}
+    if unknown:
+        raise TypeError(f"unknown options for flow: {sorted(unknown)}")
+    return flow(problem, u0, factor, subproblem, gtol=gtol, maxiter=maxiter, callback=callback,
+                backend=backend, **options)
+
+
+def _linear_algebra(backend, options):
+    """The (factor, trust-region subproblem) pair for a backend; pops its options."""
+    from springfem.newton import DirectSubproblem
+
+    if backend == "krylov":
+        from springfem import krylov
+
+        kopts = {k: options.pop(k) for k in ("cg_tol", "cg_maxiter") if k in options}
+        factor = krylov.KrylovFactor(**kopts)
+        return factor, krylov.SteihaugSubproblem(factor)
+    fopts = {"ordering": options.pop("ordering")} if "ordering" in options else {}
+    if backend == "cholmod" and not linalg.have_cholmod():
+        raise ValueError("backend 'cholmod' needs scikit-sparse, which is not installed")
+    factor = linalg.make_factor(backend, **fopts)
+    return factor, DirectSubproblem(factor)
