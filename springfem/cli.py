@@ -1,0 +1,212 @@
+"""The ``springfem`` command: run scene files, and the demo.
+
+- ``springfem run SCENE.toml [--out DIR] [--json] [--quiet] [--print-scene]`` runs the scene's
+  protocol (see ``docs/scenes.md``) and prints a short summary, or with ``--json`` exactly one
+  JSON object on stdout; ``--print-scene`` prints the fully resolved scene as TOML instead.
+- ``springfem demo [--out DIR] [--quiet]`` shapes a 7 x 7 puckered sheet onto a cylinder and
+  writes ``demo.vtu`` and ``demo.png``.
+- ``springfem --version``.
+
+Exit status: 0 success; 1 the run failed (a solver error, or no convergence when
+``[solver] require_converged = true``); 2 bad input (invalid scene, missing file, TOML syntax
+error, bad command line), with the message on stderr and no traceback. Warnings and the
+progress line go to stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import math
+import sys
+import warnings
+
+from springfem import __version__
+from springfem.progress import Progress
+from springfem.scene import SceneError, dumps_scene, load_scene, run_scene
+
+__all__ = ["main", "DEMO_SCENE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+#: The scene ``springfem demo`` runs (what ``make demo`` shows).
+DEMO_SCENE = {
+    "lattice": {"type": "puckered", "rows": 7, "cols": 7},
+    "energy": {"edge_springs": 0.1, "bending": "paper"},
+    "protocol": {"type": "shape", "surface": "cylinder", "angle": 1.5 * math.pi},
+    "solver": {"method": "flow"},
+    "output": {"vtu": "demo.vtu", "png": "demo.png"},
+}
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog="springfem",
+        description="Sparse mechanics of spring lattices: run scenes, or the demo.",
+        epilog="Exit status: 0 success, 1 run failed, 2 bad input. Scene keys: docs/scenes.md.",
+    )
+    parser.add_argument("--version", action="version", version=f"springfem {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    run = sub.add_parser("run", help="run a scene file",
+                         description="Run the protocol of a scene file (docs/scenes.md).")
+    run.add_argument("scene", metavar="SCENE.toml", help="the scene file")
+    run.add_argument("--out", metavar="DIR", default=None,
+                     help="folder for the files of [output] (default: the current directory)")
+    run.add_argument("--json", action="store_true",
+                     help="print one JSON object with the result on stdout, nothing else")
+    run.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    run.add_argument("--print-scene", action="store_true",
+                     help="print the fully resolved scene as TOML (JSON with --json) and exit")
+    demo = sub.add_parser("demo", help="shape a puckered sheet onto a cylinder",
+                          description="Shape a 7 x 7 puckered sheet with edge springs and paper "
+                                      "bending onto a cylinder of angle 3 pi / 2 (gradient "
+                                      "flow), print eta, write demo.vtu and demo.png.")
+    demo.add_argument("--out", metavar="DIR", default="demo-output",
+                      help="output folder (default: demo-output)")
+    demo.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    return parser
+
+
+def _error(message):
+    print(f"springfem: error: {message}", file=sys.stderr)
+
+
+def _warning(message):
+    print(f"springfem: warning: {message}", file=sys.stderr)
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    """Warnings as one line on stderr, without the source line."""
+    _warning(f"{message} ({category.__name__})")
+
+
+def _run(scene, out_dir, quiet, to_stderr):
+    """Run a scene with a progress line; return (result, None) or (None, exit status)."""
+    redirect = contextlib.redirect_stdout(sys.stderr) if to_stderr else contextlib.nullcontext()
+    try:
+        with redirect, Progress(quiet=quiet) as progress:
+            return run_scene(scene, out_dir=out_dir, callback=progress), None
+    except SceneError as err:
+        _error(err)
+        return None, EXIT_USAGE
+    except KeyboardInterrupt:
+        _error("interrupted")
+        return None, 130
+    except Exception as err:  # a failed run: report it, no traceback
+        _error(f"run failed: {type(err).__name__}: {err}")
+        return None, EXIT_FAILED
+
+
+def _describe_lattice(scene, result):
+    spec = scene["lattice"]
+    size = "" if spec["type"] == "mesh" else f" {spec['rows']} x {spec['cols']}"
+    text = (f"{spec['type']}{size}: {result['n_nodes']} nodes, {result['n_springs']} springs, "
+            f"{result['n_hinges']} hinges")
+    return text + (f" ({spec['file']})" if spec["type"] == "mesh" else "")
+
+
+def _summary(scene, result):
+    how = f"{result['method']}" + (f" ({result['backend']})" if result["backend"] not in
+                                   (None, "none") else "")
+    state = ("converged" if result["converged"] else f"not converged ({result['message']})")
+    lines = [
+        f"lattice   {_describe_lattice(scene, result)}",
+        f"{result['protocol']:<9} {how}: {state} after {result['nit']} iterations, "
+        f"{result['time_s']:.2f} s",
+        f"energy    {result['energy']:.10e} (units of k a^2), gradient max-norm "
+        f"{result['grad_norm']:.2e}",
+    ]
+    if result["protocol"] == "shape":
+        lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
+                     f"{result['angle']:.6g} rad, R = {result['R']:.6g}")
+    lines += _files(result)
+    return "\n".join(lines)
+
+
+def _files(result):
+    lines = []
+    for name, path in result["files"].items():
+        lines.append(f"wrote     {path}" if path else f"no {name} written: rendering unavailable")
+    return lines
+
+
+def _check_converged(scene, result):
+    if result["converged"]:
+        return EXIT_OK
+    if scene["solver"]["require_converged"]:
+        _error(f"the run did not converge ({result['message']}) and [solver] "
+               "require_converged = true")
+        return EXIT_FAILED
+    _warning(f"the run did not converge: {result['message']}")
+    return EXIT_OK
+
+
+def _cmd_run(args):
+    try:
+        scene = load_scene(args.scene)
+    except SceneError as err:
+        _error(err)
+        return EXIT_USAGE
+    if args.print_scene:
+        if args.json:
+            print(json.dumps(scene, indent=2))
+        else:
+            sys.stdout.write(dumps_scene(scene))
+        return EXIT_OK
+    result, status = _run(scene, args.out, args.quiet, args.json)
+    if result is None:
+        return status
+    result = {"scene": str(args.scene), **result}
+    print(json.dumps(result) if args.json else _summary(scene, result))
+    return _check_converged(scene, result)
+
+
+def _cmd_demo(args):
+    scene = load_scene(DEMO_SCENE)
+    print("springfem demo: a 7 x 7 puckered sheet (edge springs 0.1, paper bending) shaped onto "
+          "a cylinder of angle 3 pi / 2 by the gradient flow", flush=True)
+    result, status = _run(scene, args.out, args.quiet, False)
+    if result is None:
+        return status
+    state = "converged" if result["converged"] else f"not converged: {result['message']}"
+    print(f"eta = {result['eta']:.6f}  (0: the sheet keeps the cylinder, 1: it springs back "
+          "flat)")
+    print(f"R = {result['R']:.4f} a, energy {result['energy']:.6e} (flat sheet "
+          f"{result['energy_flat']:.6e}), {result['nit']} iterations, {state}, "
+          f"{result['time_s']:.1f} s")
+    print("\n".join(_files(result)))
+    if not result["converged"]:
+        _warning(f"the demo did not converge: {result['message']}")
+    return EXIT_OK
+
+
+def main(argv=None):
+    """Run the ``springfem`` command line; return the exit status (never raises SystemExit).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        Arguments without the program name (default ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        0 success, 1 run failed, 2 bad input.
+    """
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version (0) or a usage error (2)
+        return exc.code if isinstance(exc.code, int) else (EXIT_OK if exc.code is None
+                                                           else EXIT_USAGE)
+    if args.command is None:
+        parser.print_help(sys.stderr)
+        return EXIT_USAGE
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        return _cmd_run(args) if args.command == "run" else _cmd_demo(args)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,804 @@
+"""Scenes: a whole springfem run described by a TOML file or the same structure as a dict.
+
+A scene has the tables ``[lattice]``, ``[energy]``, ``[start]``, ``[constraints]``, ``[loads]``,
+``[solver]``, ``[protocol]`` and ``[output]``; every key and its default is documented in
+``docs/scenes.md``. :func:`load_scene` validates a scene and fills in the defaults; the other
+functions take a scene in any form (path, raw dict or resolved dict) and resolve it first.
+
+- :func:`load_scene` -> the fully resolved scene (a plain nested dict, TOML-able);
+- :func:`build_lattice` -> the declared :class:`~springfem.lattices.Lattice`;
+- :func:`build` -> ``(lattice, model, constraints, x0)``, ready for :func:`springfem.relax`;
+- :func:`run_scene` -> the JSON-able result of the scene's protocol, writing the outputs
+  that the scene asks for.
+
+Invalid scenes raise :class:`SceneError` (a ``ValueError``) whose message starts with the
+offending key, e.g. ``[lattice] rows: expected an integer >= 2, got 'eight'``.
+
+Examples
+--------
+>>> scene = load_scene({"lattice": {"type": "equilateral", "rows": 4, "cols": 4}})
+>>> scene["solver"]["method"], scene["energy"]["bending"], scene["output"]["vtu"]
+('newton', 'none', None)
+>>> result = run_scene(scene)
+>>> result["converged"], result["n_nodes"], result["energy"] < 1e-20
+(True, 16, True)
+>>> load_scene({"lattice": {"colums": 4}})
+Traceback (most recent call last):
+...
+springfem.scene.SceneError: [lattice] colums: unknown key (did you mean 'cols'?)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import importlib.util
+import inspect
+import json
+import math
+import os
+import re
+import sys
+import time
+import tomllib
+from collections.abc import Mapping
+from numbers import Integral, Real
+from pathlib import Path
+
+import numpy as np
+
+from springfem import io, lattices, linalg
+from springfem.constraints import Constraints
+from springfem.model import Model
+from springfem.relax import _MAXITER, METHODS, relax
+
+__all__ = ["SceneError", "load_scene", "build_lattice", "build", "run_scene", "dumps_scene",
+           "dumps_toml",
+           "TABLES", "LATTICE_TYPES", "PROTOCOLS", "SURFACES"]
+
+#: The tables of a scene, in the order they are resolved and printed.
+TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "protocol", "output")
+#: Values of ``[lattice] type``.
+LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
+#: Values of ``[protocol] type`` that run today.
+PROTOCOLS = ("relax", "shape")
+#: Protocols announced by later issues: named, but rejected as not implemented yet.
+FUTURE_PROTOCOLS = ("modes", "bulk-modulus", "springback", "hysteresis", "bistability")
+#: Goal surfaces of the shape protocol that exist.
+SURFACES = ("cylinder",)
+BENDINGS = ("none", "paper", "dihedral")
+
+_GRID = ("equilateral", "random", "puckered")
+# key -> the variants it applies to (None: all). A key of another variant is an error.
+_LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "a": None,
+                 "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
+                 "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",)}
+_ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",),
+                "k_theta": ("dihedral",)}
+_START_KEYS = {"noise": None, "seed": None}
+_CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": None}
+_LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
+_SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
+                "radius": ("newton",), "tol": ("flow",), "require_converged": None}
+_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape",)}
+_OUTPUT_KEYS = {"vtu": None, "png": None}
+
+K_THETA_DEFAULT = 1e-3
+"""Default dihedral-hinge stiffness, in units of k a^2 (the default of :class:`Model`)."""
+C_DEFAULT = 1.0 / 3000.0
+"""Default paper-hinge constant, in units of k a^2."""
+
+
+def _flow_default(name):
+    from springfem.flow import flow
+
+    return inspect.signature(flow).parameters[name].default
+
+
+class SceneError(ValueError):
+    """An invalid scene. ``key`` names the offending key, e.g. ``"[lattice] rows"``."""
+
+    def __init__(self, key, message):
+        self.key = key
+        super().__init__(f"{key}: {message}" if key else message)
+
+
+# --------------------------------------------------------------------------------------
+# value checks: each returns the clean Python value or raises SceneError naming the key
+# --------------------------------------------------------------------------------------
+
+
+def _show(value):
+    text = repr(value)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
+def _is_int(v):
+    return isinstance(v, Integral) and not isinstance(v, bool)
+
+
+def _is_real(v):
+    return isinstance(v, Real) and not isinstance(v, bool)
+
+
+def _integer(key, v, lo):
+    if not _is_int(v) or v < lo:
+        raise SceneError(key, f"expected an integer >= {lo}, got {_show(v)}")
+    return int(v)
+
+
+def _number(key, v, ok=None, want="a finite number"):
+    """A finite real number (int or float, not bool) passing ``ok``, as float."""
+    if not _is_real(v) or not math.isfinite(v) or (ok is not None and not ok(v)):
+        raise SceneError(key, f"expected {want}, got {_show(v)}")
+    return float(v)
+
+
+def _positive(key, v):
+    return _number(key, v, lambda x: x > 0, "a number > 0")
+
+
+def _nonnegative(key, v):
+    return _number(key, v, lambda x: x >= 0, "a number >= 0")
+
+
+def _boolean(key, v):
+    if not isinstance(v, bool):
+        raise SceneError(key, f"expected true or false, got {_show(v)}")
+    return v
+
+
+def _suggest(word, choices):
+    close = difflib.get_close_matches(str(word), [str(c) for c in choices], n=1, cutoff=0.6)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def _choice(key, v, choices):
+    if not isinstance(v, str) or v not in choices:
+        hint = _suggest(v, choices) if isinstance(v, str) else ""
+        listed = ", ".join(repr(c) for c in choices)
+        raise SceneError(key, f"expected one of {listed}, got {_show(v)}{hint}")
+    return v
+
+
+def _string(key, v, suffix=None):
+    if not isinstance(v, str) or not v:
+        raise SceneError(key, f"expected a non-empty string, got {_show(v)}")
+    if suffix and not v.lower().endswith(suffix):
+        raise SceneError(key, f"expected a file name ending in {suffix!r}, got {_show(v)}")
+    return v
+
+
+def _vector(key, v, nonzero=False):
+    v = v.tolist() if isinstance(v, np.ndarray) else v
+    if (not isinstance(v, list | tuple) or len(v) != 3
+            or not all(_is_real(c) and math.isfinite(c) for c in v)):
+        raise SceneError(key, f"expected a list of 3 finite numbers, got {_show(v)}")
+    if nonzero and not any(v):
+        raise SceneError(key, "must not be the zero vector")
+    return [float(c) for c in v]
+
+
+def _node(key, v, n):
+    if not _is_int(v) or not 0 <= v < n:
+        raise SceneError(key, f"expected a node index in [0, {n}) (the lattice has {n} nodes), "
+                              f"got {_show(v)}")
+    return int(v)
+
+
+def _node_list(key, v, n, allow_all=False):
+    if allow_all and v == "all":
+        return "all"
+    want = '"all" or a non-empty list of node indices' if allow_all else "a list of node indices"
+    v = v.tolist() if isinstance(v, np.ndarray) else v
+    if not isinstance(v, list | tuple) or (allow_all and not v):
+        raise SceneError(key, f"expected {want}, got {_show(v)}")
+    nodes = [_node(f"{key}[{j}]", i, n) for j, i in enumerate(v)]
+    dup = sorted({i for i in nodes if nodes.count(i) > 1})
+    if dup:
+        raise SceneError(key, f"node {dup[0]} is listed more than once")
+    return nodes
+
+
+# --------------------------------------------------------------------------------------
+# tables
+# --------------------------------------------------------------------------------------
+
+
+def _table(where, v):
+    if not isinstance(v, Mapping):
+        raise SceneError(where, f"expected a table, got {_show(v)}")
+    for key in v:
+        if not isinstance(key, str):
+            raise SceneError(where, f"keys must be strings, got {_show(key)}")
+    return v
+
+
+def _check_keys(where, table, known, variant=None, what="type"):
+    """Reject unknown keys (with a suggestion) and keys of another variant."""
+    sep = "." if " " in where else " "  # "[lattice] rows", "[loads] radial.axis"
+    for key in table:
+        if key not in known:
+            hint = _suggest(key, known) or f" (known keys: {', '.join(known)})"
+            raise SceneError(f"{where}{sep}{key}", f"unknown key{hint}")
+    for key, kinds in known.items():
+        if key in table and kinds is not None and variant not in kinds:
+            which = " or ".join(repr(k) for k in kinds)
+            raise SceneError(f"{where}{sep}{key}", f"applies only to {what} {which}, "
+                                               f"not {variant!r}")
+
+
+def _resolve_protocol(t):
+    where = "[protocol]"
+    typ = t.get("type", "relax")
+    if isinstance(typ, str) and typ in FUTURE_PROTOCOLS:
+        raise SceneError(f"{where} type", f"protocol {typ!r} is not implemented yet "
+                                          f"(available: {', '.join(PROTOCOLS)})")
+    typ = _choice(f"{where} type", typ, PROTOCOLS)
+    _check_keys(where, t, _PROTOCOL_KEYS, typ, "protocol type")
+    out = {"type": typ}
+    if typ == "shape":
+        surface = t.get("surface", "cylinder")
+        if not isinstance(surface, str) or not surface:
+            raise SceneError(f"{where} surface", f"expected a string, got {_show(surface)}")
+        if surface not in SURFACES:
+            exists = ", ".join(map(repr, SURFACES))
+            raise SceneError(f"{where} surface", f"goal surface {surface!r} is not implemented "
+                                                 f"yet: only {exists} exists")
+        out["surface"] = surface
+        out["angle"] = _number(f"{where} angle", t.get("angle", 1.5 * math.pi),
+                               lambda x: 0 < x <= 2 * math.pi, "an angle in (0, 2 pi] (radians)")
+    return out
+
+
+def _resolve_lattice(t, base_dir):
+    where = "[lattice]"
+    typ = _choice(f"{where} type", t.get("type", "random"), LATTICE_TYPES)
+    _check_keys(where, t, _LATTICE_KEYS, typ)
+    out = {"type": typ}
+    if typ != "mesh":
+        out["rows"] = _integer(f"{where} rows", t.get("rows", 8), 2)
+        out["cols"] = _integer(f"{where} cols", t.get("cols", 8), 2)
+    out["a"] = None if typ == "mesh" and "a" not in t else _positive(f"{where} a", t.get("a", 1.0))
+    if typ == "random":
+        out["spread"] = _number(f"{where} spread", t.get("spread", 0.1),
+                                lambda x: 0 <= x < 2, "a number in [0, 2)")
+        out["seed"] = _integer(f"{where} seed", t.get("seed", 0), 0)
+    elif typ == "puckered":
+        out["a_m"] = _positive(f"{where} a_m", t.get("a_m", 1.05))
+        out["a_l"] = _positive(f"{where} a_l", t.get("a_l", 1.15))
+        out["rotate"] = _boolean(f"{where} rotate", t.get("rotate", True))
+    elif typ == "mesh":
+        if "file" not in t:
+            raise SceneError(f"{where} file", "missing: type 'mesh' needs a mesh file")
+        path = Path(_string(f"{where} file", t["file"])).expanduser()
+        path = (path if path.is_absolute() else Path(base_dir) / path).resolve()
+        if not path.is_file():
+            raise SceneError(f"{where} file", f"mesh file not found: {path}")
+        out["file"] = str(path)
+    return out
+
+
+def _resolve_energy(t, a):
+    where = "[energy]"
+    bending = _choice(f"{where} bending", t.get("bending", "none"), BENDINGS)
+    _check_keys(where, t, _ENERGY_KEYS, bending, "bending")
+    k = _positive(f"{where} k", t.get("k", 1.0))
+    ratio = _nonnegative(f"{where} edge_springs", t.get("edge_springs", 0.0))
+    out = {"k": k, "edge_springs": ratio, "bending": bending}
+    if bending == "paper":
+        out["C"] = _positive(f"{where} C", t.get("C", C_DEFAULT * k * a**2))
+    elif bending == "dihedral":
+        out["k_theta"] = _positive(f"{where} k_theta", t.get("k_theta", K_THETA_DEFAULT * k * a**2))
+    return out
+
+
+def _resolve_start(t):
+    _check_keys("[start]", t, _START_KEYS)
+    return {"noise": _nonnegative("[start] noise", t.get("noise", 1e-3)),
+            "seed": _integer("[start] seed", t.get("seed", 0), 0)}
+
+
+def _resolve_solver(t, protocol, n_nodes):
+    where = "[solver]"
+    method = _choice(f"{where} method",
+                     t.get("method", "flow" if protocol == "shape" else "newton"), METHODS)
+    _check_keys(where, t, _SOLVER_KEYS, method, "method")
+    out = {"method": method}
+    if method in ("newton", "flow"):
+        backend = t.get("backend")
+        if backend is None:
+            backend = linalg.default_backend(3 * n_nodes)
+        out["backend"] = _check_backend(f"{where} backend", backend)
+    out["gtol"] = _positive(f"{where} gtol", t.get("gtol", 1e-10))
+    out["maxiter"] = _integer(f"{where} maxiter", t.get("maxiter", _MAXITER[method]), 0)
+    if method == "newton":
+        r = t.get("radius")
+        out["radius"] = None if r is None else _positive(f"{where} radius", r)
+    elif method == "flow":
+        # tol (step-doubling error per step, relative) keeps the default of springfem.flow
+        out["tol"] = _nonnegative(f"{where} tol", t.get("tol", _flow_default("tol")))
+    out["require_converged"] = _boolean(f"{where} require_converged",
+                                        t.get("require_converged", False))
+    return out
+
+
+def _check_backend(key, backend):
+    backend = _choice(key, backend, linalg.BACKENDS)
+    if backend == "cholmod" and not linalg.have_cholmod():
+        raise SceneError(key, "'cholmod' needs scikit-sparse, which is not installed "
+                              "(use 'scipy' or 'krylov')")
+    if backend == "krylov" and importlib.util.find_spec("springfem.krylov") is None:
+        raise SceneError(key, "'krylov' is not available in this installation")
+    return backend
+
+
+def _records(where, v, n, vec_key, nonzero):
+    """A list of tables ``{node = i, <vec_key> = [x, y, z]}``."""
+    if not isinstance(v, list | tuple):
+        raise SceneError(where, f"expected a list of tables {{node = i, {vec_key} = [x, y, z]}}, "
+                                f"got {_show(v)}")
+    out = []
+    for j, rec in enumerate(v):
+        key = f"{where}[{j}]"
+        rec = _table(key, rec)
+        _check_keys(key, rec, {"node": None, vec_key: None})
+        for field in ("node", vec_key):
+            if field not in rec:
+                raise SceneError(f"{key}.{field}", "missing (required)")
+        out.append({"node": _node(f"{key}.node", rec["node"], n),
+                    vec_key: _vector(f"{key}.{vec_key}", rec[vec_key], nonzero)})
+    return out
+
+
+def _resolve_constraints(t, n):
+    where = "[constraints]"
+    _check_keys(where, t, _CONSTRAINT_KEYS)
+    out = {"fixed": _node_list(f"{where} fixed", t.get("fixed", []), n)}
+    for name, vec_key, nonzero in (("lines", "direction", True), ("planes", "normal", True),
+                                   ("prescribed", "position", False)):
+        out[name] = _records(f"{where} {name}", t.get(name, []), n, vec_key, nonzero)
+    owner = {}
+    for name in _CONSTRAINT_KEYS:
+        for item in out[name]:
+            i = item if name == "fixed" else item["node"]
+            if i in owner:
+                how = "twice" if owner[i] == name else f"in both {owner[i]} and {name}"
+                raise SceneError(f"{where} {name}", f"node {i} is constrained {how}: a node "
+                                                    "takes at most one constraint")
+            owner[i] = name
+    return out
+
+
+def _potential(where, t, n, radial):
+    """A ``radial`` or ``wall`` table: strength (required), geometry vectors, nodes."""
+    t = _table(where, t)
+    vectors = ({"point": [0.0, 0.0, 0.0], "axis": [1.0, 0.0, 0.0]} if radial
+               else {"point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]})
+    known = {"strength": None, **({"radius": None} if radial else {}), **dict.fromkeys(vectors),
+             "nodes": None}
+    _check_keys(where, t, known)
+    if "strength" not in t:
+        raise SceneError(f"{where}.strength", "missing (required)")
+    # a radial pull of strength 0 is a valid first step of a ramp; a wall needs s > 0
+    out = {"strength": (_nonnegative if radial else _positive)(f"{where}.strength", t["strength"])}
+    if radial:
+        out["radius"] = _nonnegative(f"{where}.radius", t.get("radius", 0.0))
+    for name, default in vectors.items():
+        out[name] = _vector(f"{where}.{name}", t.get(name, default), nonzero=name != "point")
+    out["nodes"] = _node_list(f"{where}.nodes", t.get("nodes", "all"), n, allow_all=True)
+    return out
+
+
+def _resolve_loads(t, n):
+    where = "[loads]"
+    _check_keys(where, t, _LOAD_KEYS)
+    out = {"forces": _records(f"{where} forces", t.get("forces", []), n, "force", False),
+           "radial": None, "wall": None}
+    if t.get("radial") is not None:
+        out["radial"] = _potential(f"{where} radial", t["radial"], n, radial=True)
+    if t.get("wall") is not None:
+        out["wall"] = _potential(f"{where} wall", t["wall"], n, radial=False)
+    return out
+
+
+def _resolve_output(t):
+    _check_keys("[output]", t, _OUTPUT_KEYS)
+    return {name: None if t.get(name) is None else _string(f"[output] {name}", t[name], f".{name}")
+            for name in _OUTPUT_KEYS}
+
+
+def _check_combination(s):
+    """Cross-table rules: what the shape protocol and the edge-spring reference support."""
+    e = s["energy"]
+    shape = s["protocol"]["type"] == "shape"
+    if shape:
+        if s["lattice"]["type"] == "mesh":
+            raise SceneError("[lattice] type", "protocol 'shape' needs a builder lattice "
+                                               "(equilateral, random or puckered), not 'mesh'")
+        for name in ("constraints", "loads"):
+            if any(v for v in s[name].values()):
+                raise SceneError(f"[{name}]", f"protocol 'shape' takes no {name}: remove them "
+                                              "or use [protocol] type = 'relax'")
+    default = K_THETA_DEFAULT * e["k"] * s["lattice"]["a"] ** 2
+    if "k_theta" in e and (shape or e["edge_springs"] > 0) and e["k_theta"] != default:
+        why = "the shape protocol" if shape else "edge springs"
+        raise SceneError("[energy] k_theta", f"with {why} only the default k_theta = "
+                                             f"{default!r} (1e-3 k a^2) is supported yet: "
+                                             "springfem.protocols.shape takes no k_theta")
+
+
+def load_scene(scene, *, base_dir=None):
+    """Validate a scene and fill in every default.
+
+    Parameters
+    ----------
+    scene : str, path-like or mapping
+        A TOML file, or the same structure as a dict (a resolved scene is accepted too:
+        resolving is idempotent).
+    base_dir : path-like, optional
+        Folder that relative mesh paths are relative to. Default: the scene file's folder,
+        or the current directory for a dict.
+
+    Returns
+    -------
+    dict
+        One dict per table of :data:`TABLES`, each with every key that applies to the
+        declared variants; keys without a value (no output asked for, automatic trust
+        radius, no radial potential) hold None. Mesh paths are made absolute.
+
+    Raises
+    ------
+    SceneError
+        For a missing or unreadable file, a TOML syntax error, an unknown table or key, a
+        key of another variant, a wrong type or an out-of-range value, a node index outside
+        the lattice, or a missing mesh file; the message starts with the key.
+    """
+    if isinstance(scene, Mapping):
+        raw, base = scene, Path.cwd() if base_dir is None else Path(base_dir)
+    else:
+        raw, path = _read_toml(scene)
+        base = path.parent if base_dir is None else Path(base_dir)
+    raw = _table("scene", raw)
+    for name in raw:
+        if name not in TABLES:
+            close = difflib.get_close_matches(str(name), TABLES, n=1, cutoff=0.6)
+            hint = f"did you mean [{close[0]}]?" if close else f"tables: {', '.join(TABLES)}"
+            raise SceneError(f"[{name}]", f"unknown table ({hint})")
+    t = {name: _table(f"[{name}]", raw.get(name, {})) for name in TABLES}
+    s = {"protocol": _resolve_protocol(t["protocol"])}
+    s["lattice"] = _resolve_lattice(t["lattice"], base)
+    if s["lattice"]["type"] == "mesh":
+        lat = _mesh_lattice(s["lattice"], 1.0)
+        s["lattice"]["a"] = float(lat.a)
+        n_nodes = lat.n_nodes
+    else:
+        n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
+    s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"])
+    s["start"] = _resolve_start(t["start"])
+    s["constraints"] = _resolve_constraints(t["constraints"], n_nodes)
+    s["loads"] = _resolve_loads(t["loads"], n_nodes)
+    s["solver"] = _resolve_solver(t["solver"], s["protocol"]["type"], n_nodes)
+    s["output"] = _resolve_output(t["output"])
+    _check_combination(s)
+    return {name: s[name] for name in TABLES}
+
+
+def _read_toml(path):
+    path = Path(os.fspath(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError(str(path), "scene file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(str(path), f"cannot read the scene file ({err})") from None
+    try:
+        return tomllib.loads(text), path
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(str(path), f"TOML syntax error: {err}") from None
+
+
+# --------------------------------------------------------------------------------------
+# building
+# --------------------------------------------------------------------------------------
+
+
+def _mesh_lattice(spec, k):
+    """The lattice of a mesh file, stiffnesses scaled by k (also a file's own stiffnesses)."""
+    path = spec["file"]
+    try:
+        # meshio prints failed format guesses to stdout (keep stdout clean for --json) and
+        # calls sys.exit(1) when no reader works
+        with contextlib.redirect_stdout(sys.stderr):
+            lat = lattices.from_mesh(path, a=spec.get("a"))
+    except (Exception, SystemExit) as err:  # meshio's ReadError, lattices' ValueError
+        why = "meshio cannot read it" if isinstance(err, SystemExit) else (
+            f"{type(err).__name__}: {err}")
+        raise SceneError("[lattice] file", f"cannot use mesh {path}: {why}") from None
+    if k != 1.0:
+        lat = lattices.Lattice(lat.points, lat.triangles, lat.springs, lat.rest_length,
+                               lat.stiffness * k, lat.spring_kind, lat.point_data, a=lat.a)
+    return lat
+
+
+def _lattice(s):
+    spec, k = s["lattice"], s["energy"]["k"]
+    typ = spec["type"]
+    if typ == "mesh":
+        return _mesh_lattice(spec, k)
+    rows, cols, a = spec["rows"], spec["cols"], spec["a"]
+    if typ == "equilateral":
+        return lattices.equilateral(rows, cols, a=a, k=k)
+    if typ == "random":
+        return lattices.random(rows, cols, spread=spec["spread"], seed=spec["seed"], a=a, k=k)
+    return lattices.puckered(rows, cols, a_m=spec["a_m"], a_l=spec["a_l"],
+                             rotate=spec["rotate"], a=a, k=k)
+
+
+def build_lattice(scene):
+    """The lattice a scene declares, stiffnesses scaled by ``[energy] k``.
+
+    Edge springs are not included: their rest lengths need the relaxed sheet, so
+    :func:`build` adds them.
+    """
+    return _lattice(load_scene(scene))
+
+
+def _relax_options(solver, callback=None):
+    """Keyword arguments of :func:`springfem.relax` for a resolved ``[solver]`` table."""
+    opts = {"method": solver["method"], "gtol": solver["gtol"], "maxiter": solver["maxiter"]}
+    if "backend" in solver:
+        opts["backend"] = solver["backend"]
+    if solver.get("radius") is not None:
+        opts["radius"] = solver["radius"]
+    if "tol" in solver:
+        opts["tol"] = solver["tol"]
+    if callback is not None:
+        opts["callback"] = callback
+    return opts
+
+
+def _bending(energy):
+    """(bending, C, k_theta) arguments of :class:`Model`."""
+    bending = None if energy["bending"] == "none" else energy["bending"]
+    return bending, energy.get("C"), energy.get("k_theta")
+
+
+def _load_terms(loads, n):
+    from springfem import potentials
+
+    terms = []
+    if loads["forces"]:
+        terms.append(potentials.point_forces([f["node"] for f in loads["forces"]],
+                                             [f["force"] for f in loads["forces"]]))
+    for name in ("radial", "wall"):
+        spec = loads[name]
+        if spec is None:
+            continue
+        nodes = np.arange(n) if spec["nodes"] == "all" else spec["nodes"]
+        kw = {key: v for key, v in spec.items() if key not in ("strength", "nodes")}
+        terms.append(getattr(potentials, name)(nodes, spec["strength"], **kw))
+    return terms
+
+
+def _constraints(spec):
+    if not any(spec.values()):
+        return None
+    return Constraints(
+        fixed=spec["fixed"],
+        lines={r["node"]: r["direction"] for r in spec["lines"]},
+        planes={r["node"]: r["normal"] for r in spec["planes"]},
+        prescribed={r["node"]: r["position"] for r in spec["prescribed"]},
+    )
+
+
+def _build(s, callback=None):
+    """(lattice, model, constraints, x0, reference RelaxResult or None) of a resolved scene."""
+    from springfem.protocols.shape import flat_start, relaxed_flat
+
+    lat = _lattice(s)
+    e, start = s["energy"], s["start"]
+    bending, C, k_theta = _bending(e)
+    reference = None
+    if e["edge_springs"] > 0:
+        # MODEL.md 2: rest lengths of the edge springs from the sheet relaxed without them
+        # (free: no constraints, no loads), which is then the start of the scene's run.
+        lat, _, reference = relaxed_flat(
+            lat, bending=bending, C=C, edge_springs=e["edge_springs"], noise=start["noise"],
+            seed=start["seed"], relax_options=_relax_options(s["solver"], callback))
+        x0 = reference.x
+    else:
+        x0 = flat_start(lat, start["noise"], start["seed"])
+    model = Model(lat, bending, C=C, k_theta=k_theta, terms=_load_terms(s["loads"], lat.n_nodes))
+    return lat, model, _constraints(s["constraints"]), x0, reference
+
+
+def build(scene):
+    """Everything :func:`springfem.relax` needs to run a scene's relaxation.
+
+    Parameters
+    ----------
+    scene : path, mapping or resolved scene
+
+    Returns
+    -------
+    lattice : Lattice
+        With edge springs when ``[energy] edge_springs > 0``.
+    model : Model
+        Springs, the declared bending and the declared loads.
+    constraints : Constraints or None
+    x0 : ndarray, shape (N, 3)
+        The start: the flat sheet plus ``[start]`` noise, or, with edge springs, that sheet
+        relaxed without them (this relaxation runs here, with the scene's solver).
+
+    Examples
+    --------
+    >>> import springfem
+    >>> lat, model, cons, x0 = build({"lattice": {"type": "random", "rows": 4, "cols": 4}})
+    >>> springfem.relax(model, x0, constraints=cons).converged
+    True
+    """
+    return _build(load_scene(scene))[:4]
+
+
+# --------------------------------------------------------------------------------------
+# running
+# --------------------------------------------------------------------------------------
+
+
+def _summary_of(res):
+    return {"energy": float(res.energy), "grad_norm": float(res.grad_norm), "nit": int(res.nit),
+            "nfactor": int(res.get("nfactor", 0)), "converged": bool(res.converged),
+            "status": int(res.status), "message": str(res.message), "method": str(res.method),
+            "backend": None if res.get("backend") is None else str(res.backend)}
+
+
+def _run_relax(s, callback):
+    lat, model, cons, x0, reference = _build(s, callback)
+    res = relax(model, x0, constraints=cons, **_relax_options(s["solver"], callback))
+    out = _summary_of(res)
+    if reference is not None:
+        out.update(reference_energy=float(reference.energy),
+                   reference_converged=bool(reference.converged))
+    return out, lat, model, res.x
+
+
+def _run_shape(s, callback):
+    from springfem.protocols.shape import shape
+
+    bending, C, _ = _bending(s["energy"])
+    p = s["protocol"]
+    r = shape(_lattice(s), angle=p["angle"], bending=bending, C=C,
+              edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
+              seed=s["start"]["seed"], **_relax_options(s["solver"], callback))
+    flat, shaped = r["flat"], r["shaped"]
+    out = _summary_of(shaped if flat.converged else flat)
+    out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
+               nfactor=int(flat.get("nfactor", 0) + shaped.get("nfactor", 0)),
+               converged=bool(r["converged"]), eta=float(r["eta"]), R=float(r["R"]),
+               angle=float(p["angle"]), surface=p["surface"],
+               energy_flat=float(r["energy_flat"]))
+    return out, r["lattice"], r["model"], r["x"]
+
+
+def _write_outputs(output, out_dir, lattice, model, x):
+    files = {}
+    if output["vtu"] is not None:
+        path = out_dir / output["vtu"]
+        io.write_vtu(path, lattice, x, gradient=model.gradient(x))
+        files["vtu"] = str(path)
+    if output["png"] is not None:
+        path = io.snapshot_png(out_dir / output["png"], lattice, x)
+        files["png"] = None if path is None else str(path)
+    return files
+
+
+def run_scene(scene, out_dir=None, callback=None):
+    """Run a scene's protocol and write the outputs it asks for.
+
+    Parameters
+    ----------
+    scene : path, mapping or resolved scene
+    out_dir : path-like, optional
+        Folder that ``[output]`` paths are relative to (created when needed). Default: the
+        current directory. Nothing is written unless ``[output]`` asks for it.
+    callback : callable, optional
+        Passed to every :func:`springfem.relax` call (e.g. a
+        :class:`springfem.progress.Progress`); returning True stops that relaxation.
+
+    Returns
+    -------
+    dict
+        JSON-able: ``protocol``, ``energy``, ``grad_norm``, ``nit``, ``nfactor``,
+        ``converged``, ``status``, ``message``, ``method``, ``backend``, ``n_nodes``,
+        ``n_springs``, ``n_hinges``, ``time_s`` and ``files`` (output name -> path written,
+        None for a PNG that could not be rendered); with edge springs in a relax scene also
+        ``reference_energy`` and ``reference_converged`` of the free sheet relaxed from flat
+        (``nit`` then counts only the relaxation that follows); for shape ``eta``,
+        ``R``, ``angle``, ``surface``, ``energy_flat`` (``nit`` and ``nfactor`` then count
+        both relaxations).
+    """
+    t0 = time.perf_counter()
+    s = load_scene(scene)
+    run = _run_shape if s["protocol"]["type"] == "shape" else _run_relax
+    out, lat, model, x = run(s, callback)
+    result = {"protocol": s["protocol"]["type"], **out, "n_nodes": int(lat.n_nodes),
+              "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
+              "time_s": time.perf_counter() - t0}
+    out_dir = Path.cwd() if out_dir is None else Path(out_dir)
+    result["files"] = _write_outputs(s["output"], out_dir, lat, model, x)
+    return result
+
+
+# --------------------------------------------------------------------------------------
+# TOML output
+# --------------------------------------------------------------------------------------
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def _toml_key(key):
+    return key if _BARE_KEY.fullmatch(key) else json.dumps(key, ensure_ascii=False)
+
+
+def _toml_value(v):
+    if isinstance(v, bool | np.bool_):
+        return "true" if v else "false"
+    if _is_int(v):
+        return str(int(v))
+    if _is_real(v):
+        return repr(float(v))  # 'inf', '-inf', 'nan' and '1e-10' are valid TOML too
+    if isinstance(v, str):
+        return json.dumps(v, ensure_ascii=False)  # JSON escapes are TOML basic-string escapes
+    if isinstance(v, Mapping):
+        items = ", ".join(f"{_toml_key(k)} = {_toml_value(x)}" for k, x in v.items()
+                          if x is not None)
+        return "{ " + items + " }" if items else "{}"
+    if isinstance(v, list | tuple | np.ndarray):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(f"cannot write {type(v).__name__} {v!r} as TOML")
+
+
+#: Comments that :func:`dumps_scene` writes for keys without a value.
+UNSET_NOTES = {"radius": "automatic: 0.1 a sqrt(n / 3), n the number of unknowns",
+               "radial": "none", "wall": "none", "vtu": "not written", "png": "not written"}
+
+
+def dumps_scene(scene):
+    """A resolved scene as TOML text, unset keys explained in comments (``--print-scene``)."""
+    return dumps_toml(scene, notes=UNSET_NOTES)
+
+
+def dumps_toml(data, notes=None):
+    """Write a nested dict of tables as TOML text (keys holding None become comments).
+
+    Top-level values that are dicts become ``[tables]``; dicts nested deeper become inline
+    tables, lists of dicts arrays of inline tables. ``tomllib.loads(dumps_toml(d))`` gives
+    back ``d`` without its None values; ``notes`` maps such keys to their comment text.
+
+    Examples
+    --------
+    >>> print(dumps_toml({"lattice": {"type": "random", "rows": 8}, "output": {"vtu": None}}))
+    [lattice]
+    type = "random"
+    rows = 8
+    <BLANKLINE>
+    [output]
+    # vtu: not set
+    <BLANKLINE>
+    """
+    lines = [f"{_toml_key(k)} = {_toml_value(v)}" for k, v in data.items()
+             if v is not None and not isinstance(v, Mapping)]
+    for name, table in data.items():
+        if not isinstance(table, Mapping):
+            continue
+        if lines:
+            lines.append("")
+        lines.append(f"[{_toml_key(name)}]")
+        for key, v in table.items():
+            if v is None:
+                text = f"# {key}: {(notes or {}).get(key, 'not set')}"
+            else:
+                text = f"{_toml_key(key)} = {_toml_value(v)}"
+            lines.append(text)
+    return "\n".join(lines) + "\n"
