@@ -2,13 +2,19 @@
 
 Each linearly implicit Euler step solves ``(H + I/dt) dx = -g`` with the same sparse
 factorisation machinery as Newton. The step size is adapted by step doubling: one step of
-dt is compared with two steps of dt/2; their difference (max-norm, units of length) is the
-local error estimate of the first-order method and is held below ``tol``; the accepted
-state is the two-half-step one, and dt grows as sqrt(tol / err) (capped at 4x per step) as
-the flow settles. ``H + I/dt`` must be positive definite (dt below 1/|lowest eigenvalue| on
-a saddle): if the factorisation says otherwise dt is cut. Once the Hessian itself is
-positive definite and the Newton step is shorter than ``tol``, the state is inside the
-minimum's basin and trust-region Newton finishes the job.
+dt is compared with two steps of dt/2 (the second half step reuses the Hessian of the
+start, so a step costs two factorisations); their max-norm difference estimates the local
+error of the first-order method and is held below ``tol`` lattice spacings. The state taken
+is the Richardson extrapolation of the two (second order), and dt grows as sqrt(tol / err),
+at most 4x per step, as the flow settles. ``H + I/dt`` must be positive definite (dt below
+1/|lowest eigenvalue| on a saddle): if the factorisation says otherwise dt is cut. Once the
+Hessian itself is positive definite and the Newton step is shorter than ``basin``, the state
+is inside the minimum's basin and trust-region Newton finishes the job.
+
+Measured on a random 8 x 8 sheet with edge springs and paper bending from flat plus 1e-3
+noise: first-order steps (``extrapolate=False``) ended in a different minimum from a fine
+explicit (RK45) integration at every tolerance tried (1e-2 ... 1e-4), the extrapolated
+steps in the same one from ``tol = 1e-3`` down.
 """
 
 from __future__ import annotations
@@ -24,8 +30,9 @@ from springfem.result import History, RelaxResult
 __all__ = ["flow"]
 
 
-def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=0.0, atol=1e-3,
-         basin=1e-2, dt=None, extrapolate=True, callback=None, backend=""):
+def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3, rtol=0.0,
+         basin=1e-2, dt=None, extrapolate=True, callback=None, backend="", radius=None,
+         max_radius=None):
     """Follow the gradient flow from ``u0`` to a minimum.
 
     Parameters
@@ -40,13 +47,17 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=0.0, 
         Gradient max-norm for convergence (units of k a).
     maxiter : int
         Maximum number of flow steps plus Newton iterations.
-    tol, atol : float
-        Local error allowed per step: ``tol`` times the step's max-norm plus ``atol`` times
-        the lattice spacing (the error estimate is the max-norm difference between one step
-        of dt and two of dt/2).
+    tol, rtol : float
+        Local error allowed per step: ``tol`` lattice spacings plus ``rtol`` times the step's
+        max-norm. The error estimate is the max-norm difference between one step of dt and
+        two of dt/2; the state taken is their Richardson extrapolation (second order).
+    extrapolate : bool
+        Take the Richardson-extrapolated state (default) rather than the two half steps.
     basin : float
         Hand over to Newton once H is positive definite and the Newton step is shorter than
         ``basin`` lattice spacings (max-norm).
+    radius, max_radius : float, optional
+        Trust radii of the final Newton phase (see :func:`springfem.newton.newton`).
     dt : float, optional
         First time step (units of 1/k with unit mobility). Default ``0.1 / max|diag H|``.
 
@@ -57,7 +68,7 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=0.0, 
     """
     t0 = time.perf_counter()
     u = np.array(u0, dtype=float)
-    atol_abs = atol * problem.scale
+    atol_abs = tol * problem.scale
     check_basin = True
     E, g, H = problem.evaluate(u, 2)
     if not np.isfinite(E) or not np.all(np.isfinite(g)):
@@ -91,7 +102,7 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=0.0, 
             continue
         dx = dxa + dxb
         err = float(np.max(np.abs(dx - dx1)))
-        allowed = tol * float(np.max(np.abs(dx))) + atol_abs
+        allowed = rtol * float(np.max(np.abs(dx))) + atol_abs
         if err <= allowed:
             if extrapolate:
                 dx = 2.0 * dx - dx1  # Richardson: second order
@@ -112,7 +123,7 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=0.0, 
     nfactor = factor.nfactor
     if status is None:  # in the basin: Newton to the end
         res = newton(problem, u, subproblem, gtol=gtol, maxiter=maxiter - nit, method="flow",
-                     backend=backend)
+                     backend=backend, callback=callback, radius=radius, max_radius=max_radius)
         offset = hist["time"][-1]
         for row in zip(*(res.history[c] for c in History.columns)):
             hist.append(row[0] + offset, *row[1:])

@@ -805,10 +805,17 @@ def _read_mesh(mesh_or_path):
     path = Path(os.fspath(mesh_or_path))
     if not path.is_file():
         raise FileNotFoundError(2, "mesh file not found", str(path))
-    with warnings.catch_warnings():
-        # meshio 5.3 on numpy 2 overflows while sniffing ASCII STL headers (harmless)
+    import contextlib
+    import sys
+
+    with warnings.catch_warnings(), contextlib.redirect_stdout(sys.stderr):
+        # meshio 5.3 on numpy 2 overflows while sniffing ASCII STL headers (harmless); it
+        # prints its failed format guesses to stdout and calls sys.exit when it gives up.
         warnings.filterwarnings("ignore", "overflow encountered", RuntimeWarning)
-        return meshio.read(path), path
+        try:
+            return meshio.read(path), path
+        except SystemExit:
+            raise ValueError(f"meshio cannot read {path}") from None
 
 
 def _merge_points(points, triangles, springs, point_data):

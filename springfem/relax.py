@@ -7,11 +7,12 @@ import numpy as np
 from springfem import linalg
 from springfem.constraints import Constraints, Problem
 
-__all__ = ["relax", "METHODS"]
+__all__ = ["relax", "METHODS", "MAXITER"]
 
 METHODS = ("newton", "flow", "lbfgs", "fire")
 
-_MAXITER = {"newton": 1000, "flow": 2000, "lbfgs": 100_000, "fire": 1_000_000}
+#: Default iteration limits per method.
+MAXITER = {"newton": 1000, "flow": 2000, "lbfgs": 100_000, "fire": 1_000_000}
 
 
 def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=1e-10,
@@ -41,8 +42,8 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         Called with an intermediate :class:`~springfem.result.RelaxResult` after each
         iteration; returning True stops the run (status 3).
     **options
-        Method options: ``radius``, ``max_radius`` (newton, flow's final phase), ``tol``
-        and ``dt`` (flow), ``ordering`` (cholmod), ``maxcor`` (lbfgs), ``dt``, ``dt_max``
+        Method options: ``radius``, ``max_radius`` (newton, flow's final phase), ``tol``,
+        ``rtol``, ``basin``, ``dt`` and ``extrapolate`` (flow), ``ordering`` (cholmod), ``maxcor`` (lbfgs), ``dt``, ``dt_max``
         (fire).
 
     Returns
@@ -61,7 +62,7 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         raise TypeError("constraints must be a springfem.Constraints")
     problem = Problem(model, x0, constraints)
     u0 = np.zeros(problem.n)
-    maxiter = _MAXITER[method] if maxiter is None else int(maxiter)
+    maxiter = MAXITER[method] if maxiter is None else int(maxiter)
     if maxiter < 0:
         raise ValueError("maxiter must be >= 0")
     if method in ("lbfgs", "fire"):
@@ -85,11 +86,11 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
                       backend=backend, **kw)
     from springfem.flow import flow
 
-    unknown = set(options) - {"tol", "atol", "basin", "dt", "extrapolate"}
+    unknown = set(options) - {"tol", "rtol", "basin", "dt", "extrapolate"}
     if unknown:
         raise TypeError(f"unknown options for flow: {sorted(unknown)}")
     return flow(problem, u0, factor, subproblem, gtol=gtol, maxiter=maxiter, callback=callback,
-                backend=backend, **options)
+                backend=backend, **kw, **options)
 
 
 def _linear_algebra(backend, options):

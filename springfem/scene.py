@@ -50,7 +50,7 @@ import numpy as np
 from springfem import io, lattices, linalg
 from springfem.constraints import Constraints
 from springfem.model import Model
-from springfem.relax import _MAXITER, METHODS, relax
+from springfem.relax import MAXITER, METHODS, relax
 
 __all__ = ["SceneError", "load_scene", "build_lattice", "build", "run_scene", "dumps_scene",
            "dumps_toml",
@@ -311,7 +311,7 @@ def _resolve_solver(t, protocol, n_nodes):
             backend = linalg.default_backend(3 * n_nodes)
         out["backend"] = _check_backend(f"{where} backend", backend)
     out["gtol"] = _positive(f"{where} gtol", t.get("gtol", 1e-10))
-    out["maxiter"] = _integer(f"{where} maxiter", t.get("maxiter", _MAXITER[method]), 0)
+    out["maxiter"] = _integer(f"{where} maxiter", t.get("maxiter", MAXITER[method]), 0)
     if method == "newton":
         r = t.get("radius")
         out["radius"] = None if r is None else _positive(f"{where} radius", r)
@@ -420,12 +420,6 @@ def _check_combination(s):
             if any(v for v in s[name].values()):
                 raise SceneError(f"[{name}]", f"protocol 'shape' takes no {name}: remove them "
                                               "or use [protocol] type = 'relax'")
-    default = K_THETA_DEFAULT * e["k"] * s["lattice"]["a"] ** 2
-    if "k_theta" in e and (shape or e["edge_springs"] > 0) and e["k_theta"] != default:
-        why = "the shape protocol" if shape else "edge springs"
-        raise SceneError("[energy] k_theta", f"with {why} only the default k_theta = "
-                                             f"{default!r} (1e-3 k a^2) is supported yet: "
-                                             "springfem.protocols.shape takes no k_theta")
 
 
 def load_scene(scene, *, base_dir=None):
@@ -604,7 +598,8 @@ def _build(s, callback=None):
         # MODEL.md 2: rest lengths of the edge springs from the sheet relaxed without them
         # (free: no constraints, no loads), which is then the start of the scene's run.
         lat, _, reference = relaxed_flat(
-            lat, bending=bending, C=C, edge_springs=e["edge_springs"], noise=start["noise"],
+            lat, bending=bending, C=C, k_theta=k_theta, edge_springs=e["edge_springs"],
+            noise=start["noise"],
             seed=start["seed"], relax_options=_relax_options(s["solver"], callback))
         x0 = reference.x
     else:
@@ -666,9 +661,9 @@ def _run_relax(s, callback):
 def _run_shape(s, callback):
     from springfem.protocols.shape import shape
 
-    bending, C, _ = _bending(s["energy"])
+    bending, C, k_theta = _bending(s["energy"])
     p = s["protocol"]
-    r = shape(_lattice(s), angle=p["angle"], bending=bending, C=C,
+    r = shape(_lattice(s), angle=p["angle"], bending=bending, C=C, k_theta=k_theta,
               edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
               seed=s["start"]["seed"], **_relax_options(s["solver"], callback))
     flat, shaped = r["flat"], r["shaped"]

@@ -152,6 +152,6 @@ def test_flow_lands_where_the_explicit_flow_goes():
     x_explicit = _explicit_flow(model, x0, 400.0)
     # The explicit flow takes the decisions (t <= 400); the slow creep along soft modes that
     # follows (to t ~ 3e4) is finished by a tightly controlled implicit flow.
-    polished = springfem.relax(model, x_explicit, method="flow", atol=1e-5)
+    polished = springfem.relax(model, x_explicit, method="flow", tol=1e-5)
     assert kabsch(res.x, polished.x)[2] < 1e-6
     assert kabsch(springfem.relax(model, x0).x, polished.x)[2] > 1e-2

@@ -150,8 +150,6 @@ BAD = [
     ({"energy": {"bending": "paper", "C": 0.0}}, "[energy] C: expected a number > 0"),
     ({"energy": {"k_theta": 1e-3}}, "[energy] k_theta: applies only to bending 'dihedral'"),
     ({"energy": {"edge_springs": -0.1}}, "[energy] edge_springs: expected a number >= 0"),
-    ({"energy": {"bending": "dihedral", "k_theta": 2e-3, "edge_springs": 0.1}},
-     "[energy] k_theta: with edge springs only the default"),
     ({"start": {"noise": "small"}}, "[start] noise: expected a number >= 0, got 'small'"),
     ({"solver": {"gtol": 0}}, "[solver] gtol: expected a number > 0"),
     ({"solver": {"maxiter": -1}}, "[solver] maxiter: expected an integer >= 0"),

@@ -35,8 +35,8 @@ def flat_start(lattice, noise=1e-3, seed=0):
     return x
 
 
-def relaxed_flat(lattice, *, bending="paper", C=None, edge_springs=0.0, noise=1e-3, seed=0,
-                 relax_options=None):
+def relaxed_flat(lattice, *, bending="paper", C=None, k_theta=None, edge_springs=0.0,
+                 noise=1e-3, seed=0, relax_options=None):
     """Relax the sheet from flat plus noise, adding edge springs relaxed in that state.
 
     Returns
@@ -45,15 +45,19 @@ def relaxed_flat(lattice, *, bending="paper", C=None, edge_springs=0.0, noise=1e
         The input lattice, with edge springs when ``edge_springs > 0``.
     model : Model
     result : RelaxResult
-        The relaxation of the flat sheet (its ``x`` is the relaxed flat state).
+        The relaxation of the flat sheet (its ``x`` is the relaxed flat state). With edge
+        springs, ``result.reference`` is the relaxation without them (whose end they are
+        relaxed in) and ``result.nit`` counts both.
     """
     opts = dict(relax_options or {})
-    model = Model(lattice, bending=bending, C=C)
+    model = Model(lattice, bending=bending, C=C, k_theta=k_theta)
     res = relax(model, flat_start(lattice, noise, seed), **opts)
     if edge_springs and edge_springs > 0:
         lattice = with_edge_springs(lattice, ratio=edge_springs, reference=res.x)
-        model = Model(lattice, bending=bending, C=C)
-        res = relax(model, res.x, **opts)
+        model = Model(lattice, bending=bending, C=C, k_theta=k_theta)
+        ref = res
+        res = relax(model, ref.x, **opts)
+        res.update(reference=ref, nit=ref.nit + res.nit, nfactor=ref.nfactor + res.nfactor)
     return lattice, model, res
 
 
@@ -83,8 +87,8 @@ def wrapped_start(lattice, x_flat, angle):
     return geometry.wrap_on_cylinder(s * lattice.points[:, :2], angle)
 
 
-def shape(lattice, *, angle=1.5 * np.pi, bending="paper", C=None, edge_springs=0.0,
-          noise=1e-3, seed=0, method="flow", **relax_options):
+def shape(lattice, *, angle=1.5 * np.pi, bending="paper", C=None, k_theta=None,
+          edge_springs=0.0, noise=1e-3, seed=0, method="flow", **relax_options):
     """Run the shaping protocol on a cylinder and return eta with the relaxed states.
 
     Parameters
@@ -96,6 +100,8 @@ def shape(lattice, *, angle=1.5 * np.pi, bending="paper", C=None, edge_springs=0
     bending : {None, "paper", "dihedral"}
     C : float, optional
         Paper-hinge constant (default k a^2 / 3000).
+    k_theta : float, optional
+        Dihedral-hinge stiffness (default 1e-3 k a^2).
     edge_springs : float
         Stiffness ratio of the extra edge springs (0: none).
     noise, seed : float, int
@@ -117,8 +123,9 @@ def shape(lattice, *, angle=1.5 * np.pi, bending="paper", C=None, edge_springs=0
         raise ValueError("shape needs a lattice with 'row' point data (a builder lattice)")
     t0 = time.perf_counter()
     opts = dict(relax_options, method=method)
-    lattice, model, flat = relaxed_flat(lattice, bending=bending, C=C, edge_springs=edge_springs,
-                                        noise=noise, seed=seed, relax_options=opts)
+    lattice, model, flat = relaxed_flat(lattice, bending=bending, C=C, k_theta=k_theta,
+                                        edge_springs=edge_springs, noise=noise, seed=seed,
+                                        relax_options=opts)
     x_start, R = wrapped_start(lattice, flat.x, angle)
     shaped = relax(model, x_start, **opts)
     rows = np.asarray(lattice.point_data["row"])
