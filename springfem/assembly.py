@@ -136,7 +136,9 @@ class Assembler:
             if t.hessian and t.n_elem:
                 rows.append(np.repeat(t.nodes, t.m, axis=1).ravel())
                 cols.append(np.tile(t.nodes, (1, t.m)).ravel())
-        keys = np.unique(np.concatenate(rows) * N + np.concatenate(cols))
+        keys = np.concatenate(rows) * N + np.concatenate(cols)
+        keys.sort()  # sort-based unique: numpy's hash-based np.unique is slower here
+        keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
         brow = keys // N
         bcol = keys - brow * N
         nb = np.bincount(brow, minlength=N)

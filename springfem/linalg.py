@@ -7,6 +7,9 @@ the factor. The symbolic analysis (fill-reducing ordering) is done once per patt
 - ``cholmod``: CHOLMOD through scikit-sparse, forced into supernodal mode. Only the
   supernodal factorisation reports a non-positive pivot; CHOLMOD's simplicial LDL^T silently
   accepts negative pivots, so it is never used here.
+- without scikit-sparse (or with the environment variable ``SPRINGFEM_NO_CHOLMOD`` set) the
+  default backend falls back to ``scipy`` (up to 2e5 unknowns) or ``krylov``, with one
+  warning.
 - ``scipy``: dense Cholesky (LAPACK) for small matrices, SuperLU with diagonal pivoting in
   symmetric mode otherwise (positive definite iff no off-diagonal pivot was taken and every
   pivot is positive).
@@ -14,6 +17,7 @@ the factor. The symbolic analysis (fill-reducing ordering) is done once per patt
 
 from __future__ import annotations
 
+import os
 import warnings
 
 import numpy as np
@@ -26,10 +30,12 @@ __all__ = ["NotPositiveDefinite", "CholmodFactor", "ScipyFactor", "have_cholmod"
 
 BACKENDS = ("cholmod", "krylov", "scipy")
 
-try:  # pragma: no cover - depends on the machine
-    from sksparse import cholmod as _cholmod
-except ImportError:  # pragma: no cover
-    _cholmod = None
+_cholmod = None
+if not os.environ.get("SPRINGFEM_NO_CHOLMOD"):  # set it to test the fallback path
+    try:  # pragma: no cover - depends on the machine
+        from sksparse import cholmod as _cholmod
+    except ImportError:  # pragma: no cover
+        _cholmod = None
 
 _warned = False
 

@@ -42,9 +42,9 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         Called with an intermediate :class:`~springfem.result.RelaxResult` after each
         iteration; returning True stops the run (status 3).
     **options
-        Method options: ``radius``, ``max_radius`` (newton, flow's final phase), ``tol``,
-        ``rtol``, ``basin``, ``dt`` and ``extrapolate`` (flow), ``ordering`` (cholmod), ``maxcor`` (lbfgs), ``dt``, ``dt_max``
-        (fire).
+        Method options: ``radius``, ``max_radius`` (newton, flow's final phase); ``tol``,
+        ``rtol``, ``basin``, ``dt`` and ``extrapolate`` (flow); ``ordering`` (cholmod);
+        ``maxcor`` (lbfgs); ``dt``, ``dt_max`` (fire).
 
     Returns
     -------

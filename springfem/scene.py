@@ -410,7 +410,6 @@ def _resolve_output(t):
 
 def _check_combination(s):
     """Cross-table rules: what the shape protocol and the edge-spring reference support."""
-    e = s["energy"]
     shape = s["protocol"]["type"] == "shape"
     if shape:
         if s["lattice"]["type"] == "mesh":

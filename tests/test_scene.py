@@ -312,8 +312,8 @@ def test_callback_sees_the_iterations():
     assert seen[-1].energy == pytest.approx(result["energy"])
 
 
-def test_equilateral_example_relaxes_to_zero():
-    result = run_scene(ROOT / "examples" / "relax-equilateral.toml")
+def test_equilateral_example_relaxes_to_zero(tmp_path):
+    result = run_scene(ROOT / "examples" / "relax-equilateral.toml", out_dir=tmp_path)
     assert result["converged"] and result["energy"] < 1e-20
 
 
