@@ -22,7 +22,7 @@ lint: setup
 	$(VENV)/bin/ruff check springfem tests benchmarks examples
 
 test: setup lint
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q --doctest-modules springfem tests
 
 bench: setup
 	$(PY) benchmarks/assembly.py

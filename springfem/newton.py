@@ -41,7 +41,7 @@ class DirectSubproblem:
         A step with ``(1 - tol) radius <= |p| <= (1 + tol) radius`` counts as on the boundary.
     """
 
-    def __init__(self, factor, max_factor=8, tol=0.2):
+    def __init__(self, factor, max_factor=4, tol=0.5):
         self.factor = factor
         self.max_factor = max_factor
         self.tol = tol

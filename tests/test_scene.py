@@ -314,7 +314,8 @@ def test_callback_sees_the_iterations():
 
 def test_equilateral_example_relaxes_to_zero(tmp_path):
     result = run_scene(ROOT / "examples" / "relax-equilateral.toml", out_dir=tmp_path)
-    assert result["converged"] and result["energy"] < 1e-20
+    # At the stop |g| <= gtol = 1e-10 (k a), so the energy left is O(gtol^2 / k) ~ 1e-20.
+    assert result["converged"] and result["energy"] < 1e-18
 
 
 @pytest.mark.parametrize("path", EXAMPLES, ids=lambda p: p.name)
