@@ -13,7 +13,9 @@ values (a CSR of a symmetric matrix is also its CSC, which is what CHOLMOD reads
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -211,39 +213,77 @@ class Assembler:
         E = 0.0
         g = np.zeros(3 * self.n_nodes) if order >= 1 else None
         data = np.zeros(self.nnz) if order >= 2 else None
-        for t, (perm, blocks) in zip(self.terms, self._maps):
-            if not t.n_elem:
-                continue
-            step = self.chunk_size(t)
-            for s in range(0, t.n_elem, step):
-                sel = perm[s:s + step]
-                e, ge, He = t.call(x, sel, order)
-                E += float(np.sum(e))
-                if order >= 1:
-                    dofs = (3 * t.nodes[sel][:, :, None] + np.arange(3)).ravel()
-                    _scatter(g, dofs, ge.ravel())
-                if order >= 2 and t.hessian:
-                    self._scatter_hessian(data, blocks[s:s + step], He, t.m)
+        jobs = [(i, s) for i, t in enumerate(self.terms)
+                for s in range(0, t.n_elem, self.chunk_size(t))]
+
+        def work(job):
+            return self._chunk(x, order, *job)
+
+        n_threads = min(threads(), len(jobs))
+        if n_threads > 1:
+            with ThreadPoolExecutor(n_threads) as pool:
+                parts = pool.map(work, jobs)  # results come back in job order: deterministic
+                for e, gw, hw in parts:
+                    E = _accumulate(E, g, data, e, gw, hw)
+        else:
+            for job in jobs:
+                E = _accumulate(E, g, data, *work(job))
         H = None
         if order >= 2:
             H = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape, copy=False)
         return E, g, H
 
-    def _scatter_hessian(self, data, blocks, He, m):
-        """Add element Hessians ``He`` (n, 3m, 3m) into ``data`` through block indices."""
+    def _chunk(self, x, order, i, s):
+        """Evaluate chunk ``s`` of term ``i``: (energy, gradient window, Hessian window)."""
+        t = self.terms[i]
+        perm, blocks = self._maps[i]
+        step = self.chunk_size(t)
+        sel = perm[s:s + step]
+        e, ge, He = t.call(x, sel, order)
+        gw = hw = None
+        if order >= 1:
+            dofs = (3 * t.nodes[sel][:, :, None] + np.arange(3)).ravel()
+            gw = _window(dofs, ge.ravel())
+        if order >= 2 and t.hessian:
+            hw = self._hessian_window(blocks[s:s + step], He, t.m)
+        return float(np.sum(e)), gw, hw
+
+    def _hessian_window(self, blocks, He, m):
+        """Sum element Hessians ``He`` (n, 3m, 3m) into ``(lo, values)`` for data[lo:lo + len]."""
         off = self._off[blocks]          # (n, m, m)
         stride = self._stride[blocks]    # (n, m, m)
+        # The window of data this chunk touches, found on the small block arrays; positions
+        # are then built relative to it, so no pass over the full index array is needed.
+        lo = int(off.min())
+        hi = int((off + 2 * stride).max()) + 3
+        off -= lo
         r = np.arange(3)
-        pos = (off[:, :, None, :, None] + r[None, None, :, None, None] * stride[:, :, None, :, None]
-               + r[None, None, None, None, :])
+        rows = off[:, :, None, :] + r[:, None] * stride[:, :, None, :]   # (n, m, 3, m)
+        pos = rows[..., None] + r                                         # (n, m, 3, m, 3)
         vals = He.reshape(len(He), m, 3, m, 3)
-        _scatter(data, pos.ravel(), vals.ravel())
+        return lo, np.bincount(pos.ravel(), weights=vals.ravel(), minlength=hi - lo)
 
 
-def _scatter(out, pos, vals):
-    """``out[pos] += vals`` with repeated positions summed, over the window of ``pos`` only."""
+def threads():
+    """Threads used by assembly: ``SPRINGFEM_THREADS`` or the number of cores (at most 4)."""
+    env = os.environ.get("SPRINGFEM_THREADS")
+    if env:
+        return max(1, int(env))
+    return max(1, min(4, os.cpu_count() or 1))
+
+
+def _window(pos, vals):
+    """``(lo, w)`` with ``w[k]`` the sum of ``vals`` at position ``lo + k``."""
     if pos.size == 0:
-        return
+        return 0, np.zeros(0)
     lo = int(pos.min())
-    hi = int(pos.max()) + 1
-    out[lo:hi] += np.bincount(pos - lo, weights=vals, minlength=hi - lo)
+    return lo, np.bincount(pos - lo, weights=vals, minlength=int(pos.max()) + 1 - lo)
+
+
+def _accumulate(E, g, data, e, gw, hw):
+    """Add one chunk's energy and windows into the totals; returns the new energy."""
+    if gw is not None:
+        g[gw[0]:gw[0] + len(gw[1])] += gw[1]
+    if hw is not None:
+        data[hw[0]:hw[0] + len(hw[1])] += hw[1]
+    return E + e

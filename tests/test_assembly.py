@@ -167,3 +167,16 @@ def test_kernels_are_the_element_modules():
     assert model.terms[0].kernel is bars.evaluate
     assert model.terms[1].kernel is hinges.paper_evaluate
     assert sp.issparse(model.hessian(lat.points))
+
+
+def test_threaded_assembly_is_bitwise_serial(monkeypatch):
+    lat, x = _sheet(7, 7)
+    model = springfem.Model(lat, bending="paper")
+    monkeypatch.setattr(assembly, "CHUNK_ENTRIES", 2000)  # many chunks
+    monkeypatch.setenv("SPRINGFEM_THREADS", "1")
+    E1, g1, H1 = model.evaluate(x)
+    monkeypatch.setenv("SPRINGFEM_THREADS", "3")
+    E3, g3, H3 = model.evaluate(x)
+    assert E1 == E3
+    np.testing.assert_array_equal(g1, g3)
+    np.testing.assert_array_equal(H1.data, H3.data)
