@@ -146,6 +146,7 @@ def _in_basin(factor, H, g, scale, tol_abs):
     """True when H is positive definite and the Newton step is shorter than ``tol_abs``."""
     try:
         factor.factor(H, SHIFT_FLOOR * scale)
+        step = factor.solve(-g)  # an iterative backend may find indefiniteness only here
     except NotPositiveDefinite:
         return False
-    return float(np.max(np.abs(factor.solve(-g)))) <= tol_abs
+    return float(np.max(np.abs(step))) <= tol_abs

@@ -17,24 +17,34 @@ Choices, measured on clamped paper-bending sheets (``benchmarks/krylov.py``):
 - Near-null space ``B``: the three translations per 3 x 3 node block (pyamg's default for
   block size 3), or the six rigid-body modes of :func:`rigid_body_modes` when the node
   positions are given (``near_null=``). The rotations matter for thin sheets: the bending
-  modes are z-displacements linear in x and y, and with them CG takes 2-3x fewer iterations.
-  The Hessian alone does not carry the positions, so ``springfem.relax`` gets translations.
+  modes are z-displacements linear in x and y, and with them CG takes 2-3x fewer iterations
+  (1e4 nodes: 253 -> 92, 1e5 nodes: 412 -> 220 to 1e-10). The Hessian alone does not carry
+  the positions, so ``springfem.relax`` gets translations.
 - Hierarchy reuse: when the sparsity pattern is unchanged and the 3 x 3 block diagonal of
   ``A + shift I`` has moved by less than ``reuse_tol`` (relative, Frobenius) since the last
   full setup, the aggregates and smoothed prolongators ``P`` are kept and only the Galerkin
   coarse matrices ``R A P``, the smoothers and the coarse solver are recomputed. That costs
-  about a quarter of a full setup and gave the same CG iteration counts for geometry
+  a quarter to a third of a full setup and gave the same CG iteration counts for geometry
   changes of 1% and shift changes of 100x; a full setup runs again when the change is
   larger or a CG solve took more than ``rebuild_ratio`` times the iterations measured right
   after the last full setup. ``nanalyze`` counts full setups, ``nfactor`` every call.
-- Positive-definiteness tests, all rigorous up to round-off: a non-positive-definite 3 x 3
-  diagonal block, an indefinite Galerkin coarsest matrix ``P^T A P``, CG curvature
-  ``d.A d <= 0`` or a non-positive preconditioned residual ``r.z <= 0`` (the symmetric
-  V-cycle of a positive definite matrix is positive definite).
+- Indefiniteness tests, each rigorous up to round-off: a non-positive-definite 3 x 3
+  diagonal block or an indefinite Galerkin coarsest matrix ``P^T A P`` (in ``factor``), CG
+  curvature ``d.A d <= 0`` or a non-positive preconditioned residual ``r.z <= 0`` (in
+  ``solve``; the symmetric V-cycle of a positive definite matrix is positive definite).
+  Unlike a Cholesky factorisation they are sufficient, not necessary: ``factor`` does not
+  certify positive definiteness, an indefinite matrix may only be found out by ``solve``
+  (callers must catch :class:`~springfem.linalg.NotPositiveDefinite` from both), and CG
+  can even converge on an indefinite matrix whose negative modes ``b`` hardly excites.
+- Steihaug: the preconditioner shift ``sigma``, the forcing term and the Cauchy-point
+  safeguard are described in :class:`SteihaugSubproblem`.
+- Seeds: pyamg's setup draws random vectors from numpy's legacy global RNG; it is seeded
+  (and the caller's state restored) so the same matrix always gives the same hierarchy.
 """
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 
 import numpy as np
@@ -94,6 +104,18 @@ def rigid_body_modes(points, dofs=None):
     return B if dofs is None else B[np.asarray(dofs)]
 
 
+@contextlib.contextmanager
+def _seeded(seed=0):
+    """Seed numpy's legacy global RNG (pyamg's spectral-radius estimates draw from it) and
+    restore the caller's state afterwards: the same matrix gives the same hierarchy."""
+    state = np.random.get_state()  # noqa: NPY002 - pyamg draws from the legacy RNG
+    np.random.seed(seed)  # noqa: NPY002
+    try:
+        yield
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
 def _min_block_eigenvalue(D):
     """Smallest eigenvalue over a stack of symmetric diagonal blocks (m, b, b)."""
     if D.shape[0] == 0:
@@ -104,8 +126,9 @@ def _min_block_eigenvalue(D):
 class _Hierarchy:
     """A pyamg smoothed-aggregation hierarchy with our own V-cycle and coarse solve."""
 
-    def __init__(self, ml):
+    def __init__(self, ml, presmoother=_SMOOTHER, postsmoother=_SMOOTHER):
         self.ml = ml
+        self.smoothers = (presmoother, postsmoother)
         self.coarse_setup()
 
     @property
@@ -135,7 +158,8 @@ class _Hierarchy:
             Ac = lvl.R @ lvl.A @ lvl.P
             Ac.symmetry = "symmetric"
             nxt.A = Ac
-        change_smoothers(self.ml, _SMOOTHER, _SMOOTHER)
+        with _seeded():
+            change_smoothers(self.ml, *self.smoothers)
         self.coarse_setup()
 
     def coarse_solve(self, b):
@@ -165,8 +189,9 @@ class KrylovFactor:
     cg_tol : float
         Relative residual ``|b - (A + shift I) x| / |b|`` at which CG stops.
     cg_maxiter : int, optional
-        CG iteration limit (default 2000). On reaching it ``solve`` returns the iterate with
-        the smallest residual and sets ``last_converged = False``; it does not raise.
+        CG iteration limit (default 2000). On reaching it ``solve`` returns the last iterate
+        (the best in the energy norm of the error, which CG minimises) and sets
+        ``last_converged = False``; it does not raise.
     near_null : array_like, shape (n, k), optional
         Near-null space ``B`` of the AMG (e.g. :func:`rigid_body_modes`). Default: the
         translations of the 3 x 3 node blocks (constants if ``n`` is not a multiple of 3).
@@ -256,6 +281,7 @@ class KrylovFactor:
             self.last_reused = False
         if not np.isfinite(self._h.coarse_min) or self._h.coarse_indefinite():
             self._stale = True  # built on an indefinite matrix: never reuse it
+            self._A = None
             raise NotPositiveDefinite("the Galerkin coarse matrix P^T (A + shift I) P has "
                                       f"eigenvalue {self._h.coarse_min:.3e}")
 
@@ -295,12 +321,13 @@ class KrylovFactor:
         opts.update(self.amg_options)
         self._h = None
         try:
-            with warnings.catch_warnings(), np.errstate(all="ignore"):
+            with warnings.catch_warnings(), np.errstate(all="ignore"), _seeded():
                 warnings.simplefilter("ignore")
                 ml = smoothed_aggregation_solver(M, B=B, **opts)
-                self._h = _Hierarchy(ml)
+                self._h = _Hierarchy(ml, opts["presmoother"], opts["postsmoother"])
         except (ValueError, ZeroDivisionError, FloatingPointError,
                 np.linalg.LinAlgError) as err:
+            self._A = None
             raise NotPositiveDefinite(f"AMG setup broke down ({err})") from None
         self.nanalyze += 1
         self._pattern = (M.indptr.copy(), M.indices.copy())
@@ -359,23 +386,26 @@ def _block_diagonal(A, bs):
     m = A.shape[0] // bs
     D = np.empty((m, bs, bs))
     idx = bs * np.arange(m)
+    diagonals = {k: A.diagonal(k) for k in range(1 - bs, bs)}
     for a in range(bs):
         for b in range(bs):  # entry (bs i + a, bs i + b) is on diagonal b - a
-            D[:, a, b] = A.diagonal(b - a)[idx + min(a, b)]
+            D[:, a, b] = diagonals[b - a][idx + min(a, b)]
     return D
 
 
 def _pcg(A, M, b, rtol, maxiter):
     """Preconditioned CG with curvature tests and residual replacement.
 
-    Returns ``(x, iterations, relative residual)`` of the best iterate.
+    Returns ``(x, iterations, relative residual)``. Without convergence ``x`` is the last
+    iterate: the best one in the A-norm of the error, which CG minimises over the Krylov
+    space (the residual norm is not monotone: on thin sheets it first grows for tens of
+    iterations, so the iterate of smallest residual can be x = 0).
     """
     x = np.zeros_like(b)
     nb = float(np.linalg.norm(b))
     if nb == 0:
         return x, 0, 0.0
     r = b.copy()
-    best_x, best = x.copy(), 1.0
     replaced = 0
     z = M(r)
     rz = float(r @ z)
@@ -393,26 +423,20 @@ def _pcg(A, M, b, rtol, maxiter):
         x += alpha * d
         r -= alpha * Ad
         k += 1
-        rel = float(np.linalg.norm(r)) / nb
-        if rel <= rtol:
+        if np.linalg.norm(r) <= rtol * nb:
             r = b - A @ x  # the recursive residual drifts: check the true one
-            rel = float(np.linalg.norm(r)) / nb
-            if rel <= rtol or replaced >= 3:
-                return x, k, rel
+            if np.linalg.norm(r) <= rtol * nb or replaced >= 3:
+                break
             replaced += 1
-            best, best_x = (rel, x.copy()) if rel < best else (best, best_x)
             z = M(r)
             rz = float(r @ z)
             d = z.copy()
             continue
-        if rel < best:
-            best, best_x = rel, x.copy()
         z = M(r)
         rz_new = float(r @ z)
         d = z + (rz_new / rz) * d
         rz = rz_new
-    true = float(np.linalg.norm(b - A @ best_x)) / nb
-    return best_x, k, true
+    return x, k, float(np.linalg.norm(b - A @ x)) / nb
 
 
 class SteihaugSubproblem:
@@ -492,8 +516,8 @@ class SteihaugSubproblem:
         if gn == 0:
             self.last_iterations = 0
             return np.zeros_like(g), False, 0.0
-        sigma = self._first_shift(H)
         scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
+        sigma = self._first_shift(H, scale)
         for _ in range(60):
             try:
                 self.factor.factor(H, sigma)
@@ -515,8 +539,8 @@ class SteihaugSubproblem:
                 p, hits = pc, hits_c
         return p, hits, float(sigma)
 
-    def _first_shift(self, H):
-        scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
+    def _first_shift(self, H, scale):
+        """Round-off floor, raised above the diagonal blocks' and the previous call's needs."""
         sigma = 1e-12 * scale
         lam = _min_block_eigenvalue(_block_diagonal(H, _blocksize(H.shape[0])))
         if lam <= 0:

@@ -1,5 +1,7 @@
 """Krylov backend: PCG against a direct solve, definiteness tests, hierarchy reuse, Steihaug."""
 
+from functools import lru_cache
+
 import numpy as np
 import pyamg
 import pytest
@@ -60,6 +62,7 @@ def _elasticity(n):
     return sp.csr_matrix(A)
 
 
+@lru_cache
 def _matrix(kind):
     if kind == "network":
         return _clamped_network()[0]
@@ -72,9 +75,14 @@ def _rhs(n, seed=1):
     return np.random.default_rng(seed).standard_normal(n)
 
 
-def _extreme_eigenvalues(A):
-    w = la.eigvalsh(A.toarray())
-    return w[0], w[1], w[-1]
+@lru_cache
+def _spectrum(kind):
+    return la.eigvalsh(_matrix(kind).toarray())
+
+
+def _extremes(w):
+    """Smallest eigenvalue, the next distinct one (1e-6 relative gap) and the largest."""
+    return w[0], w[np.argmax(w > w[0] + 1e-6 * (w[-1] - w[0]))], w[-1]
 
 
 # -- KrylovFactor --------------------------------------------------------------------------
@@ -117,7 +125,7 @@ def test_factor_solves_several_right_hand_sides():
 @pytest.mark.parametrize("kind", ["network", "elasticity-scalar"])
 def test_indefinite_matrix_raises(kind):
     A = _matrix(kind)
-    lo, second, hi = _extreme_eigenvalues(A)
+    lo, second, hi = _extremes(_spectrum(kind))
     b = _rhs(A.shape[0])
     for shift in (-(lo + 0.3 * (hi - lo)), -0.5 * (lo + second)):  # many / one negative
         f = KrylovFactor()
@@ -128,7 +136,7 @@ def test_indefinite_matrix_raises(kind):
 
 def test_barely_positive_definite_matrix_does_not_raise():
     A = _matrix("network")
-    lo, _, _ = _extreme_eigenvalues(A)
+    lo = _spectrum("network")[0]
     f = KrylovFactor(cg_tol=1e-8)
     f.factor(A, -0.9 * lo)  # smallest eigenvalue 0.1 lo > 0: condition number x10
     b = _rhs(A.shape[0])
@@ -166,14 +174,20 @@ def test_reuse_can_be_disabled():
 
 
 def test_iteration_limit_returns_best_iterate_without_raising():
+    # Best in the energy norm of the error, which CG minimises: phi(x) = 1/2 x.A x - b.x
+    # decreases with every iteration (the residual norm need not).
     A = _matrix("network")
     b = _rhs(A.shape[0])
-    f = KrylovFactor(cg_tol=1e-14, cg_maxiter=3)
-    f.factor(A)
-    x = f.solve(b)
-    assert not f.last_converged and f.last_cg_iterations == 3
-    res = np.linalg.norm(A @ x - b) / np.linalg.norm(b)
-    assert res == pytest.approx(f.last_residual) and res < 0.5
+    phi = []
+    for maxiter in (1, 2, 3):
+        f = KrylovFactor(cg_tol=1e-14, cg_maxiter=maxiter)
+        f.factor(A)
+        x = f.solve(b)
+        assert not f.last_converged and f.last_cg_iterations == maxiter
+        res = np.linalg.norm(A @ x - b) / np.linalg.norm(b)
+        assert res == pytest.approx(f.last_residual, rel=1e-12)
+        phi.append(0.5 * x @ (A @ x) - b @ x)
+    assert 0 > phi[0] > phi[1] > phi[2]
 
 
 def test_rigid_body_modes_span_the_null_space_of_a_free_network():
@@ -218,11 +232,11 @@ def _exact_tr(H, g, radius):
         den = w + lam
         return -np.divide(gh, den, out=np.zeros_like(gh), where=den != 0)
 
-    bottom = w == w[0]
-    if not np.any(gh[bottom]) and np.linalg.norm(step(lo)) <= radius:
-        p = step(lo)  # interior (lo = 0) or the hard case: fill up along the bottom mode
-        if lo > 0:
-            p[0] = np.sqrt(radius ** 2 - p @ p)
+    if lo == 0 and not np.any(gh[w == 0]) and np.linalg.norm(step(0.0)) <= radius:
+        return Q @ step(0.0)  # interior
+    if lo > 0 and not np.any(gh[w == w[0]]) and np.linalg.norm(step(lo)) <= radius:
+        p = step(lo)  # hard case: fill up to the boundary along the bottom mode
+        p[0] = np.sqrt(radius ** 2 - p @ p)
         return Q @ p
     def phi(lam):
         return np.linalg.norm(step(lam)) - radius
@@ -250,7 +264,7 @@ def _tr_cases():
     """(name, H as CSR, g) for SPD, indefinite and singular (free sheet) Hessians."""
     A = _clamped_network((5, 5, 3), seed=4)[0]
     n = A.shape[0]
-    lo, _, hi = _extreme_eigenvalues(A)
+    lo, _, hi = _extremes(la.eigvalsh(A.toarray()))
     g = _rhs(n, 5)
     x, springs = _network((5, 5, 3), seed=6)
     F = _spring_hessian(x, springs, 6)
@@ -421,3 +435,17 @@ def test_newton_krylov_converges_from_the_flat_saddle(sheet):
     res = _relax_both(model, x0, "newton")
     # Both leave the saddle downhill, not necessarily into the same minimum.
     assert res["krylov"].energy < model.energy(x0)
+
+
+def test_flow_basin_test_treats_a_cg_curvature_failure_as_indefinite():
+    from springfem.flow import _in_basin
+
+    A = _matrix("network")
+    lo, second, _ = _extremes(_spectrum("network"))
+    H = (A - 0.5 * (lo + second) * sp.identity(A.shape[0])).tocsr()  # one negative eigenvalue
+    f = KrylovFactor()
+    try:
+        f.factor(H)
+    except NotPositiveDefinite:
+        pytest.fail("the factor itself saw the negative eigenvalue: the test needs another H")
+    assert _in_basin(f, H, _rhs(H.shape[0]), 1.0, 1e9) is False
