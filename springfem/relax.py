@@ -75,7 +75,7 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     backend = linalg.default_backend(problem.n) if backend is None else backend
     if backend not in linalg.BACKENDS:
         raise ValueError(f"backend must be one of {linalg.BACKENDS}, got {backend!r}")
-    factor, subproblem = _linear_algebra(backend, options)
+    factor, subproblem = _linear_algebra(backend, options, problem)
     kw = {k: options.pop(k) for k in ("radius", "max_radius") if k in options}
     if method == "newton":
         if options:
@@ -93,7 +93,7 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
                 backend=backend, **kw, **options)
 
 
-def _linear_algebra(backend, options):
+def _linear_algebra(backend, options, problem):
     """The (factor, trust-region subproblem) pair for a backend; pops its options."""
     from springfem.newton import DirectSubproblem
 
@@ -101,6 +101,11 @@ def _linear_algebra(backend, options):
         from springfem import krylov
 
         kopts = {k: options.pop(k) for k in ("cg_tol", "cg_maxiter") if k in options}
+        if problem.constraints.selection_only:
+            # Rigid-body modes of the start as AMG near-null space: 2-3x fewer CG iterations
+            # than translations alone on thin sheets (benchmarks/krylov.py).
+            dofs = problem._free if problem._free is not None else None
+            kopts["near_null"] = krylov.rigid_body_modes(problem.x_base, dofs=dofs)
         factor = krylov.KrylovFactor(**kopts)
         return factor, krylov.SteihaugSubproblem(factor)
     fopts = {"ordering": options.pop("ordering")} if "ordering" in options else {}

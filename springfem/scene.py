@@ -61,9 +61,9 @@ TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "proto
 #: Values of ``[lattice] type``.
 LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
 #: Values of ``[protocol] type`` that run today.
-PROTOCOLS = ("relax", "shape")
+PROTOCOLS = ("relax", "shape", "modes")
 #: Protocols announced by later issues: named, but rejected as not implemented yet.
-FUTURE_PROTOCOLS = ("modes", "bulk-modulus", "springback", "hysteresis", "bistability")
+FUTURE_PROTOCOLS = ("bulk-modulus", "springback", "hysteresis", "bistability")
 #: Goal surfaces of the shape protocol that exist.
 SURFACES = ("cylinder",)
 BENDINGS = ("none", "paper", "dihedral")
@@ -80,7 +80,9 @@ _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": 
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
 _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
-_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape",)}
+_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape",),
+                  "relax": ("modes",), "rel_tol": ("modes",), "write_modes": ("modes",),
+                  "max_modes": ("modes",)}
 _OUTPUT_KEYS = {"vtu": None, "png": None}
 
 K_THETA_DEFAULT = 1e-3
@@ -248,7 +250,18 @@ def _resolve_protocol(t):
         out["surface"] = surface
         out["angle"] = _number(f"{where} angle", t.get("angle", 1.5 * math.pi),
                                lambda x: 0 < x <= 2 * math.pi, "an angle in (0, 2 pi] (radians)")
+    elif typ == "modes":
+        out.update(_resolve_modes(where, t))
     return out
+
+
+def _resolve_modes(where, t):
+    """Keys of the modes protocol (floppy modes at the relaxed sheet, MODEL.md section 4)."""
+    return {"relax": _boolean(f"{where} relax", t.get("relax", True)),
+            "rel_tol": _number(f"{where} rel_tol", t.get("rel_tol", 1e-8),
+                               lambda x: 0 < x < 1, "a number in (0, 1)"),
+            "write_modes": _boolean(f"{where} write_modes", t.get("write_modes", False)),
+            "max_modes": _integer(f"{where} max_modes", t.get("max_modes", 10), 0)}
 
 
 def _resolve_lattice(t, base_dir):
@@ -419,6 +432,9 @@ def _check_combination(s):
             if any(v for v in s[name].values()):
                 raise SceneError(f"[{name}]", f"protocol 'shape' takes no {name}: remove them "
                                               "or use [protocol] type = 'relax'")
+    if s["protocol"]["type"] == "modes" and any(s["constraints"].values()):
+        raise SceneError("[constraints]", "protocol 'modes' analyses the free sheet and takes "
+                                          "no constraints (loads are allowed)")
 
 
 def load_scene(scene, *, base_dir=None):
@@ -675,11 +691,39 @@ def _run_shape(s, callback):
     return out, r["lattice"], r["model"], r["x"]
 
 
-def _write_outputs(output, out_dir, lattice, model, x):
+def _run_modes(s, callback):
+    from springfem.modes import floppy_modes, self_stress_count
+
+    p = s["protocol"]
+    if p["relax"]:
+        out, lat, model, x = _run_relax(s, callback)
+    else:
+        lat, model, _, x, _ = _build(s, callback)
+        energy, g = model.evaluate(x, 1)[:2]
+        grad_norm = float(np.max(np.abs(g))) if len(g) else 0.0
+        converged = grad_norm <= s["solver"]["gtol"]
+        out = {"energy": float(energy), "grad_norm": grad_norm, "nit": 0, "nfactor": 0,
+               "converged": converged, "status": 0 if converged else 1,
+               "message": "not relaxed ([protocol] relax = false)", "method": "none",
+               "backend": None}
+    r = floppy_modes(model, x, rel_tol=p["rel_tol"])
+    n_ss = self_stress_count(lat, x, rel_tol=p["rel_tol"])
+    out.update(relaxed=p["relax"], n_zero=r.n_zero, n_rigid=r.n_rigid, n_floppy=r.n_floppy,
+               n_self_stress=n_ss, gap=r.gap, threshold=r.threshold, lambda_max=r.lambda_max,
+               maxwell_floppy=3 * lat.n_nodes - lat.n_springs - 6 + n_ss,
+               modes_method=r.method)
+    point_data = {"floppiness": r.floppiness}
+    if p["write_modes"]:
+        for j in range(min(r.n_floppy, p["max_modes"])):
+            point_data[f"mode_{j}"] = r.modes[:, j].reshape(-1, 3)
+    return out, lat, model, x, point_data
+
+
+def _write_outputs(output, out_dir, lattice, model, x, point_data=None):
     files = {}
     if output["vtu"] is not None:
         path = out_dir / output["vtu"]
-        io.write_vtu(path, lattice, x, gradient=model.gradient(x))
+        io.write_vtu(path, lattice, x, gradient=model.gradient(x), point_data=point_data)
         files["vtu"] = str(path)
     if output["png"] is not None:
         path = io.snapshot_png(out_dir / output["png"], lattice, x)
@@ -710,17 +754,20 @@ def run_scene(scene, out_dir=None, callback=None):
         ``reference_energy`` and ``reference_converged`` of the free sheet relaxed from flat
         (``nit`` then counts only the relaxation that follows); for shape ``eta``,
         ``R``, ``angle``, ``surface``, ``energy_flat`` (``nit`` and ``nfactor`` then count
-        both relaxations).
+        both relaxations); for modes ``relaxed``, ``n_zero``, ``n_rigid``, ``n_floppy``,
+        ``n_self_stress``, ``gap``, ``threshold``, ``lambda_max``, ``maxwell_floppy`` and
+        ``modes_method`` (the VTU then carries the point vectors ``floppiness`` and, with
+        ``write_modes``, ``mode_0``, ...).
     """
     t0 = time.perf_counter()
     s = load_scene(scene)
-    run = _run_shape if s["protocol"]["type"] == "shape" else _run_relax
-    out, lat, model, x = run(s, callback)
+    run = {"shape": _run_shape, "modes": _run_modes}.get(s["protocol"]["type"], _run_relax)
+    out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU, if any
     result = {"protocol": s["protocol"]["type"], **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
               "time_s": time.perf_counter() - t0}
     out_dir = Path.cwd() if out_dir is None else Path(out_dir)
-    result["files"] = _write_outputs(s["output"], out_dir, lat, model, x)
+    result["files"] = _write_outputs(s["output"], out_dir, lat, model, x, *extra)
     return result
 
 
