@@ -446,7 +446,10 @@ def _headless_gl():
         os.environ.pop(key, None)
 
 
-def _render_png(path, lattice, x, values, label, window_size, title, springs):
+_VIEWS = ("oblique", "x", "y", "z", "iso")
+
+
+def _render_png(path, lattice, x, values, label, window_size, title, springs, view="oblique"):
     """Render with pyvista off screen and save to `path`; raise on any failure."""
     import pyvista as pv
 
@@ -473,8 +476,16 @@ def _render_png(path, lattice, x, values, label, window_size, title, springs):
                     pl.add_mesh(net, line_width=2, **color)
             if title:
                 pl.add_text(str(title), font_size=12)
-            pl.view_xy()
-            pl.camera.elevation = -35.0
+            if view == "x":
+                pl.view_yz()  # along the x axis: a cylinder's generator, its arc seen end-on
+            elif view == "y":
+                pl.view_xz()
+            elif view == "iso":
+                pl.view_isometric()
+            else:
+                pl.view_xy()
+                if view == "oblique":
+                    pl.camera.elevation = -35.0
             pl.reset_camera()
             img = pl.screenshot(str(path))
         finally:
@@ -486,7 +497,8 @@ def _render_png(path, lattice, x, values, label, window_size, title, springs):
 
 
 def snapshot_png(
-    path, lattice, x=None, *, scalars="height", window_size=(1024, 768), title=None, springs=False
+    path, lattice, x=None, *, scalars="height", window_size=(1024, 768), title=None, springs=False,
+    view="oblique",
 ):
     """Render the lattice off screen with pyvista and save a PNG.
 
@@ -510,6 +522,8 @@ def snapshot_png(
         Text drawn in the top-left corner.
     springs : bool, default False
         Overlay the springs.
+    view : {"oblique", "x", "y", "z", "iso"}, default "oblique"
+        Camera: from above tilted by 35 degrees, along one axis, or isometric.
 
     Returns
     -------
@@ -522,13 +536,15 @@ def snapshot_png(
     ValueError
         For positions or scalars of the wrong shape, or an unknown scalar name.
     """
+    if view not in _VIEWS:
+        raise ValueError(f"view must be one of {_VIEWS}, got {view!r}")
     path = Path(path)
     x = lattice.points if x is None else x
     x = _node_array(x, lattice.n_nodes, "x")
     values, label = _point_scalars(lattice, x, scalars)
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        _render_png(path, lattice, x, values, label, window_size, title, springs)
+        _render_png(path, lattice, x, values, label, window_size, title, springs, view)
     except Exception as exc:  # any import or VTK failure means: no PNG, but no crash
         why = (
             "pyvista cannot be imported"

@@ -333,3 +333,5 @@ def test_snapshot_png_bad_input_raises(tmp_path, sheet):
         io.snapshot_png(tmp_path / "x.png", sheet, np.zeros((2, 3)))
     with pytest.raises(ValueError, match="unknown scalars"):
         io.snapshot_png(tmp_path / "x.png", sheet, scalars="pressure")
+    with pytest.raises(ValueError, match="view must be one of"):
+        io.snapshot_png(tmp_path / "x.png", sheet, view="top")
