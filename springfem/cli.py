@@ -107,6 +107,8 @@ def _describe_lattice(scene, result):
 
 
 def _summary(scene, result):
+    if result["protocol"] == "bulk-modulus":
+        return _bulk_summary(scene, result)
     how = f"{result['method']}" + (f" ({result['backend']})" if result["backend"] not in
                                    (None, "none") else "")
     state = ("converged" if result["converged"] else f"not converged ({result['message']})")
@@ -120,7 +122,26 @@ def _summary(scene, result):
     if result["protocol"] == "shape":
         lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
                      f"{result['angle']:.6g} rad, R = {result['R']:.6g}")
+    if result["protocol"] == "modes":
+        lines.append(f"modes     {result['n_zero']} zero ({result['n_rigid']} rigid, "
+                     f"{result['n_floppy']} floppy), {result['n_negative']} negative, "
+                     f"{result['n_self_stress']} states of self-stress, gap {result['gap']}")
     lines += _files(result)
+    return "\n".join(lines)
+
+
+def _bulk_summary(scene, result):
+    lat = scene["lattice"]
+    cells = " x ".join(str(c) for c in lat["cells"])
+    lines = [f"lattice   periodic {lat['type']} cell, {cells} primitive cells: "
+             f"{result['n_nodes']} nodes, {result['n_springs']} springs",
+             f"ground    energy {result['ground_energy']:.3e}, area per cell "
+             f"{result['area_per_cell']:.6g} a^2, {result['time_s']:.2f} s"]
+    for route in ("strain", "pressure"):
+        K = result[f"K_{route}"]
+        if K is not None:
+            linear = result[f"K_{route}_linear"]
+            lines.append(f"K_{route:<8} {K:.6g} k   (linear response {linear:.6g})")
     return "\n".join(lines)
 
 

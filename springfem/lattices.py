@@ -724,6 +724,13 @@ def _colour(i, j):
     return (i - j // 2 - j) % 3
 
 
+def _puckered_rest(on_centre, rim_colour, swapped, a_m, a_l, a):
+    """Rest lengths of the puckered rule: centre-to-colour-1 a_m, to colour 2 a_l (swapped in
+    rotated columns), rim-rim 1, all times ``a``; arrays over springs."""
+    medium = (rim_colour == 1) != swapped
+    return np.where(on_centre, np.where(medium, a_m, a_l), 1.0) * a
+
+
 def puckered(rows, cols, a_m=1.05, a_l=1.15, rotate=True, a=1.0, *, k=1.0):
     """Puckered lattice: hexagon centres with alternating lengthened springs (MODEL.md 1).
 
@@ -774,9 +781,7 @@ def puckered(rows, cols, a_m=1.05, a_l=1.15, rotate=True, a=1.0, *, k=1.0):
         swap = apex & ((column - column[apex].min()) % 2 == 1)
     centre = np.where(apex[springs[:, 0]], springs[:, 0], springs[:, 1])
     rim = np.where(apex[springs[:, 0]], springs[:, 1], springs[:, 0])
-    on_centre = apex[springs].any(axis=1)
-    medium = (colour[rim] == 1) != swap[centre]
-    rest = np.where(on_centre, np.where(medium, a_m, a_l), 1.0) * a
+    rest = _puckered_rest(apex[springs].any(axis=1), colour[rim], swap[centre], a_m, a_l, a)
     pdata.update(colour=colour, apex=apex)
     return Lattice(points, tri, springs, rest, _positive(k, "k"), point_data=pdata, a=a)
 

@@ -61,9 +61,11 @@ TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "proto
 #: Values of ``[lattice] type``.
 LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
 #: Values of ``[protocol] type`` that run today.
-PROTOCOLS = ("relax", "shape", "modes")
+PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus")
 #: Protocols announced by later issues: named, but rejected as not implemented yet.
-FUTURE_PROTOCOLS = ("bulk-modulus", "springback", "hysteresis", "bistability")
+FUTURE_PROTOCOLS = ("springback", "hysteresis", "bistability")
+#: Routes of the bulk-modulus protocol.
+ROUTES = ("strain", "pressure", "both")
 #: Goal surfaces of the shape protocol that exist.
 SURFACES = ("cylinder",)
 BENDINGS = ("none", "paper", "dihedral")
@@ -72,7 +74,8 @@ _GRID = ("equilateral", "random", "puckered")
 # key -> the variants it applies to (None: all). A key of another variant is an error.
 _LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "a": None,
                  "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
-                 "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",)}
+                 "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
+                 "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
 _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",),
                 "k_theta": ("dihedral",)}
 _START_KEYS = {"noise": None, "seed": None}
@@ -82,7 +85,9 @@ _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "ma
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
 _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape",),
                   "relax": ("modes",), "rel_tol": ("modes",), "write_modes": ("modes",),
-                  "max_modes": ("modes",)}
+                  "max_modes": ("modes",), "route": ("bulk-modulus",),
+                  "max_strain": ("bulk-modulus",), "n_points": ("bulk-modulus",),
+                  "tension_only": ("bulk-modulus",)}
 _OUTPUT_KEYS = {"vtu": None, "png": None}
 
 K_THETA_DEFAULT = 1e-3
@@ -252,7 +257,18 @@ def _resolve_protocol(t):
                                lambda x: 0 < x <= 2 * math.pi, "an angle in (0, 2 pi] (radians)")
     elif typ == "modes":
         out.update(_resolve_modes(where, t))
+    elif typ == "bulk-modulus":
+        out.update(_resolve_bulk_modulus(where, t))
     return out
+
+
+def _resolve_bulk_modulus(where, t):
+    """Keys of the bulk-modulus protocol (periodic cells, MODEL.md section 4)."""
+    return {"route": _choice(f"{where} route", t.get("route", "both"), ROUTES),
+            "max_strain": _number(f"{where} max_strain", t.get("max_strain", 3e-3),
+                                  lambda x: 0 < x < 0.1, "a strain in (0, 0.1)"),
+            "n_points": _integer(f"{where} n_points", t.get("n_points", 7), 3),
+            "tension_only": _boolean(f"{where} tension_only", t.get("tension_only", False))}
 
 
 def _resolve_modes(where, t):
@@ -269,7 +285,21 @@ def _resolve_lattice(t, base_dir):
     typ = _choice(f"{where} type", t.get("type", "random"), LATTICE_TYPES)
     _check_keys(where, t, _LATTICE_KEYS, typ)
     out = {"type": typ}
-    if typ != "mesh":
+    periodic = _boolean(f"{where} periodic", t.get("periodic", False))
+    if periodic:
+        out["periodic"] = True
+        for key in ("rows", "cols"):
+            if key in t:
+                raise SceneError(f"{where} {key}", "a periodic lattice has no rows or cols: "
+                                                  "give cells = [n1, n2] (cells per side)")
+        cells = t.get("cells", [1, 1])
+        if (not isinstance(cells, list | tuple) or len(cells) != 2
+                or not all(_is_int(c) and c >= 1 for c in cells)):
+            raise SceneError(f"{where} cells", f"expected two integers >= 1, got {_show(cells)}")
+        out["cells"] = [int(c) for c in cells]
+    elif "cells" in t:
+        raise SceneError(f"{where} cells", "applies only to a periodic lattice (periodic = true)")
+    elif typ != "mesh":
         out["rows"] = _integer(f"{where} rows", t.get("rows", 8), 2)
         out["cols"] = _integer(f"{where} cols", t.get("cols", 8), 2)
     out["a"] = None if typ == "mesh" and "a" not in t else _positive(f"{where} a", t.get("a", 1.0))
@@ -432,6 +462,18 @@ def _check_combination(s):
             if any(v for v in s[name].values()):
                 raise SceneError(f"[{name}]", f"protocol 'shape' takes no {name}: remove them "
                                               "or use [protocol] type = 'relax'")
+    periodic = s["lattice"].get("periodic", False)
+    bulk = s["protocol"]["type"] == "bulk-modulus"
+    if periodic != bulk:
+        raise SceneError("[lattice] periodic" if periodic else "[protocol] type",
+                         "a periodic lattice runs only the 'bulk-modulus' protocol, and that "
+                         "protocol needs [lattice] periodic = true")
+    if bulk:
+        if s["energy"]["edge_springs"] > 0:
+            raise SceneError("[energy] edge_springs", "a periodic cell has no edge")
+        for name in ("constraints", "loads", "output"):
+            if any(v for v in s[name].values()):
+                raise SceneError(f"[{name}]", f"protocol 'bulk-modulus' takes no {name}")
     if s["protocol"]["type"] == "modes" and any(s["constraints"].values()):
         raise SceneError("[constraints]", "protocol 'modes' analyses the free sheet and takes "
                                           "no constraints (loads are allowed)")
@@ -481,6 +523,10 @@ def load_scene(scene, *, base_dir=None):
         lat = _mesh_lattice(s["lattice"], 1.0)
         s["lattice"]["a"] = float(lat.a)
         n_nodes = lat.n_nodes
+    elif s["lattice"].get("periodic"):
+        lat = s["lattice"]
+        per_cell = 1 if lat["type"] == "equilateral" else 6 if lat["rotate"] else 3
+        n_nodes = per_cell * lat["cells"][0] * lat["cells"][1]
     else:
         n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
     s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"])
@@ -708,8 +754,9 @@ def _run_modes(s, callback):
                "backend": None}
     r = floppy_modes(model, x, rel_tol=p["rel_tol"])
     n_ss = self_stress_count(lat, x, rel_tol=p["rel_tol"])
-    out.update(relaxed=p["relax"], n_zero=r.n_zero, n_rigid=r.n_rigid, n_floppy=r.n_floppy,
-               n_self_stress=n_ss, gap=r.gap, threshold=r.threshold, lambda_max=r.lambda_max,
+    out.update(relaxed=p["relax"], n_zero=r.n_zero, n_negative=r.n_negative,
+               n_rigid=r.n_rigid, n_floppy=r.n_floppy, n_self_stress=n_ss, gap=r.gap,
+               threshold=r.threshold, lambda_max=r.lambda_max,
                maxwell_floppy=3 * lat.n_nodes - lat.n_springs - 6 + n_ss,
                modes_method=r.method)
     point_data = {"floppiness": r.floppiness}
@@ -754,13 +801,19 @@ def run_scene(scene, out_dir=None, callback=None):
         ``reference_energy`` and ``reference_converged`` of the free sheet relaxed from flat
         (``nit`` then counts only the relaxation that follows); for shape ``eta``,
         ``R``, ``angle``, ``surface``, ``energy_flat`` (``nit`` and ``nfactor`` then count
-        both relaxations); for modes ``relaxed``, ``n_zero``, ``n_rigid``, ``n_floppy``,
-        ``n_self_stress``, ``gap``, ``threshold``, ``lambda_max``, ``maxwell_floppy`` and
-        ``modes_method`` (the VTU then carries the point vectors ``floppiness`` and, with
-        ``write_modes``, ``mode_0``, ...).
+        both relaxations); for modes ``relaxed``, ``n_zero``, ``n_negative``, ``n_rigid``,
+        ``n_floppy``, ``n_self_stress``, ``gap``, ``threshold``, ``lambda_max``,
+        ``maxwell_floppy`` and ``modes_method`` (the VTU then carries the point vectors
+        ``floppiness`` and, with ``write_modes``, ``mode_0``, ...).
     """
     t0 = time.perf_counter()
     s = load_scene(scene)
+    if s["protocol"]["type"] == "bulk-modulus":
+        from springfem.periodic import run_bulk_modulus_scene
+
+        result = {"protocol": "bulk-modulus", **run_bulk_modulus_scene(s)}
+        result.update(time_s=time.perf_counter() - t0, files={})
+        return result
     run = {"shape": _run_shape, "modes": _run_modes}.get(s["protocol"]["type"], _run_relax)
     out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU, if any
     result = {"protocol": s["protocol"]["type"], **out, "n_nodes": int(lat.n_nodes),

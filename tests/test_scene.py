@@ -60,6 +60,9 @@ VARIANTS = [
                      "prescribed": [{"node": 4, "position": [0, 1, 0]}]},
      "output": {"vtu": "a.vtu", "png": "a.png"}},
     {"protocol": {"type": "shape"}, "energy": {"edge_springs": 0.1, "bending": "paper"}},
+    {"protocol": {"type": "modes"}},
+    {"lattice": {"type": "puckered", "periodic": True, "cells": [2, 1]},
+     "protocol": {"type": "bulk-modulus"}},
 ]
 
 
@@ -333,7 +336,7 @@ def test_examples_load_and_small_ones_run(path, tmp_path):
 
 def test_examples_cover_the_protocols_and_variants():
     scenes = [load_scene(p) for p in EXAMPLES]
-    assert {s["protocol"]["type"] for s in scenes} == {"relax", "shape"}
+    assert {s["protocol"]["type"] for s in scenes} == {"relax", "shape", "modes", "bulk-modulus"}
     assert {s["lattice"]["type"] for s in scenes} == {"equilateral", "random", "puckered", "mesh"}
     assert any(any(s["constraints"].values()) and any(s["loads"].values()) for s in scenes)
 

@@ -1,0 +1,537 @@
+"""Floppy modes: the lowest Hessian eigenpairs, rigid motions, floppiness and self-stress.
+
+MODEL.md section 4: at a minimum x, the floppy modes are the zero modes of the Hessian H
+other than the six rigid motions. This module computes
+
+- :func:`rigid_modes`: the six rigid motions, orthonormal, built analytically;
+- :func:`lowest_modes`: the lowest eigenpairs of a symmetric sparse matrix, by dense
+  ``scipy.linalg.eigh`` for small matrices and by sparse shift-invert Lanczos
+  (``scipy.sparse.linalg.eigsh``, the shifted matrix factorised by :mod:`springfem.linalg`)
+  for large ones;
+- :func:`floppy_modes`: counts of zero, rigid and floppy modes, the floppy subspace and
+  the floppiness ``F_i`` of every coordinate (the norm of the projection of the unit
+  vector ``e_i`` onto the floppy subspace, in [0, 1]);
+- :func:`compatibility_matrix` and :func:`self_stress_count`: the rigidity matrix of the
+  springs and its number of states of self-stress, for the Maxwell-Calladine count
+  ``n_floppy = 3N - S - 6 + n_self_stress`` (springs only, a generic non-planar sheet at
+  zero energy).
+
+Coordinates are ordered node by node: unknown ``3 i + c`` is coordinate ``c`` (x, y, z) of
+node ``i``, as in :meth:`springfem.Model.hessian`. Eigenvalues of the Hessian are in units of
+k (energy per length squared).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg as la
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from springfem import linalg
+
+__all__ = ["rigid_modes", "lowest_modes", "largest_eigenvalue", "FloppyResult",
+           "floppy_modes", "compatibility_matrix", "self_stress_count", "DENSE_MAX"]
+
+#: Matrices with at most this many rows are diagonalised densely (``scipy.linalg.eigh``).
+DENSE_MAX = 3000
+
+#: A rigid motion counts as lying in the zero-mode space when the norm of its projection
+#: onto that space exceeds this (it is 1 - O(round-off) at a free minimum).
+_RIGID_IN = 0.9
+
+_SHIFT0 = 1e-8  # first shift of the shift-invert factorisation, relative to the Gershgorin bound
+_SHIFT_GROWTH = 100.0
+_K0 = 16  # first number of eigenpairs of the sparse search "all below tol"
+_N_CHECK = 4  # eigenpairs of each deflated search for copies Lanczos missed
+
+
+# --------------------------------------------------------------------------------------
+# rigid motions
+# --------------------------------------------------------------------------------------
+
+
+def rigid_modes(x):
+    """The rigid motions of a set of nodes, orthonormal, built analytically.
+
+    Parameters
+    ----------
+    x : array_like, shape (N, 3) or (3N,)
+        Node positions (units of length).
+
+    Returns
+    -------
+    ndarray, shape (3N, 6)
+        Orthonormal columns: translations along x, y and z, then infinitesimal rotations
+        about the principal axes of inertia through the centroid, in ascending order of the
+        principal moment. Rotations about principal axes are mutually orthogonal (their
+        inner product is the inertia tensor), so dividing each by the square root of its
+        moment makes the set orthonormal without any numerical orthogonalisation. A rotation
+        with a vanishing moment (collinear nodes: the rotation about their line) is not a
+        motion and is left out, so the result then has fewer than six columns.
+
+    Examples
+    --------
+    >>> x = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=float)
+    >>> R = rigid_modes(x)
+    >>> R.shape, bool(np.allclose(R.T @ R, np.eye(6)))
+    ((9, 6), True)
+    >>> rigid_modes([[0, 0, 0], [1, 0, 0], [2, 0, 0]]).shape  # collinear: 5 motions
+    (9, 5)
+    """
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    n = len(x)
+    c = x - x.mean(axis=0)
+    inertia = np.sum(c * c) * np.eye(3) - c.T @ c  # sum_i |c_i|^2 I - c_i c_i^T
+    moments, axes = np.linalg.eigh(inertia)
+    keep = moments > 1e-12 * max(moments[-1], np.finfo(float).tiny)
+    trans = np.zeros((n, 3, 3))
+    trans[:, [0, 1, 2], [0, 1, 2]] = 1.0 / np.sqrt(n)
+    # rotation about unit axis w: displacement w x c_i, squared norm summed = w^T inertia w
+    rot = np.cross(axes.T[keep][None, :, :], c[:, None, :]) / np.sqrt(moments[keep])[:, None]
+    return np.concatenate([trans, np.swapaxes(rot, 1, 2)], axis=2).reshape(3 * n, -1)
+
+
+# --------------------------------------------------------------------------------------
+# lowest eigenpairs
+# --------------------------------------------------------------------------------------
+
+
+def _seeded_vector(n, seed=0):
+    return np.random.default_rng(seed).standard_normal(n)
+
+
+def _gershgorin(H):
+    """An upper bound on the spectral radius of H: its largest absolute row sum."""
+    return float(abs(H).sum(axis=1).max()) if H.nnz else 0.0
+
+
+def largest_eigenvalue(H, rtol=1e-8):
+    """Largest eigenvalue of a symmetric sparse matrix (Lanczos, seeded start).
+
+    Parameters
+    ----------
+    H : scipy.sparse matrix, shape (n, n)
+    rtol : float
+        Relative accuracy asked of ARPACK.
+
+    Returns
+    -------
+    float
+
+    Examples
+    --------
+    >>> largest_eigenvalue(sp.diags([1.0, 2.0, 5.0, 3.0]))
+    5.0
+    """
+    n = H.shape[0]
+    if n <= 16:
+        return float(la.eigvalsh(_dense(H))[-1]) if n else 0.0
+    w = spla.eigsh(sp.csr_matrix(H), k=1, which="LA", tol=rtol, v0=_seeded_vector(n, 1),
+                   return_eigenvectors=False)
+    return float(w[0])
+
+
+def _dense(H):
+    return H.toarray() if sp.issparse(H) else np.asarray(H, dtype=float)
+
+
+def _direct_backend(backend, n):
+    """A direct factorisation backend: the default one, with krylov replaced by scipy."""
+    backend = linalg.default_backend(n) if backend is None else backend
+    return "scipy" if backend == "krylov" else backend
+
+
+def _shift_invert(H, backend):
+    """Factorise ``H + s I`` for the smallest positive shift s of the sequence that works.
+
+    Returns ``(s, LinearOperator applying (H + s I)^-1)``. The shifts run from 1e-8 times
+    the Gershgorin bound ``g`` upwards by factors of 100; ``H + 2 g I`` is diagonally dominant,
+    hence positive definite, which ends the sequence.
+    """
+    n = H.shape[0]
+    g = max(_gershgorin(H), np.finfo(float).tiny)
+    factor = linalg.make_factor(_direct_backend(backend, n))
+    s = _SHIFT0 * g
+    while True:
+        try:
+            factor.factor(H, s)
+            break
+        except linalg.NotPositiveDefinite:
+            if s >= 2 * g:
+                raise
+            s = min(s * _SHIFT_GROWTH, 2 * g)
+    solve = lambda b: np.reshape(factor.solve(b), np.shape(b))  # noqa: E731
+    return s, spla.LinearOperator((n, n), matvec=solve, matmat=solve, dtype=float)
+
+
+def _eigsh_lowest(H, k, sigma, op):
+    """The k eigenpairs of H nearest ``sigma`` (below the spectrum): ascending order."""
+    n = H.shape[0]
+    ncv = min(n, max(2 * k + 1, k + 32))
+    try:
+        w, V = spla.eigsh(H, k=k, sigma=sigma, which="LM", OPinv=op, ncv=ncv,
+                          v0=_seeded_vector(n), maxiter=50 * n)
+    except spla.ArpackNoConvergence:  # a wider Krylov space, once
+        w, V = spla.eigsh(H, k=k, sigma=sigma, which="LM", OPinv=op, ncv=min(n, 2 * ncv),
+                          v0=_seeded_vector(n), maxiter=100 * n)
+    order = np.argsort(w)
+    return w[order], V[:, order]
+
+
+def _missed_copies(H, w, V, s, op, upto):
+    """Add the eigenpairs ``<= upto`` that Lanczos missed; return the enlarged (w, V).
+
+    Lanczos finds one vector per eigenvalue in exact arithmetic, and in floating point it
+    can miss copies of a repeated one (a cluster of zero modes). Explicit deflation finds
+    them: the missed copies are the dominant eigenvectors of ``P (H + s I)^-1 P``, P the
+    projector onto the complement of the vectors found. New vectors (those with small
+    residuals) are added and the pairs recomputed by Rayleigh-Ritz, until none is left.
+    """
+    n = H.shape[0]
+    g = max(_gershgorin(H), np.finfo(float).tiny)
+    while n - V.shape[1] > _N_CHECK + 1:
+        def deflated(b, V=V):
+            b = b - V @ (V.T @ b)
+            b = op @ b
+            return b - V @ (V.T @ b)
+
+        op_d = spla.LinearOperator((n, n), matvec=deflated, dtype=float)
+        nu, U = spla.eigsh(op_d, k=_N_CHECK, which="LA", v0=deflated(_seeded_vector(n, 2)),
+                           maxiter=50 * n)
+        lam = 1.0 / nu - s
+        residual = np.linalg.norm(H @ U - U * lam, axis=0)
+        new = (lam <= upto) & (residual <= 1e-6 * g)
+        if not new.any():
+            break
+        W, _ = np.linalg.qr(np.concatenate([V, U[:, new]], axis=1))
+        w, Y = np.linalg.eigh(W.T @ (H @ W))
+        V = W @ Y
+    return w, V
+
+
+def _dense_lowest(H, k, tol, n_above):
+    M = _dense(H)
+    n = M.shape[0]
+    if k is not None:
+        return la.eigh(M, subset_by_index=[0, k - 1], driver="evx")
+    w, V = la.eigh(M)  # all of them: the count below tol is not known in advance
+    m = min(n, int(np.searchsorted(w, tol, side="right")) + n_above)
+    return w[:m], V[:, :m]
+
+
+def lowest_modes(H, k=None, tol=None, *, n_above=0, dense_max=DENSE_MAX, backend=None):
+    """Lowest eigenpairs of a symmetric (sparse) matrix: k of them, or all below ``tol``.
+
+    Parameters
+    ----------
+    H : scipy.sparse matrix or ndarray, shape (n, n)
+        Symmetric, e.g. :meth:`springfem.Model.hessian`. It need not be positive definite.
+    k : int, optional
+        Number of eigenpairs wanted (``1 <= k <= n``).
+    tol : float, optional
+        Instead of ``k``: every eigenpair with eigenvalue ``<= tol``, followed by the next
+        ``n_above`` ones (fewer when the spectrum ends).
+    n_above : int
+        With ``tol``: how many eigenpairs above ``tol`` to add (e.g. 1 to see the gap).
+    dense_max : int
+        Matrices with ``n <= dense_max`` are diagonalised by dense ``scipy.linalg.eigh``
+        (all eigenpairs with ``tol``, a subset with ``k``); larger ones (or all with
+        ``dense_max=0``) by shift-invert Lanczos: ``eigsh(H, k, sigma=-s, which="LM",
+        OPinv=(H + s I)^-1)`` with ``H + s I`` factorised by :mod:`springfem.linalg`, s the
+        smallest of ``1e-8 g, 1e-6 g, ...`` (g the largest absolute row sum of H) for which
+        the factorisation succeeds, so that every eigenvalue exceeds ``-s`` and the ones
+        nearest ``-s`` are the lowest. With ``tol`` the sparse search asks for 16, 32, 64,
+        ... pairs until one more than ``n_above`` lies above ``tol``.
+    backend : {"cholmod", "scipy"}, optional
+        Factorisation of the sparse path (default: CHOLMOD when installed).
+
+    Returns
+    -------
+    eigenvalues : ndarray, shape (m,)
+        Ascending (units of H).
+    vectors : ndarray, shape (n, m)
+        Orthonormal eigenvectors, column j belonging to ``eigenvalues[j]``.
+
+    Notes
+    -----
+    Lanczos can miss copies of a repeated eigenvalue (a cluster of zero modes, above all
+    when the shift had to grow). The sparse path therefore ends with explicit deflation:
+    Lanczos on ``P (H + s I)^-1 P``, P projecting out the vectors found, looks for further
+    eigenpairs up to the last one returned, and adds them (Rayleigh-Ritz) until it finds
+    none. The tests compare both paths on clusters of 23 and 67 equal eigenvalues.
+
+    Examples
+    --------
+    >>> H = sp.diags([3.0, 0.0, 1.0, 0.0, 2.0]).tocsr()
+    >>> w, V = lowest_modes(H, tol=1e-12, n_above=1)
+    >>> w.tolist(), V.shape
+    ([0.0, 0.0, 1.0], (5, 3))
+    >>> w, V = lowest_modes(H, k=2, dense_max=0)  # sparse shift-invert
+    >>> bool(np.allclose(w, 0.0))
+    True
+    """
+    n = H.shape[0]
+    if (k is None) == (tol is None):
+        raise ValueError("give exactly one of k and tol")
+    if k is not None and not 1 <= k <= n:
+        raise ValueError(f"k must lie in [1, {n}], got {k!r}")
+    if n_above < 0:
+        raise ValueError(f"n_above must be >= 0, got {n_above!r}")
+    if n <= dense_max or (k is not None and k >= n - 1) or n < 3:
+        return _dense_lowest(H, k, tol, n_above)
+    H = sp.csr_matrix(H)
+    s, op = _shift_invert(H, backend)
+    if k is not None:
+        w, V = _eigsh_lowest(H, k, -s, op)
+        w, V = _missed_copies(H, w, V, s, op, w[-1])
+        return w[:k], V[:, :k]
+    m = min(_K0, n - 2)
+    while True:
+        w, V = _eigsh_lowest(H, m, -s, op)
+        below = int(np.searchsorted(w, tol, side="right"))
+        if m - below > n_above:
+            upto = w[below + n_above - 1] if below + n_above else tol
+            w, V = _missed_copies(H, w, V, s, op, max(upto, tol))
+            below = int(np.searchsorted(w, tol, side="right"))
+            return w[:below + n_above], V[:, :below + n_above]
+        if m >= n - 2:  # eigsh needs k < n - 1 here: finish densely
+            return _dense_lowest(H, None, tol, n_above)
+        m = min(2 * m, n - 2)
+
+
+# --------------------------------------------------------------------------------------
+# floppy modes
+# --------------------------------------------------------------------------------------
+
+
+@dataclass
+class FloppyResult:
+    """Zero, rigid and floppy modes of a Hessian (plain data: counts and arrays).
+
+    Attributes
+    ----------
+    n_zero : int
+        Eigenvalues with ``|lambda| <= threshold``.
+    n_negative : int
+        Eigenvalues ``< -threshold`` (0 at a minimum; a saddle has some).
+    n_rigid : int
+        Rigid motions lying in the zero-mode space (6 for a free sheet at a minimum; fewer
+        when external potentials pin it).
+    n_floppy : int
+        ``n_zero - n_rigid``.
+    threshold : float
+        ``rel_tol * lambda_max`` (units of k).
+    lambda_max : float
+        Largest eigenvalue of the Hessian.
+    gap : float or None
+        Ratio ``lambda_first / max(|lambda_zero|, eps lambda_max)`` of the first eigenvalue
+        above the threshold to the largest magnitude among the zero eigenvalues (floored at
+        round-off, ``eps lambda_max``): how many times larger the first non-zero eigenvalue
+        is than the last zero one. A clean count has ``gap`` >> 1 (often 1e10 and more);
+        ``gap`` near 1 means the threshold cuts through a continuous spectrum. None when
+        every eigenvalue is zero.
+    eigenvalues : ndarray, shape (n_negative + n_zero + n_above,)
+        The lowest eigenvalues of the Hessian, ascending: the negative ones, the zero ones and
+        the next ``n_above`` ones.
+    modes : ndarray, shape (3N, n_floppy)
+        Orthonormal basis of the floppy subspace: the zero-mode space with the rigid
+        motions projected out (any basis of it; within it all eigenvalues are ~0).
+    floppiness : ndarray, shape (N, 3)
+        ``F_i`` = norm of the projection of the unit displacement ``e_i`` (coordinate c of
+        node j, ``i = 3 j + c``) onto the floppy subspace, in [0, 1].
+    method : str
+        ``"dense"`` or ``"sparse"``: how the eigenpairs were computed.
+    """
+
+    n_zero: int
+    n_negative: int
+    n_rigid: int
+    n_floppy: int
+    threshold: float
+    lambda_max: float
+    gap: float | None
+    eigenvalues: np.ndarray
+    modes: np.ndarray
+    floppiness: np.ndarray
+    method: str
+
+
+def _split_rigid(Z, R):
+    """Split span(Z) into rigid motions and their complement; return (n_rigid, floppy basis).
+
+    With ``Z^T R = U diag(sigma) W^T`` (Z and R orthonormal), the columns ``Z U`` are an
+    orthonormal basis of span(Z) whose first ones are the rigid motions inside it
+    (``sigma`` ~ 1) and whose others are orthogonal to every rigid motion.
+    """
+    if Z.shape[1] == 0:
+        return 0, Z
+    U, sigma, _ = np.linalg.svd(Z.T @ R, full_matrices=True)
+    n_rigid = int(np.sum(sigma > _RIGID_IN))
+    return n_rigid, Z @ U[:, n_rigid:]
+
+
+def _gap(w, zero, lam_max):
+    """First eigenvalue above the zero ones over the largest zero one (floored)."""
+    if zero.stop >= len(w):
+        return None
+    floor = np.finfo(float).eps * lam_max
+    last = max(float(np.max(np.abs(w[zero]))) if zero.stop > zero.start else 0.0, floor)
+    return float(w[zero.stop] / last)
+
+
+def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, backend=None):
+    """Zero, rigid and floppy modes of the Hessian at x, and the floppiness of every coordinate.
+
+    Parameters
+    ----------
+    model : springfem.Model
+        Its Hessian at ``x`` is analysed (every term of the model: bars, hinges, loads).
+    x : array_like, shape (N, 3) or (3N,)
+        A minimum of the energy (elsewhere the counts still follow the definitions, but a
+        gradient makes the rotations non-zero modes).
+    rel_tol : float
+        An eigenvalue is zero when ``|lambda| <= rel_tol * lambda_max``.
+    n_above : int
+        Eigenvalues above the threshold to report in ``eigenvalues`` (at least 1, for the gap).
+    dense_max : int
+        Dense ``eigh`` for ``3N <= dense_max``, sparse shift-invert above
+        (see :func:`lowest_modes`).
+    backend : {"cholmod", "scipy"}, optional
+        Factorisation of the sparse path.
+
+    Returns
+    -------
+    FloppyResult
+        ``n_zero``, ``n_negative``, ``n_rigid``, ``n_floppy``, ``threshold``,
+        ``lambda_max``, ``gap``, ``eigenvalues``, ``modes`` (3N, n_floppy),
+        ``floppiness`` (N, 3), ``method``.
+
+    Examples
+    --------
+    A free flat equilateral sheet: all N out-of-plane displacements and the 3 in-plane
+    rigid motions are zero modes, 6 of which are rigid.
+
+    >>> import springfem
+    >>> lat = springfem.lattices.equilateral(4, 4)
+    >>> r = floppy_modes(springfem.Model(lat), lat.points)
+    >>> r.n_zero, r.n_rigid, r.n_floppy
+    (19, 6, 13)
+    >>> bool(np.all(r.floppiness[:, :2] < 1e-6))  # in plane the sheet is rigid
+    True
+    """
+    if not (np.isfinite(rel_tol) and 0 < rel_tol < 1):
+        raise ValueError(f"rel_tol must lie in (0, 1), got {rel_tol!r}")
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    H = model.hessian(x)
+    n = H.shape[0]
+    lam_max = largest_eigenvalue(H)
+    threshold = rel_tol * max(lam_max, 0.0)
+    w, V = lowest_modes(H, tol=threshold, n_above=max(int(n_above), 1), dense_max=dense_max,
+                        backend=backend)
+    zero = slice(int(np.searchsorted(w, -threshold, side="left")),
+                 int(np.searchsorted(w, threshold, side="right")))
+    n_zero = zero.stop - zero.start
+    n_rigid, Q = _split_rigid(V[:, zero], rigid_modes(x))
+    F = np.sqrt(np.sum(Q * Q, axis=1)).reshape(-1, 3)
+    return FloppyResult(n_zero=n_zero, n_negative=zero.start, n_rigid=n_rigid,
+                        n_floppy=n_zero - n_rigid, threshold=float(threshold),
+                        lambda_max=lam_max, gap=_gap(w, zero, lam_max), eigenvalues=w, modes=Q,
+                        floppiness=np.minimum(F, 1.0),
+                        method="dense" if n <= dense_max else "sparse")
+
+
+# --------------------------------------------------------------------------------------
+# states of self-stress
+# --------------------------------------------------------------------------------------
+
+
+def compatibility_matrix(lattice, x):
+    """The compatibility (rigidity) matrix of the springs at x.
+
+    Parameters
+    ----------
+    lattice : springfem.lattices.Lattice
+        Its springs ``(a, b)`` (mesh edges and extra springs alike).
+    x : array_like, shape (N, 3) or (3N,)
+        Node positions.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (S, 3N)
+        Row s maps displacements to the first-order extension of spring s = (a, b):
+        ``u_ab . (dx_a - dx_b)`` with ``u_ab = (x_a - x_b) / |x_a - x_b|``. Dimensionless.
+        At zero energy the bar Hessian is ``C^T diag(k) C``.
+
+    Examples
+    --------
+    >>> import springfem
+    >>> lat = springfem.lattices.equilateral(2, 2)
+    >>> compatibility_matrix(lat, lat.points).shape
+    (5, 12)
+    """
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    a, b = lattice.springs[:, 0], lattice.springs[:, 1]
+    d = x[a] - x[b]
+    u = d / np.linalg.norm(d, axis=1, keepdims=True)
+    n_s = len(a)
+    rows = np.repeat(np.arange(n_s), 6)
+    cols = (3 * np.stack([a, b], axis=1)[:, :, None] + np.arange(3)).reshape(-1)
+    vals = np.concatenate([u, -u], axis=1).reshape(-1)
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n_s, 3 * len(x)))
+
+
+def self_stress_count(lattice, x, *, rel_tol=1e-8, dense_max=DENSE_MAX, backend=None):
+    """Number of states of self-stress of the springs at x: ``S - rank(C)``.
+
+    Parameters
+    ----------
+    lattice : springfem.lattices.Lattice
+    x : array_like, shape (N, 3) or (3N,)
+    rel_tol : float
+        A singular value sigma of C counts as zero when ``sigma^2 <= rel_tol sigma_max^2``
+        (the same relative threshold as :func:`floppy_modes` applies to the eigenvalues of
+        ``H = C^T diag(k) C``).
+    dense_max : int
+        Dense SVD of C when ``max(S, 3N) <= dense_max``; otherwise the zero eigenvalues of
+        the smaller Gram matrix (``C C^T``, S x S, or ``C^T C``, 3N x 3N) are counted with
+        :func:`lowest_modes` (sparse shift-invert).
+    backend : {"cholmod", "scipy"}, optional
+        Factorisation of the sparse path.
+
+    Returns
+    -------
+    int
+        States of self-stress: tensions ``t`` (S,) with ``C^T t = 0``.
+
+    Notes
+    -----
+    Maxwell-Calladine: ``dim null(C) = 3N - rank(C) = 3N - S + n_self_stress``, and null(C)
+    holds the six rigid motions, so ``n_floppy = 3N - S - 6 + n_self_stress`` for the
+    springs at any state where they carry no stress (the bar Hessian is then
+    ``C^T diag(k) C``, whose null space is null(C)). A generic non-planar sheet has no
+    self-stress, hence ``3N - S - 6`` floppy modes; a flat sheet is not generic: its
+    ``S - (2N - 3)`` in-plane self-stresses go with its N - 3 first-order out-of-plane
+    floppy modes. Under stress (a frustrated sheet that cannot relax to zero energy) the
+    stress term of the Hessian can stiffen mechanisms and the count no longer holds.
+
+    Examples
+    --------
+    >>> import springfem
+    >>> lat = springfem.lattices.equilateral(4, 4)
+    >>> self_stress_count(lat, lat.points)  # flat: S - (2N - 3) in-plane self-stresses
+    4
+    """
+    C = compatibility_matrix(lattice, x)
+    n_s, n = C.shape
+    if max(n_s, n) <= dense_max:
+        sigma = np.linalg.svd(C.toarray(), compute_uv=False)
+        rank = int(np.sum(sigma**2 > rel_tol * sigma[0] ** 2)) if len(sigma) else 0
+        return n_s - rank
+    G = (C @ C.T if n_s <= n else C.T @ C).tocsr()
+    tol = rel_tol * largest_eigenvalue(G)
+    w, _ = lowest_modes(G, tol=tol, dense_max=dense_max, backend=backend)
+    n_null = int(np.sum(w <= tol))
+    return n_null if n_s <= n else n_s - (n - n_null)
