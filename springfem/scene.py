@@ -766,14 +766,14 @@ def _run_modes(s, callback):
     return out, lat, model, x, point_data
 
 
-def _write_outputs(output, out_dir, lattice, model, x, point_data=None):
+def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique"):
     files = {}
     if output["vtu"] is not None:
         path = out_dir / output["vtu"]
         io.write_vtu(path, lattice, x, gradient=model.gradient(x), point_data=point_data)
         files["vtu"] = str(path)
     if output["png"] is not None:
-        path = io.snapshot_png(out_dir / output["png"], lattice, x)
+        path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view)
         files["png"] = None if path is None else str(path)
     return files
 
@@ -820,7 +820,9 @@ def run_scene(scene, out_dir=None, callback=None):
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
               "time_s": time.perf_counter() - t0}
     out_dir = Path.cwd() if out_dir is None else Path(out_dir)
-    result["files"] = _write_outputs(s["output"], out_dir, lat, model, x, *extra)
+    # A shaped cylinder is seen end-on, along its generator (the x axis).
+    view = "x" if s["protocol"]["type"] == "shape" else "oblique"
+    result["files"] = _write_outputs(s["output"], out_dir, lat, model, x, *extra, view=view)
     return result
 
 
