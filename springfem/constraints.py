@@ -31,9 +31,9 @@ class Constraints:
 
     def __init__(self, fixed=(), lines=None, planes=None, prescribed=None):
         self.fixed = sorted({int(i) for i in np.atleast_1d(np.asarray(fixed, dtype=np.int64))})
-        self.lines = {int(i): _unit(v, f"line direction of node {i}")
+        self.lines = {int(i): unit_vector(v, f"line direction of node {i}")
                       for i, v in (lines or {}).items()}
-        self.planes = {int(i): _unit(v, f"plane normal of node {i}")
+        self.planes = {int(i): unit_vector(v, f"plane normal of node {i}")
                        for i, v in (planes or {}).items()}
         self.prescribed = {int(i): np.asarray(v, dtype=float)
                            for i, v in (prescribed or {}).items()}
@@ -70,12 +70,15 @@ class Constraints:
         return dofs_removed >= 6
 
 
-def _unit(v, name):
+def unit_vector(v, name):
+    """``v`` normalised, or a ValueError naming ``name`` unless it is a finite non-zero 3-vector."""
     v = np.asarray(v, dtype=float)
     n = np.linalg.norm(v)
     if v.shape != (3,) or not np.isfinite(n) or n == 0:
-        raise ValueError(f"{name} must be a non-zero 3-vector")
+        raise ValueError(f"{name} must be a non-zero 3-vector, got {v.tolist()!r}")
     return v / n
+
+
 
 
 def _complement_basis(normal):

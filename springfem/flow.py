@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from springfem.linalg import NotPositiveDefinite
-from springfem.newton import SHIFT_FLOOR, newton
+from springfem.newton import SHIFT_FLOOR, newton, stop_status
 from springfem.result import History, RelaxResult
 
 __all__ = ["flow"]
@@ -82,11 +82,8 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3,
     t_phys = 0.0
     status = None
     while status is None:
-        if gn <= gtol:
-            status = 0
-            break
-        if nit >= maxiter:
-            status = 1
+        status = stop_status(gn, gtol, nit, maxiter)
+        if status is not None:
             break
         if check_basin and _in_basin(factor, H, g, scale, basin * problem.scale):
             break

@@ -112,6 +112,15 @@ class DirectSubproblem:
         return p, hits, lam
 
 
+def stop_status(gn, gtol, nit, maxiter):
+    """0 when converged (gradient max-norm ``gn <= gtol``), 1 at ``maxiter``, else None."""
+    if gn <= gtol:
+        return 0
+    if nit >= maxiter:
+        return 1
+    return None
+
+
 def _pred(g, H, p):
     """Predicted decrease of the quadratic model, -(g.p + 1/2 p.H.p)."""
     return -(g @ p + 0.5 * p @ (H @ p))
@@ -157,11 +166,8 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     hist.append(0.0, E, gn, radius, 0.0)
     status, nit, rejected = None, 0, 0
     while status is None:
-        if gn <= gtol:
-            status = 0
-            break
-        if nit >= maxiter:
-            status = 1
+        status = stop_status(gn, gtol, nit, maxiter)
+        if status is not None:
             break
         p, hits, lam = subproblem.solve(H, g, radius)
         pred = _pred(g, H, p)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from springfem.assembly import Term
+from springfem.constraints import unit_vector as _unit
 
 __all__ = ["radial", "wall", "point_forces"]
 
@@ -19,14 +20,6 @@ def _nodes(nodes, name):
     if nodes.ndim != 1:
         raise ValueError(f"{name}: nodes must be a 1-D list of node indices")
     return nodes[:, None]
-
-
-def _unit(v, name):
-    v = np.asarray(v, dtype=float)
-    n = np.linalg.norm(v)
-    if v.shape != (3,) or not np.isfinite(n) or n == 0:
-        raise ValueError(f"{name} must be a non-zero 3-vector, got {v!r}")
-    return v / n
 
 
 def _radial_kernel(x, strength, *, point, axis, radius, order):
