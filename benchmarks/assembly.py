@@ -20,7 +20,7 @@ import time
 import tracemalloc
 
 
-def one(side, factor=True, repeat=3):
+def one(side, factor=True, repeat=None):
     """Benchmark one square sheet of ``side`` x ``side`` nodes; returns a dict."""
     import numpy as np
 
@@ -34,15 +34,13 @@ def one(side, factor=True, repeat=3):
     model = springfem.Model(lat, bending="paper")
     t_pattern = time.perf_counter() - t
     x = lat.points + 1e-2 * np.random.default_rng(0).standard_normal(lat.points.shape)
-    times = []
-    tracemalloc.start()
-    for _ in range(repeat):
-        t = time.perf_counter()
-        E, g, H = model.evaluate(x, 2)
-        times.append(time.perf_counter() - t)
+    # Best of several runs; small sheets get more so that each size is timed for ~1 s.
+    repeat = repeat or max(3, min(50, 10**6 // lat.n_nodes))
+    t_eval = min(_timed(lambda: model.evaluate(x, 2)) for _ in range(repeat))
+    tracemalloc.start()  # peak memory of one evaluation, timed apart (tracing slows numpy)
+    E, g, H = model.evaluate(x, 2)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    t_eval = min(times)
     t_e1 = min(_timed(lambda: model.evaluate(x, 1)) for _ in range(repeat))
     n_elem = sum(t.n_elem for t in model.terms)
     out = {
@@ -57,9 +55,7 @@ def one(side, factor=True, repeat=3):
         t = time.perf_counter()
         f.factor(H, shift)
         out["analyze_plus_factor_s"] = time.perf_counter() - t
-        t = time.perf_counter()
-        f.factor(H, shift)
-        out["factor_s"] = time.perf_counter() - t
+        out["factor_s"] = min(_timed(lambda: f.factor(H, shift)) for _ in range(repeat))
         out["assembly_over_factor"] = t_eval / out["factor_s"]
     out["peak_rss_GB"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6
     return out
