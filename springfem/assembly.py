@@ -183,11 +183,6 @@ class Assembler:
                 blocks = np.searchsorted(keys, pair).astype(itype)
             self._maps.append((perm, blocks))
 
-    def empty_hessian(self):
-        """Return a CSR matrix on the pattern with all stored values zero."""
-        data = np.zeros(self.nnz)
-        return sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape, copy=False)
-
     def chunk_size(self, term):
         """Elements per chunk for ``term``."""
         return max(1, CHUNK_ENTRIES // (9 * term.m * term.m))

@@ -63,12 +63,6 @@ class Constraints:
         """True when every constrained node is fully held (fixed or prescribed)."""
         return not self.lines and not self.planes
 
-    def removes_rigid_motions(self):
-        """Whether the constraints alone remove all six rigid-body motions (a rough check)."""
-        dofs_removed = 3 * (len(self.fixed) + len(self.prescribed)) + 2 * len(self.lines) + len(
-            self.planes)
-        return dofs_removed >= 6
-
 
 def unit_vector(v, name):
     """``v`` normalised, or a ValueError naming ``name`` unless it is a finite non-zero 3-vector."""

@@ -59,9 +59,10 @@ def default_backend(n=None):
     if have_cholmod():
         return "cholmod"
     if not _warned:
-        warnings.warn("scikit-sparse (CHOLMOD) is not installed: springfem falls back to "
-                      "scipy factorisations (small problems) and AMG-preconditioned Krylov "
-                      "(large ones), which are slower", RuntimeWarning, stacklevel=3)
+        warnings.warn("scikit-sparse (CHOLMOD) is not available (not installed, or "
+                      "SPRINGFEM_NO_CHOLMOD is set): springfem falls back to scipy "
+                      "factorisations (small problems) and AMG-preconditioned Krylov (large "
+                      "ones), which are slower", RuntimeWarning, stacklevel=3)
         _warned = True
     return "scipy" if n is None or n <= 200_000 else "krylov"
 
