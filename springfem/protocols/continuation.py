@@ -1,0 +1,166 @@
+"""Pseudo-arc-length continuation of equilibria under a growing load, through limit points.
+
+The equilibria of ``E(x) - lambda f . x`` form a path in (u, lambda), u the unknowns left by
+the constraints. Load control fails at a limit point (snap-through: dlambda/ds changes
+sign, the Hessian becomes singular); following the arc length s of the path does not
+(Riks 1979; Crisfield 1981). Each step predicts along the unit tangent t of the path and
+corrects by Newton on the bordered system
+
+    [ H     -F ] [du]      [ g - lambda F                     ]
+    [ t_u^T t_l ] [dl] = - [ t . ((u, l) - (u_k, l_k)) - ds ]
+
+which stays regular at limit points. The lowest Hessian eigenvalue is recorded along the
+path; limit points are where dlambda/ds changes sign.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from springfem.constraints import Constraints, Problem
+
+__all__ = ["continuation"]
+
+
+def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, steps=200,
+                 max_load=None, max_displacement=None, tol=1e-10, max_newton=25):
+    """Trace the equilibrium path of ``model`` under point loads ``lambda * direction``.
+
+    Parameters
+    ----------
+    model : springfem.Model
+        Internal energy (the load is added here, not in the model).
+    x0 : array_like, shape (N, 3)
+        An equilibrium at zero load (the start of the path).
+    nodes : array_like of int
+        Loaded nodes.
+    direction : array_like, shape (3,) or (len(nodes), 3)
+        Force per unit load on each loaded node (units of k a per unit lambda).
+    constraints : springfem.Constraints, optional
+        Supports; they should remove the rigid motions.
+    ds : float
+        Arc-length step in the (u, lambda) space (units of a, with lambda scaled the same).
+    steps : int
+        Maximum number of steps.
+    max_load, max_displacement : float, optional
+        Stop when |lambda| or the largest node displacement exceeds these.
+    tol : float
+        Corrector tolerance on the residual max-norm (units of k a).
+    max_newton : int
+        Corrector iterations per step; a step that does not converge is halved.
+
+    Returns
+    -------
+    dict
+        ``load`` (n,), ``displacement`` (n, len(nodes), 3) of the loaded nodes, ``x``
+        (n, N, 3) states, ``arc_length`` (n,), ``lowest_eigenvalue`` (n,), ``limit_points``
+        (the path points nearest to where dlambda/ds changes sign), ``limit_loads`` (refined
+        by a parabola through the three path points around each) and ``converged``.
+    """
+    nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
+    problem = Problem(model, x0, constraints or Constraints())
+    f = np.zeros((model.n_nodes, 3))
+    f[nodes] = np.broadcast_to(np.asarray(direction, dtype=float), (len(nodes), 3))
+    F = _reduce(problem, f.ravel())
+    if not np.any(F):
+        raise ValueError("the load acts only on constrained coordinates")
+    u, lam = np.zeros(problem.n), 0.0
+    _, g, H = problem.evaluate(u, 2)
+    if np.max(np.abs(g), initial=0.0) > 1e3 * tol:
+        raise ValueError("x0 is not an equilibrium at zero load: relax it first")
+    t = _tangent(H, F, None)
+    path = [(lam, problem.full(u), _lowest(H))]
+    dl_ds = [t[-1]]
+    ok = True
+    for _ in range(steps):
+        h = ds
+        while True:
+            res = _correct(problem, F, u + h * t[:-1], lam + h * t[-1], u, lam, t, h, tol,
+                           max_newton)
+            if res is not None or h < 1e-6 * ds:
+                break
+            h *= 0.5
+        if res is None:
+            ok = False
+            break
+        u, lam, H = res
+        t = _tangent(H, F, t)
+        x = problem.full(u)
+        path.append((lam, x, _lowest(H)))
+        dl_ds.append(t[-1])
+        moved = np.max(np.abs(x - path[0][1]))
+        if (max_load is not None and abs(lam) > max_load) or (
+                max_displacement is not None and moved > max_displacement):
+            break
+    load = np.array([p[0] for p in path])
+    xs = np.array([p[1] for p in path])
+    dl = np.array(dl_ds)
+    limits = np.flatnonzero(np.sign(dl[1:]) != np.sign(dl[:-1]))
+    limits = np.array([i if abs(dl[i]) < abs(dl[i + 1]) else i + 1 for i in limits], dtype=int)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(
+        np.column_stack([xs.reshape(len(xs), -1), load]), axis=0), axis=1))])
+    return {"load": load, "x": xs, "displacement": xs[:, nodes] - xs[0, nodes], "arc_length": s,
+            "lowest_eigenvalue": np.array([p[2] for p in path]), "limit_points": limits,
+            "limit_loads": np.array([_vertex(s, load, i) for i in limits]), "converged": ok}
+
+
+def _vertex(s, y, i):
+    """Extremum of the parabola through the path points i-1, i, i+1 (y against arc length)."""
+    if i == 0 or i == len(y) - 1:
+        return float(y[i])
+    c2, c1, c0 = np.polyfit(s[i - 1:i + 2] - s[i], y[i - 1:i + 2], 2)
+    return float(c0 - c1 * c1 / (4 * c2)) if c2 != 0 else float(y[i])
+
+
+def _reduce(problem, v):
+    """Reduced form of a full-length vector (the transpose of the constraint map)."""
+    if problem._free is not None:
+        return v[problem._free]
+    if problem._T is not None:
+        return problem._T.T @ v
+    return v.copy()
+
+
+def _tangent(H, F, previous):
+    """Unit tangent (du, dlambda) of the path: H du = F dlambda, oriented like ``previous``."""
+    n = H.shape[0]
+    if previous is None:
+        v = spla.spsolve(H.tocsc(), F)
+        t = np.append(v, 1.0)
+    else:
+        # The bordered matrix is regular at limit points where H alone is singular.
+        A = sp.bmat([[H, -F[:, None]], [previous[None, :-1], previous[-1:, None]]], format="csc")
+        rhs = np.zeros(n + 1)
+        rhs[-1] = 1.0
+        t = spla.spsolve(A, rhs)
+    t /= np.linalg.norm(t)
+    if previous is not None and t @ previous < 0:
+        t = -t
+    return t
+
+
+def _correct(problem, F, u, lam, u0, lam0, t, h, tol, max_newton):
+    """Newton on the bordered system from the predictor; None if it does not converge."""
+    for _ in range(max_newton):
+        _, g, H = problem.evaluate(u, 2)
+        r = g - lam * F
+        c = t[:-1] @ (u - u0) + t[-1] * (lam - lam0) - h
+        if np.max(np.abs(r)) <= tol and abs(c) <= tol:
+            return u, lam, H
+        A = sp.bmat([[H, -F[:, None]], [t[None, :-1], t[-1:, None]]], format="csc")
+        d = spla.spsolve(A, -np.append(r, c))
+        if not np.all(np.isfinite(d)):
+            return None
+        u, lam = u + d[:-1], lam + d[-1]
+    return None
+
+
+def _lowest(H):
+    """Lowest eigenvalue of the reduced Hessian (dense for small problems)."""
+    if H.shape[0] <= 3000:
+        return float(np.linalg.eigvalsh(H.toarray())[0])
+    from springfem.modes import lowest_modes
+
+    return float(lowest_modes(H, k=1)[0][0])
