@@ -215,11 +215,10 @@ class Assembler:
             return self._chunk(x, order, *job)
 
         n_threads = min(threads(), len(jobs))
-        if n_threads > 1:
-            with ThreadPoolExecutor(n_threads) as pool:
-                parts = pool.map(work, jobs)  # results come back in job order: deterministic
-                for e, gw, hw in parts:
-                    E = _accumulate(E, g, data, e, gw, hw)
+        if n_threads > 1 and sum(t.n_elem for t in self.terms) >= THREADED_MIN_ELEMENTS:
+            # map returns results in job order, so the sums are those of a serial run.
+            for e, gw, hw in _pool(n_threads).map(work, jobs):
+                E = _accumulate(E, g, data, e, gw, hw)
         else:
             for job in jobs:
                 E = _accumulate(E, g, data, *work(job))
@@ -257,6 +256,18 @@ class Assembler:
         pos = rows[..., None] + r                                         # (n, m, 3, m, 3)
         vals = He.reshape(len(He), m, 3, m, 3)
         return lo, np.bincount(pos.ravel(), weights=vals.ravel(), minlength=hi - lo)
+
+
+#: Below this many elements the assembly runs serially (thread hand-off costs more).
+THREADED_MIN_ELEMENTS = 20_000
+_POOLS = {}
+
+
+def _pool(n):
+    """A process-wide thread pool of ``n`` workers, made once."""
+    if n not in _POOLS:
+        _POOLS[n] = ThreadPoolExecutor(n, thread_name_prefix="springfem-assembly")
+    return _POOLS[n]
 
 
 def threads():

@@ -173,6 +173,7 @@ def test_threaded_assembly_is_bitwise_serial(monkeypatch):
     lat, x = _sheet(7, 7)
     model = springfem.Model(lat, bending="paper")
     monkeypatch.setattr(assembly, "CHUNK_ENTRIES", 2000)  # many chunks
+    monkeypatch.setattr(assembly, "THREADED_MIN_ELEMENTS", 0)
     monkeypatch.setenv("SPRINGFEM_THREADS", "1")
     E1, g1, H1 = model.evaluate(x)
     monkeypatch.setenv("SPRINGFEM_THREADS", "3")

@@ -1,1 +1,1 @@
-"""Experimental protocols built on relax: shaping (more arrive with later issues)."""
+"""Experimental protocols built on relax: shaping, bistability survey, continuation, hysteresis."""
