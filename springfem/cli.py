@@ -122,6 +122,13 @@ def _summary(scene, result):
     if result["protocol"] == "shape":
         lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
                      f"{result['angle']:.6g} rad, R = {result['R']:.6g}")
+    if result["protocol"] == "bistability":
+        lines.append(f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "
+                     f"{result['bistable_nodes']}")
+    if result["protocol"] == "hysteresis":
+        lines.append(f"loop      area {result['loop_area']:.4g} a^2 (last cycle), "
+                     f"{result['n_jumps']} jumps, {result['n_plateaus']} plateaus over "
+                     f"{len(result['z_mid'])} steps")
     if result["protocol"] == "modes":
         lines.append(f"modes     {result['n_zero']} zero ({result['n_rigid']} rigid, "
                      f"{result['n_floppy']} floppy), {result['n_negative']} negative, "

@@ -61,9 +61,9 @@ TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "proto
 #: Values of ``[lattice] type``.
 LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
 #: Values of ``[protocol] type`` that run today.
-PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus")
+PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus", "hysteresis", "bistability")
 #: Protocols announced by later issues: named, but rejected as not implemented yet.
-FUTURE_PROTOCOLS = ("springback", "hysteresis", "bistability")
+FUTURE_PROTOCOLS = ("springback", "continuation")
 #: Routes of the bulk-modulus protocol.
 ROUTES = ("strain", "pressure", "both")
 #: Goal surfaces of the shape protocol that exist.
@@ -87,8 +87,11 @@ _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape",),
                   "relax": ("modes",), "rel_tol": ("modes",), "write_modes": ("modes",),
                   "max_modes": ("modes",), "route": ("bulk-modulus",),
                   "max_strain": ("bulk-modulus",), "n_points": ("bulk-modulus",),
-                  "tension_only": ("bulk-modulus",)}
-_OUTPUT_KEYS = {"vtu": None, "png": None}
+                  "tension_only": ("bulk-modulus",), "amplitude": ("hysteresis",),
+                  "step": ("hysteresis",), "cycles": ("hysteresis",),
+                  "tol": ("bistability",), "kick": ("bistability",),
+                  "trials": ("bistability",), "seed": ("bistability",)}
+_OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
 
 K_THETA_DEFAULT = 1e-3
 """Default dihedral-hinge stiffness, in units of k a^2 (the default of :class:`Model`)."""
@@ -259,6 +262,15 @@ def _resolve_protocol(t):
         out.update(_resolve_modes(where, t))
     elif typ == "bulk-modulus":
         out.update(_resolve_bulk_modulus(where, t))
+    elif typ == "hysteresis":
+        out.update(amplitude=_positive(f"{where} amplitude", t.get("amplitude", 3.0)),
+                   step=_positive(f"{where} step", t.get("step", 0.25)),
+                   cycles=_integer(f"{where} cycles", t.get("cycles", 4), 1))
+    elif typ == "bistability":
+        out.update(tol=_positive(f"{where} tol", t.get("tol", 0.05)),
+                   kick=_positive(f"{where} kick", t.get("kick", 0.3)),
+                   trials=_integer(f"{where} trials", t.get("trials", 30), 1),
+                   seed=_integer(f"{where} seed", t.get("seed", 0), 0))
     return out
 
 
@@ -474,6 +486,11 @@ def _check_combination(s):
         for name in ("constraints", "loads", "output"):
             if any(v for v in s[name].values()):
                 raise SceneError(f"[{name}]", f"protocol 'bulk-modulus' takes no {name}")
+    typ = s["protocol"]["type"]
+    if typ in ("hysteresis", "bistability") and any(s["constraints"].values()):
+        raise SceneError("[constraints]", f"protocol {typ!r} sets its own constraints")
+    if s["output"]["pvd"] is not None and typ != "hysteresis":
+        raise SceneError("[output] pvd", "a PVD series is written only by protocol 'hysteresis'")
     if s["protocol"]["type"] == "modes" and any(s["constraints"].values()):
         raise SceneError("[constraints]", "protocol 'modes' analyses the free sheet and takes "
                                           "no constraints (loads are allowed)")
@@ -766,6 +783,37 @@ def _run_modes(s, callback):
     return out, lat, model, x, point_data
 
 
+def _run_hysteresis(s, callback, out_dir):
+    from springfem.protocols.hysteresis import hysteresis
+
+    out, lat, model, x = _run_relax(s, callback)
+    p, pvd = s["protocol"], s["output"]["pvd"]
+    r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
+                   method=s["solver"]["method"], callback=callback,
+                   series=None if pvd is None else out_dir / pvd)
+    out.update(z_mid=r["z_mid"].tolist(), z_avg=r["z_avg"].tolist(),
+               loop_area=float(r["loop_area"]), loop_areas=np.asarray(r["loop_areas"]).tolist(),
+               n_jumps=int(r["n_jumps"]), n_plateaus=int(r["n_plateaus"]),
+               converged=bool(out["converged"] and r["converged"]))
+    if pvd is not None:
+        out["series"] = str(out_dir / pvd)
+    return out, lat, model, r["x_released"][-1]
+
+
+def _run_bistability(s, callback, out_dir):
+    from springfem.protocols.bistability import survey
+
+    out, lat, model, x = _run_relax(s, callback)
+    p = s["protocol"]
+    r = survey(model, x, tol=p["tol"], kick=p["kick"], trials=p["trials"], seed=p["seed"],
+               method=s["solver"]["method"], progress=callback)
+    out.update(n_surveyed=int(r["n_surveyed"]), n_bistable=int(r["n_bistable"]),
+               bistable_nodes=np.flatnonzero(r["bistable"]).tolist())
+    point_data = {"bistable": r["bistable"].astype(float), "angular_deficit": r["angular_deficit"],
+                  "other_energy": r["other_energy"]}
+    return out, lat, model, x, point_data
+
+
 def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique"):
     files = {}
     if output["vtu"] is not None:
@@ -814,12 +862,17 @@ def run_scene(scene, out_dir=None, callback=None):
         result = {"protocol": "bulk-modulus", **run_bulk_modulus_scene(s)}
         result.update(time_s=time.perf_counter() - t0, files={})
         return result
-    run = {"shape": _run_shape, "modes": _run_modes}.get(s["protocol"]["type"], _run_relax)
-    out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU, if any
-    result = {"protocol": s["protocol"]["type"], **out, "n_nodes": int(lat.n_nodes),
+    out_dir = Path.cwd() if out_dir is None else Path(out_dir)
+    typ = s["protocol"]["type"]
+    if typ in ("hysteresis", "bistability"):
+        run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability}[typ]
+        out, lat, model, x, *extra = run(s, callback, out_dir)
+    else:
+        run = {"shape": _run_shape, "modes": _run_modes}.get(typ, _run_relax)
+        out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
+    result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
               "time_s": time.perf_counter() - t0}
-    out_dir = Path.cwd() if out_dir is None else Path(out_dir)
     # A shaped cylinder is seen end-on, along its generator (the x axis).
     view = "x" if s["protocol"]["type"] == "shape" else "oblique"
     result["files"] = _write_outputs(s["output"], out_dir, lat, model, x, *extra, view=view)

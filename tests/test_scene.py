@@ -41,7 +41,7 @@ MINIMAL = {
     "solver": {"method": "newton", "backend": BACKEND, "gtol": 1e-10, "maxiter": 1000,
                "radius": None, "require_converged": False},
     "protocol": {"type": "relax"},
-    "output": {"vtu": None, "png": None},
+    "output": {"vtu": None, "png": None, "pvd": None},
 }
 
 # Scenes that together reach every key of every variant.
@@ -61,6 +61,8 @@ VARIANTS = [
      "output": {"vtu": "a.vtu", "png": "a.png"}},
     {"protocol": {"type": "shape"}, "energy": {"edge_springs": 0.1, "bending": "paper"}},
     {"protocol": {"type": "modes"}},
+    {"protocol": {"type": "hysteresis"}, "output": {"pvd": "h.pvd"}},
+    {"protocol": {"type": "bistability"}},
     {"lattice": {"type": "puckered", "periodic": True, "cells": [2, 1]},
      "protocol": {"type": "bulk-modulus"}},
 ]
@@ -336,7 +338,8 @@ def test_examples_load_and_small_ones_run(path, tmp_path):
 
 def test_examples_cover_the_protocols_and_variants():
     scenes = [load_scene(p) for p in EXAMPLES]
-    assert {s["protocol"]["type"] for s in scenes} == {"relax", "shape", "modes", "bulk-modulus"}
+    assert {s["protocol"]["type"] for s in scenes} == {"relax", "shape", "modes", "bulk-modulus",
+                                                        "hysteresis", "bistability"}
     assert {s["lattice"]["type"] for s in scenes} == {"equilateral", "random", "puckered", "mesh"}
     assert any(any(s["constraints"].values()) and any(s["loads"].values()) for s in scenes)
 
@@ -371,3 +374,27 @@ def test_progress_counts_the_relaxations_of_a_protocol():
     for nit in (1, 2, 3, 1, 2):
         progress(springfem.result.RelaxResult(nit=nit, energy=1.0, grad_norm=1.0))
     assert progress.stage == 2 and "run 2, it      2" in tty.getvalue()
+
+
+def test_hysteresis_scene_json_and_series(tmp_path):
+    result = run_scene({"lattice": {"type": "equilateral", "rows": 4, "cols": 4},
+                        "energy": {"bending": "paper"},
+                        "protocol": {"type": "hysteresis", "amplitude": 0.5, "step": 0.5,
+                                     "cycles": 1},
+                        "output": {"pvd": "h.pvd"}}, out_dir=tmp_path)
+    assert result["converged"]
+    assert result["z_mid"][1] - result["z_mid"][0] == pytest.approx(0.5)
+    assert len(result["z_mid"]) == len(result["z_avg"]) == 5
+    assert abs(result["loop_area"]) < 1e-3  # flat is the unique ground state: no memory
+    assert len(list(tmp_path.glob("h_*.vtu"))) == 5 and (tmp_path / "h.pvd").is_file()
+
+
+def test_bistability_scene_finds_the_apexes(tmp_path):
+    scene = {"lattice": {"type": "puckered", "rows": 6, "cols": 6},
+             "protocol": {"type": "bistability"}, "output": {"vtu": "b.vtu"}}
+    result = run_scene(scene, out_dir=tmp_path)
+    lat = lattices.puckered(6, 6)
+    apexes = np.flatnonzero(lat.point_data["apex"] & ~lat.boundary_nodes())
+    assert result["bistable_nodes"] == apexes.tolist()
+    mesh = meshio.read(tmp_path / "b.vtu")
+    np.testing.assert_array_equal(np.flatnonzero(mesh.point_data["bistable"]), apexes)
