@@ -122,6 +122,12 @@ def _summary(scene, result):
     if result["protocol"] == "shape":
         lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
                      f"{result['angle']:.6g} rad, R = {result['R']:.6g}")
+    if result["protocol"] == "springback":
+        steps = ", ".join(f"{st['deformation']:.3f}{'' if st['returned'] else ' (kept)'}"
+                          for st in result["steps"])
+        lines.append(f"eta       {result['eta']:.6g}; squeezed by {steps}")
+        lines.append(f"recovered up to deformation {result['max_recovered']:.4g}; IPR of the "
+                     f"first irreversible change {result['ipr']}")
     if result["protocol"] == "bistability":
         lines.append(f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "
                      f"{result['bistable_nodes']}")

@@ -61,9 +61,13 @@ TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "proto
 #: Values of ``[lattice] type``.
 LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
 #: Values of ``[protocol] type`` that run today.
-PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus", "hysteresis", "bistability")
+PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus", "hysteresis", "bistability",
+             "springback")
+#: Protocols whose result depends on which minimum is found: they relax with the gradient
+#: flow unless ``[solver] method`` says otherwise.
+FLOW_PROTOCOLS = ("shape", "springback", "hysteresis", "bistability")
 #: Protocols announced by later issues: named, but rejected as not implemented yet.
-FUTURE_PROTOCOLS = ("springback", "continuation")
+FUTURE_PROTOCOLS = ("continuation",)
 #: Routes of the bulk-modulus protocol.
 ROUTES = ("strain", "pressure", "both")
 #: Goal surfaces of the shape protocol that exist.
@@ -83,7 +87,8 @@ _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": 
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
 _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
-_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape",),
+_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "springback"),
+                  "strengths": ("springback",), "return_tol": ("springback",),
                   "relax": ("modes",), "rel_tol": ("modes",), "write_modes": ("modes",),
                   "max_modes": ("modes",), "route": ("bulk-modulus",),
                   "max_strain": ("bulk-modulus",), "n_points": ("bulk-modulus",),
@@ -262,6 +267,17 @@ def _resolve_protocol(t):
         out.update(_resolve_modes(where, t))
     elif typ == "bulk-modulus":
         out.update(_resolve_bulk_modulus(where, t))
+    elif typ == "springback":
+        out["angle"] = _number(f"{where} angle", t.get("angle", 1.9 * math.pi),
+                               lambda x: 0 < x <= 2 * math.pi, "an angle in (0, 2 pi] (radians)")
+        strengths = t.get("strengths", [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1])
+        if (not isinstance(strengths, list | tuple) or not strengths
+                or not all(_is_real(v) and math.isfinite(v) and v > 0 for v in strengths)
+                or any(b <= a for a, b in zip(strengths, strengths[1:]))):
+            raise SceneError(f"{where} strengths", "expected a non-empty increasing list of "
+                                                   f"positive numbers, got {_show(strengths)}")
+        out["strengths"] = [float(v) for v in strengths]
+        out["return_tol"] = _positive(f"{where} return_tol", t.get("return_tol", 1e-3))
     elif typ == "hysteresis":
         out.update(amplitude=_positive(f"{where} amplitude", t.get("amplitude", 3.0)),
                    step=_positive(f"{where} step", t.get("step", 0.25)),
@@ -357,7 +373,7 @@ def _resolve_start(t):
 def _resolve_solver(t, protocol, n_nodes):
     where = "[solver]"
     method = _choice(f"{where} method",
-                     t.get("method", "flow" if protocol == "shape" else "newton"), METHODS)
+                     t.get("method", "flow" if protocol in FLOW_PROTOCOLS else "newton"), METHODS)
     _check_keys(where, t, _SOLVER_KEYS, method, "method")
     out = {"method": method}
     if method in ("newton", "flow"):
@@ -465,7 +481,7 @@ def _resolve_output(t):
 
 def _check_combination(s):
     """Cross-table rules: what the shape protocol and the edge-spring reference support."""
-    shape = s["protocol"]["type"] == "shape"
+    shape = s["protocol"]["type"] in ("shape", "springback")
     if shape:
         if s["lattice"]["type"] == "mesh":
             raise SceneError("[lattice] type", "protocol 'shape' needs a builder lattice "
@@ -783,6 +799,28 @@ def _run_modes(s, callback):
     return out, lat, model, x, point_data
 
 
+def _run_springback(s, callback):
+    from springfem.protocols.shape import shape
+    from springfem.protocols.springback import springback
+
+    bending, C, k_theta = _bending(s["energy"])
+    p = s["protocol"]
+    opts = _relax_options(s["solver"], callback)
+    r = shape(_lattice(s), angle=p["angle"], bending=bending, C=C, k_theta=k_theta,
+              edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
+              seed=s["start"]["seed"], **opts)
+    method = opts.pop("method")
+    sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
+                    method=method, **opts)
+    out = _summary_of(r["shaped"])
+    out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
+               ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
+               moved_most=[int(i) for i in sb["moved_most"]],
+               converged=bool(r["converged"] and all(st["converged"] for st in sb["steps"])))
+    x = r["x"] if sb["x_released"] is None else sb["x_released"]
+    return out, r["lattice"], r["model"], x
+
+
 def _run_hysteresis(s, callback, out_dir):
     from springfem.protocols.hysteresis import hysteresis
 
@@ -868,13 +906,14 @@ def run_scene(scene, out_dir=None, callback=None):
         run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability}[typ]
         out, lat, model, x, *extra = run(s, callback, out_dir)
     else:
-        run = {"shape": _run_shape, "modes": _run_modes}.get(typ, _run_relax)
+        run = {"shape": _run_shape, "modes": _run_modes,
+               "springback": _run_springback}.get(typ, _run_relax)
         out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
               "time_s": time.perf_counter() - t0}
     # A shaped cylinder is seen end-on, along its generator (the x axis).
-    view = "x" if s["protocol"]["type"] == "shape" else "oblique"
+    view = "x" if s["protocol"]["type"] in ("shape", "springback") else "oblique"
     result["files"] = _write_outputs(s["output"], out_dir, lat, model, x, *extra, view=view)
     return result
 

@@ -1,6 +1,7 @@
 """Scenes: defaults, validation messages, building, running, outputs and the examples."""
 
 import io as _io
+import json
 import math
 import re
 import tomllib
@@ -63,6 +64,7 @@ VARIANTS = [
     {"protocol": {"type": "modes"}},
     {"protocol": {"type": "hysteresis"}, "output": {"pvd": "h.pvd"}},
     {"protocol": {"type": "bistability"}},
+    {"protocol": {"type": "springback"}},
     {"lattice": {"type": "puckered", "periodic": True, "cells": [2, 1]},
      "protocol": {"type": "bulk-modulus"}},
 ]
@@ -164,8 +166,10 @@ BAD = [
     ({"solver": {"require_converged": 1}}, "[solver] require_converged: expected true or false"),
     ({"protocol": {"type": "shape", "surface": "sphere"}},
      "[protocol] surface: goal surface 'sphere' is not implemented yet"),
-    ({"protocol": {"type": "springback"}}, "[protocol] type: protocol 'springback' is not "
-                                           "implemented yet"),
+    ({"protocol": {"type": "continuation"}}, "[protocol] type: protocol 'continuation' is "
+                                             "not implemented yet"),
+    ({"protocol": {"type": "springback", "strengths": [1e-2, 1e-3]}},
+     "[protocol] strengths: expected a non-empty increasing list"),
     ({"protocol": {"type": "shape", "angle": 7.0}}, "[protocol] angle: expected an angle"),
     ({"protocol": {"angle": 1.0}}, "[protocol] angle: applies only to protocol type 'shape'"),
     ({"protocol": {"type": "shape"}, "constraints": {"fixed": [0]}},
@@ -339,7 +343,8 @@ def test_examples_load_and_small_ones_run(path, tmp_path):
 def test_examples_cover_the_protocols_and_variants():
     scenes = [load_scene(p) for p in EXAMPLES]
     assert {s["protocol"]["type"] for s in scenes} == {"relax", "shape", "modes", "bulk-modulus",
-                                                        "hysteresis", "bistability"}
+                                                        "hysteresis", "bistability",
+                                                        "springback"}
     assert {s["lattice"]["type"] for s in scenes} == {"equilateral", "random", "puckered", "mesh"}
     assert any(any(s["constraints"].values()) and any(s["loads"].values()) for s in scenes)
 
@@ -398,3 +403,15 @@ def test_bistability_scene_finds_the_apexes(tmp_path):
     assert result["bistable_nodes"] == apexes.tolist()
     mesh = meshio.read(tmp_path / "b.vtu")
     np.testing.assert_array_equal(np.flatnonzero(mesh.point_data["bistable"]), apexes)
+
+
+def test_springback_scene_json(tmp_path):
+    result = run_scene({"lattice": {"type": "puckered", "rows": 6, "cols": 6},
+                        "energy": {"bending": "paper", "edge_springs": 0.1},
+                        "protocol": {"type": "springback", "strengths": [1e-5, 0.3]}},
+                       out_dir=tmp_path)
+    assert result["method"] == "flow"
+    weak, strong = result["steps"]
+    assert weak["returned"] and weak["deformation"] < strong["deformation"]
+    assert result["max_recovered"] == pytest.approx(weak["deformation"])
+    json.dumps(result)  # JSON-able

@@ -1,0 +1,112 @@
+"""Springback: squeeze a shaped cylinder inwards, release, and see whether it returns.
+
+MODEL.md section 4. The shaped sheet's cylinder axis is found by a least-squares circle fit
+of its (y, z) positions (the axis is along x, as the shaping protocol builds it). For each
+strength ``s`` of a radial potential ``1/2 s r^2`` towards that axis, the sheet is squeezed
+from the shaped state and relaxed, then released (potential removed) and relaxed again.
+Per step: the deformation reached (relative decrease of the mean distance to the axis), the
+residual strain after release (rms relative change of spring lengths from the shaped state)
+and whether the sheet returned (residual strain below ``return_tol``). Each squeeze starts
+from the shaped state, so the steps are independent trials of growing strength.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from springfem import geometry, potentials
+from springfem.model import Model
+from springfem.relax import relax
+
+__all__ = ["fit_axis", "springback"]
+
+
+def fit_axis(x):
+    """Axis (along x) of a cylinder-like sheet: circle fit of the (y, z) positions.
+
+    Returns
+    -------
+    point : ndarray, shape (3,)
+        A point of the axis, ``(0, y_c, z_c)``.
+    radius : float
+        Radius of the fitted circle (units of length).
+    """
+    y, z = x[:, 1], x[:, 2]
+    # Algebraic (Kasa) fit: y^2 + z^2 = 2 a y + 2 b z + c.
+    A = np.column_stack([2 * y, 2 * z, np.ones_like(y)])
+    (a, b, c), *_ = np.linalg.lstsq(A, y * y + z * z, rcond=None)
+    return np.array([0.0, a, b]), float(np.sqrt(c + a * a + b * b))
+
+
+def _spring_lengths(lattice, x):
+    return np.linalg.norm(x[lattice.springs[:, 0]] - x[lattice.springs[:, 1]], axis=1)
+
+
+def _mean_radius(x, point):
+    return float(np.mean(np.linalg.norm(x[:, 1:] - point[1:], axis=1)))
+
+
+def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow",
+               **relax_options):
+    """Squeeze-and-release steps of growing strength on a shaped sheet.
+
+    Parameters
+    ----------
+    model : springfem.Model
+        The sheet's energy (without the squeeze).
+    x_shaped : ndarray, shape (N, 3)
+        The relaxed shaped sheet (cylinder axis along x).
+    strengths : array_like, optional
+        Strengths of the radial potential (units of k), increasing. Default: 12 values
+        geometrically spaced from 1e-4 to 1e-1.
+    return_tol : float
+        The sheet has returned when the rms relative spring-length change after release is
+        below this.
+    method : str
+        Minimiser (default the gradient flow: which minimum is found matters here).
+    **relax_options
+        Passed to :func:`springfem.relax`.
+
+    Returns
+    -------
+    dict
+        ``steps`` (list of dicts: ``strength``, ``deformation``, ``residual_strain``,
+        ``returned``, ``converged``), ``max_recovered`` (largest deformation after which the
+        sheet returned, before the first irreversible step; 0 if none), ``ipr`` (IPR of the
+        dihedral change at the first irreversible step, None if every step returned),
+        ``moved_most`` (nodes that moved most there, after rigid alignment), ``radius`` (of
+        the shaped cylinder) and ``x_released`` (the first irreversible end state or None).
+    """
+    lat = model.lattice
+    strengths = np.geomspace(1e-4, 1e-1, 12) if strengths is None else np.asarray(strengths)
+    if strengths.ndim != 1 or np.any(strengths <= 0) or np.any(np.diff(strengths) <= 0):
+        raise ValueError("strengths must be positive and increasing")
+    point, radius = fit_axis(x_shaped)
+    L0 = _spring_lengths(lat, x_shaped)
+    r0 = _mean_radius(x_shaped, point)
+    opts = dict(relax_options, method=method)
+    steps, max_recovered, first = [], 0.0, None
+    for s in strengths:
+        squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
+        squeezed = relax(Model(lat, model.bending, C=model.C, k_theta=model.k_theta,
+                               theta0=model.theta0, terms=model.extra_terms + [squeeze]),
+                         x_shaped, **opts)
+        released = relax(model, squeezed.x, **opts)
+        strain = float(np.sqrt(np.mean(((_spring_lengths(lat, released.x) - L0) / L0) ** 2)))
+        step = {"strength": float(s), "deformation": 1.0 - _mean_radius(squeezed.x, point) / r0,
+                "residual_strain": strain, "returned": strain < return_tol,
+                "converged": bool(squeezed.converged and released.converged)}
+        steps.append(step)
+        if step["returned"] and first is None:
+            max_recovered = max(max_recovered, step["deformation"])
+        elif first is None:
+            first = released.x
+    out = {"steps": steps, "max_recovered": max_recovered, "radius": radius, "ipr": None,
+           "moved_most": [], "x_released": first}
+    if first is not None:
+        hinges = lat.hinges()
+        if len(hinges):
+            out["ipr"] = geometry.dihedral_change_ipr(x_shaped, first, hinges)[0]
+        moved = np.linalg.norm(geometry.align(first, x_shaped) - x_shaped, axis=1)
+        out["moved_most"] = np.argsort(moved)[::-1][:5].tolist()
+    return out
