@@ -49,7 +49,12 @@ def main():
     meshio.write(HERE / "disk.msh", disk, file_format="gmsh22", binary=False)
     points, tri = strip_mesh()
     meshio.write(HERE / "strip.obj", meshio.Mesh(points, [("triangle", tri)]))
-    print(f"wrote disk.msh ({len(disk.points)} nodes) and strip.obj ({len(points)} nodes)")
+    # The von Mises truss: supports at (-1, 0, 0) and (1, 0, 0), apex at (0, 0, 0.5); the
+    # support-support edge is a spring between two fixed nodes and never stretches.
+    truss = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.5]])
+    meshio.write(HERE / "truss.vtu", meshio.Mesh(truss, [("triangle", np.array([[0, 1, 2]]))]))
+    print(f"wrote disk.msh ({len(disk.points)} nodes), strip.obj ({len(points)} nodes) "
+          "and truss.vtu (3 nodes)")
 
 
 if __name__ == "__main__":

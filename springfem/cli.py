@@ -128,6 +128,11 @@ def _summary(scene, result):
         lines.append(f"eta       {result['eta']:.6g}; squeezed by {steps}")
         lines.append(f"recovered up to deformation {result['max_recovered']:.4g}; IPR of the "
                      f"first irreversible change {result['ipr']}")
+    if result["protocol"] == "continuation":
+        limits = ", ".join(f"{v:.6g}" for v in result["limit_loads"]) or "none"
+        lines.append(f"path      {len(result['load'])} points, load from "
+                     f"{min(result['load']):.4g} to {max(result['load']):.4g}; limit loads: "
+                     f"{limits}")
     if result["protocol"] == "bistability":
         lines.append(f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "
                      f"{result['bistable_nodes']}")

@@ -62,12 +62,12 @@ TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "proto
 LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
 #: Values of ``[protocol] type`` that run today.
 PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus", "hysteresis", "bistability",
-             "springback")
+             "springback", "continuation")
 #: Protocols whose result depends on which minimum is found: they relax with the gradient
 #: flow unless ``[solver] method`` says otherwise.
 FLOW_PROTOCOLS = ("shape", "springback", "hysteresis", "bistability")
 #: Protocols announced by later issues: named, but rejected as not implemented yet.
-FUTURE_PROTOCOLS = ("continuation",)
+FUTURE_PROTOCOLS = ()
 #: Routes of the bulk-modulus protocol.
 ROUTES = ("strain", "pressure", "both")
 #: Goal surfaces of the shape protocol that exist.
@@ -89,6 +89,9 @@ _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "ma
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
 _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "springback"),
                   "strengths": ("springback",), "return_tol": ("springback",),
+                  "nodes": ("continuation",), "direction": ("continuation",),
+                  "ds": ("continuation",), "steps": ("continuation",),
+                  "max_load": ("continuation",), "max_displacement": ("continuation",),
                   "relax": ("modes",), "rel_tol": ("modes",), "write_modes": ("modes",),
                   "max_modes": ("modes",), "route": ("bulk-modulus",),
                   "max_strain": ("bulk-modulus",), "n_points": ("bulk-modulus",),
@@ -278,6 +281,16 @@ def _resolve_protocol(t):
                                                    f"positive numbers, got {_show(strengths)}")
         out["strengths"] = [float(v) for v in strengths]
         out["return_tol"] = _positive(f"{where} return_tol", t.get("return_tol", 1e-3))
+    elif typ == "continuation":
+        if "nodes" not in t:
+            raise SceneError(f"{where} nodes", "missing: the loaded nodes")
+        out["nodes"] = t["nodes"]  # checked against the lattice size in load_scene
+        out["direction"] = _vector(f"{where} direction", t.get("direction", [0.0, 0.0, -1.0]),
+                                   nonzero=True)
+        out["ds"] = _positive(f"{where} ds", t.get("ds", 0.05))
+        out["steps"] = _integer(f"{where} steps", t.get("steps", 200), 1)
+        for key in ("max_load", "max_displacement"):
+            out[key] = None if t.get(key) is None else _positive(f"{where} {key}", t[key])
     elif typ == "hysteresis":
         out.update(amplitude=_positive(f"{where} amplitude", t.get("amplitude", 3.0)),
                    step=_positive(f"{where} step", t.get("step", 0.25)),
@@ -562,6 +575,8 @@ def load_scene(scene, *, base_dir=None):
         n_nodes = per_cell * lat["cells"][0] * lat["cells"][1]
     else:
         n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
+    if s["protocol"]["type"] == "continuation":
+        s["protocol"]["nodes"] = _node_list("[protocol] nodes", s["protocol"]["nodes"], n_nodes)
     s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"])
     s["start"] = _resolve_start(t["start"])
     s["constraints"] = _resolve_constraints(t["constraints"], n_nodes)
@@ -821,6 +836,21 @@ def _run_springback(s, callback):
     return out, r["lattice"], r["model"], x
 
 
+def _run_continuation(s, callback):
+    from springfem.protocols.continuation import continuation
+
+    out, lat, model, x = _run_relax(s, callback)
+    p = s["protocol"]
+    r = continuation(model, x, p["nodes"], p["direction"], constraints=_constraints(
+        s["constraints"]), ds=p["ds"], steps=p["steps"], max_load=p["max_load"],
+        max_displacement=p["max_displacement"], tol=max(s["solver"]["gtol"], 1e-12))
+    out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
+               lowest_eigenvalue=r["lowest_eigenvalue"].tolist(),
+               limit_points=r["limit_points"].tolist(), limit_loads=r["limit_loads"].tolist(),
+               converged=bool(out["converged"] and r["converged"]))
+    return out, lat, model, r["x"][-1]
+
+
 def _run_hysteresis(s, callback, out_dir):
     from springfem.protocols.hysteresis import hysteresis
 
@@ -907,7 +937,8 @@ def run_scene(scene, out_dir=None, callback=None):
         out, lat, model, x, *extra = run(s, callback, out_dir)
     else:
         run = {"shape": _run_shape, "modes": _run_modes,
-               "springback": _run_springback}.get(typ, _run_relax)
+               "springback": _run_springback,
+               "continuation": _run_continuation}.get(typ, _run_relax)
         out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),

@@ -65,6 +65,8 @@ VARIANTS = [
     {"protocol": {"type": "hysteresis"}, "output": {"pvd": "h.pvd"}},
     {"protocol": {"type": "bistability"}},
     {"protocol": {"type": "springback"}},
+    {"protocol": {"type": "continuation", "nodes": [5], "max_load": 1.0,
+                  "max_displacement": 2.0}},
     {"lattice": {"type": "puckered", "periodic": True, "cells": [2, 1]},
      "protocol": {"type": "bulk-modulus"}},
 ]
@@ -166,8 +168,7 @@ BAD = [
     ({"solver": {"require_converged": 1}}, "[solver] require_converged: expected true or false"),
     ({"protocol": {"type": "shape", "surface": "sphere"}},
      "[protocol] surface: goal surface 'sphere' is not implemented yet"),
-    ({"protocol": {"type": "continuation"}}, "[protocol] type: protocol 'continuation' is "
-                                             "not implemented yet"),
+    ({"protocol": {"type": "continuation"}}, "[protocol] nodes: missing"),
     ({"protocol": {"type": "springback", "strengths": [1e-2, 1e-3]}},
      "[protocol] strengths: expected a non-empty increasing list"),
     ({"protocol": {"type": "shape", "angle": 7.0}}, "[protocol] angle: expected an angle"),
@@ -344,7 +345,7 @@ def test_examples_cover_the_protocols_and_variants():
     scenes = [load_scene(p) for p in EXAMPLES]
     assert {s["protocol"]["type"] for s in scenes} == {"relax", "shape", "modes", "bulk-modulus",
                                                         "hysteresis", "bistability",
-                                                        "springback"}
+                                                        "springback", "continuation"}
     assert {s["lattice"]["type"] for s in scenes} == {"equilateral", "random", "puckered", "mesh"}
     assert any(any(s["constraints"].values()) and any(s["loads"].values()) for s in scenes)
 
@@ -415,3 +416,19 @@ def test_springback_scene_json(tmp_path):
     assert weak["returned"] and weak["deformation"] < strong["deformation"]
     assert result["max_recovered"] == pytest.approx(weak["deformation"])
     json.dumps(result)  # JSON-able
+
+
+def test_continuation_scene_snaps_a_truss_through(tmp_path):
+    points = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.5]])
+    meshio.write(tmp_path / "truss.vtu", meshio.Mesh(points, [("triangle", [[0, 1, 2]])]))
+    result = run_scene({"lattice": {"type": "mesh", "file": str(tmp_path / "truss.vtu")},
+                        "constraints": {"fixed": [0, 1],
+                                        "lines": [{"node": 2, "direction": [0, 0, 1]}]},
+                        "protocol": {"type": "continuation", "nodes": [2], "ds": 0.02,
+                                     "max_displacement": 1.05}}, out_dir=tmp_path)
+    assert result["converged"]
+    l0 = np.hypot(1.0, 0.5)
+    l_star = l0 ** (1 / 3)
+    p_max = 2 * np.sqrt(l_star**2 - 1) * (l0 / l_star - 1)  # von Mises truss, k = L = 1
+    assert max(result["limit_loads"]) == pytest.approx(p_max, rel=1e-3)
+    assert result["displacement"][-1][0][2] < -1.0  # snapped through to the other side
