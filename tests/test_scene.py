@@ -422,6 +422,7 @@ def test_continuation_scene_snaps_a_truss_through(tmp_path):
     points = np.array([[-1.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.5]])
     meshio.write(tmp_path / "truss.vtu", meshio.Mesh(points, [("triangle", [[0, 1, 2]])]))
     result = run_scene({"lattice": {"type": "mesh", "file": str(tmp_path / "truss.vtu")},
+                        "start": {"noise": 0.0},
                         "constraints": {"fixed": [0, 1],
                                         "lines": [{"node": 2, "direction": [0, 0, 1]}]},
                         "protocol": {"type": "continuation", "nodes": [2], "ds": 0.02,
@@ -430,5 +431,5 @@ def test_continuation_scene_snaps_a_truss_through(tmp_path):
     l0 = np.hypot(1.0, 0.5)
     l_star = l0 ** (1 / 3)
     p_max = 2 * np.sqrt(l_star**2 - 1) * (l0 / l_star - 1)  # von Mises truss, k = L = 1
-    assert max(result["limit_loads"]) == pytest.approx(p_max, rel=1e-3)
+    assert max(result["limit_loads"]) == pytest.approx(p_max, rel=2e-4)
     assert result["displacement"][-1][0][2] < -1.0  # snapped through to the other side
