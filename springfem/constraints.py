@@ -169,18 +169,29 @@ class Problem:
             x += self._T @ u
         return x.reshape(-1, 3)
 
+    @property
+    def free_dofs(self):
+        """Coordinates ``3 i + c`` that are unknowns when constraints only hold whole nodes
+        (None when nothing is constrained, or lines / planes mix coordinates)."""
+        return self._free
+
+    def reduce(self, v):
+        """Reduced form ``T^T v`` (n,) of a full-length vector v (3N,), e.g. a force."""
+        v = np.asarray(v, dtype=float).ravel()
+        if self._free is not None:
+            return v[self._free]
+        return self._T.T @ v if self._T is not None else v.copy()
+
     def evaluate(self, u, order=2):
         """Energy, reduced gradient (n,) and reduced Hessian (CSR n x n) at unknowns ``u``."""
         E, g, H = self.model.evaluate(self.full(u), order)
+        if g is not None:
+            g = self.reduce(g)
         if self._free is not None:
-            if g is not None:
-                g = g[self._free]
             if H is not None:
                 H = sp.csr_matrix((H.data[self._hmap], self._sub_indices, self._sub_indptr),
                                   shape=(self.n, self.n))
         elif self._T is not None:
-            if g is not None:
-                g = self._T.T @ g
             if H is not None:
                 H = (self._T.T @ H @ self._T).tocsr()
                 H.sort_indices()

@@ -37,6 +37,8 @@ from xml.etree import ElementTree as ET
 import meshio
 import numpy as np
 
+from springfem.lattices import spring_lengths
+
 __all__ = ["write_vtu", "write_series", "snapshot_png", "read_vtu"]
 
 #: Point arrays that :func:`write_vtu` derives from x, reference and gradient.
@@ -83,8 +85,7 @@ def spring_strain_energy(x, springs, rest_length, stiffness):
     strain, energy : (S,) float arrays
         A spring of zero rest length has infinite (or NaN) strain.
     """
-    L = np.linalg.norm(x[springs[:, 1]] - x[springs[:, 0]], axis=1)
-    dL = L - rest_length
+    dL = spring_lengths(springs, x) - rest_length
     with np.errstate(divide="ignore", invalid="ignore"):
         strain = dL / rest_length
     return strain, 0.5 * stiffness * dL**2

@@ -52,7 +52,7 @@ import scipy.sparse as sp
 from pyamg.aggregation import smoothed_aggregation_solver
 from pyamg.relaxation.smoothing import change_smoothers
 
-from springfem.linalg import NotPositiveDefinite
+from springfem.linalg import NotPositiveDefinite, rigid_modes
 
 __all__ = ["KrylovFactor", "SteihaugSubproblem", "rigid_body_modes", "FORCING"]
 
@@ -71,7 +71,7 @@ _COARSE_RTOL = 1e-10
 
 
 def rigid_body_modes(points, dofs=None):
-    """The six rigid-body modes (3 translations, 3 rotations) of a set of nodes.
+    """The rigid-body modes of :func:`springfem.linalg.rigid_modes`, restricted to ``dofs``.
 
     Parameters
     ----------
@@ -83,8 +83,8 @@ def rigid_body_modes(points, dofs=None):
     Returns
     -------
     ndarray, shape (len(dofs), 6)
-        Columns: translations along x, y, z, then rotations about x, y, z through the
-        centroid, each scaled to unit RMS per node.
+        Orthonormal columns: 3 translations, then the rotations about the principal axes
+        through the centroid (fewer for collinear nodes).
 
     Examples
     --------
@@ -92,15 +92,7 @@ def rigid_body_modes(points, dofs=None):
     >>> B.shape
     (9, 6)
     """
-    x = np.asarray(points, dtype=float).reshape(-1, 3)
-    c = x - x.mean(axis=0)
-    B = np.zeros((x.shape[0], 3, 6))
-    B[:, :, :3] = np.eye(3)
-    for k in range(3):  # rotation about axis k: e_k x c
-        B[:, :, 3 + k] = np.cross(np.eye(3)[k], c)
-    B = B.reshape(-1, 6)
-    norms = np.sqrt(np.mean(B[:, 3:] ** 2, axis=0) * 3)
-    B[:, 3:] /= np.where(norms > 0, norms, 1.0)
+    B = rigid_modes(points)  # orthonormal; any basis of the same span serves AMG
     return B if dofs is None else B[np.asarray(dofs)]
 
 

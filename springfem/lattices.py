@@ -46,6 +46,7 @@ __all__ = [
     "puckered_equal",
     "from_mesh",
     "with_edge_springs",
+    "spring_lengths",
 ]
 
 MESH_EDGE = 0
@@ -724,6 +725,12 @@ def _colour(i, j):
     return (i - j // 2 - j) % 3
 
 
+def spring_lengths(springs, x):
+    """Lengths (S,) of springs (S, 2) at positions x (N, 3)."""
+    x = np.asarray(x, dtype=float).reshape(-1, 3)
+    return np.linalg.norm(x[springs[:, 1]] - x[springs[:, 0]], axis=1)
+
+
 def _puckered_rest(on_centre, rim_colour, swapped, a_m, a_l, a):
     """Rest lengths of the puckered rule: centre-to-colour-1 a_m, to colour 2 a_l (swapped in
     rotated columns), rim-rim 1, all times ``a``; arrays over springs."""
@@ -904,7 +911,7 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
         stiff = stiffness if stiff is None else stiff
     else:
         springs, kind = topo.edges, None
-        lengths = np.linalg.norm(points[springs[:, 0]] - points[springs[:, 1]], axis=1)
+        lengths = spring_lengths(springs, points)
         if isinstance(rest_length, str):
             if rest_length != "current":
                 raise ValueError(f"rest_length must be 'current', a number or an array, "

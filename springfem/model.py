@@ -82,6 +82,11 @@ class Model:
         """Number of hinge elements (0 without bending)."""
         return sum(t.n_elem for t in self.terms if "hinges" in t.name)
 
+    def with_terms(self, terms):
+        """The same lattice and hinges with extra ``terms`` (e.g. a squeeze) added."""
+        return Model(self.lattice, self.bending, C=self.C, k_theta=self.k_theta,
+                     theta0=self.theta0, terms=self.extra_terms + list(terms))
+
     def _x(self, x):
         x = np.asarray(x)
         if x.size != 3 * self.n_nodes:

@@ -31,6 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from springfem import linalg
+from springfem.linalg import rigid_modes
 
 __all__ = ["rigid_modes", "lowest_modes", "largest_eigenvalue", "FloppyResult",
            "floppy_modes", "compatibility_matrix", "self_stress_count", "DENSE_MAX"]
@@ -51,47 +52,6 @@ _N_CHECK = 4  # eigenpairs of each deflated search for copies Lanczos missed
 # --------------------------------------------------------------------------------------
 # rigid motions
 # --------------------------------------------------------------------------------------
-
-
-def rigid_modes(x):
-    """The rigid motions of a set of nodes, orthonormal, built analytically.
-
-    Parameters
-    ----------
-    x : array_like, shape (N, 3) or (3N,)
-        Node positions (units of length).
-
-    Returns
-    -------
-    ndarray, shape (3N, 6)
-        Orthonormal columns: translations along x, y and z, then infinitesimal rotations
-        about the principal axes of inertia through the centroid, in ascending order of the
-        principal moment. Rotations about principal axes are mutually orthogonal (their
-        inner product is the inertia tensor), so dividing each by the square root of its
-        moment makes the set orthonormal without any numerical orthogonalisation. A rotation
-        with a vanishing moment (collinear nodes: the rotation about their line) is not a
-        motion and is left out, so the result then has fewer than six columns.
-
-    Examples
-    --------
-    >>> x = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], dtype=float)
-    >>> R = rigid_modes(x)
-    >>> R.shape, bool(np.allclose(R.T @ R, np.eye(6)))
-    ((9, 6), True)
-    >>> rigid_modes([[0, 0, 0], [1, 0, 0], [2, 0, 0]]).shape  # collinear: 5 motions
-    (9, 5)
-    """
-    x = np.asarray(x, dtype=float).reshape(-1, 3)
-    n = len(x)
-    c = x - x.mean(axis=0)
-    inertia = np.sum(c * c) * np.eye(3) - c.T @ c  # sum_i |c_i|^2 I - c_i c_i^T
-    moments, axes = np.linalg.eigh(inertia)
-    keep = moments > 1e-12 * max(moments[-1], np.finfo(float).tiny)
-    trans = np.zeros((n, 3, 3))
-    trans[:, [0, 1, 2], [0, 1, 2]] = 1.0 / np.sqrt(n)
-    # rotation about unit axis w: displacement w x c_i, squared norm summed = w^T inertia w
-    rot = np.cross(axes.T[keep][None, :, :], c[:, None, :]) / np.sqrt(moments[keep])[:, None]
-    return np.concatenate([trans, np.swapaxes(rot, 1, 2)], axis=2).reshape(3 * n, -1)
 
 
 # --------------------------------------------------------------------------------------

@@ -104,8 +104,7 @@ def _linear_algebra(backend, options, problem):
         if problem.constraints.selection_only:
             # Rigid-body modes of the start as AMG near-null space: 2-3x fewer CG iterations
             # than translations alone on thin sheets (benchmarks/krylov.py).
-            dofs = problem._free if problem._free is not None else None
-            kopts["near_null"] = krylov.rigid_body_modes(problem.x_base, dofs=dofs)
+            kopts["near_null"] = krylov.rigid_body_modes(problem.x_base, dofs=problem.free_dofs)
         factor = krylov.KrylovFactor(**kopts)
         return factor, krylov.SteihaugSubproblem(factor)
     fopts = {"ordering": options.pop("ordering")} if "ordering" in options else {}

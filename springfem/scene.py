@@ -767,14 +767,19 @@ def _run_relax(s, callback):
     return out, lat, model, res.x
 
 
-def _run_shape(s, callback):
+def _shaped(s, opts):
+    """The shape protocol of MODEL.md on the scene's lattice onto ``[protocol] angle``."""
     from springfem.protocols.shape import shape
 
     bending, C, k_theta = _bending(s["energy"])
+    return shape(_lattice(s), angle=s["protocol"]["angle"], bending=bending, C=C,
+                 k_theta=k_theta, edge_springs=s["energy"]["edge_springs"],
+                 noise=s["start"]["noise"], seed=s["start"]["seed"], **opts)
+
+
+def _run_shape(s, callback):
     p = s["protocol"]
-    r = shape(_lattice(s), angle=p["angle"], bending=bending, C=C, k_theta=k_theta,
-              edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
-              seed=s["start"]["seed"], **_relax_options(s["solver"], callback))
+    r = _shaped(s, _relax_options(s["solver"], callback))
     flat, shaped = r["flat"], r["shaped"]
     out = _summary_of(shaped if flat.converged else flat)
     out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
@@ -815,15 +820,11 @@ def _run_modes(s, callback):
 
 
 def _run_springback(s, callback):
-    from springfem.protocols.shape import shape
     from springfem.protocols.springback import springback
 
-    bending, C, k_theta = _bending(s["energy"])
     p = s["protocol"]
     opts = _relax_options(s["solver"], callback)
-    r = shape(_lattice(s), angle=p["angle"], bending=bending, C=C, k_theta=k_theta,
-              edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
-              seed=s["start"]["seed"], **opts)
+    r = _shaped(s, opts)
     method = opts.pop("method")
     sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
                     method=method, **opts)

@@ -20,6 +20,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from springfem.constraints import Constraints, Problem
+from springfem.modes import lowest_modes
 
 __all__ = ["continuation"]
 
@@ -63,7 +64,7 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
     problem = Problem(model, x0, constraints or Constraints())
     f = np.zeros((model.n_nodes, 3))
     f[nodes] = np.broadcast_to(np.asarray(direction, dtype=float), (len(nodes), 3))
-    F = _reduce(problem, f.ravel())
+    F = problem.reduce(f)
     if not np.any(F):
         raise ValueError("the load acts only on constrained coordinates")
     u, lam = np.zeros(problem.n), 0.0
@@ -114,15 +115,6 @@ def _vertex(s, y, i):
     return float(c0 - c1 * c1 / (4 * c2)) if c2 != 0 else float(y[i])
 
 
-def _reduce(problem, v):
-    """Reduced form of a full-length vector (the transpose of the constraint map)."""
-    if problem._free is not None:
-        return v[problem._free]
-    if problem._T is not None:
-        return problem._T.T @ v
-    return v.copy()
-
-
 def _tangent(H, F, previous):
     """Unit tangent (du, dlambda) of the path: H du = F dlambda, oriented like ``previous``."""
     n = H.shape[0]
@@ -158,9 +150,5 @@ def _correct(problem, F, u, lam, u0, lam0, t, h, tol, max_newton):
 
 
 def _lowest(H):
-    """Lowest eigenvalue of the reduced Hessian (dense for small problems)."""
-    if H.shape[0] <= 3000:
-        return float(np.linalg.eigvalsh(H.toarray())[0])
-    from springfem.modes import lowest_modes
-
+    """Lowest eigenvalue of the reduced Hessian."""
     return float(lowest_modes(H, k=1)[0][0])

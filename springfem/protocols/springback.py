@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from springfem import geometry, potentials
-from springfem.model import Model
+from springfem.lattices import spring_lengths
 from springfem.relax import relax
 
 __all__ = ["fit_axis", "springback"]
@@ -36,10 +36,6 @@ def fit_axis(x):
     A = np.column_stack([2 * y, 2 * z, np.ones_like(y)])
     (a, b, c), *_ = np.linalg.lstsq(A, y * y + z * z, rcond=None)
     return np.array([0.0, a, b]), float(np.sqrt(c + a * a + b * b))
-
-
-def _spring_lengths(lattice, x):
-    return np.linalg.norm(x[lattice.springs[:, 0]] - x[lattice.springs[:, 1]], axis=1)
 
 
 def _mean_radius(x, point):
@@ -82,17 +78,15 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     if strengths.ndim != 1 or np.any(strengths <= 0) or np.any(np.diff(strengths) <= 0):
         raise ValueError("strengths must be positive and increasing")
     point, radius = fit_axis(x_shaped)
-    L0 = _spring_lengths(lat, x_shaped)
+    L0 = spring_lengths(lat.springs, x_shaped)
     r0 = _mean_radius(x_shaped, point)
     opts = dict(relax_options, method=method)
     steps, max_recovered, first = [], 0.0, None
     for s in strengths:
         squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
-        squeezed = relax(Model(lat, model.bending, C=model.C, k_theta=model.k_theta,
-                               theta0=model.theta0, terms=model.extra_terms + [squeeze]),
-                         x_shaped, **opts)
+        squeezed = relax(model.with_terms([squeeze]), x_shaped, **opts)
         released = relax(model, squeezed.x, **opts)
-        strain = float(np.sqrt(np.mean(((_spring_lengths(lat, released.x) - L0) / L0) ** 2)))
+        strain = float(np.sqrt(np.mean(((spring_lengths(lat.springs, released.x) - L0) / L0) ** 2)))
         step = {"strength": float(s), "deformation": 1.0 - _mean_radius(squeezed.x, point) / r0,
                 "residual_strain": strain, "returned": strain < return_tol,
                 "converged": bool(squeezed.converged and released.converged)}
