@@ -26,7 +26,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 __all__ = ["rigid_modes", "NotPositiveDefinite", "CholmodFactor", "ScipyFactor", "have_cholmod",
-           "default_backend", "make_factor", "BACKENDS"]
+           "default_backend", "direct_backend", "make_factor", "BACKENDS"]
 
 BACKENDS = ("cholmod", "krylov", "scipy")
 
@@ -106,6 +106,15 @@ def default_backend(n=None):
                       "ones), which are slower", RuntimeWarning, stacklevel=3)
         _warned = True
     return "scipy" if n is None or n <= 200_000 else "krylov"
+
+
+def direct_backend(backend=None, n=None):
+    """A direct factorisation backend name: the default (``cholmod`` or its ``scipy``
+    fallback) when None, ``krylov`` mapped to ``scipy``; ValueError for unknown names."""
+    backend = default_backend(n) if backend is None else backend
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    return "scipy" if backend == "krylov" else backend
 
 
 def _as_csc(A):

@@ -98,12 +98,6 @@ def _dense(H):
     return H.toarray() if sp.issparse(H) else np.asarray(H, dtype=float)
 
 
-def _direct_backend(backend, n):
-    """A direct factorisation backend: the default one, with krylov replaced by scipy."""
-    backend = linalg.default_backend(n) if backend is None else backend
-    return "scipy" if backend == "krylov" else backend
-
-
 def _shift_invert(H, backend):
     """Factorise ``H + s I`` for the smallest positive shift s of the sequence that works.
 
@@ -113,7 +107,7 @@ def _shift_invert(H, backend):
     """
     n = H.shape[0]
     g = max(_gershgorin(H), np.finfo(float).tiny)
-    factor = linalg.make_factor(_direct_backend(backend, n))
+    factor = linalg.make_factor(linalg.direct_backend(backend, n))
     s = _SHIFT0 * g
     while True:
         try:

@@ -718,14 +718,6 @@ class PeriodicProblem:
 # --------------------------------------------------------------------------------------
 
 
-def _backend(backend):
-    if backend is None:
-        return "cholmod" if linalg.have_cholmod() else "scipy"
-    if backend not in ("cholmod", "scipy"):
-        raise ValueError(f"backend must be 'cholmod' or 'scipy' (direct), got {backend!r}")
-    return backend
-
-
 def relax_cell(cell, box="fixed", *, x0=None, box0=None, pressure=0.0, pin=0, backend=None,
                gtol=1e-10, maxiter=1000, problem=None, **problem_options):
     """Relax a periodic cell with trust-region Newton (:func:`springfem.newton.newton`).
@@ -760,7 +752,7 @@ def relax_cell(cell, box="fixed", *, x0=None, box0=None, pressure=0.0, pin=0, ba
     """
     from springfem.newton import DirectSubproblem, newton
 
-    backend = _backend(backend)
+    backend = linalg.direct_backend(backend)
     if problem is not None and problem.box_mode != box:
         raise ValueError(f"problem has box={problem.box_mode!r}, not {box!r}")
     if problem is None:
@@ -873,7 +865,7 @@ def elastic_constants(cell, x=None, box=None, *, backend=None, **problem_options
     Hxx = H[:nx, :nx].tocsr()
     Hxx.sort_indices()
     Hxw = H[:nx, nx:].toarray()
-    factor = linalg.make_factor(_backend(backend))
+    factor = linalg.make_factor(linalg.direct_backend(backend))
     # the tiny shift regularises zero modes the box does not couple to (flat z motions)
     factor.factor(Hxx, 1e-12 * float(np.max(np.abs(Hxx.diagonal()), initial=1.0)))
     S = H[nx:, nx:].toarray() - Hxw.T @ factor.solve(Hxw)
