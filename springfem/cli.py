@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import importlib
+import importlib.util
 import json
 import math
 import sys
@@ -29,6 +31,24 @@ from springfem.scene import SceneError, dumps_scene, load_scene, run_scene
 __all__ = ["main", "DEMO_SCENE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+#: Further commands, each a module with ``add_parser(subparsers)`` (which adds its parser)
+#: and ``main(args) -> int`` (which runs it and returns the exit status).
+COMMANDS = {
+    "reproduce": "springfem.commands.reproduce",
+    "bench": "springfem.commands.bench",
+    "sweep": "springfem.commands.sweep",
+    "results": "springfem.commands.results",
+}
+
+
+def _command_modules():
+    """The modules of :data:`COMMANDS` that exist, by command name."""
+    found = {}
+    for name, module in COMMANDS.items():
+        if importlib.util.find_spec(module) is not None:
+            found[name] = importlib.import_module(module)
+    return found
 
 #: The scene ``springfem demo`` runs (what ``make demo`` shows).
 DEMO_SCENE = {
@@ -65,6 +85,8 @@ def _parser():
     demo.add_argument("--out", metavar="DIR", default="demo-output",
                       help="output folder (default: demo-output)")
     demo.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    for module in _command_modules().values():
+        module.add_parser(sub)
     return parser
 
 
@@ -244,7 +266,11 @@ def main(argv=None):
         return EXIT_USAGE
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        return _cmd_run(args) if args.command == "run" else _cmd_demo(args)
+        if args.command == "run":
+            return _cmd_run(args)
+        if args.command == "demo":
+            return _cmd_demo(args)
+        return _command_modules()[args.command].main(args)
 
 
 if __name__ == "__main__":  # pragma: no cover

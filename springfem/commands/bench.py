@@ -1,0 +1,42 @@
+"""``springfem bench precision|scaling|stability``: measured cost and accuracy.
+
+Each benchmark is a module of :mod:`springfem.bench` with ``add_arguments(parser)`` and
+``run(args) -> int``; this command only dispatches to them.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+#: Benchmark name -> (module, one-line help).
+BENCHMARKS = {
+    "precision": ("springfem.bench.precision", "work-precision diagrams: error against run time"),
+    "scaling": ("springfem.bench.scaling", "assembly and factorisation cost from 1e2 to 1e6 nodes"),
+    "stability": ("springfem.bench.stability", "stiff and extreme cases: converge or fail loudly"),
+}
+
+
+def add_parser(subparsers):
+    """Add ``bench`` and its sub-commands to the ``springfem`` parser."""
+    bench = subparsers.add_parser("bench", help="benchmarks: precision, scaling, stability",
+                                  description="Measure what answers cost and how accurate "
+                                              "they are (timings are written, never asserted).")
+    sub = bench.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
+    for name, (module, text) in BENCHMARKS.items():
+        parser = sub.add_parser(name, help=text, description=text)
+        try:
+            importlib.import_module(module).add_arguments(parser)
+        except ModuleNotFoundError as err:
+            if err.name != module:
+                raise
+            parser.set_defaults(_missing=module)
+    return bench
+
+
+def main(args):
+    """Run the chosen benchmark; return its exit status."""
+    module = getattr(args, "_missing", None)
+    if module is not None:
+        print(f"springfem: error: bench {args.benchmark}: {module} is not installed")
+        return 2
+    return importlib.import_module(BENCHMARKS[args.benchmark][0]).run(args)
