@@ -1,10 +1,39 @@
-"""Shaping: relax flat, wrap onto a goal cylinder, relax, and measure the error eta.
+"""Shaping: relax flat, place on a goal surface, relax, and measure the error eta.
 
 MODEL.md section 4: relax a sheet from flat plus a tiny seeded out-of-plane noise; fit its
-mid-plane and measure its projected area per node A_r; place the nodes on the regular
-lattice with the same area per node, wrapped isometrically onto a cylinder whose generator
-is the x axis and which subtends ``angle``; relax; compare the row-averaged (y, z) profiles
-of the shaped and the flat relaxed sheet with the goal arc (:func:`springfem.geometry.eta`).
+mid-plane and measure its projected area per node A_r; place the nodes of the regular
+lattice, scaled to the same area per node, on the goal surface; relax; compare the shaped and
+the flat relaxed sheet with the goal.
+
+Goal surfaces (``surface``), all opening towards +z with the middle of the sheet's bounding
+box at the goal's symmetry point:
+
+- ``"cylinder"`` (MODEL.md's goal), subtending ``angle``: the lattice is wrapped isometrically
+  around the x axis (:func:`springfem.geometry.wrap_on_cylinder`). eta exactly as MODEL.md
+  defines it (:func:`springfem.geometry.eta`): each row of nodes is averaged into one (y, z)
+  point (the cylinder is invariant along x), each profile is aligned to the goal arc by the
+  best 2D rotation + translation, and ``eta = sum Z_i^2 / sum Z0_i^2`` with ``Z_i`` the
+  distance of row point i to the nearest point of the arc (its ends included).
+- ``"sphere"`` of ``curvature`` 1 / R and ``"saddle"`` z = c (x^2 - y^2) of ``curvature`` c
+  (principal curvatures +-2c, Gaussian curvature -4c^2 at the saddle point). No isometric
+  placement exists; both use the *geodesic polar map* about the middle of the sheet
+  (:func:`springfem.geometry.wrap_on_sphere`, :func:`springfem.geometry.wrap_on_saddle`):
+  every node keeps its distance from the middle, measured along the geodesic that leaves the
+  symmetry point in the node's direction (on the sphere: the azimuthal equidistant map).
+  Lengths across those rays shrink on the sphere by ``sin(r/R) / (r/R)`` and grow on the
+  saddle; the sheet's area per node is matched in the flat lattice that is mapped, as for the
+  cylinder. The goal is bounded like the cylinder's arc: on the sphere the cap about the
+  lowest point whose angular radius is the largest polar angle of the placed nodes; on the
+  saddle the part above the bounding rectangle (in x, y) of the placed nodes. (An unbounded
+  saddle is almost flat far from the saddle point, and a flat sheet slid out there would fit
+  it nearly perfectly: eta would lose its meaning.) A sphere cap beyond a hemisphere is
+  rejected (the map would fold the sheet over itself); any saddle coefficient c > 0 fits.
+  eta generalises the cylinder's (:func:`springfem.geometry.surface_eta`): with no
+  translation symmetry to average over, every node is a point; each sheet is aligned to the
+  goal by the best 3D rigid motion (least squares of the nearest-point distances, starts from
+  the Kabsch fit onto the placed nodes and that fit turned over), and
+  ``eta = sum Z_i^2 / sum Z0_i^2`` over the nodes, ``Z_i`` each node's distance to the
+  nearest point of the goal. 0: the sheet kept the goal; 1: it is the relaxed flat sheet.
 
 When edge springs are asked for, their rest lengths are the lengths in the sheet relaxed
 without them (MODEL.md section 2): that relaxed sheet is then also the relaxed flat sheet
@@ -13,6 +42,7 @@ of the full model, since the edge springs add no force there.
 
 from __future__ import annotations
 
+import functools
 import time
 
 import numpy as np
@@ -22,7 +52,19 @@ from springfem.lattices import with_edge_springs
 from springfem.model import Model
 from springfem.relax import relax
 
-__all__ = ["flat_start", "relaxed_flat", "wrapped_start", "shape"]
+__all__ = ["SURFACES", "GoalError", "flat_start", "relaxed_flat", "wrapped_start", "goal_start",
+           "goal_eta", "shape"]
+
+#: Goal surfaces of :func:`shape`.
+SURFACES = ("cylinder", "sphere", "saddle")
+
+
+class GoalError(ValueError):
+    """A goal-surface parameter that does not fit the sheet; ``parameter`` names it."""
+
+    def __init__(self, parameter, message):
+        self.parameter = parameter
+        super().__init__(f"{parameter}: {message}")
 
 
 def flat_start(lattice, noise=1e-3, seed=0):
@@ -87,16 +129,123 @@ def wrapped_start(lattice, x_flat, angle):
     return geometry.wrap_on_cylinder(s * lattice.points[:, :2], angle)
 
 
-def shape(lattice, *, angle=1.5 * np.pi, bending="paper", C=None, k_theta=None,
-          edge_springs=0.0, noise=1e-3, seed=0, method="flow", **relax_options):
-    """Run the shaping protocol on a cylinder and return eta with the relaxed states.
+def _check_goal(surface, angle, curvature):
+    """(angle, curvature) with the defaults filled in; GoalError for a misfit."""
+    if surface not in SURFACES:
+        raise GoalError("surface", f"expected one of {', '.join(map(repr, SURFACES))}, "
+                                   f"got {surface!r}")
+    if surface == "cylinder":
+        if curvature is not None:
+            raise GoalError("curvature", "the cylinder is set by angle (its radius follows from "
+                                         "the sheet's width), not by curvature")
+        angle = 1.5 * np.pi if angle is None else angle
+        if not 0 < angle <= 2 * np.pi:
+            raise GoalError("angle", f"must lie in (0, 2 pi], got {angle!r}")
+        return float(angle), None
+    if angle is not None:
+        raise GoalError("angle", f"applies only to the cylinder, not to the {surface}")
+    if curvature is None:
+        raise GoalError("curvature", f"the {surface} needs a curvature "
+                                     "(sphere: 1 / R; saddle: c in z = c (x^2 - y^2))")
+    if not (np.isfinite(curvature) and curvature > 0):
+        raise GoalError("curvature", f"must be finite and positive, got {curvature!r}")
+    return None, float(curvature)
+
+
+def goal_start(lattice, x_flat, surface="cylinder", *, angle=None, curvature=None):
+    """Regular lattice with the relaxed sheet's projected area per node, placed on the goal.
+
+    Parameters
+    ----------
+    lattice : Lattice
+        Its ``points`` are the regular flat reference (z = 0).
+    x_flat : ndarray, shape (N, 3)
+        The relaxed flat sheet, whose mid-plane projected area per node is matched.
+    surface : {"cylinder", "sphere", "saddle"}
+    angle : float, optional
+        Cylinder only: angle subtended (rad), in (0, 2 pi]; default 3 pi / 2.
+    curvature : float, optional
+        Sphere (1 / R) and saddle (c in z = c (x^2 - y^2)) only, units of 1 / length, > 0.
+
+    Returns
+    -------
+    x : ndarray, shape (N, 3)
+        The placed nodes (module docstring: isometric wrap or geodesic polar map).
+    goal : dict
+        ``surface``, ``angle`` (cylinder, else None), ``curvature`` (1 / R for the cylinder),
+        ``R`` (cylinder and sphere radius; None for the saddle), and the goal's bound:
+        ``theta_max`` (sphere cap's angular radius, rad) or ``half_widths`` (saddle, (2,)).
+
+    Raises
+    ------
+    GoalError
+        (a ``ValueError``) naming ``surface``, ``angle`` or ``curvature`` when it is missing,
+        not allowed for the surface, or does not fit (a sphere cap beyond a hemisphere).
+    """
+    angle, curvature = _check_goal(surface, angle, curvature)
+    if surface == "cylinder":
+        x, R = wrapped_start(lattice, x_flat, angle)
+        return x, {"surface": surface, "angle": angle, "curvature": 1.0 / R, "R": R}
+    A_r = geometry.area_per_node(x_flat, lattice.triangles)
+    A_0 = geometry.area_per_node(lattice.points, lattice.triangles, normal=np.array([0, 0, 1.0]))
+    flat = np.sqrt(A_r / A_0) * lattice.points[:, :2]
+    goal = {"surface": surface, "angle": None, "curvature": curvature}
+    if surface == "sphere":
+        try:
+            x, theta_max = geometry.wrap_on_sphere(flat, 1.0 / curvature)
+        except ValueError as err:
+            raise GoalError("curvature", f"{curvature!r} does not fit: {err}") from None
+        return x, {**goal, "R": 1.0 / curvature, "theta_max": theta_max}
+    x, half_widths = geometry.wrap_on_saddle(flat, curvature)
+    return x, {**goal, "R": None, "half_widths": half_widths}
+
+
+def goal_eta(x_shaped, x_flat, rows, goal, x_goal):
+    """eta of a shaped sheet on the goal of :func:`goal_start` (see the module docstring).
+
+    Parameters
+    ----------
+    x_shaped, x_flat : ndarray, shape (N, 3)
+        Relaxed shaped and relaxed flat sheets.
+    rows : ndarray of int, shape (N,)
+        Row index of each node (used for the cylinder only).
+    goal : dict
+        From :func:`goal_start`.
+    x_goal : ndarray, shape (N, 3)
+        The placed start (starts of the 3D alignments; not used for the cylinder).
+
+    Returns
+    -------
+    dict
+        ``eta``, ``Z``, ``Z0``: per row for the cylinder (:func:`springfem.geometry.eta`), per
+        node for the sphere and the saddle (:func:`springfem.geometry.surface_eta`).
+    """
+    if goal["surface"] == "cylinder":
+        return geometry.eta(x_shaped, x_flat, rows, goal["R"], goal["angle"])
+    if goal["surface"] == "sphere":
+        foot = functools.partial(geometry.sphere_cap_foot, R=goal["R"],
+                                 theta_max=goal["theta_max"])
+    else:
+        foot = functools.partial(geometry.saddle_foot, c=goal["curvature"],
+                                 half_widths=goal["half_widths"])
+    return geometry.surface_eta(x_shaped, x_flat, foot, x_goal)
+
+
+def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="paper", C=None,
+          k_theta=None, edge_springs=0.0, noise=1e-3, seed=0, method="flow", **relax_options):
+    """Run the shaping protocol on a goal surface and return eta with the relaxed states.
 
     Parameters
     ----------
     lattice : Lattice
         A builder lattice (its point data must hold the ``row`` index of each node).
-    angle : float
-        Angle subtended by the goal cylinder (rad).
+    angle : float, optional
+        Cylinder only: angle subtended by the goal cylinder (rad); default 3 pi / 2.
+    surface : {"cylinder", "sphere", "saddle"}
+        The goal (module docstring).
+    curvature : float, optional
+        Sphere and saddle only (required there): 1 / R of the sphere, c of the saddle
+        z = c (x^2 - y^2) (units of 1 / length).
     bending : {None, "paper", "dihedral"}
     C : float, optional
         Paper-hinge constant (default k a^2 / 3000).
@@ -115,25 +264,42 @@ def shape(lattice, *, angle=1.5 * np.pi, bending="paper", C=None, k_theta=None,
     -------
     dict
         ``eta``, ``energy`` (shaped), ``energy_flat``, ``nit`` (both relaxations),
-        ``converged``, ``R``, ``lattice`` (with edge springs), ``model``, ``x_flat``,
-        ``x_start``, ``x`` (shaped relaxed), ``flat`` and ``shaped`` (RelaxResults),
-        ``Z``, ``Z0``, ``time_s``.
+        ``converged``, ``surface``, ``angle`` (None unless cylinder), ``curvature`` (1 / R for
+        the cylinder), ``R`` (cylinder or sphere radius, None for the saddle), ``goal`` (see
+        :func:`goal_start`), ``lattice`` (with edge springs), ``model``, ``x_flat``,
+        ``x_start``, ``x`` (shaped relaxed), ``flat`` and ``shaped`` (RelaxResults), ``Z``,
+        ``Z0`` (per row for the cylinder, per node otherwise), ``fit_curvatures`` (dict
+        ``flat``, ``goal``, ``shaped`` -> the principal curvatures (2,) of
+        :func:`springfem.geometry.quadric_curvatures` of the relaxed flat sheet, the placed
+        start and the relaxed shaped sheet: where eta says how far, these say which way),
+        ``time_s``.
+
+    Raises
+    ------
+    GoalError
+        (a ``ValueError``) for a missing, misplaced or unfitting ``angle`` or ``curvature``.
     """
     if "row" not in lattice.point_data:
         raise ValueError("shape needs a lattice with 'row' point data (a builder lattice)")
+    _check_goal(surface, angle, curvature)  # fail before the relaxation where possible
     t0 = time.perf_counter()
     opts = dict(relax_options, method=method)
     lattice, model, flat = relaxed_flat(lattice, bending=bending, C=C, k_theta=k_theta,
                                         edge_springs=edge_springs, noise=noise, seed=seed,
                                         relax_options=opts)
-    x_start, R = wrapped_start(lattice, flat.x, angle)
+    x_start, goal = goal_start(lattice, flat.x, surface, angle=angle, curvature=curvature)
     shaped = relax(model, x_start, **opts)
     rows = np.asarray(lattice.point_data["row"])
-    m = geometry.eta(shaped.x, flat.x, rows, R, angle)
+    m = goal_eta(shaped.x, flat.x, rows, goal, x_start)
     return {
         "eta": float(m["eta"]), "energy": shaped.energy, "energy_flat": flat.energy,
         "nit": int(flat.nit + shaped.nit), "converged": bool(flat.converged and shaped.converged),
-        "grad_norm": shaped.grad_norm, "R": float(R), "lattice": lattice, "model": model,
-        "x_flat": flat.x, "x_start": x_start, "x": shaped.x, "flat": flat, "shaped": shaped,
-        "Z": m["Z"], "Z0": m["Z0"], "time_s": time.perf_counter() - t0,
+        "grad_norm": shaped.grad_norm, "surface": surface, "angle": goal["angle"],
+        "curvature": float(goal["curvature"]),
+        "R": None if goal["R"] is None else float(goal["R"]), "goal": goal, "lattice": lattice,
+        "model": model, "x_flat": flat.x, "x_start": x_start, "x": shaped.x, "flat": flat,
+        "shaped": shaped, "Z": m["Z"], "Z0": m["Z0"],
+        "fit_curvatures": {name: geometry.quadric_curvatures(x)[0] for name, x in
+                           (("flat", flat.x), ("goal", x_start), ("shaped", shaped.x))},
+        "time_s": time.perf_counter() - t0,
     }
