@@ -1,8 +1,10 @@
 """The ``springfem`` command: run scene files, and the demo.
 
-- ``springfem run SCENE.toml [--out DIR] [--json] [--quiet] [--print-scene]`` runs the scene's
-  protocol (see ``docs/scenes.md``) and prints a short summary, or with ``--json`` exactly one
-  JSON object on stdout; ``--print-scene`` prints the fully resolved scene as TOML instead.
+- ``springfem run SCENE.toml [--out DIR] [--json] [--quiet] [--print-scene] [--results DIR]``
+  runs the scene's protocol (see ``docs/scenes.md``) and prints a short summary, or with
+  ``--json`` exactly one JSON object on stdout; ``--print-scene`` prints the fully resolved
+  scene as TOML instead; ``--results DIR`` also keeps the result in a results directory
+  (:mod:`springfem.store`).
 - ``springfem demo [--out DIR] [--quiet]`` shapes a 7 x 7 puckered sheet onto a cylinder and
   writes ``demo.vtu`` and ``demo.png``.
 - ``springfem --version``.
@@ -27,6 +29,8 @@ import warnings
 from springfem import __version__
 from springfem.progress import Progress
 from springfem.scene import SceneError, dumps_scene, load_scene, run_scene
+from springfem.store import writable_dir
+from springfem.sweep import stored_run
 
 __all__ = ["main", "DEMO_SCENE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
 
@@ -78,6 +82,9 @@ def _parser():
     run.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     run.add_argument("--print-scene", action="store_true",
                      help="print the fully resolved scene as TOML (JSON with --json) and exit")
+    run.add_argument("--results", metavar="DIR", default=None,
+                     help="also keep the result in a results directory (springfem results "
+                          "DIR; files in DIR/tasks/ unless --out); a re-run resumes")
     demo = sub.add_parser("demo", help="shape a puckered sheet onto a cylinder",
                           description="Shape a 7 x 7 puckered sheet with edge springs and paper "
                                       "bending onto a cylinder of angle 3 pi / 2 (gradient "
@@ -103,12 +110,14 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     _warning(f"{message} ({category.__name__})")
 
 
-def _run(scene, out_dir, quiet, to_stderr):
+def _run(scene, out_dir, quiet, to_stderr, runner=run_scene):
     """Run a scene with a progress line; return (result, None) or (None, exit status)."""
     redirect = contextlib.redirect_stdout(sys.stderr) if to_stderr else contextlib.nullcontext()
     try:
         with redirect, Progress(quiet=quiet) as progress:
-            return run_scene(scene, out_dir=out_dir, callback=progress), None
+            if out_dir is not None and any(scene["output"].values()):
+                writable_dir(out_dir)  # fail before the run, not after it
+            return runner(scene, out_dir=out_dir, callback=progress), None
     except SceneError as err:
         _error(err)
         return None, EXIT_USAGE
@@ -141,9 +150,20 @@ def _summary(scene, result):
         f"energy    {result['energy']:.10e} (units of k a^2), gradient max-norm "
         f"{result['grad_norm']:.2e}",
     ]
-    if result["protocol"] == "shape":
+    if result["protocol"] == "shape" and result["surface"] == "cylinder":
         lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
                      f"{result['angle']:.6g} rad, R = {result['R']:.6g}")
+    elif result["protocol"] == "shape":
+        lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of curvature "
+                     f"{result['curvature']:.6g}; fitted principal curvatures "
+                     f"{result['fit_curvatures'][0]:.4g}, {result['fit_curvatures'][1]:.4g}")
+    if result["protocol"] == "flip":
+        state = "flipped" if result["flipped"] else "did not flip (relaxed back)"
+        lines.append(f"flip      node {result['node']} {state}: energy "
+                     f"{result['energy_before']:.6e} -> {result['energy_after']:.6e}, fitted "
+                     f"curvatures {_pair(result['fit_curvatures_before'])} -> "
+                     f"{_pair(result['fit_curvatures_after'])}; moved most: "
+                     f"{result['moved_most'][:5]}")
     if result["protocol"] == "springback":
         steps = ", ".join(f"{st['deformation']:.3f}{'' if st['returned'] else ' (kept)'}"
                           for st in result["steps"])
@@ -168,6 +188,10 @@ def _summary(scene, result):
                      f"{result['n_self_stress']} states of self-stress, gap {result['gap']}")
     lines += _files(result)
     return "\n".join(lines)
+
+
+def _pair(v):
+    return f"({v[0]:.4g}, {v[1]:.4g})"
 
 
 def _bulk_summary(scene, result):
@@ -215,7 +239,8 @@ def _cmd_run(args):
         else:
             sys.stdout.write(dumps_scene(scene))
         return EXIT_OK
-    result, status = _run(scene, args.out, args.quiet, args.json)
+    runner = run_scene if args.results is None else stored_run(args.results, args.scene)
+    result, status = _run(scene, args.out, args.quiet, args.json, runner)
     if result is None:
         return status
     result = {"scene": str(args.scene), **result}

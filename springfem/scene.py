@@ -61,22 +61,22 @@ TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "proto
 #: Values of ``[lattice] type``.
 LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
 #: Values of ``[protocol] type`` that run today.
-PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus", "hysteresis", "bistability",
+PROTOCOLS = ("relax", "shape", "modes", "bulk-modulus", "hysteresis", "bistability", "flip",
              "springback", "continuation")
 #: Protocols whose result depends on which minimum is found: they relax with the gradient
 #: flow unless ``[solver] method`` says otherwise.
-FLOW_PROTOCOLS = ("shape", "springback", "hysteresis", "bistability")
+FLOW_PROTOCOLS = ("shape", "springback", "hysteresis", "bistability", "flip")
 #: Protocols announced by later issues: named, but rejected as not implemented yet.
 FUTURE_PROTOCOLS = ()
 #: Routes of the bulk-modulus protocol.
 ROUTES = ("strain", "pressure", "both")
 #: Goal surfaces of the shape protocol that exist.
-SURFACES = ("cylinder",)
+SURFACES = ("cylinder", "sphere", "saddle")
 BENDINGS = ("none", "paper", "dihedral")
 
 _GRID = ("equilateral", "random", "puckered")
 # key -> the variants it applies to (None: all). A key of another variant is an error.
-_LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "a": None,
+_LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "size": _GRID, "a": None,
                  "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
                  "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
                  "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
@@ -88,6 +88,7 @@ _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
 _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
 _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "springback"),
+                  "curvature": ("shape",), "node": ("flip",),
                   "strengths": ("springback",), "return_tol": ("springback",),
                   "nodes": ("continuation",), "direction": ("continuation",),
                   "ds": ("continuation",), "steps": ("continuation",),
@@ -97,7 +98,7 @@ _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "sprin
                   "max_strain": ("bulk-modulus",), "n_points": ("bulk-modulus",),
                   "tension_only": ("bulk-modulus",), "amplitude": ("hysteresis",),
                   "step": ("hysteresis",), "cycles": ("hysteresis",),
-                  "tol": ("bistability",), "kick": ("bistability",),
+                  "tol": ("bistability", "flip"), "kick": ("bistability",),
                   "trials": ("bistability",), "seed": ("bistability",)}
 _OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
 
@@ -262,10 +263,24 @@ def _resolve_protocol(t):
         if surface not in SURFACES:
             exists = ", ".join(map(repr, SURFACES))
             raise SceneError(f"{where} surface", f"goal surface {surface!r} is not implemented "
-                                                 f"yet: only {exists} exists")
+                                                 f"yet: the goal surfaces are {exists}")
         out["surface"] = surface
-        out["angle"] = _number(f"{where} angle", t.get("angle", 1.5 * math.pi),
-                               lambda x: 0 < x <= 2 * math.pi, "an angle in (0, 2 pi] (radians)")
+        if surface == "cylinder":
+            if "curvature" in t:
+                raise SceneError(f"{where} curvature", "the cylinder is set by angle (its radius "
+                                                       "follows from the sheet's width)")
+            out["angle"] = _number(f"{where} angle", t.get("angle", 1.5 * math.pi),
+                                   lambda x: 0 < x <= 2 * math.pi,
+                                   "an angle in (0, 2 pi] (radians)")
+        else:
+            if "angle" in t:
+                raise SceneError(f"{where} angle", f"applies only to surface 'cylinder', not "
+                                                   f"{surface!r} (give curvature)")
+            if "curvature" not in t:
+                raise SceneError(f"{where} curvature", f"missing: surface {surface!r} needs a "
+                                                       "curvature (sphere: 1 / R; saddle: c in "
+                                                       "z = c (x^2 - y^2))")
+            out["curvature"] = _positive(f"{where} curvature", t["curvature"])
     elif typ == "modes":
         out.update(_resolve_modes(where, t))
     elif typ == "bulk-modulus":
@@ -295,6 +310,9 @@ def _resolve_protocol(t):
         out.update(amplitude=_positive(f"{where} amplitude", t.get("amplitude", 3.0)),
                    step=_positive(f"{where} step", t.get("step", 0.25)),
                    cycles=_integer(f"{where} cycles", t.get("cycles", 4), 1))
+    elif typ == "flip":
+        out.update(node=t.get("node"),  # None: automatic; checked against the lattice later
+                   tol=_positive(f"{where} tol", t.get("tol", 0.05)))
     elif typ == "bistability":
         out.update(tol=_positive(f"{where} tol", t.get("tol", 0.05)),
                    kick=_positive(f"{where} kick", t.get("kick", 0.3)),
@@ -329,7 +347,7 @@ def _resolve_lattice(t, base_dir):
     periodic = _boolean(f"{where} periodic", t.get("periodic", False))
     if periodic:
         out["periodic"] = True
-        for key in ("rows", "cols"):
+        for key in ("rows", "cols", "size"):
             if key in t:
                 raise SceneError(f"{where} {key}", "a periodic lattice has no rows or cols: "
                                                   "give cells = [n1, n2] (cells per side)")
@@ -341,6 +359,13 @@ def _resolve_lattice(t, base_dir):
     elif "cells" in t:
         raise SceneError(f"{where} cells", "applies only to a periodic lattice (periodic = true)")
     elif typ != "mesh":
+        if "size" in t:  # shorthand: rows = cols = size
+            both = [key for key in ("rows", "cols") if key in t]
+            if both:
+                raise SceneError(f"{where} size", f"give either size or {' and '.join(both)}, "
+                                                  "not both (size = n means rows = cols = n)")
+            size = _integer(f"{where} size", t["size"], 2)
+            t = {**t, "rows": size, "cols": size}
         out["rows"] = _integer(f"{where} rows", t.get("rows", 8), 2)
         out["cols"] = _integer(f"{where} cols", t.get("cols", 8), 2)
     out["a"] = None if typ == "mesh" and "a" not in t else _positive(f"{where} a", t.get("a", 1.0))
@@ -516,7 +541,7 @@ def _check_combination(s):
             if any(v for v in s[name].values()):
                 raise SceneError(f"[{name}]", f"protocol 'bulk-modulus' takes no {name}")
     typ = s["protocol"]["type"]
-    if typ in ("hysteresis", "bistability") and any(s["constraints"].values()):
+    if typ in ("hysteresis", "bistability", "flip") and any(s["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {typ!r} sets its own constraints")
     if s["output"]["pvd"] is not None and typ != "hysteresis":
         raise SceneError("[output] pvd", "a PVD series is written only by protocol 'hysteresis'")
@@ -577,6 +602,8 @@ def load_scene(scene, *, base_dir=None):
         n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
     if s["protocol"]["type"] == "continuation":
         s["protocol"]["nodes"] = _node_list("[protocol] nodes", s["protocol"]["nodes"], n_nodes)
+    if s["protocol"]["type"] == "flip" and s["protocol"]["node"] is not None:
+        s["protocol"]["node"] = _node("[protocol] node", s["protocol"]["node"], n_nodes)
     s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"])
     s["start"] = _resolve_start(t["start"])
     s["constraints"] = _resolve_constraints(t["constraints"], n_nodes)
@@ -768,13 +795,19 @@ def _run_relax(s, callback):
 
 
 def _shaped(s, opts):
-    """The shape protocol of MODEL.md on the scene's lattice onto ``[protocol] angle``."""
-    from springfem.protocols.shape import shape
+    """The shape protocol of MODEL.md on the scene's lattice onto the ``[protocol]`` goal
+    (springback: the cylinder of ``[protocol] angle``)."""
+    from springfem.protocols.shape import GoalError, shape
 
+    p = s["protocol"]
     bending, C, k_theta = _bending(s["energy"])
-    return shape(_lattice(s), angle=s["protocol"]["angle"], bending=bending, C=C,
-                 k_theta=k_theta, edge_springs=s["energy"]["edge_springs"],
-                 noise=s["start"]["noise"], seed=s["start"]["seed"], **opts)
+    try:
+        return shape(_lattice(s), angle=p.get("angle"), surface=p.get("surface", "cylinder"),
+                     curvature=p.get("curvature"), bending=bending, C=C, k_theta=k_theta,
+                     edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
+                     seed=s["start"]["seed"], **opts)
+    except GoalError as err:  # e.g. a sphere cap beyond a hemisphere for this sheet
+        raise SceneError(f"[protocol] {err.parameter}", str(err).split(": ", 1)[1]) from None
 
 
 def _run_shape(s, callback):
@@ -782,12 +815,62 @@ def _run_shape(s, callback):
     r = _shaped(s, _relax_options(s["solver"], callback))
     flat, shaped = r["flat"], r["shaped"]
     out = _summary_of(shaped if flat.converged else flat)
+    fit = {k: [float(c) for c in v] for k, v in r["fit_curvatures"].items()}
     out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
                nfactor=int(flat.get("nfactor", 0) + shaped.get("nfactor", 0)),
-               converged=bool(r["converged"]), eta=float(r["eta"]), R=float(r["R"]),
-               angle=float(p["angle"]), surface=p["surface"],
-               energy_flat=float(r["energy_flat"]))
+               converged=bool(r["converged"]), eta=float(r["eta"]),
+               R=None if r["R"] is None else float(r["R"]),
+               angle=None if r["angle"] is None else float(r["angle"]), surface=p["surface"],
+               curvature=float(r["curvature"]), energy_flat=float(r["energy_flat"]),
+               fit_curvatures=fit["shaped"], fit_curvatures_flat=fit["flat"],
+               fit_curvatures_goal=fit["goal"])
     return out, r["lattice"], r["model"], r["x"]
+
+
+def _flip_node(lat, x, node):
+    """``[protocol] node``, or the interior apex (any interior node for a lattice without
+    apexes) nearest the middle of the sheet; SceneError for a node that is not interior."""
+    from springfem.protocols.bistability import interior_rings
+
+    interior = interior_rings(lat)[:, 0] >= 0
+    if node is not None:
+        if not interior[node]:
+            raise SceneError("[protocol] node", f"node {node} is not an interior node (six "
+                                                "neighbours): only those can be flipped")
+        return node
+    pick = interior & np.asarray(lat.point_data.get("apex", interior), dtype=bool)
+    if not pick.any():
+        raise SceneError("[protocol] node", "the sheet has no interior node to flip")
+    middle = 0.5 * (x.max(axis=0) + x.min(axis=0))
+    cand = np.flatnonzero(pick)
+    return int(cand[np.argmin(np.linalg.norm(x[cand, :2] - middle[:2], axis=1))])
+
+
+def _run_flip(s, callback):
+    """Relax the sheet, flip one apex (MODEL.md section 4), relax, report what changed."""
+    from springfem import geometry
+    from springfem.protocols.bistability import flip
+
+    out, lat, model, x = _run_relax(s, callback)
+    p = s["protocol"]
+    node = _flip_node(lat, lat.points, p["node"])
+    opts = _relax_options(s["solver"], callback)
+    opts.pop("tol", None)  # the flow's step tolerance: flip's own tol is the flip threshold
+    r = flip(model, x, node, tol=p["tol"], method=opts.pop("method"), n_top=10,
+             progress=opts.pop("callback", None), **opts)
+    k0, k1 = (geometry.quadric_curvatures(y)[0] for y in (x, r["x"]))
+    out.update(node=node, flipped=bool(r["flipped"]), node_displacement=r["node_displacement"],
+               energy_before=r["energy_before"], energy_after=r["energy_after"],
+               rmsd=r["rmsd"], moved_most=[int(i) for i in r["moved_most"]],
+               moved_most_distance=[float(r["displacement"][i]) for i in r["moved_most"]],
+               fit_curvatures_before=k0.tolist(), fit_curvatures_after=k1.tolist(),
+               total_deficit_change=r["total_deficit_change"],
+               mean_curvature_change_total=r["mean_curvature_change_total"],
+               mean_curvature_change_rms=r["mean_curvature_change_rms"],
+               converged=bool(out["converged"] and r["converged"]))
+    point_data = {"flip_displacement": r["x"] - x, "flip_distance": r["displacement"],
+                  "mean_curvature_change": r["mean_curvature_change"]}
+    return out, lat, model, r["x"], point_data
 
 
 def _run_modes(s, callback):
@@ -819,7 +902,7 @@ def _run_modes(s, callback):
     return out, lat, model, x, point_data
 
 
-def _run_springback(s, callback):
+def _run_springback(s, callback, checkpoint=None):
     from springfem.protocols.springback import springback
 
     p = s["protocol"]
@@ -827,7 +910,7 @@ def _run_springback(s, callback):
     r = _shaped(s, opts)
     method = opts.pop("method")
     sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
-                    method=method, **opts)
+                    method=method, checkpoint=checkpoint, **opts)
     out = _summary_of(r["shaped"])
     out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
                ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
@@ -837,14 +920,15 @@ def _run_springback(s, callback):
     return out, r["lattice"], r["model"], x
 
 
-def _run_continuation(s, callback):
+def _run_continuation(s, callback, checkpoint=None):
     from springfem.protocols.continuation import continuation
 
     out, lat, model, x = _run_relax(s, callback)
     p = s["protocol"]
     r = continuation(model, x, p["nodes"], p["direction"], constraints=_constraints(
         s["constraints"]), ds=p["ds"], steps=p["steps"], max_load=p["max_load"],
-        max_displacement=p["max_displacement"], tol=max(s["solver"]["gtol"], 1e-12))
+        max_displacement=p["max_displacement"], tol=max(s["solver"]["gtol"], 1e-12),
+        checkpoint=checkpoint)
     out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
                lowest_eigenvalue=r["lowest_eigenvalue"].tolist(),
                limit_points=r["limit_points"].tolist(), limit_loads=r["limit_loads"].tolist(),
@@ -852,14 +936,14 @@ def _run_continuation(s, callback):
     return out, lat, model, r["x"][-1]
 
 
-def _run_hysteresis(s, callback, out_dir):
+def _run_hysteresis(s, callback, out_dir, checkpoint=None):
     from springfem.protocols.hysteresis import hysteresis
 
     out, lat, model, x = _run_relax(s, callback)
     p, pvd = s["protocol"], s["output"]["pvd"]
     r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
                    method=s["solver"]["method"], callback=callback,
-                   series=None if pvd is None else out_dir / pvd)
+                   series=None if pvd is None else out_dir / pvd, checkpoint=checkpoint)
     out.update(z_mid=r["z_mid"].tolist(), z_avg=r["z_avg"].tolist(),
                loop_area=float(r["loop_area"]), loop_areas=np.asarray(r["loop_areas"]).tolist(),
                n_jumps=int(r["n_jumps"]), n_plateaus=int(r["n_plateaus"]),
@@ -895,7 +979,7 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
     return files
 
 
-def run_scene(scene, out_dir=None, callback=None):
+def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     """Run a scene's protocol and write the outputs it asks for.
 
     Parameters
@@ -907,6 +991,9 @@ def run_scene(scene, out_dir=None, callback=None):
     callback : callable, optional
         Passed to every :func:`springfem.relax` call (e.g. a
         :class:`springfem.progress.Progress`); returning True stops that relaxation.
+    checkpoint : path-like or springfem.store.Checkpoint, optional
+        Per-step checkpoints of the hysteresis, springback and continuation protocols: a
+        re-run continues from the steps saved there (ignored by the other protocols).
 
     Returns
     -------
@@ -933,14 +1020,15 @@ def run_scene(scene, out_dir=None, callback=None):
         return result
     out_dir = Path.cwd() if out_dir is None else Path(out_dir)
     typ = s["protocol"]["type"]
+    ck = {"checkpoint": checkpoint} if typ in ("hysteresis", "springback", "continuation") else {}
     if typ in ("hysteresis", "bistability"):
         run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability}[typ]
-        out, lat, model, x, *extra = run(s, callback, out_dir)
+        out, lat, model, x, *extra = run(s, callback, out_dir, **ck)
     else:
         run = {"shape": _run_shape, "modes": _run_modes,
-               "springback": _run_springback,
+               "springback": _run_springback, "flip": _run_flip,
                "continuation": _run_continuation}.get(typ, _run_relax)
-        out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
+        out, lat, model, x, *extra = run(s, callback, **ck)  # extra: point data for the VTU
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
               "time_s": time.perf_counter() - t0}
@@ -981,6 +1069,7 @@ def _toml_value(v):
 
 #: Comments that :func:`dumps_scene` writes for keys without a value.
 UNSET_NOTES = {"radius": "automatic: 0.1 a sqrt(n / 3), n the number of unknowns",
+               "node": "automatic: the interior apex nearest the middle of the sheet",
                "radial": "none", "wall": "none", "vtu": "not written", "png": "not written"}
 
 

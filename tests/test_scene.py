@@ -61,6 +61,8 @@ VARIANTS = [
                      "prescribed": [{"node": 4, "position": [0, 1, 0]}]},
      "output": {"vtu": "a.vtu", "png": "a.png"}},
     {"protocol": {"type": "shape"}, "energy": {"edge_springs": 0.1, "bending": "paper"}},
+    {"protocol": {"type": "shape", "surface": "sphere", "curvature": 0.2}},
+    {"protocol": {"type": "flip", "node": 27}},
     {"protocol": {"type": "modes"}},
     {"protocol": {"type": "hysteresis"}, "output": {"pvd": "h.pvd"}},
     {"protocol": {"type": "bistability"}},
@@ -166,8 +168,22 @@ BAD = [
     ({"solver": {"method": "fire", "backend": "scipy"}}, "[solver] backend: applies only to"),
     ({"solver": {"radius": 1.0, "method": "flow"}}, "[solver] radius: applies only to"),
     ({"solver": {"require_converged": 1}}, "[solver] require_converged: expected true or false"),
+    ({"protocol": {"type": "shape", "surface": "torus"}},
+     "[protocol] surface: goal surface 'torus' is not implemented yet"),
     ({"protocol": {"type": "shape", "surface": "sphere"}},
-     "[protocol] surface: goal surface 'sphere' is not implemented yet"),
+     "[protocol] curvature: missing: surface 'sphere' needs a curvature"),
+    ({"protocol": {"type": "shape", "surface": "saddle", "curvature": -0.1}},
+     "[protocol] curvature: expected a number > 0"),
+    ({"protocol": {"type": "shape", "curvature": 0.1}},
+     "[protocol] curvature: the cylinder is set by angle"),
+    ({"protocol": {"type": "shape", "surface": "sphere", "curvature": 0.1, "angle": 1.0}},
+     "[protocol] angle: applies only to surface 'cylinder'"),
+    ({"protocol": {"type": "relax", "curvature": 0.1}},
+     "[protocol] curvature: applies only to protocol type 'shape'"),
+    ({"protocol": {"type": "flip", "node": 64}}, "[protocol] node: expected a node index in "
+                                                 "[0, 64)"),
+    ({"protocol": {"type": "flip"}, "constraints": {"fixed": [0]}},
+     "[constraints]: protocol 'flip' sets its own constraints"),
     ({"protocol": {"type": "continuation"}}, "[protocol] nodes: missing"),
     ({"protocol": {"type": "springback", "strengths": [1e-2, 1e-3]}},
      "[protocol] strengths: expected a non-empty increasing list"),
@@ -344,8 +360,10 @@ def test_examples_load_and_small_ones_run(path, tmp_path):
 def test_examples_cover_the_protocols_and_variants():
     scenes = [load_scene(p) for p in EXAMPLES]
     assert {s["protocol"]["type"] for s in scenes} == {"relax", "shape", "modes", "bulk-modulus",
-                                                        "hysteresis", "bistability",
+                                                        "hysteresis", "bistability", "flip",
                                                         "springback", "continuation"}
+    assert {s["protocol"]["surface"] for s in scenes if s["protocol"]["type"] == "shape"} == {
+        "cylinder", "sphere", "saddle"}
     assert {s["lattice"]["type"] for s in scenes} == {"equilateral", "random", "puckered", "mesh"}
     assert any(any(s["constraints"].values()) and any(s["loads"].values()) for s in scenes)
 
@@ -433,3 +451,54 @@ def test_continuation_scene_snaps_a_truss_through(tmp_path):
     p_max = 2 * np.sqrt(l_star**2 - 1) * (l0 / l_star - 1)  # von Mises truss, k = L = 1
     assert max(result["limit_loads"]) == pytest.approx(p_max, rel=2e-4)
     assert result["displacement"][-1][0][2] < -1.0  # snapped through to the other side
+
+
+def test_sphere_scene_equals_the_library_and_rejects_an_unfitting_cap(tmp_path, capsys):
+    from springfem.cli import main
+    from springfem.protocols.shape import shape
+
+    scene = {"lattice": {"type": "puckered", "rows": 5, "cols": 5},
+             "energy": {"bending": "paper", "edge_springs": 0.1},
+             "protocol": {"type": "shape", "surface": "sphere", "curvature": 0.3}}
+    path = write(tmp_path / "sphere.toml", scene)
+    assert main(["run", str(path), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    direct = shape(lattices.puckered(5, 5), surface="sphere", curvature=0.3, bending="paper",
+                   edge_springs=0.1)
+    assert result["eta"] == direct["eta"] and result["nit"] == direct["nit"]
+    assert (result["surface"], result["curvature"], result["angle"]) == ("sphere", 0.3, None)
+    assert result["R"] == pytest.approx(1 / 0.3)
+    assert result["fit_curvatures_goal"] == pytest.approx(direct["fit_curvatures"]["goal"])
+    # a cap beyond a hemisphere for this sheet: found after the flat relaxation, still exit 2
+    scene["protocol"]["curvature"] = 0.9
+    with pytest.raises(SceneError, match=r"^\[protocol\] curvature: .*hemisphere"):
+        run_scene(scene)
+
+
+def test_flip_scene_flips_the_middle_apex(tmp_path, capsys):
+    from springfem.cli import main
+
+    scene = {"lattice": {"type": "puckered", "rows": 7, "cols": 7},
+             "energy": {"bending": "paper"}, "protocol": {"type": "flip"},
+             "output": {"vtu": "f.vtu"}}
+    result = run_scene(scene, out_dir=tmp_path)
+    lat = lattices.puckered(7, 7)
+    apexes = np.flatnonzero(lat.point_data["apex"] & ~lat.boundary_nodes())
+    middle = 0.5 * (lat.points.max(0) + lat.points.min(0))
+    nearest = apexes[np.argmin(np.linalg.norm(lat.points[apexes] - middle, axis=1))]
+    assert result["node"] == nearest and result["flipped"] and result["converged"]
+    assert result["moved_most"][0] == nearest and result["node_displacement"] > 0.5
+    # mirroring one pyramid changes the sheet's shape but hardly its intrinsic curvature
+    assert abs(result["total_deficit_change"]) < 1e-2
+    assert result["mean_curvature_change_total"] > 1.0
+    assert abs(result["energy_after"] - result["energy_before"]) < 0.05 * result["energy_before"]
+    mesh = meshio.read(tmp_path / "f.vtu")
+    moved = np.linalg.norm(mesh.point_data["flip_displacement"], axis=1)
+    assert moved[nearest] == pytest.approx(result["moved_most_distance"][0], rel=1e-6)
+    np.testing.assert_allclose(mesh.point_data["flip_distance"], moved, atol=1e-6)
+    json.dumps(result)
+    # a boundary node cannot be flipped: a scene error (exit status 2)
+    path = write(tmp_path / "bad.toml", {**scene, "protocol": {"type": "flip", "node": 0},
+                                         "output": {}})
+    assert main(["run", str(path)]) == 2
+    assert "[protocol] node: node 0 is not an interior node" in capsys.readouterr().err
