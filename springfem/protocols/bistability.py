@@ -33,6 +33,8 @@ Choices made here (MODEL.md leaves them open):
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -326,8 +328,23 @@ def _end_position(x, y, node, ring):
     return R @ y[node] + t
 
 
+def _relax_trials(model, x, rings, nodes, starts, opts):
+    """Relax the whole sheet from each node moved to its start; (end, energy, converged) each.
+
+    ``end`` is the node's ring-aligned end position (:func:`_end_position`). One task of
+    :func:`survey` on an executor.
+    """
+    out = []
+    for i, p in zip(nodes, starts):
+        start = x.copy()
+        start[i] = p
+        res = relax(model, start, **opts)
+        out.append((_end_position(x, res.x, i, rings[i]), float(res.energy), bool(res.converged)))
+    return out
+
+
 def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, method="flow",
-           progress=None, **relax_options):
+           progress=None, executor=None, **relax_options):
     """Survey interior nodes for a second stable state (MODEL.md section 4).
 
     Parameters
@@ -350,7 +367,11 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
         Minimiser of the whole-sheet relaxations (default the physical gradient flow).
     progress : callable, optional
         Passed as ``callback`` to every whole-sheet relaxation, e.g. a
-        :class:`springfem.progress.Progress`.
+        :class:`springfem.progress.Progress` (serial runs only).
+    executor : concurrent.futures.Executor, optional
+        Runs the whole-sheet relaxations (the costly part), one task per batch of nodes,
+        e.g. a :class:`springfem.sweep.DaskExecutor`; its ``map`` must return results in
+        input order. Default: serially here. The results are the same either way.
     **relax_options
         Passed to :func:`springfem.relax` (backend, gtol, maxiter, ...).
 
@@ -410,18 +431,25 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
         out["local_position"][group] = point
         out["local_minimum"][group] = is_min
         out["trials_used"][group] = used
-    opts = dict(relax_options, method=method, callback=progress)
-    for i in np.flatnonzero(out["local_found"]):
-        start = x.copy()
-        start[i] = out["local_position"][i]
-        res = relax(model, start, **opts)
-        end = _end_position(x, res.x, i, rings[i])
+    found = np.flatnonzero(out["local_found"])
+    starts = out["local_position"][found]
+    if executor is None:
+        ends = _relax_trials(model, x, rings, found, starts,
+                             dict(relax_options, method=method, callback=progress))
+    else:
+        n = getattr(executor, "n_workers", None) or 8
+        parts = np.array_split(np.arange(len(found)), min(len(found), 4 * n)) if len(found) else []
+        run = functools.partial(_relax_trials, model, x, rings,
+                                opts=dict(relax_options, method=method))
+        ends = [t for batch in executor.map(run, [found[p] for p in parts],
+                                            [starts[p] for p in parts]) for t in batch]
+    for i, (end, energy, converged) in zip(found, ends):
         d = float(np.linalg.norm(end - x[i]))
         out["displacement"][i] = d
-        out["relax_converged"][i] = bool(res.converged)
+        out["relax_converged"][i] = converged
         if d > tol * a:
             out["bistable"][i] = True
-            out["other_energy"][i] = res.energy
+            out["other_energy"][i] = energy
             out["other_position"][i] = end
     out["angular_deficit"] = geometry.angular_deficit(x, model.lattice.triangles)[0]
     out.update(energy=float(model.energy(x)), nodes=nodes, n_surveyed=len(nodes),

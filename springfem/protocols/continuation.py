@@ -26,7 +26,8 @@ __all__ = ["continuation"]
 
 
 def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, steps=200,
-                 max_load=None, max_displacement=None, tol=1e-10, max_newton=25):
+                 max_load=None, max_displacement=None, tol=1e-10, max_newton=25,
+                 checkpoint=None):
     """Trace the equilibrium path of ``model`` under point loads ``lambda * direction``.
 
     Parameters
@@ -51,6 +52,10 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         Corrector tolerance on the residual max-norm (units of k a).
     max_newton : int
         Corrector iterations per step; a step that does not converge is halved.
+    checkpoint : str, Path or springfem.store.Checkpoint, optional
+        Save every step there, and continue from the saved steps of an earlier run with the
+        same inputs (a run that was killed): the path is the same as one uninterrupted
+        run. Default: no checkpoints.
 
     Returns
     -------
@@ -75,21 +80,33 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
     path = [(lam, problem.full(u), _lowest(H))]
     dl_ds = [t[-1]]
     ok = True
-    for _ in range(steps):
-        h = ds
-        while True:
-            res = _correct(problem, F, u + h * t[:-1], lam + h * t[-1], u, lam, t, h, tol,
-                           max_newton)
-            if res is not None or h < 1e-6 * ds:
+    from springfem.store import resume  # the store sits above the protocols
+
+    # steps, max_load and max_displacement only say where the path stops: not part of the
+    # fingerprint, so that a longer run continues a shorter one
+    checkpoint, saved = resume(checkpoint, model, problem.full(u), F, problem.n, ds, tol,
+                               max_newton)
+    for k in range(steps):
+        if k < len(saved):
+            u, lam, t, lowest = (saved[k][f] for f in ("u", "lam", "t", "lowest"))
+        else:
+            h = ds
+            while True:
+                res = _correct(problem, F, u + h * t[:-1], lam + h * t[-1], u, lam, t, h, tol,
+                               max_newton)
+                if res is not None or h < 1e-6 * ds:
+                    break
+                h *= 0.5
+            if res is None:
+                ok = False
                 break
-            h *= 0.5
-        if res is None:
-            ok = False
-            break
-        u, lam, H = res
-        t = _tangent(H, F, t)
+            u, lam, H = res
+            t = _tangent(H, F, t)
+            lowest = _lowest(H)
+            if checkpoint is not None:
+                checkpoint.save(k, u=u, lam=lam, t=t, lowest=lowest)
         x = problem.full(u)
-        path.append((lam, x, _lowest(H)))
+        path.append((lam, x, lowest))
         dl_ds.append(t[-1])
         moved = np.max(np.abs(x - path[0][1]))
         if (max_load is not None and abs(lam) > max_load) or (

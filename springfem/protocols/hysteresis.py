@@ -189,9 +189,20 @@ def _middle_node(x):
     return int(np.argmin(d))
 
 
+_SAVED = ("x", "energy", "converged", "nit")  # what a checkpoint keeps of each relaxation
+
+
+class _Step:
+    """A relaxation of a checkpointed step: the fields of :data:`_SAVED`."""
+
+    def __init__(self, saved, name):
+        for f in _SAVED:
+            setattr(self, f, saved[f"{name}_{f}"])
+
+
 def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", mid=None,
                corners=None, hold="point", carry="held", jump_factor=3.0, jump_tol=1e-3,
-               plateau_tol=1e-3, series=None, callback=None, **relax_options):
+               plateau_tol=1e-3, series=None, callback=None, checkpoint=None, **relax_options):
     """Run MODEL.md's hysteresis protocol: step the middle node, release, record Z_avg.
 
     Parameters
@@ -230,6 +241,10 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         record index, since Z_mid repeats; :func:`springfem.io.write_series`).
     callback : callable, optional
         Passed to every relaxation (e.g. a :class:`springfem.progress.Progress`).
+    checkpoint : str, Path or springfem.store.Checkpoint, optional
+        Save every step there, and continue from the saved steps of an earlier run with the
+        same inputs (a run that was killed): the result is the same as one uninterrupted
+        run. Default: no checkpoints.
     **relax_options
         Passed to :func:`springfem.relax` (``gtol``, ``maxiter``, ``backend``, ...).
 
@@ -278,16 +293,27 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
     cur = x_start
     rec = {k: [] for k in ("z_held", "z_avg", "z_mid_released", "energy_held", "energy")}
     x_held, x_rel, converged, nit = [], [], True, 0
-    for off in offsets:
-        target = z_mid0 + off
-        start = cur.copy()
-        start[mid, 2] = target
-        if hold == "point":
-            held_c = Constraints(**base, prescribed={mid: start[mid]})
+    from springfem.store import resume  # the store sits above the protocols
+
+    checkpoint, saved = resume(checkpoint, model, x_start, offsets, mid, corners, hold, carry,
+                                method, relax_options)
+    for k, off in enumerate(offsets):
+        if k < len(saved):
+            held, released = _Step(saved[k], "held"), _Step(saved[k], "released")
         else:
-            held_c = Constraints(base["fixed"], base["lines"], {**base["planes"], mid: [0, 0, 1.0]})
-        held = relax(model, start, constraints=held_c, **opts)
-        released = relax(model, held.x, constraints=free, **opts)
+            target = z_mid0 + off
+            start = cur.copy()
+            start[mid, 2] = target
+            if hold == "point":
+                held_c = Constraints(**base, prescribed={mid: start[mid]})
+            else:
+                held_c = Constraints(base["fixed"], base["lines"],
+                                     {**base["planes"], mid: [0, 0, 1.0]})
+            held = relax(model, start, constraints=held_c, **opts)
+            released = relax(model, held.x, constraints=free, **opts)
+            if checkpoint is not None:
+                checkpoint.save(k, **{f"{name}_{f}": getattr(r, f) for name, r in
+                                      (("held", held), ("released", released)) for f in _SAVED})
         converged &= bool(held.converged and released.converged)
         nit += int(held.nit + released.nit)
         x_held.append(held.x)

@@ -42,8 +42,11 @@ def _mean_radius(x, point):
     return float(np.mean(np.linalg.norm(x[:, 1:] - point[1:], axis=1)))
 
 
+_STEP_FIELDS = ("strength", "deformation", "residual_strain", "returned", "converged")
+
+
 def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow",
-               **relax_options):
+               checkpoint=None, **relax_options):
     """Squeeze-and-release steps of growing strength on a shaped sheet.
 
     Parameters
@@ -60,6 +63,10 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         below this.
     method : str
         Minimiser (default the gradient flow: which minimum is found matters here).
+    checkpoint : str, Path or springfem.store.Checkpoint, optional
+        Save every step there, and continue from the saved steps of an earlier run with the
+        same inputs (a run that was killed): the result is the same as one uninterrupted
+        run. Default: no checkpoints.
     **relax_options
         Passed to :func:`springfem.relax`.
 
@@ -82,19 +89,32 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     r0 = _mean_radius(x_shaped, point)
     opts = dict(relax_options, method=method)
     steps, max_recovered, first = [], 0.0, None
-    for s in strengths:
-        squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
-        squeezed = relax(model.with_terms([squeeze]), x_shaped, **opts)
-        released = relax(model, squeezed.x, **opts)
-        strain = float(np.sqrt(np.mean(((spring_lengths(lat.springs, released.x) - L0) / L0) ** 2)))
-        step = {"strength": float(s), "deformation": 1.0 - _mean_radius(squeezed.x, point) / r0,
-                "residual_strain": strain, "returned": strain < return_tol,
-                "converged": bool(squeezed.converged and released.converged)}
+    from springfem.store import resume  # the store sits above the protocols
+
+    checkpoint, saved = resume(checkpoint, model, x_shaped, return_tol, method, relax_options)
+    for k, s in enumerate(strengths):
+        if k < len(saved) and saved[k]["strength"] == s:
+            step = {f: saved[k][f].item() for f in _STEP_FIELDS}
+            released_x = saved[k]["x_released"]
+        else:
+            squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
+            squeezed = relax(model.with_terms([squeeze]), x_shaped, **opts)
+            released = relax(model, squeezed.x, **opts)
+            released_x = released.x
+            strain = float(np.sqrt(np.mean(((spring_lengths(lat.springs, released_x) - L0)
+                                            / L0) ** 2)))
+            step = {"strength": float(s),
+                    "deformation": 1.0 - _mean_radius(squeezed.x, point) / r0,
+                    "residual_strain": strain, "returned": strain < return_tol,
+                    "converged": bool(squeezed.converged and released.converged)}
+            if checkpoint is not None:
+                saved = saved[:k]  # a step of other strengths: redo from here
+                checkpoint.save(k, x_released=released_x, **step)
         steps.append(step)
         if step["returned"] and first is None:
             max_recovered = max(max_recovered, step["deformation"])
         elif first is None:
-            first = released.x
+            first = released_x
     out = {"steps": steps, "max_recovered": max_recovered, "radius": radius, "ipr": None,
            "moved_most": [], "x_released": first}
     if first is not None:

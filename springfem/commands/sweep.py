@@ -1,0 +1,127 @@
+"""``springfem sweep SCENE.toml --param KEY=VALUES ...``: a scene over parameter combinations.
+
+Every combination of the ``--param`` values is one task (:mod:`springfem.sweep`); the tasks
+run on a Dask LocalCluster (``--scheduler local``, the default: one single-threaded worker
+process per core, on loopback), on an existing Dask scheduler (``--scheduler ADDRESS``),
+or serially (``--scheduler none``), and each finished task is one record of the results
+directory ``--out`` (:mod:`springfem.store`; read it with ``springfem results DIR``).
+Re-running the same command skips the finished tasks.
+
+Exit status: 0 every task finished; 1 a task failed, or did not converge with ``[solver]
+require_converged = true``, or a record could not be written; 2 bad input (scene,
+``--param``, results directory of another scene, unreachable scheduler).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from springfem.scene import SceneError
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
+
+
+def add_parser(subparsers):
+    """Add ``sweep`` to the ``springfem`` parser."""
+    p = subparsers.add_parser(
+        "sweep", help="run a scene for every combination of parameter values (Dask)",
+        description="Run a scene for every combination of --param values, in parallel on "
+                    "Dask, into a resumable results directory (springfem results DIR).",
+        epilog="Example: springfem sweep scene.toml --param lattice.seed=0:15 "
+               "--param lattice.size=4,6,8 --out sizes. Exit status: 0 success, 1 a task "
+               "failed, 2 bad input.")
+    p.add_argument("scene", metavar="SCENE.toml", help="the base scene file")
+    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUES",
+                   help="a dotted scene key and its values: a:b (integers a to b-1), a:b:step "
+                        "or a list x,y,z; repeat for more parameters (all combinations run)")
+    p.add_argument("--scheduler", default="local", metavar="local|ADDRESS|none",
+                   help="'local' (default): a Dask LocalCluster on 127.0.0.1, one process "
+                        "per core; ADDRESS: a running Dask scheduler (tcp://host:8786); "
+                        "'none': serially in this process")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
+                   help="how long to wait for the scheduler (default 5)")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="results directory (default: <scene name>-results)")
+    p.add_argument("--quiet", "-q", action="store_true", help="no line per finished task")
+    return p
+
+
+def _error(message):
+    print(f"springfem: error: {message}", file=sys.stderr)
+
+
+def _params(texts):
+    from springfem.sweep import parse_param
+
+    params = {}
+    for text in texts:
+        key, values = parse_param(text)
+        if key in params:
+            raise SceneError(f"--param {text}", f"{key} is swept twice")
+        params[key] = values
+    return params
+
+
+def main(args):
+    """Run the sweep; return the exit status."""
+    from springfem import sweep as sw
+
+    out = Path(args.out) if args.out else Path(f"{Path(args.scene).stem}-results")
+    if args.workers is not None and args.workers < 1:
+        _error(f"--workers: expected an integer >= 1, got {args.workers}")
+        return EXIT_USAGE
+    if args.workers is not None and args.scheduler != "local":
+        print(f"springfem: warning: --workers applies to --scheduler local only (ignored for "
+              f"{args.scheduler!r})", file=sys.stderr)
+    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    executor = None
+    try:
+        prepared = sw.prepare(args.scene, _params(args.param), out)  # before a cluster starts
+        if args.scheduler != "none" and prepared["todo"]:
+            timeout = sw.CONNECT_TIMEOUT if args.timeout is None else args.timeout
+            executor = sw.DaskExecutor(args.scheduler, workers=args.workers, timeout=timeout)
+        summary = sw.execute(prepared, executor=executor, log=log)
+    except SceneError as err:  # scene, --param, results directory, scheduler
+        _error(err)
+        return EXIT_USAGE
+    except OSError as err:
+        _error(f"cannot write the results in {out}: {err}; the finished records are kept: "
+               "re-run the same command to resume")
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        _error("interrupted; re-run the same command to resume")
+        return 130
+    finally:
+        if executor is not None:
+            executor.shutdown()
+    print(f"{summary['n_tasks']} tasks: {summary['n_skipped']} already done, "
+          f"{summary['n_done']} run, {summary['n_failed']} failed, "
+          f"{summary['not_converged']} not converged, {summary['wall_s']:.1f} s "
+          f"({'serial' if args.scheduler == 'none' else args.scheduler}); "
+          f"results in {out} (springfem results {out})")
+    for params, message in summary["failures"]:
+        _error(f"task {' '.join(f'{k}={v}' for k, v in params.items())} failed: {message}")
+    if summary["n_failed"]:
+        return EXIT_FAILED
+    return _converged_status(summary, args.scene)
+
+
+def _converged_status(summary, scene):
+    if not summary["not_converged"]:
+        return EXIT_OK
+    from springfem.scene import load_scene
+
+    try:
+        strict = load_scene(scene)["solver"]["require_converged"]
+    except SceneError:  # the base scene is only valid with the swept values
+        strict = False
+    if strict:
+        _error(f"{summary['not_converged']} tasks did not converge and [solver] "
+               "require_converged = true")
+        return EXIT_FAILED
+    print(f"springfem: warning: {summary['not_converged']} tasks did not converge",
+          file=sys.stderr)
+    return EXIT_OK

@@ -1,0 +1,594 @@
+"""Results directories: a manifest, one Parquet record per finished task, the task files.
+
+A results directory holds everything a run or a sweep produced::
+
+    DIR/manifest.json              scene, springfem version, git commit, tasks, seeds,
+                                   machine and the timings of every run into DIR
+    DIR/records/<task>.parquet     one record (one row) per finished task
+    DIR/tasks/<task>/...           the task's files ([output] VTU, PNG, PVD series)
+    DIR/checkpoints/<task>/...     per-step state of a long protocol while it runs
+
+``<task>`` is :func:`task_id` of the task's parameter values, so the same parameters always
+map to the same record, whatever order or subset of a sweep runs.
+
+Why one Parquet file per record: a finished task is committed by a single
+``os.replace`` of a complete file (:func:`write_atomic`: write a temporary file, fsync,
+rename), which is atomic on POSIX file systems. A crash or a SIGKILL at any moment leaves
+either the complete record or no record (plus a temporary file whose name never matches
+``*.parquet`` and which is removed on the next open), never a half-written record read as
+good; resuming is "run every task without a record", with no lock, journal or writer
+process. Parquet (through pyarrow) is typed, compressed, self-describing, and read
+directly by pyarrow, pandas, polars and DuckDB (``pyarrow.dataset.dataset(DIR /
+"records")``). The alternatives fit less well: appending to one HDF5 file rewrites shared
+metadata in place, so a kill during a write can corrupt every record in it, and HDF5 files
+cannot take concurrent appends; Zarr is built for chunked arrays rather than heterogeneous
+records of scalars and strings. Thousands of small files are the cost, acceptable for
+sweeps (a record is a few kB).
+
+Records hold the swept parameters as columns named by their dotted scene paths
+(``lattice.seed``), every scalar of the result (``energy``, ``grad_norm``, ``converged``,
+``eta``, ...), ``result_json`` (the whole JSON result, lists included), and ``time_s``,
+``finished`` and ``host`` (:data:`TIMING_FIELDS`: the only fields that differ between two
+runs of the same task).
+
+Examples
+--------
+>>> import tempfile
+>>> with tempfile.TemporaryDirectory() as d:
+...     store = Store.open(d + "/out", {"lattice": {"rows": 4}}, params={"lattice.seed": [0]})
+...     tid = store.write_record({"lattice.seed": 0}, {"energy": 1.5, "converged": True})
+...     [(r["lattice.seed"], r["energy"]) for r in store.records()], tid in store.done()
+([(0, 1.5)], True)
+"""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import io
+import json
+import os
+import platform
+import shutil
+import socket
+import subprocess
+import sys
+import uuid
+from numbers import Integral, Real
+from pathlib import Path
+
+import numpy as np
+
+from springfem.scene import SceneError
+
+__all__ = ["Store", "StoreError", "Checkpoint", "task_id", "scene_digest", "write_atomic",
+           "writable_dir", "read_records", "scalars", "fingerprint", "resume", "timestamp",
+           "TIMING_FIELDS", "MANIFEST", "FORMAT"]
+
+MANIFEST = "manifest.json"
+#: ``format`` of a manifest: what marks a folder as a springfem results directory.
+FORMAT = "springfem-results/1"
+#: Record fields that depend on when and where a task ran, not on what it computed.
+TIMING_FIELDS = ("time_s", "finished", "host")
+_PARAMS_META = b"springfem.params"
+_TMP = ".tmp-"  # prefix of temporary files; never matches the record pattern *.parquet
+
+
+class StoreError(SceneError):
+    """A results directory that cannot be used (bad input: exit status 2).
+
+    ``key`` is the directory, e.g. ``"out: made by a different scene ..."``.
+    """
+
+
+# --------------------------------------------------------------------------------------
+# small pieces: ids, digests, atomic writes
+# --------------------------------------------------------------------------------------
+
+
+def _canonical(value):
+    return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
+
+
+def task_id(params):
+    """The record name of a task: a digest of its parameter values.
+
+    Parameters
+    ----------
+    params : dict
+        Dotted scene path -> value, e.g. ``{"lattice.seed": 3, "lattice.size": 6}``.
+
+    Returns
+    -------
+    str
+        16 hex digits; independent of the order of ``params``.
+
+    Examples
+    --------
+    >>> task_id({"lattice.seed": 3, "lattice.size": 6}) == task_id({"lattice.size": 6,
+    ...                                                             "lattice.seed": 3})
+    True
+    """
+    return hashlib.sha256(_canonical(params).encode()).hexdigest()[:16]
+
+
+def scene_digest(scene):
+    """SHA-256 of a scene's tables as parsed (comments and formatting do not count)."""
+    return hashlib.sha256(_canonical(scene).encode()).hexdigest()
+
+
+def fingerprint(*parts):
+    """SHA-256 of arrays (their dtype, shape and bytes) and of other values (their repr).
+
+    Used by the protocols to tell whether a checkpoint was written for the same inputs.
+    """
+    h = hashlib.sha256()
+    for part in parts:
+        if isinstance(part, np.ndarray):
+            a = np.ascontiguousarray(part)
+            h.update(f"{a.dtype.str}{a.shape}".encode())
+            h.update(a.tobytes())
+        else:
+            h.update(repr(part).encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def _write_fd(fd, data):
+    """Write all of ``data`` to file descriptor ``fd`` (the one place bytes hit the disk)."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def write_atomic(path, data):
+    """Write ``data`` to ``path`` so that readers see the old file or the whole new one.
+
+    The bytes go to a temporary file in the same folder, which is flushed to disk and then
+    renamed over ``path`` (``os.replace``). On any error (a full disk, say) the temporary
+    file is removed and the error propagates; ``path`` is untouched.
+
+    Parameters
+    ----------
+    path : path-like
+    data : bytes
+    """
+    path = Path(path)
+    tmp = path.with_name(f"{_TMP}{path.name}.{uuid.uuid4().hex[:8]}")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    try:
+        try:
+            _write_fd(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def writable_dir(path, what="output directory"):
+    """Create ``path`` if needed and check that files can be written there.
+
+    Raises
+    ------
+    StoreError
+        Naming the path, if it is not a directory or a probe file cannot be created (the
+        check works for root too, for whom permission bits say little).
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / f"{_TMP}probe.{uuid.uuid4().hex[:8]}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        why = err.strerror or type(err).__name__
+        if isinstance(err, FileExistsError | NotADirectoryError):
+            why = "a file is in the way (not a directory)"
+        raise StoreError(str(path), f"{what} is not writable: {why}") from None
+    return path
+
+
+# --------------------------------------------------------------------------------------
+# records
+# --------------------------------------------------------------------------------------
+
+
+def _is_scalar(v):
+    return v is None or isinstance(v, bool | str | Integral | Real | np.generic)
+
+
+def scalars(result):
+    """The scalar entries of a JSON-able result (numbers, booleans, strings, None).
+
+    Lists, dicts and ``files`` are left out: they live in ``result_json``.
+    """
+    out = {}
+    for key, v in result.items():
+        if key != "files" and _is_scalar(v):
+            out[key] = v.item() if isinstance(v, np.generic) else v
+    return out
+
+
+def _record_table(params, result, extra):
+    import pyarrow as pa
+
+    body = {k: v for k, v in result.items() if k != "time_s"}
+    row = {"task": task_id(params), **params, **scalars(body),
+           "result_json": json.dumps(body, default=_json_default),
+           **extra}
+    table = pa.Table.from_pylist([row])
+    return table.replace_schema_metadata({_PARAMS_META: json.dumps(list(params)).encode()})
+
+
+def _json_default(v):
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return str(v)
+
+
+def _to_bytes(table):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink)
+    return sink.getvalue().to_pybytes()
+
+
+def _read_record(path):
+    import pyarrow.parquet as pq
+
+    table = pq.read_table(path)
+    meta = table.schema.metadata or {}
+    params = json.loads(meta.get(_PARAMS_META, b"[]"))
+    return table.to_pylist()[0], params
+
+
+def read_records(path):
+    """Every record of a results directory, ordered by the manifest's task order.
+
+    Returns
+    -------
+    records : list of dict
+        One dict per record (column -> value).
+    params : list of str
+        The swept parameters (dotted paths) that occur, in manifest order.
+    """
+    return Store.read(path).records(with_params=True)
+
+
+# --------------------------------------------------------------------------------------
+# checkpoints of long protocols
+# --------------------------------------------------------------------------------------
+
+
+class Checkpoint:
+    """Per-step state of a long protocol, so that a re-run continues where it stopped.
+
+    Step ``k`` is one ``step-<k>.npz`` file (arrays and scalars, no pickles), written
+    atomically; ``meta.json`` holds the fingerprint of the protocol's inputs. A protocol
+    calls :meth:`resume` once with that fingerprint and gets the saved steps back (only
+    when the fingerprint matches: otherwise the stale steps are discarded), then
+    :meth:`save` after every new step.
+
+    Parameters
+    ----------
+    path : path-like
+        Folder of the checkpoint (created when needed).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     ck = Checkpoint(d)
+    ...     ck.resume("abc"), ck.save(0, x=np.zeros(2), ok=True)
+    ...     [float(s["x"].sum()) for s in Checkpoint(d).resume("abc")], Checkpoint(d).resume("x")
+    ([], None)
+    ([0.0], [])
+    """
+
+    def __init__(self, path):
+        self.path = Path(path)
+
+    @classmethod
+    def of(cls, checkpoint):
+        """None, a Checkpoint, or a path (made into a Checkpoint)."""
+        if checkpoint is None or isinstance(checkpoint, Checkpoint):
+            return checkpoint
+        return cls(checkpoint)
+
+    def _step(self, k):
+        return self.path / f"step-{k:06d}.npz"
+
+    def resume(self, key):
+        """The saved steps (list of dicts, step 0 first) if written for inputs ``key``."""
+        meta = self.path / "meta.json"
+        try:
+            same = json.loads(meta.read_text())["fingerprint"] == key
+        except (OSError, ValueError, KeyError):
+            same = False
+        if not same:
+            self.clear()
+            self.path.mkdir(parents=True, exist_ok=True)
+            write_atomic(meta, json.dumps({"fingerprint": key}).encode())
+            return []
+        steps = []
+        while self._step(len(steps)).is_file():
+            with np.load(self._step(len(steps)), allow_pickle=False) as data:
+                steps.append({k: data[k][()] if data[k].ndim == 0 else data[k] for k in data})
+        return steps
+
+    def save(self, k, **values):
+        """Save step ``k`` (arrays or scalars)."""
+        buf = io.BytesIO()
+        np.savez(buf, **{name: np.asarray(v) for name, v in values.items()})
+        write_atomic(self._step(k), buf.getvalue())
+
+    def clear(self):
+        """Remove the checkpoint."""
+        shutil.rmtree(self.path, ignore_errors=True)
+
+
+def resume(checkpoint, model, x, *inputs):
+    """Open a protocol's checkpoint and return the steps saved for these inputs.
+
+    Parameters
+    ----------
+    checkpoint : None, path-like or Checkpoint
+    model : springfem.Model
+    x : ndarray
+        The protocol's start state.
+    *inputs
+        Everything else the steps depend on (arrays, numbers, strings, dicts of relax
+        options: a ``callback`` entry is ignored).
+
+    Returns
+    -------
+    checkpoint : Checkpoint or None
+    saved : list of dict
+        The saved steps, empty when there are none or they were written for other inputs.
+    """
+    checkpoint = Checkpoint.of(checkpoint)
+    if checkpoint is None:
+        return None, []
+    lat = model.lattice
+    parts = [sorted((k, v) for k, v in p.items() if k != "callback") if isinstance(p, dict)
+             else p for p in inputs]
+    key = fingerprint(np.asarray(x, dtype=float), lat.springs, lat.rest_length, lat.stiffness,
+                      float(model.energy(x)), model.n_hinges, *parts)
+    return checkpoint, checkpoint.resume(key)
+
+
+# --------------------------------------------------------------------------------------
+# the results directory
+# --------------------------------------------------------------------------------------
+
+
+def timestamp():
+    """The current time, UTC, ISO 8601 to the second (manifest and record times)."""
+    return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
+
+
+def _git_commit():
+    """(commit, dirty) of the springfem checkout, or (None, None) outside a git checkout."""
+    here = Path(__file__).resolve().parent
+    try:
+        run = dict(cwd=here, capture_output=True, text=True, timeout=5, check=True)
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], **run).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"],
+                               **run).stdout.strip() != ""
+        return commit, dirty
+    except (OSError, subprocess.SubprocessError):
+        return None, None
+
+
+def _machine():
+    return {"hostname": socket.gethostname(), "platform": platform.platform(),
+            "python": sys.version.split()[0], "cpu_count": os.cpu_count(),
+            "numpy": np.__version__}
+
+
+class Store:
+    """A results directory (see the module docstring). Use :meth:`open` or :meth:`read`."""
+
+    def __init__(self, path, manifest):
+        self.path = Path(path)
+        self.manifest = manifest
+
+    # -- opening ---------------------------------------------------------------------
+
+    @classmethod
+    def open(cls, path, scene, *, scene_file=None, params=None, tasks=None):
+        """Open a results directory for writing, creating it when needed.
+
+        Parameters
+        ----------
+        path : path-like
+        scene : dict
+            The scene as parsed (before defaults); its :func:`scene_digest` is the
+            directory's identity.
+        scene_file : str, optional
+            Where the scene came from (recorded only).
+        params : dict, optional
+            Swept parameter -> list of values (recorded; merged with earlier runs).
+        tasks : list of dict, optional
+            Parameter values of this run's tasks, in order (merged into the manifest's
+            task list).
+
+        Raises
+        ------
+        StoreError
+            If ``path`` is not writable, is a non-empty folder that is not a results
+            directory, or holds the results of a different scene (resume refused).
+        """
+        path = writable_dir(path, "results directory")
+        manifest_path = path / MANIFEST
+        digest = scene_digest(scene)
+        if manifest_path.is_file():
+            manifest = cls._load_manifest(path)
+            if manifest.get("scene_sha256") != digest:
+                made = manifest.get("scene_file") or "another scene"
+                raise StoreError(str(path), f"made by a different scene ({made}); refusing to "
+                                            "mix results: use another directory")
+            old, new = list(manifest.get("params", {})), list(params or {})
+            if manifest.get("tasks") and set(old) != set(new):
+                raise StoreError(str(path), f"holds a sweep over {old or 'no parameters'}, not "
+                                            f"{new or 'no parameters'}: use another directory")
+        elif any(p.name != MANIFEST and not p.name.startswith(_TMP) for p in path.iterdir()):
+            raise StoreError(str(path), "exists and is not a springfem results directory "
+                                        f"(no {MANIFEST}): use an empty or new directory")
+        else:
+            commit, dirty = _git_commit()
+            from springfem import __version__
+
+            manifest = {"format": FORMAT, "scene": scene, "scene_sha256": digest,
+                        "scene_file": None if scene_file is None else str(scene_file),
+                        "springfem": __version__, "git_commit": commit, "git_dirty": dirty,
+                        "created": timestamp(), "params": {}, "tasks": [], "seeds": {},
+                        "machine": _machine(), "runs": []}
+        store = cls(path, manifest)
+        for sub in ("records", "tasks"):
+            (path / sub).mkdir(exist_ok=True)
+        store._clean_temporaries()
+        store._merge(params or {}, tasks or [])
+        store.save_manifest()
+        return store
+
+    @classmethod
+    def read(cls, path):
+        """Open an existing results directory for reading (StoreError if it is none)."""
+        path = Path(path)
+        if not (path / MANIFEST).is_file():
+            what = "does not exist" if not path.exists() else f"has no {MANIFEST}"
+            raise StoreError(str(path), f"not a springfem results directory ({what})")
+        return cls(path, cls._load_manifest(path))
+
+    @staticmethod
+    def _load_manifest(path):
+        try:
+            manifest = json.loads((path / MANIFEST).read_text(encoding="utf-8"))
+        except (OSError, ValueError) as err:
+            raise StoreError(str(path), f"cannot read {MANIFEST}: {err}") from None
+        if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+            raise StoreError(str(path), f"{MANIFEST} is not a springfem results manifest")
+        return manifest
+
+    def _clean_temporaries(self):
+        for sub in ("records", "tasks", "."):
+            for p in (self.path / sub).glob(f"{_TMP}*"):
+                p.unlink(missing_ok=True)
+
+    def _merge(self, params, tasks):
+        m = self.manifest
+        for key, values in params.items():
+            old = m["params"].setdefault(key, [])
+            old += [v for v in values if v not in old]
+        known = {t["task"] for t in m["tasks"]}
+        for p in tasks:
+            tid = task_id(p)
+            if tid not in known:
+                m["tasks"].append({"task": tid, "params": p})
+                known.add(tid)
+
+    def save_manifest(self):
+        """Write the manifest (atomically)."""
+        text = json.dumps(self.manifest, indent=1, default=_json_default) + "\n"
+        write_atomic(self.path / MANIFEST, text.encode())
+
+    # -- runs, seeds -----------------------------------------------------------------
+
+    def add_seeds(self, seeds):
+        """Merge ``{dotted key: values}`` into the manifest's ``seeds``."""
+        for key, values in seeds.items():
+            old = self.manifest["seeds"].setdefault(key, [])
+            old += [v for v in values if v not in old]
+            old.sort()
+
+    def add_run(self, **info):
+        """Append one run's description and timings to the manifest and save it."""
+        self.manifest["runs"].append(info)
+        self.save_manifest()
+
+    # -- records ---------------------------------------------------------------------
+
+    def _record_path(self, tid):
+        return self.path / "records" / f"{tid}.parquet"
+
+    def done(self):
+        """Task ids that have a record (finished tasks)."""
+        return {p.stem for p in (self.path / "records").glob("*.parquet")}
+
+    def task_dir(self, tid):
+        """Folder of a task's files, ``DIR/tasks/<task>``."""
+        return self.path / "tasks" / tid
+
+    def checkpoint(self, tid):
+        """The :class:`Checkpoint` of a task, ``DIR/checkpoints/<task>``."""
+        return Checkpoint(self.path / "checkpoints" / tid)
+
+    def write_record(self, params, result, *, time_s=None, host=None):
+        """Commit a finished task: write its record atomically, drop its checkpoint.
+
+        Parameters
+        ----------
+        params : dict
+            Dotted parameter path -> value.
+        result : dict
+            The JSON-able result (:func:`springfem.scene.run_scene`); ``time_s`` is taken
+            from it unless given.
+        time_s : float, optional
+        host : str, optional
+            Where the task ran (default this machine).
+
+        Returns
+        -------
+        str
+            The task id.
+
+        Raises
+        ------
+        OSError
+            If the record cannot be written (e.g. ``ENOSPC``: the disk is full); no
+            partial record is left.
+        """
+        tid = task_id(params)
+        extra = {"time_s": float(result.get("time_s", np.nan) if time_s is None else time_s),
+                 "finished": timestamp(), "host": host or socket.gethostname()}
+        write_atomic(self._record_path(tid), _to_bytes(_record_table(params, result, extra)))
+        self.checkpoint(tid).clear()
+        return tid
+
+    def record(self, tid):
+        """The record of task ``tid`` as a dict, or None."""
+        path = self._record_path(tid)
+        return _read_record(path)[0] if path.is_file() else None
+
+    def records(self, with_params=False):
+        """Every record, in the manifest's task order (unknown tasks last, by id).
+
+        Parameters
+        ----------
+        with_params : bool
+            Also return the list of parameter columns.
+        """
+        order = {t["task"]: j for j, t in enumerate(self.manifest.get("tasks", []))}
+        paths = sorted((self.path / "records").glob("*.parquet"),
+                       key=lambda p: (order.get(p.stem, len(order)), p.stem))
+        rows, params = [], list(self.manifest.get("params", {}))
+        for p in paths:
+            row, keys = _read_record(p)
+            rows.append(row)
+            params += [k for k in keys if k not in params]
+        present = [k for k in params if any(k in r for r in rows)]
+        return (rows, present) if with_params else rows
+
+    def missing(self):
+        """Manifest tasks that have no record yet, as a list of parameter dicts."""
+        done = self.done()
+        return [t["params"] for t in self.manifest.get("tasks", []) if t["task"] not in done]
+

@@ -1,0 +1,593 @@
+"""Sweeps: a scene run for every combination of parameter values, in parallel on Dask.
+
+A sweep is a scene plus parameters, each a dotted scene path and a list of values
+(:func:`parse_param`: ``lattice.seed=0:15`` is ``range(0, 15)``, ``lattice.size=4,6,8`` a
+list). Every combination (:func:`expand`, the first parameter varying slowest) is one task,
+validated before anything runs (:func:`plan`) and run by :func:`run_task`, serially or on a
+Dask cluster through :class:`DaskExecutor`; every finished task is one record of a
+:class:`springfem.store.Store`. Re-running a sweep into the same directory runs only the
+tasks without a record.
+
+Parallel results equal serial ones record for record: a task is a pure function of its
+resolved scene (seeded, no shared state), run in a process of its own, and its files are
+written in a temporary folder and shipped back with the result, so the workers need no
+shared file system with the process that writes the store (checkpoints of long protocols
+do use ``DIR/checkpoints``: on a cluster, put DIR on a shared file system to resume them).
+
+:class:`DaskExecutor` is a :class:`concurrent.futures.Executor` on a Dask scheduler: a
+local cluster (``"local"``: one single-threaded worker process per core, on loopback) or
+an existing scheduler's address. Anything that takes a ``concurrent.futures``-style
+executor (``map(fn, iterable)``, results in input order) runs on it, e.g. the bistability
+survey (:func:`springfem.protocols.bistability.survey`) and the ``reproduce`` ensembles.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import copy
+import itertools
+import json
+import logging
+import math
+import os
+import socket
+import sys
+import tempfile
+import time
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+from springfem.scene import TABLES, SceneError, load_scene, run_scene
+from springfem.store import Store, task_id, timestamp, write_atomic
+
+__all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
+           "sweep", "DaskExecutor", "SchedulerError", "SCHEDULERS", "stored_run"]
+
+#: Scheduler names besides an address: ``local`` starts a LocalCluster, ``none`` is serial.
+SCHEDULERS = ("local", "none")
+CONNECT_TIMEOUT = 5.0
+"""Seconds to wait for a scheduler before giving up (``--timeout``)."""
+
+
+class SchedulerError(SceneError):
+    """A Dask scheduler that cannot be reached or started (bad input: exit status 2)."""
+
+
+# --------------------------------------------------------------------------------------
+# parameters
+# --------------------------------------------------------------------------------------
+
+
+def _value(text):
+    """A TOML scalar (integer, float, boolean, quoted string), else the text itself."""
+    try:
+        v = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+    return v if isinstance(v, bool | int | float | str) else text
+
+
+def parse_param(text):
+    """Parse ``--param KEY=VALUES``.
+
+    Parameters
+    ----------
+    text : str
+        ``table.key=VALUES``: VALUES is ``a:b`` (integers a, a+1, ..., b-1), ``a:b:step``,
+        or a comma-separated list of TOML scalars (bare words are strings).
+
+    Returns
+    -------
+    key : str
+        The dotted scene path.
+    values : list
+
+    Raises
+    ------
+    SceneError
+        Naming the parameter, for a malformed key or value list.
+
+    Examples
+    --------
+    >>> parse_param("lattice.seed=0:4")
+    ('lattice.seed', [0, 1, 2, 3])
+    >>> parse_param("energy.bending=none,paper")
+    ('energy.bending', ['none', 'paper'])
+    >>> parse_param("lattice.spread=0.1,0.2")
+    ('lattice.spread', [0.1, 0.2])
+    """
+    where = f"--param {text}"
+    key, sep, spec = text.partition("=")
+    key, spec = key.strip(), spec.strip()
+    parts = key.split(".")
+    if not sep or len(parts) < 2 or not all(parts):
+        raise SceneError(where, "expected TABLE.KEY=VALUES, e.g. lattice.seed=0:10 or "
+                                "lattice.size=4,6,8")
+    if parts[0] not in TABLES:
+        raise SceneError(where, f"unknown table {parts[0]!r} (tables: {', '.join(TABLES)})")
+    if not spec:
+        raise SceneError(where, "no values")
+    if ":" in spec and "," not in spec and not spec.startswith(('"', "'")):
+        bounds = [_value(b) for b in spec.split(":")]
+        if len(bounds) not in (2, 3) or not all(isinstance(b, int) and not isinstance(b, bool)
+                                                for b in bounds):
+            raise SceneError(where, "a range is a:b or a:b:step with integers a, b, step")
+        if len(bounds) == 3 and bounds[2] == 0:
+            raise SceneError(where, "the step of a range must not be 0")
+        values = list(range(*bounds))
+        if not values:
+            raise SceneError(where, f"the range {spec} is empty (a:b runs from a to b - 1)")
+        return key, values
+    values = [_value(v.strip()) for v in spec.split(",")]
+    if any(v == "" for v in values):
+        raise SceneError(where, "empty value in the list")
+    return key, values
+
+
+def expand(params):
+    """Every combination of parameter values, the first parameter varying slowest.
+
+    Parameters
+    ----------
+    params : dict
+        Dotted key -> list of values.
+
+    Returns
+    -------
+    list of dict
+        One dict per task (dotted key -> value); ``[{}]`` for no parameters.
+
+    Examples
+    --------
+    >>> expand({"lattice.size": [4, 6], "lattice.seed": [0, 1]})[:3]
+    [{'lattice.size': 4, 'lattice.seed': 0}, {'lattice.size': 4, 'lattice.seed': 1}, \
+{'lattice.size': 6, 'lattice.seed': 0}]
+    """
+    keys = list(params)
+    return [dict(zip(keys, combo)) for combo in itertools.product(*params.values())]
+
+
+def apply_params(scene, params):
+    """A copy of a raw scene dict with dotted keys set, e.g. ``lattice.seed = 3``.
+
+    ``lattice.size`` replaces the scene's ``rows`` and ``cols``, and ``lattice.rows`` or
+    ``lattice.cols`` a scene's ``size``: the swept value wins over the shorthand.
+
+    Examples
+    --------
+    >>> apply_params({"lattice": {"rows": 8, "cols": 8}}, {"lattice.size": 4})
+    {'lattice': {'size': 4}}
+    """
+    out = copy.deepcopy(dict(scene))
+    lattice = out.get("lattice")
+    if isinstance(lattice, dict):
+        if "lattice.size" in params:
+            lattice.pop("rows", None)
+            lattice.pop("cols", None)
+        elif {"lattice.rows", "lattice.cols"} & set(params) and "size" in lattice:
+            n = lattice.pop("size")
+            lattice.update(rows=n, cols=n)
+    for key, value in params.items():
+        *tables, name = key.split(".")
+        node = out
+        for j, t in enumerate(tables):
+            node = node.setdefault(t, {})
+            if not isinstance(node, dict):
+                raise SceneError(f"--param {key}", f"{'.'.join(tables[:j + 1])} is not a table")
+        node[name] = value
+    return out
+
+
+def _read_scene(scene):
+    """(raw dict, base folder, file name or None) of a scene path or dict."""
+    if isinstance(scene, Mapping):
+        return dict(scene), Path.cwd(), None
+    from springfem.scene import _read_toml
+
+    raw, path = _read_toml(scene)
+    return raw, path.parent, str(path.resolve())
+
+
+def plan(scene, params):
+    """Validate a sweep: the resolved scene of every task, before anything runs.
+
+    Parameters
+    ----------
+    scene : path-like or mapping
+        The base scene (TOML file or dict, as :func:`springfem.scene.load_scene` takes).
+    params : dict
+        Dotted key -> list of values.
+
+    Returns
+    -------
+    raw : dict
+        The base scene as parsed (the identity of its results directory).
+    scene_file : str or None
+    tasks : list of dict
+        ``{"task": id, "params": {...}, "scene": resolved scene}``, in sweep order.
+
+    Raises
+    ------
+    SceneError
+        For an invalid base scene or task, the message prefixed with the task's values.
+    """
+    raw, base, scene_file = _read_scene(scene)
+    tasks = []
+    for p in expand(params):
+        try:
+            resolved = load_scene(apply_params(raw, p), base_dir=base)
+        except SceneError as err:
+            if not p:
+                raise
+            where = ", ".join(f"{k}={v!r}" for k, v in p.items())
+            raise SceneError(err.key, f"{err} (task {where})") from None
+        tasks.append({"task": task_id(p), "params": p, "scene": resolved})
+    return raw, scene_file, tasks
+
+
+def _seeds(tasks):
+    """Dotted key -> sorted seeds used by the tasks (``lattice.seed``, ``start.seed``, ...)."""
+    out = {}
+    for t in tasks:
+        for table in ("lattice", "start", "protocol"):
+            if "seed" in t["scene"][table]:
+                out.setdefault(f"{table}.seed", set()).add(t["scene"][table]["seed"])
+    return {k: sorted(v) for k, v in out.items()}
+
+
+# --------------------------------------------------------------------------------------
+# one task
+# --------------------------------------------------------------------------------------
+
+
+def _relocate(value, old, new):
+    """``value`` with strings under folder ``old`` rewritten under ``new`` (recursively)."""
+    if isinstance(value, str) and value.startswith(old):
+        return new + value[len(old):]
+    if isinstance(value, dict):
+        return {k: _relocate(v, old, new) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_relocate(v, old, new) for v in value]
+    return value
+
+
+def run_task(task, checkpoint=None):
+    """Run one task of a sweep (on a Dask worker or here).
+
+    Parameters
+    ----------
+    task : dict
+        An entry of :func:`plan` (``task``, ``params``, ``scene``).
+    checkpoint : str, optional
+        Checkpoint folder of the long protocols (:meth:`springfem.store.Store.checkpoint`).
+
+    Returns
+    -------
+    dict
+        ``task``, ``params``, ``result`` (the JSON-able result; file paths relative to
+        the results directory, ``tasks/<task>/...``), ``files`` (relative path -> bytes of
+        every file the task wrote), ``host``, ``time_s``.
+    """
+    with tempfile.TemporaryDirectory(prefix="springfem-task-") as tmp:
+        result = run_scene(task["scene"], out_dir=tmp, checkpoint=checkpoint)
+        files = {str(p.relative_to(tmp)): p.read_bytes()
+                 for p in sorted(Path(tmp).rglob("*")) if p.is_file()}
+        result = _relocate(result, tmp, f"tasks/{task['task']}")
+    return {"task": task["task"], "params": task["params"], "result": result, "files": files,
+            "host": socket.gethostname(), "time_s": result["time_s"]}
+
+
+def _commit(store, out):
+    """Write a finished task's files, then its record (the record commits the task)."""
+    folder = store.task_dir(out["task"])
+    for name, data in out["files"].items():
+        path = folder / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        write_atomic(path, data)
+    store.write_record(out["params"], out["result"], time_s=out["time_s"], host=out["host"])
+
+
+# --------------------------------------------------------------------------------------
+# Dask
+# --------------------------------------------------------------------------------------
+
+
+class DaskExecutor(concurrent.futures.Executor):
+    """A ``concurrent.futures`` executor whose tasks run on a Dask scheduler.
+
+    Parameters
+    ----------
+    scheduler : str
+        ``"local"``: start a :class:`distributed.LocalCluster` on 127.0.0.1 with ``workers``
+        single-threaded worker processes (default: one per core); otherwise the address
+        of a running scheduler (``tcp://host:8786``, or ``host:port``).
+    workers : int, optional
+        Worker processes of a local cluster (ignored for an address).
+    timeout : float
+        Seconds to wait for the scheduler (:data:`CONNECT_TIMEOUT`).
+
+    Raises
+    ------
+    SchedulerError
+        If the scheduler cannot be reached within ``timeout`` or the local cluster does not
+        start.
+
+    Notes
+    -----
+    :meth:`map` submits everything at once and yields the results in input order, like
+    :meth:`concurrent.futures.Executor.map`; a task's exception is raised when its result
+    is reached. Functions and arguments travel by (cloud)pickle, so they must be
+    importable or picklable. Use the executor as a context manager, or call
+    :meth:`shutdown`, to stop a local cluster.
+    """
+
+    def __init__(self, scheduler="local", *, workers=None, timeout=CONNECT_TIMEOUT):
+        from distributed import Client, LocalCluster
+
+        self.cluster = None
+        self.scheduler = scheduler
+        if scheduler == "local":
+            n = (os.cpu_count() or 1) if workers is None else int(workers)
+            try:
+                self.cluster = LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                    dashboard_address=None, silence_logs=logging.ERROR)
+                self.client = Client(self.cluster, timeout=timeout)
+            except Exception as err:
+                self.shutdown()
+                raise SchedulerError("--scheduler local", f"the local Dask cluster did not "
+                                     f"start: {type(err).__name__}: {err}") from None
+        else:
+            address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
+            try:
+                self.client = Client(address, timeout=timeout)
+            except Exception as err:  # OSError, TimeoutError, ValueError for a bad address
+                why = f"{type(err).__name__}: {err}"
+                raise SchedulerError(f"--scheduler {scheduler}", f"cannot reach the Dask "
+                                     f"scheduler within {timeout:g} s ({why})") from None
+
+    @property
+    def n_workers(self):
+        """Number of workers the scheduler knows now."""
+        return len(self.client.scheduler_info().get("workers", {}))
+
+    def submit(self, fn, /, *args, **kwargs):
+        """Run ``fn(*args, **kwargs)`` on a worker; a future with ``result()``."""
+        return self.client.submit(fn, *args, pure=False, **kwargs)
+
+    def map(self, fn, *iterables, timeout=None, chunksize=1):
+        """``fn`` over the iterables on the workers; an iterator of results in input order."""
+        args = [list(it) for it in iterables]
+        futures = self.client.map(fn, *args, pure=False) if args and args[0] else []
+
+        def results():
+            try:
+                for future in futures:
+                    yield future.result(timeout=timeout)
+            finally:
+                for future in futures:
+                    future.release()
+        return results()
+
+    def as_completed(self, futures):
+        """The futures in the order they finish."""
+        from distributed import as_completed
+
+        return as_completed(futures)
+
+    def shutdown(self, wait=True, *, cancel_futures=False):
+        """Close the client and stop a local cluster."""
+        client = getattr(self, "client", None)
+        if client is not None:
+            client.close()
+            self.client = None
+        if self.cluster is not None:
+            self.cluster.close()
+            self.cluster = None
+
+
+# --------------------------------------------------------------------------------------
+# the sweep
+# --------------------------------------------------------------------------------------
+
+
+def _describe(params):
+    return " ".join(f"{k}={v}" for k, v in params.items()) or "(the scene)"
+
+
+def _log_task(log, k, n, out):
+    r = out["result"]
+    state = "converged" if r.get("converged") else "NOT converged"
+    log(f"[{k}/{n}] {_describe(out['params'])}: energy {r.get('energy', math.nan):.6e}, "
+        f"{state}, {out['time_s']:.2f} s")
+
+
+def prepare(scene, params, out):
+    """Validate a sweep and open its results directory, before any cluster starts.
+
+    Parameters
+    ----------
+    scene : path-like or mapping
+        The base scene.
+    params : dict
+        Dotted key -> list of values (:func:`parse_param`).
+    out : path-like
+        The results directory (:class:`springfem.store.Store`).
+
+    Returns
+    -------
+    dict
+        ``store``, ``tasks`` (every task, :func:`plan`), ``todo`` (those without a record).
+
+    Raises
+    ------
+    SceneError
+        For an invalid scene or parameter, a results directory that is not usable or holds
+        another sweep (:class:`springfem.store.StoreError`).
+    """
+    t0, started = time.perf_counter(), timestamp()
+    raw, scene_file, tasks = plan(scene, params)
+    store = Store.open(out, raw, scene_file=scene_file, params=params,
+                       tasks=[t["params"] for t in tasks])
+    store.add_seeds(_seeds(tasks))
+    done = store.done()
+    return {"store": store, "tasks": tasks, "todo": [t for t in tasks if t["task"] not in done],
+            "t0": t0, "started": started}
+
+
+def sweep(scene, params, out, *, executor=None, log=None):
+    """Run a sweep into a results directory, skipping the tasks it already holds.
+
+    ``sweep(scene, params, out)`` is ``execute(prepare(scene, params, out))``.
+
+    Parameters
+    ----------
+    scene, params, out
+        As :func:`prepare` takes them.
+    executor : DaskExecutor, optional
+        Where the tasks run; default serially in this process.
+    log : callable, optional
+        Called with one line of text per finished task.
+
+    Returns
+    -------
+    dict
+        As :func:`execute` returns it.
+    """
+    return execute(prepare(scene, params, out), executor=executor, log=log)
+
+
+def execute(prepared, *, executor=None, log=None):
+    """Run the tasks of a prepared sweep that have no record; write each record.
+
+    Parameters
+    ----------
+    prepared : dict
+        From :func:`prepare`.
+    executor : DaskExecutor, optional
+        Where the tasks run; default serially in this process.
+    log : callable, optional
+        Called with one line of text per finished task.
+
+    Returns
+    -------
+    dict
+        ``n_tasks``, ``n_skipped`` (already done), ``n_done`` (run now), ``n_failed``,
+        ``failures`` (list of (params, message)), ``not_converged`` (records run now that
+        did not converge), ``wall_s``, ``store``.
+
+    Raises
+    ------
+    OSError
+        When a record cannot be written (a full disk): the finished records are kept.
+    """
+    store, tasks, todo = prepared["store"], prepared["tasks"], prepared["todo"]
+    t0, started = prepared["t0"], prepared["started"]
+    log = log or (lambda text: None)
+    summary = {"n_tasks": len(tasks), "n_skipped": len(tasks) - len(todo), "n_done": 0,
+               "n_failed": 0, "failures": [], "not_converged": 0, "store": store}
+    ckpt = {t["task"]: str(store.checkpoint(t["task"]).path) for t in todo}
+
+    def finished(out):
+        _commit(store, out)
+        summary["n_done"] += 1
+        summary["not_converged"] += not out["result"].get("converged", True)
+        _log_task(log, summary["n_done"] + summary["n_failed"], len(todo), out)
+
+    def failed(task, err):
+        summary["n_failed"] += 1
+        message = f"{type(err).__name__}: {err}"
+        summary["failures"].append((task["params"], message))
+        log(f"[{summary['n_done'] + summary['n_failed']}/{len(todo)}] "
+            f"{_describe(task['params'])}: FAILED ({message})")
+
+    try:
+        if executor is None:
+            for task in todo:
+                try:
+                    out_ = run_task(task, ckpt[task["task"]])
+                except OSError:
+                    raise  # a full disk or an unwritable folder: stop, keep what is done
+                except Exception as err:  # a failed run: report it, go on with the others
+                    failed(task, err)
+                    continue
+                finished(out_)
+        else:
+            futures = {executor.submit(run_task, t, ckpt[t["task"]]): t for t in todo}
+            for future in executor.as_completed(list(futures)):
+                task = futures[future]
+                try:
+                    out_ = future.result()
+                except Exception as err:
+                    failed(task, err)
+                    continue
+                finally:
+                    future.release()
+                finished(out_)
+    finally:
+        summary["wall_s"] = time.perf_counter() - t0
+        try:
+            store.add_run(command="sweep", started=started, finished=timestamp(),
+                          wall_s=summary["wall_s"], scheduler=_scheduler_name(executor),
+                          workers=None if executor is None else executor.n_workers,
+                          n_tasks=len(tasks), n_skipped=summary["n_skipped"],
+                          n_done=summary["n_done"], n_failed=summary["n_failed"],
+                          argv=sys.argv[1:])
+        except (OSError, AttributeError):
+            pass  # the manifest is a log here: a failed update must not hide the real error
+    return summary
+
+
+def _scheduler_name(executor):
+    return "none" if executor is None else getattr(executor, "scheduler", type(executor).__name__)
+
+
+# --------------------------------------------------------------------------------------
+# `springfem run --results DIR`
+# --------------------------------------------------------------------------------------
+
+
+def stored_run(results, scene_file):
+    """A ``run_scene``-like function that keeps its result in a results directory.
+
+    Parameters
+    ----------
+    results : path-like
+        The results directory; its one task is the scene itself (no parameters).
+    scene_file : path-like or mapping
+        The scene as given on the command line (its parsed tables are the identity of the
+        directory).
+
+    Returns
+    -------
+    callable
+        ``run(scene, out_dir=None, callback=None) -> result``: opens the store (a
+        :class:`springfem.store.StoreError` for a directory of another scene), returns the
+        stored result if the task is done, else runs the scene with checkpoints (files go
+        to ``out_dir``, default ``DIR/tasks/<task>``) and writes its record.
+    """
+    def run(scene, out_dir=None, callback=None):
+        raw, _, name = _read_scene(scene_file)
+        store = Store.open(results, raw, scene_file=name, params={}, tasks=[{}])
+        tid = task_id({})
+        done = store.record(tid)
+        if done is not None:
+            print(f"springfem: {results}: already done (finished {done['finished']}); "
+                  "showing the stored result", file=sys.stderr)
+            return {**json.loads(done["result_json"]), "time_s": done["time_s"]}
+        t0, started = time.perf_counter(), timestamp()
+        folder = store.task_dir(tid) if out_dir is None else Path(out_dir)
+        result = run_scene(scene, out_dir=folder, callback=callback,
+                           checkpoint=store.checkpoint(tid))
+        stored = result
+        if out_dir is None:
+            stored = _relocate(result, str(folder), f"tasks/{tid}")
+        store.write_record({}, stored)
+        store.add_seeds(_seeds([{"scene": load_scene(scene)}]))
+        store.add_run(command="run", started=started, finished=timestamp(),
+                      wall_s=time.perf_counter() - t0, scheduler="none", workers=None,
+                      n_tasks=1, n_skipped=0, n_done=1, n_failed=0, argv=sys.argv[1:])
+        return result
+    return run
+
