@@ -80,6 +80,11 @@ def _fmt(idx, limit=10):
 
 def _as_points(points):
     """Return points as a C-contiguous (N, 3) float64 array; (N, 2) gets z = 0."""
+    dtype = getattr(points, "dtype", None)
+    if dtype is not None and dtype.kind == "f" and dtype.itemsize < 8:
+        warnings.warn(f"points of dtype {dtype} are upcast to float64: their rounding "
+                      "(relative 1e-7 for float32) stays in the lattice", LatticeWarning,
+                      stacklevel=3)
     p = np.array(points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] not in (2, 3):
         raise ValueError(f"points must have shape (N, 3) or (N, 2), got {p.shape}")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from springfem.assembly import Assembler, Term
@@ -92,6 +94,10 @@ class Model:
         if x.size != 3 * self.n_nodes:
             raise ValueError(f"positions must have shape ({self.n_nodes}, 3) or "
                              f"({3 * self.n_nodes},), got {x.shape}")
+        if x.dtype.kind == "f" and x.dtype.itemsize < 8:
+            warnings.warn(f"positions of dtype {x.dtype} are upcast to float64: their "
+                          "rounding (relative 1e-7 for float32) limits how close the start is "
+                          "to the one meant", RuntimeWarning, stacklevel=3)
         x = x.astype(float, copy=False).reshape(self.n_nodes, 3)
         if not np.all(np.isfinite(x)):
             bad = np.flatnonzero(~np.all(np.isfinite(x), axis=1))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from springfem import linalg
@@ -35,7 +37,9 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     constraints : springfem.Constraints, optional
         Fixed / line / plane / prescribed nodes, removed from the unknowns.
     gtol : float
-        Converged when the gradient max-norm over the unknowns is <= gtol (units of k a).
+        Converged when the gradient max-norm over the unknowns is <= gtol, an absolute force
+        (energy / length). A RuntimeWarning says when it is below the gradient's round-off
+        (coordinates far from the origin) or looser than 1e-5 k a (k the mean stiffness).
     maxiter : int, optional
         Iteration limit (default depends on the method).
     callback : callable, optional
@@ -61,6 +65,7 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     if constraints is not None and not isinstance(constraints, Constraints):
         raise TypeError("constraints must be a springfem.Constraints")
     problem = Problem(model, x0, constraints)
+    _check_gtol(model, problem.x_base, gtol)
     u0 = np.zeros(problem.n)
     maxiter = MAXITER[method] if maxiter is None else int(maxiter)
     if maxiter < 0:
@@ -91,6 +96,27 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         raise TypeError(f"unknown options for flow: {sorted(unknown)}")
     return flow(problem, u0, factor, subproblem, gtol=gtol, maxiter=maxiter, callback=callback,
                 backend=backend, **kw, **options)
+
+
+def _check_gtol(model, x, gtol):
+    """Warn when ``gtol`` (absolute) is below the gradient's round-off, or loose for k a."""
+    k = model.lattice.stiffness
+    if not len(k):
+        return
+    extent = float(np.max(np.abs(x), initial=0.0))
+    floor = np.finfo(float).eps * float(np.max(k)) * extent
+    unit = float(np.mean(k)) * model.lattice.a  # the force scale k a
+    if gtol < floor:
+        warnings.warn(f"gtol = {gtol:.3g} is below the round-off of the gradient (about "
+                      f"{floor:.1g} for coordinates up to {extent:.3g} and stiffness up to "
+                      f"{np.max(k):.3g}): the run will likely stop with 'no further progress "
+                      "possible'; move the sheet near the origin or raise gtol",
+                      RuntimeWarning, stacklevel=3)
+    elif gtol >= 1e-5 * unit:
+        warnings.warn(f"gtol = {gtol:.3g} is an absolute gradient max-norm, {gtol / unit:.2g} "
+                      f"in units of k a = {unit:.3g} here: the run may stop far from the "
+                      "minimum; pass gtol in proportion to k a (e.g. 1e-10 k a)",
+                      RuntimeWarning, stacklevel=3)
 
 
 def _linear_algebra(backend, options, problem):
