@@ -24,8 +24,12 @@ import time
 import numpy as np
 
 from springfem.linalg import NotPositiveDefinite
-from springfem.newton import SHIFT_FLOOR, newton, stop_status
+from springfem.newton import MAX_SADDLE_KICKS, SHIFT_FLOOR, negative_curvature, newton, stop_status
 from springfem.result import History, RelaxResult
+
+#: Size of the kick off a saddle, rms per node in units of the lattice spacing (that of the
+#: seeded noise of a flat start).
+KICK = 1e-3
 
 __all__ = ["flow"]
 
@@ -80,9 +84,24 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3,
     hist.append(0.0, E, gn, np.nan, 1.0 / dt)
     nit = nflow = 0
     t_phys = 0.0
-    status = None
+    status, kicks = None, 0
     while status is None:
         status = stop_status(gn, gtol, nit, maxiter)
+        if status == 0:
+            # Stationary: a minimum, or a saddle the flow cannot leave by itself (an exactly
+            # flat frustrated sheet). A saddle gets a kick of rms KICK a per node along its
+            # negative-curvature direction, as noise would give it, and the flow goes on.
+            v = negative_curvature(H, subproblem, gtol / problem.scale)
+            if v is not None:
+                if kicks >= MAX_SADDLE_KICKS:
+                    status = 5
+                    break
+                kicks += 1
+                u = u + KICK * problem.scale * np.sqrt(max(problem.n, 3) / 3) * v
+                E, g, H = problem.evaluate(u, 2)
+                gn = np.max(np.abs(g))
+                check_basin, status = True, None
+                continue
         if status is not None:
             break
         if check_basin and _in_basin(factor, H, g, scale, basin * problem.scale):

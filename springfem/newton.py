@@ -13,6 +13,7 @@ factorisation is done once; each iteration refactorises numerically.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
@@ -112,6 +113,66 @@ class DirectSubproblem:
         return p, hits, lam
 
 
+#: Steps along negative curvature allowed when the gradient test passes at a saddle.
+MAX_SADDLE_KICKS = 50
+#: An eigenvalue below ``-SADDLE_TOL * max|diag H|`` makes a stationary point a saddle.
+SADDLE_TOL = 1e-10
+#: ... or below ``-SADDLE_NOISE * gtol / a``: residual forces of size gtol leave compressed
+#: springs with a negative geometric stiffness of about ``gtol / a``, which is no saddle.
+SADDLE_NOISE = 100.0
+
+
+def negative_curvature(H, subproblem, noise=0.0):
+    """A unit direction of negative curvature of ``H``, or None when H is positive semidefinite.
+
+    Checked where the gradient test passes, so that a stationary point which is a saddle
+    (e.g. an exactly flat frustrated sheet, whose gradient has no out-of-plane part) is not
+    reported as a minimum. With a direct factorisation: H + floor I is factorised (one
+    factorisation), and only if that fails is the lowest eigenvector computed
+    (:func:`springfem.modes.lowest_modes`). With the Krylov backend: a seeded LOBPCG estimate
+    of the lowest eigenpair.
+
+    Parameters
+    ----------
+    H : scipy.sparse.csr_matrix, shape (n, n)
+    subproblem : DirectSubproblem or springfem.krylov.SteihaugSubproblem
+    noise : float
+        Curvature that residual forces of the size of the gradient tolerance can create
+        (about ``gtol / a``, units of k): eigenvalues above ``-SADDLE_NOISE * noise`` (and
+        above ``-SADDLE_TOL * max|diag H|``) count as zero.
+
+    Returns
+    -------
+    ndarray, shape (n,), or None
+    """
+    from scipy.sparse.linalg import lobpcg
+
+    scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
+    factor = getattr(subproblem, "factor", None)
+    n = H.shape[0]
+    if isinstance(subproblem, DirectSubproblem):
+        try:
+            factor.factor(H, SHIFT_FLOOR * scale)
+            return None
+        except NotPositiveDefinite:
+            pass
+        from springfem.modes import lowest_modes
+
+        w, V = lowest_modes(H, k=1, backend=factor.name)
+    else:
+        if n < 8:
+            w, V = np.linalg.eigh(H.toarray())
+        else:
+            X = np.random.default_rng(0).standard_normal((n, 1))
+            with warnings.catch_warnings():  # an unconverged estimate is still a bound
+                warnings.simplefilter("ignore")
+                w, V = lobpcg(H, X, largest=False, maxiter=200, tol=1e-6)
+    if w[0] >= -max(SADDLE_TOL * scale, SADDLE_NOISE * noise):
+        return None
+    v = np.asarray(V[:, 0], dtype=float)
+    return v / np.linalg.norm(v)
+
+
 def stop_status(gn, gtol, nit, maxiter):
     """0 when converged (gradient max-norm ``gn <= gtol``), 1 at ``maxiter``, else None."""
     if gn <= gtol:
@@ -127,7 +188,8 @@ def _pred(g, H, p):
 
 
 def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
-           max_radius=None, eta=1e-4, callback=None, method="newton", backend=""):
+           max_radius=None, eta=1e-4, callback=None, method="newton", backend="",
+           escape_saddles=True):
     """Minimise ``problem`` from ``u0`` with trust-region Newton.
 
     Parameters
@@ -149,6 +211,11 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
         Steps with ``rho <= eta`` are rejected.
     callback : callable, optional
         ``callback(intermediate_result)`` after every iteration; returning True stops.
+    escape_saddles : bool
+        Where the gradient test passes, check the curvature (:func:`negative_curvature`) and
+        step off a saddle along its negative-curvature direction; after
+        ``MAX_SADDLE_KICKS`` such steps the run stops with status 5. False accepts any
+        stationary point (e.g. the flat branch of a periodic cell under compression).
 
     Returns
     -------
@@ -164,12 +231,24 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     hist = History()
     gn = np.max(np.abs(g), initial=0.0)
     hist.append(0.0, E, gn, radius, 0.0)
-    status, nit, rejected = None, 0, 0
+    status, nit, rejected, kicks = None, 0, 0, 0
     while status is None:
         status = stop_status(gn, gtol, nit, maxiter)
-        if status is not None:
+        v = None
+        if status == 0 and escape_saddles:
+            v = negative_curvature(H, subproblem, gtol / problem.scale)
+            if v is None:
+                break
+            if kicks >= MAX_SADDLE_KICKS:
+                status = 5
+                break
+            status, kicks = None, kicks + 1
+        elif status is not None:
             break
-        p, hits, lam = subproblem.solve(H, g, radius)
+        if v is None:
+            p, hits, lam = subproblem.solve(H, g, radius)
+        else:  # a saddle: step onto the boundary along the negative-curvature direction
+            p, hits, lam = radius * (v if g @ v <= 0 else -v), True, 0.0
         pred = _pred(g, H, p)
         E1, g1, H1 = problem.evaluate(u + p, 2)
         pn = np.linalg.norm(p)

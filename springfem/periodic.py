@@ -763,8 +763,10 @@ def relax_cell(cell, box="fixed", *, x0=None, box0=None, pressure=0.0, pin=0, ba
         problem.box_base = _as_box(cell.box if box0 is None else box0)
         problem.pressure = float(pressure)
     sub = DirectSubproblem(linalg.make_factor(backend))
+    # The bulk modulus is the response of the flat cell (MODEL.md section 4): under
+    # compression that branch is a saddle against buckling, and it is the one wanted.
     res = newton(problem, np.zeros(problem.n), sub, gtol=gtol, maxiter=maxiter,
-                 method="newton", backend=backend)
+                 method="newton", backend=backend, escape_saddles=False)
     L = problem.box(res.u)
     A = _area(L)
     res.update(box=L, area=A, pressure=problem.pressure,

@@ -60,7 +60,8 @@ class RelaxResult(OptimizeResult):
     converged : bool
         True only if ``grad_norm <= gtol``.
     status : int
-        0 converged, 1 max iterations, 2 no progress, 3 stopped by callback, 4 failed.
+        0 converged, 1 max iterations, 2 no progress, 3 stopped by callback, 4 failed,
+        5 stationary at a saddle point (negative curvature left after repeated escapes).
     message : str
         Why the run stopped.
     method, backend : str
@@ -75,4 +76,5 @@ class RelaxResult(OptimizeResult):
         2: "no further progress possible",
         3: "stopped by callback",
         4: "failed",
+        5: "stationary but not a minimum: negative curvature remains at a saddle point",
     }

@@ -155,3 +155,19 @@ def test_flow_lands_where_the_explicit_flow_goes():
     polished = springfem.relax(model, x_explicit, method="flow", tol=1e-5)
     assert kabsch(res.x, polished.x)[2] < 1e-6
     assert kabsch(springfem.relax(model, x0).x, polished.x)[2] > 1e-2
+
+
+@pytest.mark.parametrize("method,backend", [("newton", b) for b in BACKENDS]
+                         + [("newton", "krylov"), ("flow", BACKENDS[-1]), ("flow", "krylov")])
+def test_exactly_flat_frustrated_start_leaves_the_saddle(method, backend):
+    # No noise: the gradient has no out-of-plane part, so the gradient test alone would pass
+    # at the flat saddle; the result must be a minimum below it.
+    lat = springfem.lattices.random(6, 6, seed=1)
+    model = springfem.Model(lat, bending="paper")
+    res = springfem.relax(model, lat.points, method=method, backend=backend)
+    H = model.hessian(res.x).toarray()
+    lowest = np.linalg.eigvalsh(H)[0]
+    assert res.converged and res.status == 0
+    assert lowest > -1e-10 * np.abs(np.diag(H)).max()
+    assert res.energy < 0.5 * model.energy(lat.points)
+    assert np.ptp(res.x[:, 2]) > 0.1 * lat.a  # it left the plane

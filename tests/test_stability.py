@@ -109,8 +109,6 @@ def test_huge_start_energy_fails_loudly_with_default_radius_and_converges_with_a
     assert rows[0]["energy"] < 10 * own  # back to the sheet's own scale, from 1e12
 
 
-@pytest.mark.xfail(strict=True, reason="known: newton/flow stop at the flat saddle (g has no "
-                                       "out-of-plane part); see STABILITY.md")
 def test_exactly_flat_start_leaves_the_saddle():
     verdict, rows = _run("exactly flat random sheet", [("newton", BACKEND)])
     assert rows[0]["n_neg"] == 0, rows[0]["note"]
