@@ -1,0 +1,61 @@
+"""The experiments of issue #5 (MODEL.md section 4), as run by ``springfem reproduce``.
+
+Each experiment is a function ``fn(out_dir, *, quick=False, executor=None, progress=None)``
+returning a :class:`~springfem.reproduce._report.Report`: it runs its ensemble through
+:func:`springfem.ensemble.run` (``executor``: anything with a ``concurrent.futures``-style
+``map``), writes CSV (one row per realisation, plus a summary), PNG plots (matplotlib, Agg)
+and VTU / PVD files into ``out_dir``, and returns the table it prints. ``quick=True`` runs a
+reduced version (smaller sheets, fewer seeds) for tests.
+
+Examples
+--------
+>>> sorted(EXPERIMENTS)[:3]
+['bistability', 'bulk-modulus', 'eta-size']
+"""
+
+from __future__ import annotations
+
+from springfem.reproduce._report import Report
+from springfem.reproduce.bistable import bistability_experiment
+from springfem.reproduce.loops import hysteresis_experiment, springback_experiment
+from springfem.reproduce.shaping import eta_size, minimisers, puckered_variants, random_ensemble
+from springfem.reproduce.static import bulk_modulus_experiment, floppy_experiment
+
+__all__ = ["EXPERIMENTS", "Report", "run_experiment"]
+
+#: Experiment name -> (function, one-line help), in the order ``all`` runs them.
+EXPERIMENTS = {
+    "eta-size": (eta_size, "eta vs n: random (n = 4..12) and puckered (n = 4..13) sheets"),
+    "puckered-variants": (puckered_variants, "7 x 7 puckered: three, two and one rest length"),
+    "random-ensemble": (random_ensemble, "15 random 8 x 8 sheets on a half cylinder"),
+    "hysteresis": (hysteresis_experiment, "Z_avg vs Z_mid loops, random 8 x 8 and a control"),
+    "springback": (springback_experiment, "nearly closed 7 x 7 puckered cylinder squeezed"),
+    "bistability": (bistability_experiment, "bistable nodes: random sheets, flat and shaped "
+                                            "puckered"),
+    "floppy": (floppy_experiment, "floppiness map of a free 7 x 7 puckered sheet"),
+    "bulk-modulus": (bulk_modulus_experiment, "bulk modulus of periodic cells, both routes"),
+    "minimisers": (minimisers, "eta-size and puckered-variants once per minimiser"),
+}
+
+
+def run_experiment(name, out_dir, *, quick=False, executor=None, progress=None):
+    """Run one experiment by name into ``out_dir / name``; return its Report.
+
+    OpenBLAS runs on one thread meanwhile (restored afterwards): the sheets are small, and
+    BLAS threads slowed these runs several-fold on a loaded machine
+    (:mod:`springfem.reproduce._threads`).
+
+    Raises
+    ------
+    ValueError
+        For an unknown name.
+    """
+    from pathlib import Path
+
+    if name not in EXPERIMENTS:
+        raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {name!r}")
+    from springfem.reproduce._threads import blas_threads
+
+    fn = EXPERIMENTS[name][0]
+    with blas_threads(1):
+        return fn(Path(out_dir) / name, quick=quick, executor=executor, progress=progress)

@@ -1,0 +1,177 @@
+"""``floppy`` and ``bulk-modulus``: linear analysis, no dependence on which minimum is found.
+
+``floppy``: the floppiness map of a free 7 x 7 puckered sheet (springs only, relaxed by
+Newton to round-off): every coordinate's projection onto the floppy subspace
+(:func:`springfem.modes.floppy_modes`), drawn as one box per node, and the Maxwell-Calladine
+count. ``bulk-modulus``: the periodic cells of :mod:`springfem.periodic`, both routes
+(:func:`springfem.periodic.bulk_modulus`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from springfem import ensemble, io, lattices, periodic
+from springfem.model import Model
+from springfem.modes import floppy_modes, self_stress_count
+from springfem.protocols.shape import flat_start
+from springfem.relax import relax
+from springfem.reproduce._report import (
+    Report,
+    Timer,
+    markdown_table,
+    pyplot,
+    save_figure,
+    write_csv,
+)
+
+__all__ = ["floppy_experiment", "bulk_task", "bulk_modulus_experiment", "CELLS"]
+
+
+def _plot_floppiness(path, lat, F):
+    plt = pyplot()
+    if plt is None:
+        return []
+    from matplotlib.patches import Rectangle
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 4))
+    p = lat.points
+    cmap = plt.get_cmap("magma")
+    for c, ax in enumerate(axes):
+        ax.triplot(p[:, 0], p[:, 1], lat.triangles, color="0.8", lw=0.5)
+        for i in range(lat.n_nodes):  # a figure, not a hot path: one box per node
+            ax.add_patch(Rectangle((p[i, 0] - 0.4, p[i, 1] - 0.4), 0.8, 0.8,
+                                   color=cmap(F[i, c]), ec="k", lw=0.3))
+        ax.set_xlim(p[:, 0].min() - 0.6, p[:, 0].max() + 0.6)
+        ax.set_ylim(p[:, 1].min() - 0.6, p[:, 1].max() + 0.6)
+        ax.set_aspect("equal")
+        ax.set_axis_off()
+        ax.set_title(f"floppiness of {'xyz'[c]} displacements", fontsize=9)
+    sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1))
+    fig.colorbar(sm, ax=axes, shrink=0.8, label="F_i")
+    return [save_figure(fig, path)]
+
+
+def floppy_experiment(out_dir, *, quick=False, executor=None, progress=None):
+    """Floppiness map of a free 7 x 7 (quick: 5 x 5) puckered sheet, springs only."""
+    timer = Timer()
+    n = 5 if quick else 7
+    lat = lattices.puckered(n, n)
+    model = Model(lat)
+    res = relax(model, flat_start(lat, 1e-3, 0), method="newton", gtol=1e-12)
+    r = floppy_modes(model, res.x, rel_tol=1e-8)
+    n_ss = self_stress_count(lat, res.x, rel_tol=1e-8)
+    F = r.floppiness
+    boundary = lat.boundary_nodes()
+    corner = np.asarray(lat.neighbour_count()) <= 3
+    rows = [{"node": i, "row": int(lat.point_data["row"][i]), "col": int(lat.point_data["col"][i]),
+             "boundary": bool(boundary[i]), "F_x": F[i, 0], "F_y": F[i, 1], "F_z": F[i, 2]}
+            for i in range(lat.n_nodes)]
+    summary = [{"n": n, "nodes": lat.n_nodes, "springs": lat.n_springs, "n_zero": r.n_zero,
+                "n_rigid": r.n_rigid, "n_floppy": r.n_floppy, "n_negative": r.n_negative,
+                "maxwell": 3 * lat.n_nodes - lat.n_springs - 6 + n_ss, "self_stress": n_ss,
+                "gap": r.gap, "F_z_boundary": float(F[boundary, 2].mean()),
+                "F_z_interior": float(F[~boundary, 2].mean()) if (~boundary).any() else None,
+                "F_z_corners": float(F[corner, 2].mean()),
+                "F_inplane_max": float(F[:, :2].max()), "converged": bool(res.converged)}]
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [write_csv(out_dir / "floppy.csv", rows),
+             write_csv(out_dir / "floppy-summary.csv", summary)]
+    files += _plot_floppiness(out_dir / "floppy.png", lat, F)
+    files.append(io.write_vtu(out_dir / "vtu" / "floppy.vtu", lat, res.x,
+                              point_data={"floppiness": F}))
+    table = markdown_table(summary, [
+        ("sheet", lambda s: f"puckered {s['n']} x {s['n']}"), ("nodes", "nodes"),
+        ("springs", "springs"), ("zero modes", "n_zero"), ("rigid", "n_rigid"),
+        ("floppy", "n_floppy"), ("3N - S - 6 + self-stress", "maxwell"), ("gap", "gap"),
+        ("mean F_z boundary", "F_z_boundary"), ("mean F_z interior", "F_z_interior"),
+        ("mean F_z corners", "F_z_corners"), ("max in-plane F", "F_inplane_max")], digits=3)
+    notes = ["springs only, relaxed by Newton to gradient max-norm 1e-12 from flat plus 1e-3 a "
+             "noise (seed 0); zero eigenvalue: |lambda| <= 1e-8 lambda_max; corners: nodes "
+             "with at most 3 neighbours"]
+    return Report("floppy", f"floppy modes of a free {n} x {n} puckered sheet", rows, summary,
+                  table, files, notes, timer())
+
+
+# -- bulk modulus --------------------------------------------------------------------------
+
+#: Cell name -> (builder arguments of periodic.puckered_cell or None for equilateral,
+#: largest strain, exact K or None).
+CELLS = {
+    "equilateral": (None, 3e-3, np.sqrt(3) / 2),
+    "symmetric puckered (a_m = a_l = 1.1)": ({"a_m": 1.1, "a_l": 1.1, "rotate": False}, 3e-3,
+                                             np.sqrt(3) / 6),
+    "unrotated puckered 1.05 / 1.15": ({"a_m": 1.05, "a_l": 1.15, "rotate": False}, 1e-3, None),
+    "rotated puckered 1.05 / 1.15": ({"a_m": 1.05, "a_l": 1.15, "rotate": True}, 3e-3, None),
+}
+
+
+def bulk_task(params):
+    """Bulk modulus of one periodic cell by both routes (ensemble task).
+
+    Parameters
+    ----------
+    params : dict
+        ``cell`` (a key of :data:`CELLS`), ``cells`` (primitive cells per side), ``seed``.
+
+    Returns
+    -------
+    dict
+        ``K_strain``, ``K_pressure``, their linear-response values (units of k), ``exact``
+        (NaN if unknown), ``area_per_cell`` (a^2), ``fit_residual``, ``converged``, ``n_nodes``,
+        ``time_s``; ``_areas``, ``_energies`` (strain route points).
+    """
+    timer = Timer()
+    spec, max_strain, exact = CELLS[params["cell"]]
+    cells = (int(params["cells"]), int(params["cells"]))
+    cell = (periodic.equilateral_cell(cells) if spec is None
+            else periodic.puckered_cell(cells, **spec))
+    r = periodic.bulk_modulus(cell, route="both", max_strain=max_strain, seed=int(params["seed"]))
+    return {"K_strain": r["K_strain"], "K_pressure": r["K_pressure"],
+            "K_strain_linear": float(r["K_strain_linear"]),
+            "K_pressure_linear": float(r["K_pressure_linear"]),
+            "exact": float("nan") if exact is None else float(exact),
+            "area_per_cell": r["area_per_cell"], "fit_residual": r["fit_residual"],
+            "converged": r["converged"], "n_nodes": r["n_nodes"], "time_s": timer(),
+            "_areas": np.array(r["strain_areas"]) / r["area"] - 1.0,
+            "_energies": np.array(r["strain_energies"]) - r["ground_energy"]}
+
+
+def _plot_bulk(path, rows):
+    plt = pyplot()
+    if plt is None:
+        return []
+    fig, ax = plt.subplots(figsize=(5.5, 4))
+    for r in rows:
+        ax.plot(r["_areas"], r["_energies"] / r["n_nodes"], "o-", ms=3,
+                label=f"{r['cell']}: K = {r['K_strain']:.4g}")
+    ax.set_xlabel("relative area change (A - A0) / A0")
+    ax.set_ylabel("energy change per node (k a^2)")
+    ax.set_title("strain route: E(A) of the periodic cells", fontsize=9)
+    ax.legend(fontsize=6)
+    return [save_figure(fig, path)]
+
+
+def bulk_modulus_experiment(out_dir, *, quick=False, executor=None, progress=None):
+    """K of the four periodic cells, by uniform strain and by pressure."""
+    timer = Timer()
+    params = ensemble.grid(cell=list(CELLS), cells=[1 if quick else 2], seed=[0])
+    rows = ensemble.run(bulk_task, params, executor=executor, progress=progress)
+    for r in rows:
+        r["strain_vs_pressure"] = r["K_strain"] / r["K_pressure"] - 1.0
+        r["strain_vs_exact"] = r["K_strain"] / r["exact"] - 1.0
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [write_csv(out_dir / "bulk-modulus.csv", rows)]
+    files += _plot_bulk(out_dir / "bulk-modulus.png", rows)
+    table = markdown_table(rows, [
+        ("cell", "cell"), ("nodes", "n_nodes"), ("K_strain", "K_strain"),
+        ("K_pressure", "K_pressure"), ("exact", "exact"),
+        ("K_strain / exact - 1", "strain_vs_exact"),
+        ("K_strain / K_pressure - 1", "strain_vs_pressure"),
+        ("K_strain linear", "K_strain_linear"), ("K_pressure linear", "K_pressure_linear")],
+        digits=6)
+    notes = [f"{params[0]['cells']} x {params[0]['cells']} primitive cells, k = a = 1, springs "
+             "only; the rotated cell is orthotropic, so its two routes measure different "
+             "moduli (each matches its own linear response)"]
+    return Report("bulk-modulus", "2-D bulk modulus K = A d^2E/dA^2 (strain) and -A dP/dA "
+                  "(pressure) of periodic cells", rows, rows, table, files, notes, timer())
