@@ -8,6 +8,7 @@ import numpy as np
 
 from springfem import linalg
 from springfem.constraints import Constraints, Problem
+from springfem.threads import blas_threads, threads_for
 
 __all__ = ["relax", "METHODS", "MAXITER"]
 
@@ -66,6 +67,12 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         raise TypeError("constraints must be a springfem.Constraints")
     problem = Problem(model, x0, constraints)
     _check_gtol(model, problem.x_base, gtol)
+    with blas_threads(threads_for(problem.n)):
+        return _solve(problem, method, backend, gtol, maxiter, callback, options)
+
+
+def _solve(problem, method, backend, gtol, maxiter, callback, options):
+    """Run ``method`` on ``problem`` from its base positions (``relax`` after validation)."""
     u0 = np.zeros(problem.n)
     maxiter = MAXITER[method] if maxiter is None else int(maxiter)
     if maxiter < 0:

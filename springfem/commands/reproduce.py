@@ -102,7 +102,7 @@ def main(args):
     if args.workers < 1:
         _error(f"--workers must be >= 1, got {args.workers}")
         return 2
-    from springfem.reproduce._threads import limit_blas_threads
+    from springfem.threads import limit_blas_threads
 
     names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
     # Workers keep OpenBLAS on one thread, as run_experiment does in this process.

@@ -43,7 +43,7 @@ def run_experiment(name, out_dir, *, quick=False, executor=None, progress=None):
 
     OpenBLAS runs on one thread meanwhile (restored afterwards): the sheets are small, and
     BLAS threads slowed these runs several-fold on a loaded machine
-    (:mod:`springfem.reproduce._threads`).
+    (:mod:`springfem.threads`).
 
     Raises
     ------
@@ -54,7 +54,7 @@ def run_experiment(name, out_dir, *, quick=False, executor=None, progress=None):
 
     if name not in EXPERIMENTS:
         raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {name!r}")
-    from springfem.reproduce._threads import blas_threads
+    from springfem.threads import blas_threads
 
     fn = EXPERIMENTS[name][0]
     with blas_threads(1):
