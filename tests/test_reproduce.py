@@ -100,3 +100,17 @@ def test_bad_command_lines_exit_2():
     assert _cli("reproduce", "no-such-experiment")[0] == 2
     status, _, err = _cli("reproduce", "floppy", "--workers", "0")
     assert status == 2 and "--workers" in err
+
+
+def test_ensembles_on_a_local_dask_cluster_equal_the_serial_run(tmp_path):
+    rows = {}
+    for workers in (1, 2):
+        out = tmp_path / f"w{workers}"
+        with contextlib.redirect_stdout(io.StringIO()):
+            status = cli.main(["reproduce", "random-ensemble", "--quick", "--quiet",
+                               "--workers", str(workers), "--out", str(out)])
+        assert status == 0
+        csv = next(p for p in (out / "random-ensemble").glob("*.csv")
+                   if not p.name.endswith("summary.csv"))
+        rows[workers] = [{k: v for k, v in r.items() if k != "time_s"} for r in read_csv(csv)]
+    assert len(rows[1]) > 1 and rows[1] == rows[2]

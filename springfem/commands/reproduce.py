@@ -5,15 +5,15 @@ Each experiment of :mod:`springfem.reproduce` writes into ``DIR/EXPERIMENT/``: C
 and ``EXPERIMENT.md`` (the printed table). The table and the experiment's wall time are
 printed; ``all`` runs every experiment and ends with a table of wall times (also written to
 ``DIR/times.csv``). ``--quick`` runs reduced versions (small sheets, few seeds), for tests.
-``--workers N`` runs each ensemble on N processes. Exit status: 0 success, 1 a run failed,
-2 bad input.
+``--workers N`` runs each ensemble on a local Dask cluster of N processes, ``--scheduler
+ADDRESS`` on a running Dask scheduler (one task per realisation, as ``springfem sweep``).
+Exit status: 0 success, 1 a run failed, 2 bad input.
 """
 
 from __future__ import annotations
 
 import shutil
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 from springfem.progress import Progress
@@ -56,7 +56,12 @@ def add_parser(subparsers):
     p.add_argument("--quick", action="store_true",
                    help="reduced versions (small sheets, few seeds), a few seconds each")
     p.add_argument("--workers", metavar="N", type=int, default=1,
-                   help="processes per ensemble (default 1: serial)")
+                   help="worker processes of a local Dask cluster for the ensembles "
+                        "(default 1: serial, in this process)")
+    p.add_argument("--scheduler", metavar="local|ADDRESS|none", default=None,
+                   help="run the ensembles on Dask, as springfem sweep does: 'local' (a "
+                        "LocalCluster on 127.0.0.1, default when --workers > 1), the address "
+                        "of a running scheduler, or 'none' (serial, the default)")
     p.add_argument("--png-dir", metavar="DIR", default=None,
                    help="also copy every PNG written into DIR (e.g. docs/img/reproduce)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
@@ -102,12 +107,18 @@ def main(args):
     if args.workers < 1:
         _error(f"--workers must be >= 1, got {args.workers}")
         return 2
-    from springfem.threads import limit_blas_threads
+    from springfem.sweep import DaskExecutor, SchedulerError
 
     names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
-    # Workers keep OpenBLAS on one thread, as run_experiment does in this process.
-    executor = (ProcessPoolExecutor(args.workers, initializer=limit_blas_threads)
-                if args.workers > 1 else None)
+    scheduler = args.scheduler or ("local" if args.workers > 1 else "none")
+    executor = None
+    if scheduler != "none":
+        # The same mechanism as springfem sweep: one Dask task per realisation.
+        try:
+            executor = DaskExecutor(scheduler, workers=args.workers)
+        except SchedulerError as err:
+            _error(err)
+            return 2
     reports = []
     try:
         for name in names:
