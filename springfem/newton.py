@@ -206,7 +206,9 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
         Maximum number of iterations.
     radius, max_radius : float, optional
         Initial and largest trust radius (Euclidean norm over all unknowns, units of length).
-        Defaults: ``0.1 a sqrt(n / 3)`` and 1000 times that, ``a`` the problem's scale.
+        Defaults: ``0.1 a sqrt(n / 3)``, and the larger of 1000 times that and 10 times the
+        start's extent (the root sum of squared node distances from their centroid), ``a``
+        the problem's scale.
     eta : float
         Steps with ``rho <= eta`` are rejected.
     callback : callable, optional
@@ -225,7 +227,11 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     u = np.array(u0, dtype=float)
     base = 0.1 * problem.scale * np.sqrt(max(problem.n, 3) / 3)
     radius = base if radius is None else float(radius)
-    max_radius = 1e3 * base if max_radius is None else float(max_radius)
+    if max_radius is None:  # room for a start far larger than its minimum, too
+        x = problem.full(u).reshape(-1, 3)
+        extent = float(np.linalg.norm(x - x.mean(axis=0)))
+        max_radius = max(1e3 * base, 10.0 * extent)
+    max_radius = float(max_radius)
     E, g, H = problem.evaluate(u, 2)
     _check_finite(E, g, "the start")
     hist = History()

@@ -98,15 +98,16 @@ def test_invalid_input_is_a_clear_value_error(name):
     assert all(r["outcome"] == "ValueError" and r["note"] for r in rows)
 
 
-def test_huge_start_energy_fails_loudly_with_default_radius_and_converges_with_a_larger_one():
-    verdict, rows = _run("start energy 1e12", [("newton", BACKEND)])
-    assert verdict == "loud" and rows[0]["note"].startswith("maximum number of iterations")
-    assert np.isfinite(rows[0]["energy"]) and rows[0]["energy"] > 1e9
-    verdict, rows = _run("start energy 1e12, max_radius 1e8 a (flow rtol 1e-2)")
-    _assert_converged_and_agreeing(verdict, rows)
+def test_huge_start_energy_converges_back_to_the_sheets_scale():
+    # Newton's largest trust radius follows the start's extent, so the defaults suffice.
     lat = S._sheet(True)
     own = springfem.relax(springfem.Model(lat, bending="paper"), S._noisy(lat)).energy
+    verdict, rows = _run("start energy 1e12", [("newton", BACKEND)])
+    assert rows[0]["outcome"] == "converged"
     assert rows[0]["energy"] < 10 * own  # back to the sheet's own scale, from 1e12
+    verdict, rows = _run("start energy 1e12, max_radius 1e8 a (flow rtol 1e-2)")
+    _assert_converged_and_agreeing(verdict, rows)
+    assert rows[0]["energy"] < 10 * own
 
 
 def test_exactly_flat_start_leaves_the_saddle():
