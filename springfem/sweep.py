@@ -445,10 +445,8 @@ def sweep(scene, params, out, *, executor=None, log=None):
     ----------
     scene, params, out
         As :func:`prepare` takes them.
-    executor : DaskExecutor, optional
-        Where the tasks run; default serially in this process.
-    log : callable, optional
-        Called with one line of text per finished task.
+    executor, log
+        As :func:`execute` takes them.
 
     Returns
     -------

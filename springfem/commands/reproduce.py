@@ -13,9 +13,9 @@ Exit status: 0 success, 1 a run failed, 2 bad input.
 from __future__ import annotations
 
 import shutil
-import sys
 from pathlib import Path
 
+from springfem.commands._common import error
 from springfem.progress import Progress
 
 __all__ = ["add_parser", "main"]
@@ -68,10 +68,6 @@ def add_parser(subparsers):
     return p
 
 
-def _error(message):
-    print(f"springfem: error: {message}", file=sys.stderr)
-
-
 def _run_one(name, args, executor):
     from springfem.reproduce import run_experiment
 
@@ -105,7 +101,7 @@ def main(args):
     from springfem.reproduce import EXPERIMENTS
 
     if args.workers < 1:
-        _error(f"--workers must be >= 1, got {args.workers}")
+        error(f"--workers must be >= 1, got {args.workers}")
         return 2
     from springfem.sweep import DaskExecutor, SchedulerError
 
@@ -117,17 +113,17 @@ def main(args):
         try:
             executor = DaskExecutor(scheduler, workers=args.workers)
         except SchedulerError as err:
-            _error(err)
+            error(err)
             return 2
     reports = []
     try:
         for name in names:
             reports.append(_run_one(name, args, executor))
     except KeyboardInterrupt:
-        _error("interrupted")
+        error("interrupted")
         return 130
     except Exception as err:  # a failed run: report it, no traceback
-        _error(f"reproduce {name} failed: {type(err).__name__}: {err}")
+        error(f"reproduce {name} failed: {type(err).__name__}: {err}")
         return 1
     finally:
         if executor is not None:

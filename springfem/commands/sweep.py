@@ -17,6 +17,7 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+from springfem.commands._common import error
 from springfem.scene import SceneError
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
@@ -49,10 +50,6 @@ def add_parser(subparsers):
     return p
 
 
-def _error(message):
-    print(f"springfem: error: {message}", file=sys.stderr)
-
-
 def _params(texts):
     from springfem.sweep import parse_param
 
@@ -71,7 +68,7 @@ def main(args):
 
     out = Path(args.out) if args.out else Path(f"{Path(args.scene).stem}-results")
     if args.workers is not None and args.workers < 1:
-        _error(f"--workers: expected an integer >= 1, got {args.workers}")
+        error(f"--workers: expected an integer >= 1, got {args.workers}")
         return EXIT_USAGE
     if args.workers is not None and args.scheduler != "local":
         print(f"springfem: warning: --workers applies to --scheduler local only (ignored for "
@@ -85,14 +82,14 @@ def main(args):
             executor = sw.DaskExecutor(args.scheduler, workers=args.workers, timeout=timeout)
         summary = sw.execute(prepared, executor=executor, log=log)
     except SceneError as err:  # scene, --param, results directory, scheduler
-        _error(err)
+        error(err)
         return EXIT_USAGE
     except OSError as err:
-        _error(f"cannot write the results in {out}: {err}; the finished records are kept: "
+        error(f"cannot write the results in {out}: {err}; the finished records are kept: "
                "re-run the same command to resume")
         return EXIT_FAILED
     except KeyboardInterrupt:
-        _error("interrupted; re-run the same command to resume")
+        error("interrupted; re-run the same command to resume")
         return 130
     finally:
         if executor is not None:
@@ -103,7 +100,7 @@ def main(args):
           f"({'serial' if args.scheduler == 'none' else args.scheduler}); "
           f"results in {out} (springfem results {out})")
     for params, message in summary["failures"]:
-        _error(f"task {' '.join(f'{k}={v}' for k, v in params.items())} failed: {message}")
+        error(f"task {' '.join(f'{k}={v}' for k, v in params.items())} failed: {message}")
     if summary["n_failed"]:
         return EXIT_FAILED
     return _converged_status(summary, args.scene)
@@ -119,7 +116,7 @@ def _converged_status(summary, scene):
     except SceneError:  # the base scene is only valid with the swept values
         strict = False
     if strict:
-        _error(f"{summary['not_converged']} tasks did not converge and [solver] "
+        error(f"{summary['not_converged']} tasks did not converge and [solver] "
                "require_converged = true")
         return EXIT_FAILED
     print(f"springfem: warning: {summary['not_converged']} tasks did not converge",

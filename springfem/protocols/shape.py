@@ -103,6 +103,13 @@ def relaxed_flat(lattice, *, bending="paper", C=None, k_theta=None, edge_springs
     return lattice, model, res
 
 
+def _scaled_flat(lattice, x_flat):
+    """The flat lattice's (x, y), scaled to the relaxed sheet's projected area per node."""
+    A_r = geometry.area_per_node(x_flat, lattice.triangles)
+    A_0 = geometry.area_per_node(lattice.points, lattice.triangles, normal=np.array([0, 0, 1.0]))
+    return np.sqrt(A_r / A_0) * lattice.points[:, :2]
+
+
 def wrapped_start(lattice, x_flat, angle):
     """Regular lattice with the relaxed sheet's projected area per node, wrapped on a cylinder.
 
@@ -123,10 +130,7 @@ def wrapped_start(lattice, x_flat, angle):
     """
     if not 0 < angle <= 2 * np.pi:
         raise ValueError(f"angle must lie in (0, 2 pi], got {angle!r}")
-    A_r = geometry.area_per_node(x_flat, lattice.triangles)
-    A_0 = geometry.area_per_node(lattice.points, lattice.triangles, normal=np.array([0, 0, 1.0]))
-    s = np.sqrt(A_r / A_0)
-    return geometry.wrap_on_cylinder(s * lattice.points[:, :2], angle)
+    return geometry.wrap_on_cylinder(_scaled_flat(lattice, x_flat), angle)
 
 
 def _check_goal(surface, angle, curvature):
@@ -157,10 +161,8 @@ def goal_start(lattice, x_flat, surface="cylinder", *, angle=None, curvature=Non
 
     Parameters
     ----------
-    lattice : Lattice
-        Its ``points`` are the regular flat reference (z = 0).
-    x_flat : ndarray, shape (N, 3)
-        The relaxed flat sheet, whose mid-plane projected area per node is matched.
+    lattice, x_flat
+        As :func:`wrapped_start` takes them.
     surface : {"cylinder", "sphere", "saddle"}
     angle : float, optional
         Cylinder only: angle subtended (rad), in (0, 2 pi]; default 3 pi / 2.
@@ -186,9 +188,7 @@ def goal_start(lattice, x_flat, surface="cylinder", *, angle=None, curvature=Non
     if surface == "cylinder":
         x, R = wrapped_start(lattice, x_flat, angle)
         return x, {"surface": surface, "angle": angle, "curvature": 1.0 / R, "R": R}
-    A_r = geometry.area_per_node(x_flat, lattice.triangles)
-    A_0 = geometry.area_per_node(lattice.points, lattice.triangles, normal=np.array([0, 0, 1.0]))
-    flat = np.sqrt(A_r / A_0) * lattice.points[:, :2]
+    flat = _scaled_flat(lattice, x_flat)
     goal = {"surface": surface, "angle": None, "curvature": curvature}
     if surface == "sphere":
         try:

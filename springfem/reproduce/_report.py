@@ -1,23 +1,23 @@
-"""What every experiment shares: its report, CSV tables, text tables and matplotlib figures.
+"""What every experiment shares: its report, its timing, CSV tables and text tables.
 
 A row is a dict. Keys starting with ``_`` carry bulky data (positions, lattices, profiles)
 from a task to the plotting code and are never written to CSV; every other value must be a
-scalar (number, bool, string or None).
+scalar (number, bool, string or None). Figures: :mod:`springfem.reproduce._plot`.
 """
 
 from __future__ import annotations
 
 import csv
+import functools
 import math
 import time
-import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["Report", "write_csv", "read_csv", "markdown_table", "public", "pyplot", "save_figure",
-           "fmt", "Timer"]
+__all__ = ["Report", "write_csv", "read_csv", "markdown_table", "public", "fmt", "Timer", "timed",
+           "write_outputs", "convergence_notes"]
 
 
 @dataclass
@@ -69,6 +69,22 @@ class Timer:
 
     def __call__(self):
         return time.perf_counter() - self.t0
+
+
+def timed(experiment):
+    """Decorator of an experiment function: its Report's ``time_s`` is the call's wall time.
+
+    ``experiment(out_dir, *, quick, executor, progress)`` returns a :class:`Report`; the
+    decorated function has the same signature.
+    """
+    @functools.wraps(experiment)
+    def run(out_dir, *, quick=False, executor=None, progress=None):
+        timer = Timer()
+        report = experiment(out_dir, quick=quick, executor=executor, progress=progress)
+        report.time_s = timer()
+        return report
+
+    return run
 
 
 def public(row):
@@ -164,26 +180,40 @@ def markdown_table(rows, columns, digits=4):
     return "\n".join([head, rule, *body])
 
 
-def pyplot():
-    """matplotlib's pyplot on the Agg backend, or None (with a warning) when not installed."""
-    try:
-        import matplotlib
-    except ImportError:
-        warnings.warn("matplotlib is not installed: no PNG plots are written "
-                      "(pip install 'springfem[plot]')", stacklevel=2)
-        return None
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def write_outputs(out_dir, name, rows, summary=None, *, tables=None, plot=None):
+    """Write an experiment's CSV files and figure into ``out_dir`` (created if missing).
 
-    return plt
+    Parameters
+    ----------
+    out_dir : Path
+    name : str
+        Experiment name, the stem of every file.
+    rows : sequence of dict
+        One row per realisation: ``<name>.csv``.
+    summary : sequence of dict, optional
+        One row per group: ``<name>-summary.csv``.
+    tables : dict, optional
+        Further tables, suffix -> rows: ``<name>-<suffix>.csv``.
+    plot : callable, optional
+        ``plot(path) -> list of Path`` draws the figure ``<name>.png``.
+
+    Returns
+    -------
+    list of Path
+        The files written, in the order above.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = [write_csv(out_dir / f"{name}.csv", rows)]
+    if summary is not None:
+        files.append(write_csv(out_dir / f"{name}-summary.csv", summary))
+    for suffix, table in (tables or {}).items():
+        files.append(write_csv(out_dir / f"{name}-{suffix}.csv", table))
+    if plot is not None:
+        files += plot(out_dir / f"{name}.png")
+    return files
 
 
-def save_figure(fig, path):
-    """Save and close a matplotlib figure; return the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    import matplotlib.pyplot as plt
-
-    plt.close(fig)
-    return path
+def convergence_notes(rows, what="runs had a relaxation that did not converge"):
+    """``["<k> of <n> <what>"]`` when k of the n rows have a false ``converged``, else []."""
+    bad = [r for r in rows if not r["converged"]]
+    return [f"{len(bad)} of {len(rows)} {what}"] if bad else []

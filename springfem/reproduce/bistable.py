@@ -16,14 +16,8 @@ import numpy as np
 from springfem import ensemble, io, lattices
 from springfem.protocols.bistability import flip, survey
 from springfem.protocols.shape import relaxed_flat, shape
-from springfem.reproduce._report import (
-    Report,
-    Timer,
-    markdown_table,
-    pyplot,
-    save_figure,
-    write_csv,
-)
+from springfem.reproduce._plot import figure, label_axes
+from springfem.reproduce._report import Report, Timer, markdown_table, timed, write_outputs
 
 __all__ = ["random_survey_task", "puckered_survey_task", "bistability_experiment"]
 
@@ -132,20 +126,16 @@ def _node_rows(rows):
     return out
 
 
-def _plot(path, randoms, flat, shaped):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot(plt, randoms, flat, shaped):
     fig, (ax, bx, cx) = plt.subplots(1, 3, figsize=(13, 4))
     d = np.concatenate([r["_deficit"][r["_surveyed"]] for r in randoms])
     b = np.concatenate([r["_bistable"][r["_surveyed"]] for r in randoms])
     bins = np.linspace(d.min(), d.max(), 25)
     ax.hist([d[b], d[~b]], bins=bins, stacked=True, label=[f"bistable ({b.sum()})",
                                                          f"monostable ({(~b).sum()})"])
-    ax.set_xlabel("angular deficit (rad)")
-    ax.set_ylabel("interior nodes")
-    ax.set_title(f"{len(randoms)} flat random sheets", fontsize=9)
-    ax.legend(fontsize=7)
+    label_axes(ax, "angular deficit (rad)", "interior nodes", f"{len(randoms)} flat random sheets",
+               title_size=9)
     for axis, r, title in ((bx, flat, "flat"), (cx, shaped, "shaped (3 pi / 2)")):
         p = r["_lattice"].points
         sur, bi, apex = r["_surveyed"], r["_bistable"], r["_apex"]
@@ -163,12 +153,12 @@ def _plot(path, randoms, flat, shaped):
         n = r["_lattice"].point_data["row"].max() + 1
         axis.set_title(f"{n} x {n} puckered, {title}", fontsize=9)
         axis.legend(fontsize=6, loc="upper right")
-    return [save_figure(fig, path)]
+    return fig
 
 
+@timed
 def bistability_experiment(out_dir, *, quick=False, executor=None, progress=None):
     """Bistable nodes of flat random sheets and of a flat and a shaped puckered sheet."""
-    timer = Timer()
     rp, pp = _params(quick)
     n = pp[0]["n"]
     total = len(rp) + len(pp)
@@ -189,11 +179,9 @@ def bistability_experiment(out_dir, *, quick=False, executor=None, progress=None
     for s, r in zip(summary[-2:], (flat, shaped)):
         s.update({k: r[k] for k in ("n_apex", "apex_bistable", "saddle_bistable",
                                     "changed_vs_flat")})
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "bistability.csv", rows),
-             write_csv(out_dir / "bistability-summary.csv", summary),
-             write_csv(out_dir / "bistability-nodes.csv", _node_rows(rows))]
-    files += _plot(out_dir / "bistability.png", randoms, flat, shaped)
+    files = write_outputs(out_dir, "bistability", rows, summary,
+                          tables={"nodes": _node_rows(rows)},
+                          plot=lambda path: _plot(path, randoms, flat, shaped))
     for r, name in ((flat, "puckered-flat"), (shaped, "puckered-shaped")):
         files.append(io.write_vtu(out_dir / "vtu" / f"{name}.vtu", r["_lattice"], r["_x"],
                                   point_data={"bistable": r["_bistable"].astype(float),
@@ -216,4 +204,4 @@ def bistability_experiment(out_dir, *, quick=False, executor=None, progress=None
     return Report("bistability", "bistability survey (mirror through the rim plane, local "
                   "Newton, 0.3 a kicks x 30, whole-sheet flow) of flat random sheets and a "
                   f"flat and a shaped (3 pi / 2) {n} x {n} puckered sheet", rows, summary,
-                  table, files, notes, timer())
+                  table, files, notes)

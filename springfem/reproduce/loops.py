@@ -15,13 +15,14 @@ from springfem import ensemble, io, lattices
 from springfem.protocols.hysteresis import hysteresis
 from springfem.protocols.shape import relaxed_flat, shape
 from springfem.protocols.springback import springback
+from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
     Report,
     Timer,
+    convergence_notes,
     markdown_table,
-    pyplot,
-    save_figure,
-    write_csv,
+    timed,
+    write_outputs,
 )
 
 __all__ = ["hysteresis_task", "springback_task", "hysteresis_experiment",
@@ -70,10 +71,8 @@ def _hysteresis_params(quick):
                       "amplitude": 3.0, "step": 0.5, "cycles": 1}]
 
 
-def _plot_loops(path, rows):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot_loops(plt, rows):
     fig, axes = plt.subplots(1, len(rows), figsize=(3.6 * len(rows), 3.4), sharey=True,
                              squeeze=False)
     for ax, r in zip(axes[0], rows):
@@ -84,12 +83,12 @@ def _plot_loops(path, rows):
                      f"{r['loop_area']:.3g} a^2, {r['n_jumps']} jumps", fontsize=8)
         ax.set_xlabel("Z_mid (imposed, a)")
     axes[0, 0].set_ylabel("Z_avg after release (a)")
-    return [save_figure(fig, path)]
+    return fig
 
 
+@timed
 def hysteresis_experiment(out_dir, *, quick=False, executor=None, progress=None):
     """Z_avg against Z_mid for random sheets and an equilateral control."""
-    timer = Timer()
     rows = ensemble.run(hysteresis_task, _hysteresis_params(quick), executor=executor,
                         progress=progress)
     values = ["loop_area", "loop_area_mean", "n_jumps", "n_plateaus", "z_range"]
@@ -97,11 +96,8 @@ def hysteresis_experiment(out_dir, *, quick=False, executor=None, progress=None)
     curves = [{"sheet": r["sheet"], "lattice_seed": r["lattice_seed"], "record": k,
                "z_mid": float(zm), "z_avg": float(za)}
               for r in rows for k, (zm, za) in enumerate(zip(r["_z_mid"], r["_z_avg"]))]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "hysteresis.csv", rows),
-             write_csv(out_dir / "hysteresis-summary.csv", summary),
-             write_csv(out_dir / "hysteresis-loops.csv", curves)]
-    files += _plot_loops(out_dir / "hysteresis.png", rows)
+    files = write_outputs(out_dir, "hysteresis", rows, summary, tables={"loops": curves},
+                          plot=lambda path: _plot_loops(path, rows))
     first = rows[0]
     files.append(io.write_series(out_dir / "hysteresis.pvd", first["_lattice"],
                                  iter(first["_x_released"])))
@@ -116,13 +112,11 @@ def hysteresis_experiment(out_dir, *, quick=False, executor=None, progress=None)
              "random sheets (MODEL.md's study: step 0.25 a, 4 cycles; reduced to fit the time "
              "budget); loop area in a^2; the PVD series holds the released states of the "
              "first random sheet"]
-    bad = [r for r in rows if not r["converged"]]
-    if bad:
-        notes.append(f"{len(bad)} of {len(rows)} runs had a relaxation that did not converge")
+    notes += convergence_notes(rows)
     return Report("hysteresis", "middle node stepped up and down, released after each step, "
                   "corners held (random sheets: lattice seeds; equilateral control), edge "
                   "springs 0.1, paper bending, gradient flow", rows, summary, table, files,
-                  notes, timer())
+                  notes)
 
 
 # -- springback ----------------------------------------------------------------------------
@@ -167,10 +161,8 @@ def _springback_params(quick):
                          strengths=[np.geomspace(1e-4, 1e-1, 10).tolist()])
 
 
-def _plot_springback(path, rows):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot_springback(plt, rows):
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for r in rows:
         d = [s["deformation"] for s in r["_steps"]]
@@ -181,16 +173,15 @@ def _plot_springback(path, rows):
         ax.semilogy(np.compress(~np.array(ok), d), np.compress(~np.array(ok), e), "x",
                     color=line.get_color(), ms=6)
     ax.axhline(1e-3, color="k", ls=":", lw=1, label="return threshold")
-    ax.set_xlabel("deformation reached (relative decrease of mean radius)")
-    ax.set_ylabel("residual strain after release")
-    ax.set_title("7 x 7 puckered, 1.9 pi cylinder: o returned, x kept", fontsize=9)
-    ax.legend(fontsize=7)
-    return [save_figure(fig, path)]
+    label_axes(ax, "deformation reached (relative decrease of mean radius)",
+               "residual strain after release",
+               "7 x 7 puckered, 1.9 pi cylinder: o returned, x kept", title_size=9)
+    return fig
 
 
+@timed
 def springback_experiment(out_dir, *, quick=False, executor=None, progress=None):
     """The nearly closed 7 x 7 puckered cylinder squeezed with growing strength."""
-    timer = Timer()
     params = _springback_params(quick)
     rows = ensemble.run(springback_task, params, executor=executor, progress=progress)
     for r in rows:
@@ -198,11 +189,8 @@ def springback_experiment(out_dir, *, quick=False, executor=None, progress=None)
     summary = ensemble.summarise(rows, by=["n"], values=["eta", "max_recovered",
                                                          "first_irreversible", "ipr"])
     steps = [{"seed": r["seed"], **s} for r in rows for s in r["_steps"]]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "springback.csv", rows),
-             write_csv(out_dir / "springback-summary.csv", summary),
-             write_csv(out_dir / "springback-steps.csv", steps)]
-    files += _plot_springback(out_dir / "springback.png", rows)
+    files = write_outputs(out_dir, "springback", rows, summary, tables={"steps": steps},
+                          plot=lambda path: _plot_springback(path, rows))
     first = rows[0]
     files.append(io.write_vtu(out_dir / "vtu" / "shaped.vtu", first["_lattice"], first["_x"]))
     if first["_x_released"] is not None:
@@ -220,9 +208,7 @@ def springback_experiment(out_dir, *, quick=False, executor=None, progress=None)
              "the rms spring-length change after release is below 1e-3; IPR of the dihedral "
              "change at the first irreversible step (of "
              f"{len(first['_lattice'].hinges())} hinges)"]
-    bad = [r for r in rows if not r["converged"]]
-    if bad:
-        notes.append(f"{len(bad)} of {len(rows)} runs had a relaxation that did not converge")
+    notes += convergence_notes(rows)
     return Report("springback", "7 x 7 puckered sheet (edge springs 0.1, paper bending) on a "
                   "1.9 pi cylinder, squeezed towards its axis and released, gradient flow, "
-                  "start seeds", rows, summary, table, files, notes, timer())
+                  "start seeds", rows, summary, table, files, notes)

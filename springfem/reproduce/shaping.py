@@ -14,13 +14,13 @@ import numpy as np
 
 from springfem import ensemble, geometry, io, lattices
 from springfem.protocols.shape import shape
+from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
     Report,
-    Timer,
+    convergence_notes,
     markdown_table,
-    pyplot,
-    save_figure,
-    write_csv,
+    timed,
+    write_outputs,
 )
 
 __all__ = ["shape_task", "SHEETS", "MINIMISERS", "eta_size", "puckered_variants",
@@ -105,8 +105,7 @@ def _label(s):
 
 
 def _notes(rows):
-    bad = [r for r in rows if not r["converged"]]
-    return [f"{len(bad)} of {len(rows)} relaxations did not converge"] if bad else []
+    return convergence_notes(rows, "relaxations did not converge")
 
 
 def _write_first_vtu(rows, by, folder):
@@ -123,6 +122,14 @@ def _write_first_vtu(rows, by, folder):
     return files
 
 
+def _eta_report(name, title, out_dir, rows, summary, columns, plot, vtu_by):
+    """Report of a shaping ensemble: CSVs, figure, first VTU per group, eta table."""
+    files = write_outputs(out_dir, name, rows, summary, plot=plot)
+    files += _write_first_vtu(rows, vtu_by, out_dir / "vtu")
+    table = markdown_table(summary, [("sheet", _label), *columns, ("converged", "converged")])
+    return Report(name, title, rows, summary, table, files, _notes(rows))
+
+
 # -- eta-size ------------------------------------------------------------------------------
 
 
@@ -135,10 +142,8 @@ def _eta_size_params(quick):
             + ensemble.grid(sheet=["puckered"], n=[4, 7, 10, 13], seed=range(4)))
 
 
-def _plot_eta_size(path, summary, by_method=False):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot_eta_size(plt, summary, by_method=False):
     fig, ax = plt.subplots(figsize=(6, 4))
     key = "minimiser" if by_method else "sheet"
     for k in dict.fromkeys(s[key] for s in summary):
@@ -154,29 +159,22 @@ def _plot_eta_size(path, summary, by_method=False):
             line = ax.errorbar(n, m, yerr=se, marker="o", capsize=3, label=label)
             if not by_method:
                 ax.fill_between(n, lo, hi, alpha=0.15, color=line[0].get_color())
-    ax.set_xlabel("n (n x n sheet)")
-    ax.set_ylabel("eta (0: keeps the cylinder, 1: flat)")
     ax.set_yscale("log")
-    ax.set_title("eta on a 3 pi / 2 cylinder: mean +- SE, band min..max")
-    ax.legend(fontsize=7)
-    return [save_figure(fig, path)]
+    label_axes(ax, "n (n x n sheet)", "eta (0: keeps the cylinder, 1: flat)",
+               "eta on a 3 pi / 2 cylinder: mean +- SE, band min..max")
+    return fig
 
 
+@timed
 def eta_size(out_dir, *, quick=False, executor=None, progress=None):
     """eta against sheet size n for random and puckered sheets (both with edge springs)."""
-    timer = Timer()
     rows = _run(_eta_size_params(quick), executor, progress)
     summary = _summary(rows)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "eta-size.csv", rows),
-             write_csv(out_dir / "eta-size-summary.csv", summary)]
-    files += _plot_eta_size(out_dir / "eta-size.png", summary)
-    files += _write_first_vtu(rows, ("sheet", "n"), out_dir / "vtu")
-    table = markdown_table(summary, [("sheet", _label), ("n", "n"), ("runs", "count"),
-                                     *ETA_COLUMNS, ("converged", "converged")])
-    return Report("eta-size", "eta vs n, random (lattice seeds x start seeds) and puckered "
-                  "(start seeds) sheets, edge springs 0.1, paper bending, 3 pi / 2 cylinder, "
-                  "gradient flow", rows, summary, table, files, _notes(rows), timer())
+    return _eta_report("eta-size", "eta vs n, random (lattice seeds x start seeds) and "
+                       "puckered (start seeds) sheets, edge springs 0.1, paper bending, "
+                       "3 pi / 2 cylinder, gradient flow", out_dir, rows, summary,
+                       [("n", "n"), ("runs", "count"), *ETA_COLUMNS],
+                       lambda path: _plot_eta_size(path, summary), ("sheet", "n"))
 
 
 # -- puckered-variants ---------------------------------------------------------------------
@@ -188,10 +186,8 @@ def _variants_params(quick):
     return ensemble.grid(sheet=list(VARIANTS), n=[7], seed=range(1 if quick else 8))
 
 
-def _plot_variants(path, rows):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot_variants(plt, rows):
     first = [next(r for r in rows if r["sheet"] == v) for v in VARIANTS]
     fig = plt.figure(figsize=(11, 6.5))
     for k, r in enumerate(first):
@@ -212,24 +208,18 @@ def _plot_variants(path, rows):
         ax2.set_aspect("equal")
         ax2.set_title("x-averaged profiles (units of R), all seeds", fontsize=8)
         ax2.legend(fontsize=7)
-    return [save_figure(fig, path)]
+    return fig
 
 
+@timed
 def puckered_variants(out_dir, *, quick=False, executor=None, progress=None):
     """7 x 7 puckered sheets with three, two and one rest length on the 3 pi / 2 cylinder."""
-    timer = Timer()
     rows = _run(_variants_params(quick), executor, progress)
-    summary = _summary(rows)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "puckered-variants.csv", rows),
-             write_csv(out_dir / "puckered-variants-summary.csv", summary)]
-    files += _plot_variants(out_dir / "puckered-variants.png", rows)
-    files += _write_first_vtu(rows, ("sheet",), out_dir / "vtu")
-    table = markdown_table(summary, [("sheet", _label), ("runs", "count"), *ETA_COLUMNS,
-                                     ("converged", "converged")])
-    return Report("puckered-variants", "7 x 7 puckered: three lengths, a_m = a_l = 1.1, all "
-                  "equal; edge springs 0.1, paper bending, 3 pi / 2 cylinder, gradient flow, "
-                  "start seeds", rows, summary, table, files, _notes(rows), timer())
+    return _eta_report("puckered-variants", "7 x 7 puckered: three lengths, a_m = a_l = 1.1, "
+                       "all equal; edge springs 0.1, paper bending, 3 pi / 2 cylinder, "
+                       "gradient flow, start seeds", out_dir, rows, _summary(rows),
+                       [("runs", "count"), *ETA_COLUMNS],
+                       lambda path: _plot_variants(path, rows), ("sheet",))
 
 
 # -- random-ensemble -----------------------------------------------------------------------
@@ -243,10 +233,8 @@ def _ensemble_params(quick):
                          angle=[np.pi])
 
 
-def _plot_profiles(path, rows):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot_profiles(plt, rows):
     fig, ax = plt.subplots(figsize=(5.5, 4.5))
     phi = np.linspace(-np.pi / 2, np.pi / 2, 200)
     ax.plot(np.sin(phi), -np.cos(phi), "k--", lw=1.5, label="goal: half cylinder")
@@ -258,19 +246,16 @@ def _plot_profiles(path, rows):
                 alpha=0.8)
     ax.plot(*rows[0]["_profile0"].T, "r:", lw=1, label="a relaxed flat sheet")
     ax.set_aspect("equal")
-    ax.set_xlabel("y / R")
-    ax.set_ylabel("z / R")
     n_lat = len({r["lattice_seed"] for r in rows})
-    ax.set_title(f"{n_lat} random sheets x {len(rows) // n_lat} start seeds, x-averaged "
-                 f"profiles\n(colour: eta from {etas.min():.3g} to {etas.max():.3g})",
-                 fontsize=9)
-    ax.legend(fontsize=7)
-    return [save_figure(fig, path)]
+    label_axes(ax, "y / R", "z / R", f"{n_lat} random sheets x {len(rows) // n_lat} start "
+               f"seeds, x-averaged profiles\n(colour: eta from {etas.min():.3g} to "
+               f"{etas.max():.3g})", title_size=9)
+    return fig
 
 
+@timed
 def random_ensemble(out_dir, *, quick=False, executor=None, progress=None):
     """Random sheets (15 lattice seeds x 2 start seeds, 8 x 8) shaped as a half cylinder."""
-    timer = Timer()
     rows = _run(_ensemble_params(quick), executor, progress)
     summary = _summary(rows)
     for s in summary:
@@ -280,19 +265,12 @@ def random_ensemble(out_dir, *, quick=False, executor=None, progress=None):
     between = ensemble.stats([p["eta_mean"] for p in per_lattice])
     for s in summary:
         s["lattice_std"] = between["std"]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "random-ensemble.csv", rows),
-             write_csv(out_dir / "random-ensemble-summary.csv", summary)]
-    files += _plot_profiles(out_dir / "random-ensemble.png", rows)
-    files += _write_first_vtu(rows, ("sheet", "n"), out_dir / "vtu")
-    table = markdown_table(summary, [("sheet", _label), ("n", "n"), ("runs", "count"),
-                                     *ETA_COLUMNS, ("variance", "eta_var"),
-                                     ("std of lattice means", "lattice_std"),
-                                     ("converged", "converged")])
-    n_lat = len(per_lattice)
-    return Report("random-ensemble", f"{n_lat} random sheets x start seeds shaped as a half "
-                  "cylinder (angle pi), edge springs 0.1, paper bending, gradient flow",
-                  rows, summary, table, files, _notes(rows), timer())
+    return _eta_report("random-ensemble", f"{len(per_lattice)} random sheets x start seeds "
+                       "shaped as a half cylinder (angle pi), edge springs 0.1, paper bending, "
+                       "gradient flow", out_dir, rows, summary,
+                       [("n", "n"), ("runs", "count"), *ETA_COLUMNS, ("variance", "eta_var"),
+                        ("std of lattice means", "lattice_std")],
+                       lambda path: _plot_profiles(path, rows), ("sheet", "n"))
 
 
 # -- minimisers ----------------------------------------------------------------------------
@@ -341,21 +319,18 @@ def _dependence(rows):
     return out
 
 
+@timed
 def minimisers(out_dir, *, quick=False, executor=None, progress=None):
     """The eta-size and puckered-variants ensembles once per minimiser."""
-    timer = Timer()
     rows = _run(_minimiser_params(quick), executor, progress)
     for r in rows:
         del r["options"]
     summary = _summary(rows, by=("sheet", "n", "minimiser"))
     dependence = _dependence(rows)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "minimisers.csv", rows),
-             write_csv(out_dir / "minimisers-summary.csv", summary),
-             write_csv(out_dir / "minimisers-dependence.csv", dependence)]
-    files += _plot_eta_size(out_dir / "minimisers.png",
-                            [s for s in summary if s["sheet"] in ("random", "puckered")],
-                            by_method=True)
+    shown = [s for s in summary if s["sheet"] in ("random", "puckered")]
+    files = write_outputs(out_dir, "minimisers", rows, summary,
+                          tables={"dependence": dependence},
+                          plot=lambda path: _plot_eta_size(path, shown, by_method=True))
     cols = [("sheet", _label), ("n", "n"), ("runs", "realisations"),
             *[(f"eta {m}", m) for m in MINIMISERS], ("max - min", "spread"),
             ("max / min", "ratio"), ("other minimum than flow", "other_minimum")]
@@ -369,4 +344,4 @@ def minimisers(out_dir, *, quick=False, executor=None, progress=None):
                             "the same realisation by more than 1e-6 (relative)"]
     return Report("minimisers", "eta-size and puckered-variants ensembles (reduced seeds) "
                   "once per minimiser: " + ", ".join(MINIMISERS), rows, summary, table, files,
-                  notes, timer())
+                  notes)

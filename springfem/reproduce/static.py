@@ -16,22 +16,14 @@ from springfem.model import Model
 from springfem.modes import floppy_modes, self_stress_count
 from springfem.protocols.shape import flat_start
 from springfem.relax import relax
-from springfem.reproduce._report import (
-    Report,
-    Timer,
-    markdown_table,
-    pyplot,
-    save_figure,
-    write_csv,
-)
+from springfem.reproduce._plot import figure, label_axes
+from springfem.reproduce._report import Report, Timer, markdown_table, timed, write_outputs
 
 __all__ = ["floppy_experiment", "bulk_task", "bulk_modulus_experiment", "CELLS"]
 
 
-def _plot_floppiness(path, lat, F):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot_floppiness(plt, lat, F):
     from matplotlib.patches import Rectangle
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 4))
@@ -49,12 +41,12 @@ def _plot_floppiness(path, lat, F):
         ax.set_title(f"floppiness of {'xyz'[c]} displacements", fontsize=9)
     sm = plt.cm.ScalarMappable(cmap=cmap, norm=plt.Normalize(0, 1))
     fig.colorbar(sm, ax=axes, shrink=0.8, label="F_i")
-    return [save_figure(fig, path)]
+    return fig
 
 
+@timed
 def floppy_experiment(out_dir, *, quick=False, executor=None, progress=None):
     """Floppiness map of a free 7 x 7 (quick: 5 x 5) puckered sheet, springs only."""
-    timer = Timer()
     n = 5 if quick else 7
     lat = lattices.puckered(n, n)
     model = Model(lat)
@@ -74,10 +66,8 @@ def floppy_experiment(out_dir, *, quick=False, executor=None, progress=None):
                 "F_z_interior": float(F[~boundary, 2].mean()) if (~boundary).any() else None,
                 "F_z_corners": float(F[corner, 2].mean()),
                 "F_inplane_max": float(F[:, :2].max()), "converged": bool(res.converged)}]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "floppy.csv", rows),
-             write_csv(out_dir / "floppy-summary.csv", summary)]
-    files += _plot_floppiness(out_dir / "floppy.png", lat, F)
+    files = write_outputs(out_dir, "floppy", rows, summary,
+                          plot=lambda path: _plot_floppiness(path, lat, F))
     files.append(io.write_vtu(out_dir / "vtu" / "floppy.vtu", lat, res.x,
                               point_data={"floppiness": F}))
     table = markdown_table(summary, [
@@ -90,7 +80,7 @@ def floppy_experiment(out_dir, *, quick=False, executor=None, progress=None):
              "noise (seed 0); zero eigenvalue: |lambda| <= 1e-8 lambda_max; corners: nodes "
              "with at most 3 neighbours"]
     return Report("floppy", f"floppy modes of a free {n} x {n} puckered sheet", rows, summary,
-                  table, files, notes, timer())
+                  table, files, notes)
 
 
 # -- bulk modulus --------------------------------------------------------------------------
@@ -137,32 +127,26 @@ def bulk_task(params):
             "_energies": np.array(r["strain_energies"]) - r["ground_energy"]}
 
 
-def _plot_bulk(path, rows):
-    plt = pyplot()
-    if plt is None:
-        return []
+@figure
+def _plot_bulk(plt, rows):
     fig, ax = plt.subplots(figsize=(5.5, 4))
     for r in rows:
         ax.plot(r["_areas"], r["_energies"] / r["n_nodes"], "o-", ms=3,
                 label=f"{r['cell']}: K = {r['K_strain']:.4g}")
-    ax.set_xlabel("relative area change (A - A0) / A0")
-    ax.set_ylabel("energy change per node (k a^2)")
-    ax.set_title("strain route: E(A) of the periodic cells", fontsize=9)
-    ax.legend(fontsize=6)
-    return [save_figure(fig, path)]
+    label_axes(ax, "relative area change (A - A0) / A0", "energy change per node (k a^2)",
+               "strain route: E(A) of the periodic cells", title_size=9, legend_size=6)
+    return fig
 
 
+@timed
 def bulk_modulus_experiment(out_dir, *, quick=False, executor=None, progress=None):
     """K of the four periodic cells, by uniform strain and by pressure."""
-    timer = Timer()
     params = ensemble.grid(cell=list(CELLS), cells=[1 if quick else 2], seed=[0])
     rows = ensemble.run(bulk_task, params, executor=executor, progress=progress)
     for r in rows:
         r["strain_vs_pressure"] = r["K_strain"] / r["K_pressure"] - 1.0
         r["strain_vs_exact"] = r["K_strain"] / r["exact"] - 1.0
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = [write_csv(out_dir / "bulk-modulus.csv", rows)]
-    files += _plot_bulk(out_dir / "bulk-modulus.png", rows)
+    files = write_outputs(out_dir, "bulk-modulus", rows, plot=lambda path: _plot_bulk(path, rows))
     table = markdown_table(rows, [
         ("cell", "cell"), ("nodes", "n_nodes"), ("K_strain", "K_strain"),
         ("K_pressure", "K_pressure"), ("exact", "exact"),
@@ -174,4 +158,4 @@ def bulk_modulus_experiment(out_dir, *, quick=False, executor=None, progress=Non
              "only; the rotated cell is orthotropic, so its two routes measure different "
              "moduli (each matches its own linear response)"]
     return Report("bulk-modulus", "2-D bulk modulus K = A d^2E/dA^2 (strain) and -A dP/dA "
-                  "(pressure) of periodic cells", rows, rows, table, files, notes, timer())
+                  "(pressure) of periodic cells", rows, rows, table, files, notes)
