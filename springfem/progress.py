@@ -94,6 +94,8 @@ class Progress:
         energy = float(getattr(result, "energy", float("nan")))
         gnorm = float(getattr(result, "grad_norm", float("nan")))
         head = f"{self.label}: " if self.label else ""
+        if hasattr(result, "load"):  # a continuation step (springfem.protocols.continuation)
+            return f"{head}step {nit:5d}  load = {float(result.load): .6e}  {elapsed:7.1f} s"
         head += f"run {self.stage}, " if self.stage > 1 else ""
         return f"{head}it {nit:6d}  E = {energy: .10e}  |g|max = {gnorm:.3e}  {elapsed:7.1f} s"
 

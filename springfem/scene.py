@@ -543,8 +543,10 @@ def _check_combination(s):
     typ = s["protocol"]["type"]
     if typ in ("hysteresis", "bistability", "flip") and any(s["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {typ!r} sets its own constraints")
-    if s["output"]["pvd"] is not None and typ != "hysteresis":
-        raise SceneError("[output] pvd", "a PVD series is written only by protocol 'hysteresis'")
+    series = ("hysteresis", "springback", "continuation")
+    if s["output"]["pvd"] is not None and typ not in series:
+        raise SceneError("[output] pvd", "a PVD series is written only by the protocols "
+                                         + ", ".join(map(repr, series)))
     if s["protocol"]["type"] == "modes" and any(s["constraints"].values()):
         raise SceneError("[constraints]", "protocol 'modes' analyses the free sheet and takes "
                                           "no constraints (loads are allowed)")
@@ -902,37 +904,43 @@ def _run_modes(s, callback):
     return out, lat, model, x, point_data
 
 
-def _run_springback(s, callback, checkpoint=None):
+def _run_springback(s, callback, out_dir, checkpoint=None):
     from springfem.protocols.springback import springback
 
-    p = s["protocol"]
+    p, pvd = s["protocol"], s["output"]["pvd"]
     opts = _relax_options(s["solver"], callback)
     r = _shaped(s, opts)
     method = opts.pop("method")
     sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
-                    method=method, checkpoint=checkpoint, **opts)
+                    method=method, series=None if pvd is None else out_dir / pvd,
+                    callback=opts.pop("callback", None), checkpoint=checkpoint, **opts)
     out = _summary_of(r["shaped"])
     out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
                ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
                moved_most=[int(i) for i in sb["moved_most"]],
                converged=bool(r["converged"] and all(st["converged"] for st in sb["steps"])))
+    if pvd is not None:
+        out["series"] = str(out_dir / pvd)
     x = r["x"] if sb["x_released"] is None else sb["x_released"]
     return out, r["lattice"], r["model"], x
 
 
-def _run_continuation(s, callback, checkpoint=None):
+def _run_continuation(s, callback, out_dir, checkpoint=None):
     from springfem.protocols.continuation import continuation
 
     out, lat, model, x = _run_relax(s, callback)
-    p = s["protocol"]
+    p, pvd = s["protocol"], s["output"]["pvd"]
     r = continuation(model, x, p["nodes"], p["direction"], constraints=_constraints(
         s["constraints"]), ds=p["ds"], steps=p["steps"], max_load=p["max_load"],
         max_displacement=p["max_displacement"], tol=max(s["solver"]["gtol"], 1e-12),
+        series=None if pvd is None else out_dir / pvd, callback=callback,
         checkpoint=checkpoint)
     out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
                lowest_eigenvalue=r["lowest_eigenvalue"].tolist(),
                limit_points=r["limit_points"].tolist(), limit_loads=r["limit_loads"].tolist(),
                converged=bool(out["converged"] and r["converged"]))
+    if pvd is not None:
+        out["series"] = str(out_dir / pvd)
     return out, lat, model, r["x"][-1]
 
 
@@ -1021,13 +1029,13 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     out_dir = Path.cwd() if out_dir is None else Path(out_dir)
     typ = s["protocol"]["type"]
     ck = {"checkpoint": checkpoint} if typ in ("hysteresis", "springback", "continuation") else {}
-    if typ in ("hysteresis", "bistability"):
-        run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability}[typ]
+    if typ in ("hysteresis", "bistability", "springback", "continuation"):
+        run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability,
+               "springback": _run_springback, "continuation": _run_continuation}[typ]
         out, lat, model, x, *extra = run(s, callback, out_dir, **ck)
     else:
         run = {"shape": _run_shape, "modes": _run_modes,
-               "springback": _run_springback, "flip": _run_flip,
-               "continuation": _run_continuation}.get(typ, _run_relax)
+               "flip": _run_flip}.get(typ, _run_relax)
         out, lat, model, x, *extra = run(s, callback, **ck)  # extra: point data for the VTU
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),

@@ -1,11 +1,17 @@
 """Pseudo-arc-length continuation: the von Mises truss snap-through in closed form."""
 
+import io
+
 import numpy as np
 import pytest
 
 import springfem
 from springfem.lattices import Lattice
+from springfem.progress import Progress
 from springfem.protocols.continuation import continuation
+from springfem.scene import SceneError, load_scene, run_scene
+
+pv = pytest.importorskip("pyvista")
 
 L, h, k = 1.0, 0.5, 1.0
 
@@ -53,3 +59,71 @@ def test_rejects_a_start_that_is_not_an_equilibrium():
     x[2, 2] += 0.1
     with pytest.raises(ValueError, match="not an equilibrium"):
         continuation(springfem.Model(lat), x, [2], [0, 0, -1], constraints=c)
+
+
+class _TTY(io.StringIO):
+    def isatty(self):
+        return True
+
+
+def _read_series(path):
+    """(points, displacement, applied_force) of every frame of a PVD series, read by VTK."""
+    reader = pv.get_reader(path)
+    frames = []
+    for t in reader.time_values:
+        reader.set_active_time_value(t)
+        block = reader.read()[0]
+        frames.append([np.asarray(block.points)] + [np.asarray(block.point_data[name])
+                                                    for name in ("displacement",
+                                                                 "applied_force")])
+    return [np.array(a) for a in zip(*frames)]
+
+
+def test_series_has_every_path_point_and_a_resumed_run_writes_it_whole(tmp_path):
+    lat, c, _ = _truss()
+    args = (springfem.Model(lat), lat.points, [2], [0.0, 0.0, -1.0])
+    kw = dict(constraints=c, ds=0.05)
+    whole = continuation(*args, steps=40, series=tmp_path / "whole.pvd", **kw)
+    assert whole["series"] == tmp_path / "whole.pvd"
+    x, d, f = _read_series(whole["series"])
+    assert len(x) == len(whole["load"]) == 41  # the start and one point per step
+    np.testing.assert_allclose(x, whole["x"], atol=1e-12)
+    np.testing.assert_allclose(d[:, 2], whole["displacement"][:, 0], atol=1e-12)
+    np.testing.assert_allclose(f[:, 2, 2], -whole["load"], atol=1e-12)
+    assert np.all(f[:, :2] == 0)  # only the apex is loaded
+    # Killed after 10 steps, then run to 40: the series still holds the whole path.
+    ck = tmp_path / "ck"
+    continuation(*args, steps=10, checkpoint=ck, **kw)
+    longer = continuation(*args, steps=40, checkpoint=ck, series=tmp_path / "longer.pvd", **kw)
+    assert len(list(tmp_path.glob("longer_*.vtu"))) == 41
+    np.testing.assert_allclose(_read_series(longer["series"])[0], x, atol=1e-12)
+
+
+def test_progress_shows_step_and_load_and_a_callback_can_stop_the_path():
+    lat, c, _ = _truss()
+    args = (springfem.Model(lat), lat.points, [2], [0.0, 0.0, -1.0])
+    tty = _TTY()
+    with Progress(stream=tty, delay=0, interval=0) as progress:
+        out = continuation(*args, constraints=c, ds=0.05, steps=12, callback=progress)
+    assert progress.calls == 12
+    assert f"step    12  load = {out['load'][-1]: .6e}" in tty.getvalue()
+    stopped = continuation(*args, constraints=c, ds=0.05, steps=12,
+                           callback=lambda step: step.nit == 5)
+    np.testing.assert_array_equal(stopped["load"], out["load"][:6])
+
+
+def test_continuation_scene_writes_its_path_as_a_series(tmp_path):
+    scene = {"lattice": {"type": "equilateral", "rows": 4, "cols": 4},
+             "energy": {"bending": "paper"},
+             "constraints": {"fixed": [0, 1, 2, 3]},
+             "protocol": {"type": "continuation", "nodes": [14], "ds": 0.05, "steps": 6},
+             "output": {"pvd": "path.pvd"}}
+    result = run_scene(scene, out_dir=tmp_path)
+    assert result["series"] == str(tmp_path / "path.pvd")
+    x, d, f = _read_series(tmp_path / "path.pvd")
+    assert len(x) == len(result["load"]) == 7
+    np.testing.assert_allclose(d[:, 14], np.asarray(result["displacement"])[:, 0], atol=1e-12)
+    np.testing.assert_allclose(f[:, 14, 2], -np.asarray(result["load"]), atol=1e-12)  # -z
+    assert abs(result["load"][-1]) > 0
+    with pytest.raises(SceneError, match=r"\[output\] pvd"):
+        load_scene({"protocol": {"type": "shape"}, "output": {"pvd": "s.pvd"}})

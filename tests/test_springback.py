@@ -4,13 +4,41 @@ import numpy as np
 import pytest
 
 import springfem
+from springfem.lattices import spring_lengths
+from springfem.protocols import springback as sb_module
 from springfem.protocols.shape import shape
 from springfem.protocols.springback import fit_axis, springback
+from springfem.store import Checkpoint
+
+pv = pytest.importorskip("pyvista")
+
+STRENGTHS = [1e-5, 1e-3, 0.3]
 
 
 @pytest.fixture(scope="module")
 def shaped():
     return shape(springfem.lattices.puckered(7, 7), angle=1.9 * np.pi, edge_springs=0.1)
+
+
+@pytest.fixture(scope="module")
+def run(shaped, tmp_path_factory):
+    """Three squeezes of growing strength, with a series and a checkpoint."""
+    tmp = tmp_path_factory.mktemp("springback")
+    out = springback(shaped["model"], shaped["x"], strengths=STRENGTHS, series=tmp / "sb.pvd",
+                     checkpoint=tmp / "ck")
+    return out, tmp
+
+
+def _frames(path):
+    """Positions and displacements of every frame of a PVD series, read by VTK."""
+    reader = pv.get_reader(path)
+    x, d = [], []
+    for t in reader.time_values:
+        reader.set_active_time_value(t)
+        block = reader.read()[0]
+        x.append(np.asarray(block.points))
+        d.append(np.asarray(block.point_data["displacement"]))
+    return np.array(x), np.array(d)
 
 
 def test_fit_axis_recovers_a_cylinder():
@@ -22,8 +50,8 @@ def test_fit_axis_recovers_a_cylinder():
     assert radius == pytest.approx(R, rel=1e-12)
 
 
-def test_weak_squeezes_return_and_a_strong_one_does_not(shaped):
-    out = springback(shaped["model"], shaped["x"], strengths=[1e-5, 1e-3, 0.3])
+def test_weak_squeezes_return_and_a_strong_one_does_not(shaped, run):
+    out = run[0]
     weak, mid, strong = out["steps"]
     assert all(s["converged"] for s in out["steps"])
     assert 0 < weak["deformation"] < mid["deformation"] < strong["deformation"]
@@ -40,3 +68,53 @@ def test_weak_squeezes_return_and_a_strong_one_does_not(shaped):
 def test_bad_strengths_are_rejected(shaped):
     with pytest.raises(ValueError, match="increasing"):
         springback(shaped["model"], shaped["x"], strengths=[1e-2, 1e-3])
+
+
+def test_series_holds_the_squeezed_and_released_state_of_every_step(shaped, run):
+    out, tmp = run
+    assert out["series"] == tmp / "sb.pvd"
+    x, d = _frames(out["series"])
+    assert len(x) == 2 * len(out["steps"]) == 2 * len(STRENGTHS)
+    np.testing.assert_allclose(d, x - shaped["x"], atol=1e-12)  # displacement from the shape
+    # The squeezed frames reach each step's deformation (mean radius about the fitted axis).
+    point, _ = fit_axis(shaped["x"])
+    r0 = np.linalg.norm(shaped["x"][:, 1:] - point[1:], axis=1).mean()
+    radius = np.linalg.norm(x[0::2, :, 1:] - point[1:], axis=2).mean(axis=1)
+    np.testing.assert_allclose(1 - radius / r0, [s["deformation"] for s in out["steps"]],
+                               rtol=1e-9)
+    # The released frames carry each step's residual strain; the first irreversible one is
+    # the returned x_released.
+    springs = shaped["lattice"].springs
+    L0 = spring_lengths(springs, shaped["x"])
+    strain = [np.sqrt(np.mean(((spring_lengths(springs, y) - L0) / L0) ** 2)) for y in x[1::2]]
+    np.testing.assert_allclose(strain, [s["residual_strain"] for s in out["steps"]],
+                               rtol=1e-6, atol=1e-12)
+    first = next(k for k, s in enumerate(out["steps"]) if not s["returned"])
+    np.testing.assert_allclose(x[2 * first + 1], out["x_released"], atol=1e-12)
+
+
+def test_a_resumed_run_writes_the_complete_series(shaped, run, monkeypatch):
+    out, tmp = run
+    whole, _ = _frames(out["series"])
+    ck = Checkpoint(tmp / "ck")
+    # The last step as a run killed in it (or one from before the squeezed state was kept)
+    # left it: steps 0 and 1 come from the checkpoint, step 2 is redone.
+    last = sorted(ck.path.glob("step-*.npz"))[-1]
+    with np.load(last) as data:
+        old = {k: data[k] for k in data if k != "x_squeezed"}
+    np.savez(last, **old)
+    calls = []
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    real = sb_module.relax
+    monkeypatch.setattr(sb_module, "relax", counting)
+    resumed = springback(shaped["model"], shaped["x"], strengths=STRENGTHS,
+                         series=tmp / "again.pvd", checkpoint=ck)
+    assert len(calls) == 2  # the squeeze and the release of step 2
+    assert resumed["steps"] == out["steps"]
+    again, _ = _frames(resumed["series"])
+    assert again.shape == whole.shape
+    np.testing.assert_allclose(again, whole, atol=1e-12)

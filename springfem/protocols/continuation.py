@@ -10,10 +10,13 @@ corrects by Newton on the bordered system
     [ t_u^T t_l ] [dl] = - [ t . ((u, l) - (u_k, l_k)) - ds ]
 
 which stays regular at limit points. The lowest Hessian eigenvalue is recorded along the
-path; limit points are where dlambda/ds changes sign.
+path; limit points are where dlambda/ds changes sign. Every point of the path can be written
+as a PVD series (``series=``).
 """
 
 from __future__ import annotations
+
+from types import SimpleNamespace
 
 import numpy as np
 import scipy.sparse as sp
@@ -27,7 +30,7 @@ __all__ = ["continuation"]
 
 def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, steps=200,
                  max_load=None, max_displacement=None, tol=1e-10, max_newton=25,
-                 checkpoint=None):
+                 series=None, callback=None, checkpoint=None):
     """Trace the equilibrium path of ``model`` under point loads ``lambda * direction``.
 
     Parameters
@@ -52,6 +55,16 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         Corrector tolerance on the residual max-norm (units of k a).
     max_newton : int
         Corrector iterations per step; a step that does not converge is halved.
+    series : str or Path, optional
+        A ``.pvd`` path: every point of the path is written there, one frame per point
+        (point 0 the start; time = point index), with point data ``displacement`` from the
+        start and ``applied_force`` (lambda times the force per unit load, units of k a)
+        (:func:`springfem.io.write_series`).
+    callback : callable, optional
+        Called after every step (resumed ones too) with an object whose ``nit`` is the
+        number of steps done, ``load`` is lambda and ``lowest_eigenvalue`` the lowest
+        Hessian eigenvalue there (``energy`` and ``grad_norm`` are NaN), e.g. a
+        :class:`springfem.progress.Progress`; returning True ends the path there.
     checkpoint : str, Path or springfem.store.Checkpoint, optional
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the path is the same as one uninterrupted
@@ -63,7 +76,8 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         ``load`` (n,), ``displacement`` (n, len(nodes), 3) of the loaded nodes, ``x``
         (n, N, 3) states, ``arc_length`` (n,), ``lowest_eigenvalue`` (n,), ``limit_points``
         (the path points nearest to where dlambda/ds changes sign), ``limit_loads`` (refined
-        by a parabola through the three path points around each) and ``converged``.
+        by a parabola through the three path points around each), ``converged`` and
+        ``series`` (the PVD path or None).
     """
     nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
     problem = Problem(model, x0, constraints or Constraints())
@@ -109,7 +123,10 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         path.append((lam, x, lowest))
         dl_ds.append(t[-1])
         moved = np.max(np.abs(x - path[0][1]))
-        if (max_load is not None and abs(lam) > max_load) or (
+        stop = callback is not None and callback(SimpleNamespace(
+            nit=k + 1, load=float(lam), lowest_eigenvalue=float(lowest), energy=np.nan,
+            grad_norm=np.nan)) is True
+        if stop or (max_load is not None and abs(lam) > max_load) or (
                 max_displacement is not None and moved > max_displacement):
             break
     load = np.array([p[0] for p in path])
@@ -119,9 +136,16 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
     limits = np.array([i if abs(dl[i]) < abs(dl[i + 1]) else i + 1 for i in limits], dtype=int)
     s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(
         np.column_stack([xs.reshape(len(xs), -1), load]), axis=0), axis=1))])
+    if series is not None:
+        from springfem import io
+
+        series = io.write_series(series, model.lattice, (
+            {"x": x, "point_data": {"applied_force": lam * f}} for lam, x in zip(load, xs)),
+            reference=xs[0])
     return {"load": load, "x": xs, "displacement": xs[:, nodes] - xs[0, nodes], "arc_length": s,
             "lowest_eigenvalue": np.array([p[2] for p in path]), "limit_points": limits,
-            "limit_loads": np.array([_vertex(s, load, i) for i in limits]), "converged": ok}
+            "limit_loads": np.array([_vertex(s, load, i) for i in limits]), "converged": ok,
+            "series": series}
 
 
 def _vertex(s, y, i):

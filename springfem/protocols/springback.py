@@ -7,7 +7,8 @@ from the shaped state and relaxed, then released (potential removed) and relaxed
 Per step: the deformation reached (relative decrease of the mean distance to the axis), the
 residual strain after release (rms relative change of spring lengths from the shaped state)
 and whether the sheet returned (residual strain below ``return_tol``). Each squeeze starts
-from the shaped state, so the steps are independent trials of growing strength.
+from the shaped state, so the steps are independent trials of growing strength. The squeezed
+and the released state of every step can be written as a PVD series (``series=``).
 """
 
 from __future__ import annotations
@@ -46,7 +47,7 @@ _STEP_FIELDS = ("strength", "deformation", "residual_strain", "returned", "conve
 
 
 def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow",
-               checkpoint=None, **relax_options):
+               series=None, callback=None, checkpoint=None, **relax_options):
     """Squeeze-and-release steps of growing strength on a shaped sheet.
 
     Parameters
@@ -63,6 +64,13 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         below this.
     method : str
         Minimiser (default the gradient flow: which minimum is found matters here).
+    series : str or Path, optional
+        A ``.pvd`` path: the squeezed and then the released state of every step are written
+        there, 2 frames per step (frame ``2 k`` squeezed, ``2 k + 1`` released; time = frame
+        index), with point data ``displacement`` from the shaped state
+        (:func:`springfem.io.write_series`).
+    callback : callable, optional
+        Passed to every relaxation (e.g. a :class:`springfem.progress.Progress`).
     checkpoint : str, Path or springfem.store.Checkpoint, optional
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the result is the same as one uninterrupted
@@ -78,7 +86,8 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         sheet returned, before the first irreversible step; 0 if none), ``ipr`` (IPR of the
         dihedral change at the first irreversible step, None if every step returned),
         ``moved_most`` (nodes that moved most there, after rigid alignment), ``radius`` (of
-        the shaped cylinder) and ``x_released`` (the first irreversible end state or None).
+        the shaped cylinder), ``x_released`` (the first irreversible end state or None) and
+        ``series`` (the PVD path or None).
     """
     lat = model.lattice
     strengths = np.geomspace(1e-4, 1e-1, 12) if strengths is None else np.asarray(strengths)
@@ -88,19 +97,22 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     L0 = spring_lengths(lat.springs, x_shaped)
     r0 = _mean_radius(x_shaped, point)
     opts = dict(relax_options, method=method)
-    steps, max_recovered, first = [], 0.0, None
+    if callback is not None:  # else keep a callback given among the relax options
+        opts["callback"] = callback
+    steps, states, max_recovered, first = [], [], 0.0, None
     from springfem.store import resume  # the store sits above the protocols
 
     checkpoint, saved = resume(checkpoint, model, x_shaped, return_tol, method, relax_options)
     for k, s in enumerate(strengths):
-        if k < len(saved) and saved[k]["strength"] == s:
+        # a checkpoint from before the squeezed state was kept cannot fill the series: redo
+        if k < len(saved) and saved[k]["strength"] == s and "x_squeezed" in saved[k]:
             step = {f: saved[k][f].item() for f in _STEP_FIELDS}
-            released_x = saved[k]["x_released"]
+            squeezed_x, released_x = saved[k]["x_squeezed"], saved[k]["x_released"]
         else:
             squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
             squeezed = relax(model.with_terms([squeeze]), x_shaped, **opts)
             released = relax(model, squeezed.x, **opts)
-            released_x = released.x
+            squeezed_x, released_x = squeezed.x, released.x
             strain = float(np.sqrt(np.mean(((spring_lengths(lat.springs, released_x) - L0)
                                             / L0) ** 2)))
             step = {"strength": float(s),
@@ -109,14 +121,19 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
                     "converged": bool(squeezed.converged and released.converged)}
             if checkpoint is not None:
                 saved = saved[:k]  # a step of other strengths: redo from here
-                checkpoint.save(k, x_released=released_x, **step)
+                checkpoint.save(k, x_squeezed=squeezed_x, x_released=released_x, **step)
         steps.append(step)
+        states += [squeezed_x, released_x]
         if step["returned"] and first is None:
             max_recovered = max(max_recovered, step["deformation"])
         elif first is None:
             first = released_x
+    if series is not None:
+        from springfem import io
+
+        series = io.write_series(series, lat, iter(states), reference=x_shaped)
     out = {"steps": steps, "max_recovered": max_recovered, "radius": radius, "ipr": None,
-           "moved_most": [], "x_released": first}
+           "moved_most": [], "x_released": first, "series": series}
     if first is not None:
         hinges = lat.hinges()
         if len(hinges):
