@@ -1,0 +1,601 @@
+"""Work-precision diagrams: error against wall time for every solver on the same start.
+
+``springfem bench precision [SCENE ...] --out DIR [--budget S] [--quick]``
+
+For each scene, every applicable solver/backend (newton and flow with cholmod, krylov and
+scipy (small sheets only); lbfgs; fire) relaxes the same start. Along the run a callback
+records the wall time and a copy of the positions (all iterations at first, then on a
+geometric grid in time so that memory stays bounded); the errors are computed after the
+run, and the time spent inside the callback is subtracted from the clock, so measuring
+does not inflate the timed cost. Per sample:
+
+- ``energy_error``: E - E*,
+- ``position_error``: ||x - x*|| / sqrt(N) after the best rigid alignment (Kabsch),
+- ``grad_norm``: gradient max-norm over the free coordinates (units of k a).
+
+The reference x* is newton/cholmod driven to the round-off floor (it stops when the
+gradient has not improved for a few iterations). Its own uncertainty, the *reference floor*,
+is measured by perturbing x* by 1e-8 a and polishing again: position errors below that floor
+carry no information. A run whose end point is further than ``--same-tol`` (1e-3 a) from x*
+landed in a different minimum: it is flagged, and measured against that minimum, located by
+polishing its end point with newton/cholmod to the floor (minima B, C, ... ; runs that end
+in the same one share it). Ratios to the fastest are taken among the runs of one minimum.
+
+Outputs in DIR: ``precision.csv`` (one row per sample), ``precision.json`` (per run summary),
+``precision.md`` (the time each run needs to reach position error 1e-4, 1e-8 and 1e-12, and
+its ratio to the fastest) and per scene ``<scene>-position.png``, ``<scene>-energy.png``,
+``<scene>-gradient.png`` (log-log, one line per run).
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["add_arguments", "run", "DEFAULT_SCENES", "RUNS", "TARGETS", "Recorder",
+           "reference_minimum", "measure", "time_to", "prepare"]
+
+RUNS = ("newton/cholmod", "newton/krylov", "newton/scipy", "flow/cholmod", "flow/krylov",
+        "flow/scipy", "lbfgs", "fire")
+#: Position errors (units of a) of the table.
+TARGETS = (1e-4, 1e-8, 1e-12)
+CSV_COLUMNS = ("scene", "run", "sample", "iteration", "time_s", "energy", "energy_error",
+               "position_error", "grad_norm", "measured_against")
+
+_RANDOM = {"type": "random", "seed": 0}
+#: The default scenes (also as TOML files in benchmarks/scenes/).
+DEFAULT_SCENES = {
+    "puckered-7x7-shape": {
+        "lattice": {"type": "puckered", "rows": 7, "cols": 7},
+        "energy": {"edge_springs": 0.1, "bending": "paper"},
+        "protocol": {"type": "shape", "angle": 1.5 * math.pi},
+        "solver": {"method": "flow"},
+    },
+    "random-8x8-relax": {"lattice": {**_RANDOM, "rows": 8, "cols": 8},
+                         "energy": {"bending": "paper"}},
+    "random-100x100-relax": {"lattice": {**_RANDOM, "rows": 100, "cols": 100},
+                             "energy": {"bending": "paper"}},
+    "random-316x316-relax": {"lattice": {**_RANDOM, "rows": 316, "cols": 316},
+                             "energy": {"bending": "paper"}},
+}
+QUICK_SCENES = {"random-5x5-relax": {"lattice": {**_RANDOM, "rows": 5, "cols": 5},
+                                     "energy": {"bending": "paper"}}}
+
+
+def add_arguments(parser):
+    """Add the options of ``springfem bench precision`` to ``parser``."""
+    parser.add_argument("scenes", nargs="*", metavar="SCENE",
+                        help="scene TOML files (relax or shape protocol); default: the four "
+                             "default scenes (puckered 7 x 7 shaping, random 8 x 8, 100 x 100 "
+                             "and 316 x 316 relax)")
+    parser.add_argument("--out", required=True, help="output folder")
+    parser.add_argument("--runs", nargs="+", default=list(RUNS), choices=RUNS, metavar="RUN",
+                        help=f"solver/backend runs (default all: {' '.join(RUNS)})")
+    parser.add_argument("--budget", type=float, default=300.0,
+                        help="wall-time budget per run, seconds (default 300)")
+    parser.add_argument("--reference-budget", type=float, default=None,
+                        help="wall-time budget of the reference run, which is also the "
+                             "newton/cholmod run (default --budget)")
+    parser.add_argument("--scipy-max", type=int, default=2500,
+                        help="largest number of nodes for the scipy backend (default 2500)")
+    parser.add_argument("--same-tol", type=float, default=1e-3,
+                        help="a run ending further than this (units of a) from x* is in a "
+                             "different minimum (default 1e-3)")
+    parser.add_argument("--quick", action="store_true",
+                        help="a 5 x 5 random sheet with a 20 s budget (a smoke run)")
+    parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
+    parser.add_argument("--quiet", action="store_true", help="no progress line")
+
+
+# ------------------------------------------------------------------------------ recording
+
+
+class Recorder:
+    """``relax`` callback that samples (time, iteration, E, |g|, x) without skewing the clock.
+
+    Parameters
+    ----------
+    budget : float
+        Wall-time budget (s): the callback asks the run to stop once it is exceeded.
+    first : int
+        Calls recorded unconditionally at the start.
+    ratio : float
+        Afterwards a sample is kept when the clock has grown by this factor since the last
+        kept one (and the last call is always kept as well, see :meth:`samples`).
+    max_bytes : float
+        Memory for stored positions; when full, every other sample is dropped and ``ratio``
+        squared.
+    patience : int
+        Stop once the gradient max-norm has not improved for this many calls and is below
+        ``floor_below`` (the round-off floor; None: never).
+    progress : callable, optional
+        Also called with each result (a :class:`springfem.progress.Progress`).
+
+    Notes
+    -----
+    ``time_s`` of a sample is the wall time since :meth:`start` minus the time spent inside
+    this callback, so copying positions does not count against the solver.
+    """
+
+    def __init__(self, budget, first=40, ratio=1.05, max_bytes=1.5e9, patience=None,
+                 floor_below=1e-6, progress=None):
+        self.budget, self.first, self.ratio = float(budget), int(first), float(ratio)
+        self.max_bytes, self.patience, self.floor_below = max_bytes, patience, floor_below
+        self.progress = progress
+        self.start()
+
+    def start(self):
+        """Reset and start the clock."""
+        self.rows, self.xs = [], []
+        self.calls, self.overhead, self._next = 0, 0.0, 0.0
+        self._last, self._best, self._since_best = None, np.inf, 0
+        self.over_budget = self.at_floor = False
+        self.t0 = time.perf_counter()
+
+    def elapsed(self):
+        """Solver wall time so far (s), callback time excluded."""
+        return time.perf_counter() - self.t0 - self.overhead
+
+    def __call__(self, res):
+        t_in = time.perf_counter()
+        t = t_in - self.t0 - self.overhead
+        self.calls += 1
+        gn = float(res.grad_norm)
+        row = (t, int(self.calls), float(res.energy), gn)
+        if self.calls <= self.first or t >= self._next:
+            self._keep(row, res.x)
+            self._next = t * self.ratio
+            self._last = None
+        else:
+            self._last = (row, res.x)  # a fresh array per call: keeping a reference is free
+        if gn < self._best * (1 - 1e-3):
+            self._best, self._since_best = gn, 0
+        else:
+            self._since_best += 1
+        self.at_floor = (self.patience is not None and self._since_best >= self.patience
+                         and self._best < self.floor_below)
+        self.over_budget = t > self.budget
+        if self.progress is not None:
+            self.progress(res)
+        self.overhead += time.perf_counter() - t_in
+        return self.over_budget or self.at_floor
+
+    def _keep(self, row, x):
+        self.rows.append(row)
+        self.xs.append(np.array(x, dtype=float, copy=True))
+        if len(self.xs) * self.xs[-1].nbytes > self.max_bytes and len(self.xs) > 8:
+            self.rows, self.xs = self.rows[::2], self.xs[::2]
+            self.ratio *= self.ratio
+
+    def samples(self, final=None):
+        """Recorded rows and positions, with the last call (or ``final``) appended.
+
+        Parameters
+        ----------
+        final : (row, x), optional
+            The run's end state, appended if it differs from the last sample.
+
+        Returns
+        -------
+        rows : list of (time_s, iteration, energy, grad_norm)
+        xs : list of ndarray, shape (N, 3)
+        """
+        rows, xs = list(self.rows), list(self.xs)
+        if self._last is not None:
+            rows.append(self._last[0])
+            xs.append(self._last[1])
+        if final is not None and (not xs or not np.array_equal(xs[-1], final[1])):
+            rows.append(final[0])
+            xs.append(final[1])
+        return rows, xs
+
+
+# ------------------------------------------------------------------------------ scenes
+
+
+def prepare(scene):
+    """(model, constraints, x0, info) of the relaxation a scene benchmarks.
+
+    A relax scene benchmarks its relaxation from ``build``'s start; a shape scene the
+    shaped relaxation step: the sheet relaxed flat (with the scene's solver), wrapped on the
+    goal cylinder, is the start.
+    """
+    from springfem.scene import _relax_options, build, load_scene
+
+    s = load_scene(scene)
+    kind = s["protocol"]["type"]
+    if kind == "relax":
+        lat, model, cons, x0 = build(s)
+        return model, cons, np.asarray(x0, dtype=float), {"protocol": "relax"}
+    if kind != "shape":
+        raise ValueError(f"scene protocol must be 'relax' or 'shape', got {kind!r}")
+    from springfem.protocols.shape import relaxed_flat, wrapped_start
+    from springfem.scene import _bending, _lattice
+
+    bending, C, k_theta = _bending(s["energy"])
+    lat, model, flat = relaxed_flat(
+        _lattice(s), bending=bending, C=C, k_theta=k_theta,
+        edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
+        seed=s["start"]["seed"], relax_options=_relax_options(s["solver"]))
+    x0, R = wrapped_start(lat, flat.x, s["protocol"]["angle"])
+    return model, None, x0, {"protocol": "shape", "flat_converged": bool(flat.converged),
+                             "R": float(R)}
+
+
+# ------------------------------------------------------------------------------ runs
+
+
+def _relax_run(model, cons, x0, run, recorder, gtol):
+    """Relax with one ``method/backend``; returns (RelaxResult, total seconds)."""
+    from springfem import relax
+
+    method, _, backend = run.partition("/")
+    kw = {"backend": backend} if backend else {}
+    maxiter = {"newton": 100_000, "flow": 100_000}.get(method)
+    recorder.start()
+    res = relax(model, x0, method=method, constraints=cons, gtol=gtol, maxiter=maxiter,
+                callback=recorder, **kw)
+    return res, recorder.elapsed()
+
+
+def reference_minimum(model, cons, x0, budget, progress=None, perturb=1e-8, seed=0):
+    """x* by newton/cholmod to the round-off floor, and the floor of position errors.
+
+    Returns
+    -------
+    dict
+        ``x`` (N, 3), ``energy``, ``grad_norm``, ``converged`` (within the budget, the
+        gradient max-norm reached 1e-14 k a, or stopped improving below 1e-11), ``time_s``,
+        ``status``, ``result`` and ``recorder`` (the run, reused as the newton/cholmod
+        curve: the same computation), and ``floor``: the aligned rms distance between x* and
+        x* perturbed by ``perturb`` a and polished the same way (what round-off leaves
+        undetermined in x*; NaN when x* did not converge).
+    """
+    from springfem import relax
+
+    rec = Recorder(budget, patience=4, progress=progress)
+    res, t = _relax_run(model, cons, x0, "newton/cholmod", rec, 1e-14)
+    x = np.asarray(res.x, dtype=float)
+    converged = ((res.status == 0 or (rec.at_floor and res.grad_norm <= 1e-11))
+                 and not rec.over_budget)
+    floor = floor_energy = np.nan
+    if converged:
+        rng = np.random.default_rng(seed)
+        x_pert = x + perturb * model.lattice.a * rng.standard_normal(x.shape)
+        if cons is not None:  # keep the constrained coordinates where they are
+            x_pert = np.where(_free_mask(model, cons, x), x_pert, x)
+        polished = relax(model, x_pert, method="newton", backend="cholmod", constraints=cons,
+                         gtol=1e-14, callback=Recorder(budget, patience=4))
+        floor = _aligned_rms(polished.x, x) if cons is None else _rms(polished.x, x)
+        floor_energy = abs(float(polished.energy) - float(res.energy))
+    return {"x": x, "energy": float(res.energy), "grad_norm": float(res.grad_norm),
+            "converged": bool(converged), "time_s": t, "status": int(res.status),
+            "nit": int(res.nit), "floor": float(floor), "floor_energy": float(floor_energy),
+            "result": res, "recorder": rec}
+
+
+def _free_mask(model, cons, x):
+    from springfem.constraints import Problem
+
+    free = np.zeros(x.size, dtype=bool)
+    free[Problem(model, x, cons).free_dofs] = True
+    return free.reshape(x.shape)
+
+
+def _aligned_rms(x, y):
+    from springfem.geometry import kabsch
+
+    return float(kabsch(np.asarray(x, dtype=float), np.asarray(y, dtype=float))[2])
+
+
+def _rms(x, y):
+    return float(np.sqrt(np.mean(np.sum((np.asarray(x) - np.asarray(y)) ** 2, axis=1))))
+
+
+def measure(rows, xs, x_ref, E_ref, align=True):
+    """Errors of recorded samples against a minimum.
+
+    Parameters
+    ----------
+    rows : list of (time_s, iteration, energy, grad_norm)
+    xs : list of ndarray, shape (N, 3)
+    x_ref : ndarray, shape (N, 3), or None
+        None: no minimum to measure against (the errors are NaN).
+    E_ref : float
+    align : bool
+        Rigidly align each sample onto ``x_ref`` first (free sheets); without it the plain
+        rms distance.
+
+    Returns
+    -------
+    dict of 1-D arrays
+        ``time_s``, ``iteration``, ``energy``, ``energy_error`` (E - E_ref),
+        ``position_error`` (rms over nodes, units of length), ``grad_norm``.
+    """
+    r = np.array(rows, dtype=float).reshape(-1, 4)
+    if x_ref is None:
+        pos, E_ref = np.full(len(r), np.nan), np.nan
+    else:
+        pos = np.array([_aligned_rms(x, x_ref) if align else _rms(x, x_ref) for x in xs])
+    return {"time_s": r[:, 0], "iteration": r[:, 1].astype(int), "energy": r[:, 2],
+            "energy_error": r[:, 2] - E_ref, "position_error": pos, "grad_norm": r[:, 3]}
+
+
+def time_to(times, errors, target):
+    """First time at which ``errors <= target``, or None if never."""
+    hit = np.flatnonzero(np.asarray(errors) <= target)
+    return float(np.asarray(times)[hit[0]]) if len(hit) else None
+
+
+def _which_minimum(model, cons, res, run, minima, args, dist):
+    """(label, x, E) of the minimum a run ended in; polishes and adds a new one if needed."""
+    for m in minima:
+        if dist(res.x, m["x"]) <= args.same_tol:
+            return m["label"], m["x"], m["energy"]
+    from springfem import relax
+
+    polished = relax(model, res.x, method="newton", backend="cholmod", constraints=cons,
+                     gtol=1e-14, callback=Recorder(args.budget, patience=4))
+    label = f"{chr(ord('A') + len(minima))} (from {run})"
+    minima.append({"label": label, "x": np.asarray(polished.x), "energy": polished.energy,
+                   "grad_norm": float(polished.grad_norm)})
+    return label, minima[-1]["x"], minima[-1]["energy"]
+
+
+def _one_run(model, cons, x0, run, ref, args, progress, minima):
+    """Relax with one run and measure it; returns (summary, measurements or None)."""
+    if run == "newton/cholmod":  # the reference run is this computation: reuse it
+        rec, res, t = ref["recorder"], ref["result"], ref["time_s"]
+    else:
+        rec = Recorder(args.budget, patience=6 if run.split("/")[0] in ("newton", "flow")
+                       else None, progress=progress)
+        try:
+            res, t = _relax_run(model, cons, x0, run, rec, 1e-14)
+        except Exception as err:  # a solver failure is a measured outcome, not a crash
+            return {"run": run, "error": f"{type(err).__name__}: {err}"}, None
+    final = ((t, rec.calls + 1, float(res.energy), float(res.grad_norm)), np.asarray(res.x))
+    rows, xs = rec.samples(final)
+    align = cons is None
+    dist = _aligned_rms if align else _rms
+    end_err = dist(res.x, ref["x"]) if ref["converged"] else np.nan
+    if not ref["converged"]:
+        against, x_against, E_against = "none (no reference)", None, np.nan
+    else:
+        against, x_against, E_against = _which_minimum(model, cons, res, run, minima,
+                                                       args, dist)
+    m = measure(rows, xs, x_against, E_against, align=align)
+    summary = {
+        "run": run, "time_s": t, "nit": int(res.nit), "nfactor": int(res.get("nfactor", 0)),
+        "status": int(res.status), "message": str(res.message),
+        "grad_norm": float(res.grad_norm), "energy": float(res.energy),
+        "over_budget": bool(rec.over_budget), "at_floor": bool(rec.at_floor),
+        "end_distance_to_reference": float(end_err), "measured_against": against,
+        "samples": len(rows),
+        "reached": {f"{e:g}": time_to(m["time_s"], m["position_error"], e) for e in TARGETS},
+        "final_position_error": float(m["position_error"][-1]),
+    }
+    return summary, m
+
+
+# ------------------------------------------------------------------------------ output
+
+
+def _write_csv(path, scene_name, run, m, against):
+    new = not path.exists()
+    with path.open("a", newline="") as fh:
+        w = csv.writer(fh)
+        if new:
+            w.writerow(CSV_COLUMNS)
+        for i in range(len(m["time_s"])):
+            w.writerow([scene_name, run, i, int(m["iteration"][i]), f"{m['time_s'][i]:.6g}",
+                        f"{m['energy'][i]:.17g}", f"{m['energy_error'][i]:.6e}",
+                        f"{m['position_error'][i]:.6e}", f"{m['grad_norm'][i]:.6e}", against])
+
+
+def _plots(out, scene_name, curves, ref):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    files = {}
+    labels = {"position_error": "position error ||x - x*|| / sqrt(N) (a)",
+              "energy_error": "energy error |E - E*| (k a^2)",
+              "grad_norm": "gradient max-norm (k a)"}
+    names = {"position_error": "position", "energy_error": "energy", "grad_norm": "gradient"}
+    if not ref["converged"] and curves:  # no reference: energy above the lowest one seen
+        low = min(float(np.min(m["energy"])) for m, _ in curves.values())
+        curves = {run: ({**m, "energy_error": m["energy"] - low}, a)
+                  for run, (m, a) in curves.items()}
+        labels["energy_error"] = f"E - {low:.10g} (lowest energy any run reached) (k a^2)"
+    for key, label in labels.items():
+        if key == "position_error" and not ref["converged"]:
+            continue  # no reference: no position error
+        fig, ax = plt.subplots(figsize=(6.4, 4.4))
+        for run, (m, against) in curves.items():
+            y = np.abs(m[key])
+            t = np.maximum(m["time_s"], 1e-4)
+            ok = y > 0
+            other = not (against.startswith("A") or against.startswith("none"))
+            style = "--" if other else "-"
+            name = f"{run} (minimum {against[0]})" if other else run
+            ax.loglog(t[ok], y[ok], style, marker=".", markersize=3, label=name)
+        if key == "position_error" and ref["floor"] > 0:
+            ax.axhline(ref["floor"], color="grey", lw=0.8, ls=":", label="reference floor")
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel(label)
+        ax.set_title(scene_name, fontsize=10)
+        ax.grid(True, which="major", lw=0.3)
+        ax.legend(fontsize=7)
+        fig.tight_layout()
+        path = out / f"{scene_name}-{names[key]}.png"
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        files[key] = str(path)
+    return files
+
+
+def table(scene_name, n_nodes, summaries, ref, budget, minima=()):
+    """Markdown table: time to position error 1e-4 / 1e-8 / 1e-12 and ratio to the fastest.
+
+    ``minima``: the dicts of the minima found (label, energy, distance_to_reference), listed
+    under the table.
+    """
+    keys = [f"{e:g}" for e in TARGETS]
+    ok = [s for s in summaries if "error" not in s]
+    best = {}
+    for k in keys:
+        for s in ok:
+            t, g = s["reached"][k], s["measured_against"]
+            if t is not None:
+                best[g, k] = min(t, best.get((g, k), np.inf))
+    head = "| run | " + " | ".join(f"t({k}) s | ratio" for k in keys) + \
+        " | end E | end |g| | end error | minimum | stop |"
+    lines = [f"**{scene_name}** ({n_nodes} nodes; reference: |g| = {ref['grad_norm']:.1e}, "
+             f"converged = {ref['converged']}, floor = {ref['floor']:.1e} a, "
+             f"{ref['time_s']:.3g} s)", "", head, "|" + "---|" * (2 * len(keys) + 6)]
+    for s in summaries:
+        if "error" in s:
+            lines.append(f"| {s['run']} | failed: {s['error']} |")
+            continue
+        cells = []
+        for k in keys:
+            t = s["reached"][k]
+            if t is None:
+                if not ref["converged"]:
+                    text = "no reference"
+                elif float(k) < ref["floor"]:
+                    text = "below floor"
+                else:
+                    text = f"> {s['time_s']:.3g} (budget)" if s["over_budget"] else "not reached"
+                cells += [text, "-"]
+            else:
+                b = best.get((s["measured_against"], k))
+                r = t / b if b else None
+                cells += [f"{t:.3g}", "-" if r is None else f"{r:.3g}"]
+        stop = "budget" if s["over_budget"] else ("floor" if s["at_floor"] else
+                                                   s["message"].split(":")[0].split(" (")[0])
+        lines.append(f"| {s['run']} | " + " | ".join(cells) + f" | {s['energy']:.10g} | "
+                     f"{s['grad_norm']:.1e} | "
+                     f"{s['end_distance_to_reference']:.1e} | {s['measured_against']} | "
+                     f"{stop} |")
+    for m in minima if ref["converged"] else ():
+        lines.append(f"\nMinimum {m['label']}: E = {m['energy']:.15g}, |g| = "
+                     f"{m['grad_norm']:.1e}, {m['distance_to_reference']:.2e} a from A.")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------ driver
+
+
+def _scenes(args):
+    from springfem.scene import load_scene
+
+    if args.quick:
+        return dict(QUICK_SCENES)
+    if not args.scenes:
+        return dict(DEFAULT_SCENES)
+    out = {}
+    for path in args.scenes:
+        out[Path(path).stem] = load_scene(path)
+    return out
+
+
+def bench_scene(name, scene, args, out, progress_factory=None):
+    """Run every applicable solver on one scene; write its CSV rows and plots.
+
+    Returns
+    -------
+    dict
+        ``scene``, ``n_nodes``, ``reference`` (without x), ``runs`` (summaries), ``table``
+        (markdown), ``plots``.
+    """
+    model, cons, x0, info = prepare(scene)
+    n = model.lattice.n_nodes
+    mk = progress_factory or (lambda label: None)
+    ref_budget = args.reference_budget or args.budget
+    ref = reference_minimum(model, cons, x0, ref_budget, progress=mk(f"{name} reference"))
+    curves, summaries = {}, []
+    minima = [{"label": "A (reference)", "x": ref["x"], "energy": ref["energy"],
+               "grad_norm": ref["grad_norm"]}]
+    for run in args.runs:
+        if "scipy" in run and n > args.scipy_max:
+            continue
+        summary, m = _one_run(model, cons, x0, run, ref, args, mk(f"{name} {run}"), minima)
+        summaries.append(summary)
+        if m is not None:
+            curves[run] = (m, summary["measured_against"])
+            _write_csv(out / "precision.csv", name, run, m, summary["measured_against"])
+    plots = {} if args.no_plots else _plots(out, name, curves, ref)
+    ref_out = {k: v for k, v in ref.items() if k not in ("x", "result", "recorder")}
+    ref_out["minima"] = [{"label": mm["label"], "energy": mm["energy"],
+                          "grad_norm": mm["grad_norm"],
+                          "distance_to_reference": _aligned_rms(mm["x"], ref["x"])
+                          if cons is None else _rms(mm["x"], ref["x"])} for mm in minima]
+    return {"scene": name, "n_nodes": n, "info": info, "reference": ref_out,
+            "runs": summaries, "budget_s": args.budget,
+            "table": table(name, n, summaries, ref, args.budget, ref_out["minima"]),
+            "plots": plots}
+
+
+def run(args):
+    """``springfem bench precision``: returns 0 (ok), 1 (a reference failed) or 2 (input)."""
+    import sys
+
+    from springfem.progress import Progress
+    from springfem.scene import SceneError
+
+    if args.budget <= 0 or not math.isfinite(args.budget):
+        print("springfem: error: --budget must be a positive number of seconds",
+              file=sys.stderr)
+        return 2
+    if args.quick:
+        args.budget = min(args.budget, 20.0)
+    try:
+        scenes = _scenes(args)
+    except (SceneError, OSError) as err:
+        print(f"springfem: error: {err}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    csv_path = out / "precision.csv"
+    if csv_path.exists():
+        csv_path.unlink()
+    _warm_up()
+    results, status = [], 0
+
+    def factory(label):
+        return Progress(quiet=args.quiet, label=label)
+
+    for name, scene in scenes.items():
+        r = bench_scene(name, scene, args, out, factory)
+        status = status or (0 if r["reference"]["converged"] else 1)
+        results.append(r)
+        print(r["table"] + "\n", flush=True)
+    load = os.getloadavg()
+    meta = {"load_average": load, "budget_s": args.budget, "cpu_count": os.cpu_count()}
+    (out / "precision.json").write_text(json.dumps({"meta": meta, "scenes": results},
+                                                   indent=1))
+    md = [f"Load average at the end: {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f} "
+          f"({os.cpu_count()} cores); budget {args.budget:g} s per run.", ""]
+    md += [r["table"] + "\n" for r in results]
+    (out / "precision.md").write_text("\n".join(md))
+    return status
+
+
+def _warm_up():
+    """Run every solver once on a 3 x 3 sheet before any clock starts (imports, first calls)."""
+    import springfem
+
+    lat = springfem.lattices.random(3, 3, seed=0)
+    model = springfem.Model(lat, bending="paper")
+    for r in RUNS:
+        method, _, backend = r.partition("/")
+        kw = {"backend": backend} if backend else {}
+        springfem.relax(model, lat.points + 1e-3, method=method, maxiter=50, **kw)
