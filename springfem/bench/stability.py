@@ -80,7 +80,7 @@ class Setup:
     build_warnings : list of str
         Warnings raised while building.
     reference : callable, optional
-        ``reference(method) -> (N, 3)``: positions every run must reproduce after
+        ``reference(run) -> (N, 3)``: positions every run must reproduce after
         ``transform`` (invariance cases), instead of agreeing with each other.
     transform : callable
         Maps a run's positions into the reference's frame (e.g. divides by the scale).
@@ -352,22 +352,17 @@ def huge_energy(max_radius=None):
 
 
 def _reference(model, x0):
-    """Lazy per-method reference: newton/flow on cholmod (scipy without CHOLMOD)."""
+    """Lazy per-run reference: the same method and backend on the untransformed sheet (a
+    transformation must not change the steps a run takes, so not the minimum it finds)."""
     cache = {}
-    backend = "cholmod" if springfem.linalg.have_cholmod() else "scipy"
 
-    def ref(method):
-        if method not in cache:
-            cache[method] = springfem.relax(model, x0, method=method, backend=backend).x
-        return cache[method]
+    def ref(run):
+        if run not in cache:
+            method, backend = run.split("/")
+            cache[run] = springfem.relax(model, x0, method=method, backend=backend).x
+        return cache[run]
     return ref
 
-
-_SADDLE = ("newton and flow step with (H + lambda I) p = -g: from an exactly flat start g has no "
-           "out-of-plane component, so no step leaves the plane and the run stops at the flat "
-           "saddle, reported as converged (fix in newton.py: when |g| <= gtol and H + floor I "
-           "is not positive definite, step along a negative-curvature direction, the "
-           "More-Sorensen hard case; or report converged=False, 'saddle point')")
 
 MINIMA_DIFFER = (
     "Every case but the scale ones starts from flat plus 1e-3 a of noise (or exactly flat), "
@@ -393,9 +388,8 @@ CASES = [
     Case("hinge 1e-4 from folded shut, paper", "geometry", folded_shut("paper"), quick=True),
     Case("hinge 1e-4 from folded shut, dihedral", "geometry", folded_shut("dihedral"),
          quick=True),
-    Case("exactly flat random sheet", "geometry", exact_flat(L.random), quick=True,
-         known=_SADDLE),
-    Case("exactly flat puckered sheet", "geometry", exact_flat(L.puckered), known=_SADDLE),
+    Case("exactly flat random sheet", "geometry", exact_flat(L.random), quick=True),
+    Case("exactly flat puckered sheet", "geometry", exact_flat(L.puckered)),
     Case("dangling node (one spring), paper", "geometry", dangling("paper"), quick=True),
     Case("dangling node (one spring), springs only", "geometry", dangling(None)),
     Case("node in no triangle", "geometry", orphan_node, expect="reject",
@@ -523,7 +517,7 @@ def _judge_agreement(setup, rows, results, loose):
         labels = _components(setup.model.lattice) if labels is None else labels
         method = row["run"].split("/")[0]
         if setup.reference is not None:
-            d = _distance(setup.transform(res.x), setup.reference(method), 1.0, labels)
+            d = _distance(setup.transform(res.x), setup.reference(row["run"]), 1.0, labels)
         elif method not in first:
             first[method] = res.x
             d = 0.0
