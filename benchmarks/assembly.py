@@ -19,6 +19,8 @@ import sys
 import time
 import tracemalloc
 
+from springfem.bench.scaling import format_value
+
 
 def one(side, factor=True, repeat=None):
     """Benchmark one square sheet of ``side`` x ``side`` nodes; returns a dict."""
@@ -85,16 +87,8 @@ def main(argv=None):
         cmd = [sys.executable, __file__, "--one", str(side)] + (["--no-factor"] if args.no_factor
                                                                 else [])
         res = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
-        print("| " + " | ".join(_fmt(res.get(c)) for c in cols) + " |", flush=True)
+        print("| " + " | ".join(format_value(res.get(c)) for c in cols) + " |", flush=True)
     return 0
-
-
-def _fmt(v):
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.3g}"
-    return str(v)
 
 
 if __name__ == "__main__":

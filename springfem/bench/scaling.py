@@ -203,9 +203,9 @@ def compare_table(results):
                 fl = v.get("flops")
                 fl0 = r.get("default", {}).get("flops")
                 lines.append(f"| {r['nodes']} | {o} | {v['analyze_s']:.3g} | {v['min_s']:.3g} | "
-                             f"{v['median_s']:.3g} | {v['nnz_L']} | {_fmt(fl)} | "
+                             f"{v['median_s']:.3g} | {v['nnz_L']} | {format_value(fl)} | "
                              f"{r['ratio_to_default'].get(o, float('nan')):.3g} | "
-                             f"{_fmt(fl0 / fl if fl and fl0 else None)} |")
+                             f"{format_value(fl0 / fl if fl and fl0 else None)} |")
     return "\n".join(lines) + "\n"
 
 
@@ -331,10 +331,11 @@ def run(args):
 def _line(r):
     keys = ("nodes", "ordering", "mode", "status", "analyze_s", "factor_s", "nnz_L",
             "peak_rss_GB")
-    return "  ".join(f"{k}={_fmt(r.get(k))}" for k in keys)
+    return "  ".join(f"{k}={format_value(r.get(k))}" for k in keys)
 
 
-def _fmt(v):
+def format_value(v):
+    """A table cell: ``-`` for None, 3 significant digits for floats, else ``str``."""
     if v is None:
         return "-"
     if isinstance(v, float):
@@ -347,7 +348,7 @@ def _write(out, rows, final=False):
         w = csv.writer(fh)
         w.writerow(COLUMNS + ("load_1min",))
         for r in rows:
-            w.writerow([_fmt(r.get(c)) for c in COLUMNS + ("load_1min",)])
+            w.writerow([format_value(r.get(c)) for c in COLUMNS + ("load_1min",)])
     fits = exponents(rows)
     (out / "scaling.json").write_text(json.dumps({"rows": rows, "exponents": fits}, indent=1))
     (out / "scaling.md").write_text(summary(rows))
@@ -403,7 +404,7 @@ def summary(rows):
                      if r.get("nnz_L") else None)
             else:
                 v = r.get(c)
-            cells.append(_fmt(v))
+            cells.append(format_value(v))
         lines.append("| " + " | ".join(cells) + " |")
     fits = exponents(rows)
     local = local_exponents(rows)
@@ -414,13 +415,13 @@ def summary(rows):
         for name, pairs in local.items():
             for (n0, n1), f in pairs:
                 lines.append(f"| {name} | {n0} -> {n1} | " + " | ".join(
-                    _fmt(f[q]) for q in ("factor_s", "nnz_L", "flops")) + " |")
+                    format_value(f[q]) for q in ("factor_s", "nnz_L", "flops")) + " |")
     if fits:
         qs = ("assembly_s", "analyze_s", "factor_s", "solve_s", "nnz_L", "flops", "peak_rss_GB")
         lines += ["", "Fitted exponents p (cost ~ N^p) over the completed sizes:", "",
                   "| configuration | " + " | ".join(qs) + " |", "|" + "---|" * (len(qs) + 1)]
         for name, f in fits.items():
-            lines.append(f"| {name} | " + " | ".join(_fmt(f[q]) for q in qs) + " |")
+            lines.append(f"| {name} | " + " | ".join(format_value(f[q]) for q in qs) + " |")
     return "\n".join(lines) + "\n"
 
 
