@@ -10,7 +10,9 @@ import springfem
 from springfem.bench import precision
 from springfem.cli import main
 
-RUNS = ["newton/cholmod", "newton/scipy", "flow/scipy"]
+# newton/cholmod is measured (and is the reference run) only where CHOLMOD is installed.
+RUNS = (["newton/cholmod"] if springfem.linalg.have_cholmod() else []) + ["newton/scipy",
+                                                                        "flow/scipy"]
 
 
 @pytest.fixture(scope="module")

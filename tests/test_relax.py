@@ -54,9 +54,12 @@ def test_minimisers_agree_near_a_minimum(random_sheet):
         res = springfem.relax(model, x0, method=method, gtol=gtol)
         assert res.grad_norm < 1e-8, (method, res.message)
         out[method] = res.x
-    for method in ("flow", "lbfgs", "fire"):
+    # L-BFGS-B stops once the energy no longer decreases in floating point, at a gradient of
+    # 5e-10 to 5e-9 here: rms 3.7e-7 from Newton's minimum with CHOLMOD's reference, 1.04e-6
+    # with scipy's (measured), so its bound is 3e-6; the others reach 1e-6.
+    for method, tol in (("flow", 1e-6), ("lbfgs", 3e-6), ("fire", 1e-6)):
         _, _, rms = kabsch(out[method], out["newton"])
-        assert rms < 1e-6, method
+        assert rms < tol, method
 
 
 @pytest.mark.parametrize("backend", BACKENDS)

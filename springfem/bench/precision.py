@@ -38,8 +38,20 @@ from pathlib import Path
 
 import numpy as np
 
+from springfem.linalg import have_cholmod
+
 __all__ = ["add_arguments", "run", "DEFAULT_SCENES", "RUNS", "TARGETS", "Recorder",
            "reference_minimum", "measure", "time_to", "prepare"]
+
+def _direct():
+    """The reference's factorisation: CHOLMOD, or scipy's where CHOLMOD is missing."""
+    return "cholmod" if have_cholmod() else "scipy"
+
+
+def reference_run():
+    """The run that computes x*: ``newton/cholmod``, or ``newton/scipy`` without CHOLMOD."""
+    return f"newton/{_direct()}"
+
 
 RUNS = ("newton/cholmod", "newton/krylov", "newton/scipy", "flow/cholmod", "flow/krylov",
         "flow/scipy", "lbfgs", "fire")
@@ -260,7 +272,7 @@ def reference_minimum(model, cons, x0, budget, progress=None, perturb=1e-8, seed
     from springfem import relax
 
     rec = Recorder(budget, patience=4, progress=progress)
-    res, t = _relax_run(model, cons, x0, "newton/cholmod", rec, 1e-14)
+    res, t = _relax_run(model, cons, x0, reference_run(), rec, 1e-14)
     x = np.asarray(res.x, dtype=float)
     converged = ((res.status == 0 or (rec.at_floor and res.grad_norm <= 1e-11))
                  and not rec.over_budget)
@@ -270,7 +282,7 @@ def reference_minimum(model, cons, x0, budget, progress=None, perturb=1e-8, seed
         x_pert = x + perturb * model.lattice.a * rng.standard_normal(x.shape)
         if cons is not None:  # keep the constrained coordinates where they are
             x_pert = np.where(_free_mask(model, cons, x), x_pert, x)
-        polished = relax(model, x_pert, method="newton", backend="cholmod", constraints=cons,
+        polished = relax(model, x_pert, method="newton", backend=_direct(), constraints=cons,
                          gtol=1e-14, callback=Recorder(budget, patience=4))
         floor = _aligned_rms(polished.x, x) if cons is None else _rms(polished.x, x)
         floor_energy = abs(float(polished.energy) - float(res.energy))
@@ -340,7 +352,7 @@ def _which_minimum(model, cons, res, run, minima, args, dist):
             return m["label"], m["x"], m["energy"]
     from springfem import relax
 
-    polished = relax(model, res.x, method="newton", backend="cholmod", constraints=cons,
+    polished = relax(model, res.x, method="newton", backend=_direct(), constraints=cons,
                      gtol=1e-14, callback=Recorder(args.budget, patience=4))
     label = f"{chr(ord('A') + len(minima))} (from {run})"
     minima.append({"label": label, "x": np.asarray(polished.x), "energy": polished.energy,
@@ -350,7 +362,7 @@ def _which_minimum(model, cons, res, run, minima, args, dist):
 
 def _one_run(model, cons, x0, run, ref, args, progress, minima):
     """Relax with one run and measure it; returns (summary, measurements or None)."""
-    if run == "newton/cholmod":  # the reference run is this computation: reuse it
+    if run == reference_run():  # the reference run is this computation: reuse it
         rec, res, t = ref["recorder"], ref["result"], ref["time_s"]
     else:
         rec = Recorder(args.budget, patience=6 if run.split("/")[0] in ("newton", "flow")
@@ -527,6 +539,8 @@ def bench_scene(name, scene, args, out, progress_factory=None):
     for run in args.runs:
         if "scipy" in run and n > args.scipy_max:
             continue
+        if "cholmod" in run and not have_cholmod():
+            continue  # measured only where CHOLMOD is installed
         summary, m = _one_run(model, cons, x0, run, ref, args, mk(f"{name} {run}"), minima)
         summaries.append(summary)
         if m is not None:
@@ -597,5 +611,7 @@ def _warm_up():
     model = springfem.Model(lat, bending="paper")
     for r in RUNS:
         method, _, backend = r.partition("/")
+        if backend == "cholmod" and not have_cholmod():
+            continue
         kw = {"backend": backend} if backend else {}
         springfem.relax(model, lat.points + 1e-3, method=method, maxiter=50, **kw)
