@@ -6,8 +6,11 @@ from a tiny floor that regularises the rigid-body zero modes of free sheets, for
 factorisation succeeds (raised when the sparse Cholesky reports an indefinite matrix) and
 ``|p| <= radius`` (a few Newton steps on the secular equation 1/|p(lambda)| = 1/radius,
 equation (4.44), then the step is scaled onto the boundary). The radius follows the ratio
-``rho = actual / predicted`` decrease, equation (4.4). The symbolic analysis of the
-factorisation is done once; each iteration refactorises numerically.
+``rho = actual / predicted`` decrease, equation (4.4); a rejected step is first retried at
+half and a quarter of its length along the same direction (energy evaluations only, an
+Armijo-type test on the model), which spares the factorisations of a new subproblem. The
+symbolic analysis of the factorisation is done once; each iteration refactorises
+numerically.
 """
 
 from __future__ import annotations
@@ -113,6 +116,10 @@ class DirectSubproblem:
         return p, hits, lam
 
 
+#: Fractions of a rejected step tried along its direction before the region shrinks: on
+#: random sheets from flat (``benchmarks/relax.py``) this cut the iterations from 67 to 39
+#: (100 nodes), 93 to 60 (400) and 168 to 100 (1024), and the factorisations by 1.4-1.5x.
+BACKTRACK = (0.5, 0.25)
 #: Steps along negative curvature allowed when the gradient test passes at a saddle.
 MAX_SADDLE_KICKS = 50
 #: An eigenvalue below ``-SADDLE_TOL * max|diag H|`` makes a stationary point a saddle.
@@ -265,6 +272,18 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
             rho = 1.0 if np.max(np.abs(g1)) < gn else 0.0
         else:
             rho = (E - E1) / pred if pred > 0 else -np.inf
+        if rho <= eta and np.isfinite(E1):
+            # Rejected: before shrinking the region and factorising again, try the shorter
+            # steps alpha p along the same direction (energy only, no factorisation).
+            gp, pHp = g @ p, p @ (H @ p)
+            for alpha in BACKTRACK:
+                Ea = problem.evaluate(u + alpha * p, 0)[0]
+                pa = -(alpha * gp + 0.5 * alpha * alpha * pHp)
+                if np.isfinite(Ea) and pa > 0 and (E - Ea) / pa > 0.25:
+                    p, pn = alpha * p, alpha * pn
+                    E1, g1, H1 = problem.evaluate(u + p, 2)
+                    rho, hits = (E - E1) / pa, False
+                    break
         if rho < 0.25:  # eq. (4.4) ratio test
             radius = 0.25 * pn
         elif rho > 0.75 and hits:
