@@ -69,12 +69,9 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         there, 2 frames per step (frame ``2 k`` squeezed, ``2 k + 1`` released; time = frame
         index), with point data ``displacement`` from the shaped state
         (:func:`springfem.io.write_series`).
-    callback : callable, optional
-        Passed to every relaxation (e.g. a :class:`springfem.progress.Progress`).
-    checkpoint : str, Path or springfem.store.Checkpoint, optional
-        Save every step there, and continue from the saved steps of an earlier run with the
-        same inputs (a run that was killed): the result is the same as one uninterrupted
-        run. Default: no checkpoints.
+    callback, checkpoint : optional
+        As for :func:`springfem.protocols.hysteresis.hysteresis`: passed to every
+        relaxation, and the per-step checkpoints that let a killed run continue.
     **relax_options
         Passed to :func:`springfem.relax`.
 
