@@ -7,6 +7,7 @@ Each benchmark is a module of :mod:`springfem.bench` with ``add_arguments(parser
 from __future__ import annotations
 
 import importlib
+import sys
 
 #: Benchmark name -> (module, one-line help).
 BENCHMARKS = {
@@ -37,6 +38,7 @@ def main(args):
     """Run the chosen benchmark; return its exit status."""
     module = getattr(args, "_missing", None)
     if module is not None:
-        print(f"springfem: error: bench {args.benchmark}: {module} is not installed")
+        print(f"springfem: error: bench {args.benchmark}: {module} is not installed",
+              file=sys.stderr)
         return 2
     return importlib.import_module(BENCHMARKS[args.benchmark][0]).run(args)
