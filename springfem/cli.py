@@ -20,21 +20,19 @@ from __future__ import annotations
 import argparse
 import contextlib
 import importlib
-import importlib.util
 import json
 import math
 import sys
 import warnings
 
 from springfem import __version__
+from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, warning
 from springfem.progress import Progress
 from springfem.scene import SceneError, dumps_scene, load_scene, run_scene
 from springfem.store import writable_dir
 from springfem.sweep import stored_run
 
 __all__ = ["main", "DEMO_SCENE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 #: Further commands, each a module with ``add_parser(subparsers)`` (which adds its parser)
 #: and ``main(args) -> int`` (which runs it and returns the exit status).
@@ -47,12 +45,9 @@ COMMANDS = {
 
 
 def _command_modules():
-    """The modules of :data:`COMMANDS` that exist, by command name."""
-    found = {}
-    for name, module in COMMANDS.items():
-        if importlib.util.find_spec(module) is not None:
-            found[name] = importlib.import_module(module)
-    return found
+    """The modules of :data:`COMMANDS`, by command name."""
+    return {name: importlib.import_module(module) for name, module in COMMANDS.items()}
+
 
 #: The scene ``springfem demo`` runs (what ``make demo`` shows).
 DEMO_SCENE = {
@@ -93,21 +88,13 @@ def _parser():
                       help="output folder (default: demo-output)")
     demo.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     for module in _command_modules().values():
-        module.add_parser(sub)
+        module.add_parser(sub).set_defaults(_main=module.main)
     return parser
-
-
-def _error(message):
-    print(f"springfem: error: {message}", file=sys.stderr)
-
-
-def _warning(message):
-    print(f"springfem: warning: {message}", file=sys.stderr)
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
     """Warnings as one line on stderr, without the source line."""
-    _warning(f"{message} ({category.__name__})")
+    warning(f"{message} ({category.__name__})")
 
 
 def _run(scene, out_dir, quiet, to_stderr, runner=run_scene):
@@ -119,13 +106,13 @@ def _run(scene, out_dir, quiet, to_stderr, runner=run_scene):
                 writable_dir(out_dir)  # fail before the run, not after it
             return runner(scene, out_dir=out_dir, callback=progress), None
     except SceneError as err:
-        _error(err)
+        error(err)
         return None, EXIT_USAGE
     except KeyboardInterrupt:
-        _error("interrupted")
+        error("interrupted")
         return None, 130
     except Exception as err:  # a failed run: report it, no traceback
-        _error(f"run failed: {type(err).__name__}: {err}")
+        error(f"run failed: {type(err).__name__}: {err}")
         return None, EXIT_FAILED
 
 
@@ -220,10 +207,10 @@ def _check_converged(scene, result):
     if result["converged"]:
         return EXIT_OK
     if scene["solver"]["require_converged"]:
-        _error(f"the run did not converge ({result['message']}) and [solver] "
+        error(f"the run did not converge ({result['message']}) and [solver] "
                "require_converged = true")
         return EXIT_FAILED
-    _warning(f"the run did not converge: {result['message']}")
+    warning(f"the run did not converge: {result['message']}")
     return EXIT_OK
 
 
@@ -231,7 +218,7 @@ def _cmd_run(args):
     try:
         scene = load_scene(args.scene)
     except SceneError as err:
-        _error(err)
+        error(err)
         return EXIT_USAGE
     if args.print_scene:
         if args.json:
@@ -263,7 +250,7 @@ def _cmd_demo(args):
           f"{result['time_s']:.1f} s")
     print("\n".join(_files(result)))
     if not result["converged"]:
-        _warning(f"the demo did not converge: {result['message']}")
+        warning(f"the demo did not converge: {result['message']}")
     return EXIT_OK
 
 
@@ -295,7 +282,7 @@ def main(argv=None):
             return _cmd_run(args)
         if args.command == "demo":
             return _cmd_demo(args)
-        return _command_modules()[args.command].main(args)
+        return args._main(args)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1028,15 +1028,15 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         return result
     out_dir = Path.cwd() if out_dir is None else Path(out_dir)
     typ = s["protocol"]["type"]
-    ck = {"checkpoint": checkpoint} if typ in ("hysteresis", "springback", "continuation") else {}
     if typ in ("hysteresis", "bistability", "springback", "continuation"):
+        ck = {} if typ == "bistability" else {"checkpoint": checkpoint}
         run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability,
                "springback": _run_springback, "continuation": _run_continuation}[typ]
         out, lat, model, x, *extra = run(s, callback, out_dir, **ck)
     else:
         run = {"shape": _run_shape, "modes": _run_modes,
                "flip": _run_flip}.get(typ, _run_relax)
-        out, lat, model, x, *extra = run(s, callback, **ck)  # extra: point data for the VTU
+        out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
               "time_s": time.perf_counter() - t0}

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import copy
-import itertools
 import json
 import logging
 import math
@@ -38,14 +37,13 @@ import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
+from springfem.ensemble import grid
 from springfem.scene import TABLES, SceneError, load_scene, run_scene
 from springfem.store import Store, task_id, timestamp, write_atomic
 
 __all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
-           "sweep", "DaskExecutor", "SchedulerError", "SCHEDULERS", "stored_run"]
+           "sweep", "DaskExecutor", "SchedulerError", "stored_run"]
 
-#: Scheduler names besides an address: ``local`` starts a LocalCluster, ``none`` is serial.
-SCHEDULERS = ("local", "none")
 CONNECT_TIMEOUT = 5.0
 """Seconds to wait for a scheduler before giving up (``--timeout``)."""
 
@@ -144,8 +142,7 @@ def expand(params):
     [{'lattice.size': 4, 'lattice.seed': 0}, {'lattice.size': 4, 'lattice.seed': 1}, \
 {'lattice.size': 6, 'lattice.seed': 0}]
     """
-    keys = list(params)
-    return [dict(zip(keys, combo)) for combo in itertools.product(*params.values())]
+    return grid(**params)
 
 
 def apply_params(scene, params):

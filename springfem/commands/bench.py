@@ -7,7 +7,8 @@ Each benchmark is a module of :mod:`springfem.bench` with ``add_arguments(parser
 from __future__ import annotations
 
 import importlib
-import sys
+
+from springfem.commands._common import error
 
 #: Benchmark name -> (module, one-line help).
 BENCHMARKS = {
@@ -38,7 +39,6 @@ def main(args):
     """Run the chosen benchmark; return its exit status."""
     module = getattr(args, "_missing", None)
     if module is not None:
-        print(f"springfem: error: bench {args.benchmark}: {module} is not installed",
-              file=sys.stderr)
+        error(f"bench {args.benchmark}: {module} is not installed")
         return 2
     return importlib.import_module(BENCHMARKS[args.benchmark][0]).run(args)

@@ -14,7 +14,8 @@ import math
 import os
 import sys
 
-EXIT_OK, EXIT_USAGE = 0, 2
+from springfem.commands._common import EXIT_OK, EXIT_USAGE, error
+
 #: Scalar results shown first, when present (then every other numeric or boolean one).
 FIRST = ("energy", "grad_norm", "converged", "eta", "nit", "nfactor")
 #: Columns left out of the printed table (all are in the CSV).
@@ -78,10 +79,10 @@ def main(args):
         store = Store.read(args.dir)
         records, params = store.records(with_params=True)
     except SceneError as err:
-        print(f"springfem: error: {err}", file=sys.stderr)
+        error(err)
         return EXIT_USAGE
     except (OSError, ValueError) as err:  # e.g. a record damaged outside springfem
-        print(f"springfem: error: {args.dir}: cannot read the records: {err}", file=sys.stderr)
+        error(f"{args.dir}: cannot read the records: {err}")
         return EXIT_USAGE
     try:
         _print(args, records, params)

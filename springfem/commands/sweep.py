@@ -17,10 +17,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from springfem.commands._common import error
+from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, warning
 from springfem.scene import SceneError
-
-EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 
 
 def add_parser(subparsers):
@@ -71,8 +69,8 @@ def main(args):
         error(f"--workers: expected an integer >= 1, got {args.workers}")
         return EXIT_USAGE
     if args.workers is not None and args.scheduler != "local":
-        print(f"springfem: warning: --workers applies to --scheduler local only (ignored for "
-              f"{args.scheduler!r})", file=sys.stderr)
+        warning(f"--workers applies to --scheduler local only (ignored for "
+                f"{args.scheduler!r})")
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     executor = None
     try:
@@ -103,22 +101,17 @@ def main(args):
         error(f"task {' '.join(f'{k}={v}' for k, v in params.items())} failed: {message}")
     if summary["n_failed"]:
         return EXIT_FAILED
-    return _converged_status(summary, args.scene)
+    return _converged_status(summary, prepared)
 
 
-def _converged_status(summary, scene):
+def _converged_status(summary, prepared):
+    """EXIT_OK, unless tasks did not converge and their resolved scenes require it."""
     if not summary["not_converged"]:
         return EXIT_OK
-    from springfem.scene import load_scene
-
-    try:
-        strict = load_scene(scene)["solver"]["require_converged"]
-    except SceneError:  # the base scene is only valid with the swept values
-        strict = False
-    if strict:
+    # Each task's own resolved scene: require_converged may itself be swept.
+    if any(t["scene"]["solver"]["require_converged"] for t in prepared["tasks"]):
         error(f"{summary['not_converged']} tasks did not converge and [solver] "
-               "require_converged = true")
+              "require_converged = true")
         return EXIT_FAILED
-    print(f"springfem: warning: {summary['not_converged']} tasks did not converge",
-          file=sys.stderr)
+    warning(f"{summary['not_converged']} tasks did not converge")
     return EXIT_OK
