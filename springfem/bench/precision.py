@@ -227,7 +227,7 @@ def prepare(scene):
         return model, cons, np.asarray(x0, dtype=float), {"protocol": "relax"}
     if kind != "shape":
         raise ValueError(f"scene protocol must be 'relax' or 'shape', got {kind!r}")
-    from springfem.protocols.shape import relaxed_flat, wrapped_start
+    from springfem.protocols.shape import goal_start, relaxed_flat
     from springfem.scene import _bending, _lattice
 
     bending, C, k_theta = _bending(s["energy"])
@@ -235,9 +235,11 @@ def prepare(scene):
         _lattice(s), bending=bending, C=C, k_theta=k_theta,
         edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
         seed=s["start"]["seed"], relax_options=_relax_options(s["solver"]))
-    x0, R = wrapped_start(lat, flat.x, s["protocol"]["angle"])
+    p = s["protocol"]
+    x0, goal = goal_start(lat, flat.x, p["surface"], angle=p.get("angle"),
+                          curvature=p.get("curvature"))
     return model, None, x0, {"protocol": "shape", "flat_converged": bool(flat.converged),
-                             "R": float(R)}
+                             "R": None if goal["R"] is None else float(goal["R"])}
 
 
 # ------------------------------------------------------------------------------ runs

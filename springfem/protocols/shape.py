@@ -299,6 +299,7 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
         "R": None if goal["R"] is None else float(goal["R"]), "goal": goal, "lattice": lattice,
         "model": model, "x_flat": flat.x, "x_start": x_start, "x": shaped.x, "flat": flat,
         "shaped": shaped, "Z": m["Z"], "Z0": m["Z0"],
+        "profile": m.get("profile"), "profile0": m.get("profile0"),
         "fit_curvatures": {name: geometry.quadric_curvatures(x)[0] for name, x in
                            (("flat", flat.x), ("goal", x_start), ("shaped", shaped.x))},
         "time_s": time.perf_counter() - t0,

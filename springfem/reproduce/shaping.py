@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import ensemble, geometry, io, lattices
+from springfem import ensemble, io, lattices
 from springfem.protocols.shape import shape
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
@@ -75,9 +75,7 @@ def shape_task(params):
     r = shape(lat, angle=angle, edge_springs=params.get("edge_springs", EDGE),
               seed=int(params["seed"]), method=params.get("method", "flow"),
               **params.get("options", {}))
-    rows = np.asarray(r["lattice"].point_data["row"])
-    prof = [geometry.align_to_arc(geometry.row_profile(x, rows), r["R"], angle)[0] / r["R"]
-            for x in (r["x"], r["x_flat"])]
+    prof = [r["profile"] / r["R"], r["profile0"] / r["R"]]  # aligned while computing eta
     return {"eta": r["eta"], "energy": float(r["energy"]), "energy_flat": float(r["energy_flat"]),
             "nit": r["nit"], "converged": r["converged"], "R": r["R"],
             "time_s": r["time_s"], "_lattice": r["lattice"], "_x": r["x"],
