@@ -33,6 +33,7 @@ from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
 __all__ = [
     "Lattice",
@@ -958,15 +959,22 @@ def _own_springs(mesh, types):
 # --------------------------------------------------------------------------------------
 
 
-def with_edge_springs(lattice, ratio=0.1, reference=None, k=None):
-    """Add next-nearest-neighbour springs at the boundary (MODEL.md section 2).
+def with_edge_springs(lattice, ratio=0.1, reference=None, k=None, *, max_distance=1.9):
+    """Join boundary nodes to their second shell by extra springs.
 
-    For every hinge (a, b, c, d) the pair (a, d) is a next-nearest pair (distance
-    sqrt(3) a in the flat triangular lattice). Pairs with at least one boundary node
-    (:meth:`Lattice.boundary_nodes`) get a spring of kind :data:`EDGE_SPRING`, unless
-    they are already joined by a spring. Their rest lengths are their lengths in
-    ``reference``, so they add no frustration there. Being topological, the rule skips
-    second-shell pairs whose rhombus is not in the mesh (e.g. at corners).
+    A pair of nodes gets a spring of kind :data:`EDGE_SPRING` when
+
+    - the two nodes are at graph distance 2 along the mesh edges (they share a neighbour
+      and are not joined by an edge),
+    - at least one of them is a boundary node (:meth:`Lattice.boundary_nodes`), and
+    - they are closer than ``max_distance * a`` in the lattice's own geometry
+      (``lattice.points``, its flat or reference state).
+
+    On a triangular lattice these are exactly the pairs at distance sqrt(3) a that touch
+    the boundary, whether or not the rhombus of two triangles between them lies in the
+    sheet (along a zig-zag side, a node and the node two rows above it are joined too);
+    the straight-line pairs at distance 2 a are left out. Their rest lengths are their
+    lengths in ``reference``, so they add no frustration there.
 
     Parameters
     ----------
@@ -978,6 +986,9 @@ def with_edge_springs(lattice, ratio=0.1, reference=None, k=None):
         relaxed reference state.
     k : float, optional
         Reference stiffness; default the mean stiffness of the mesh-edge springs.
+    max_distance : float
+        Largest pair distance, in units of the lattice spacing ``a``, measured in
+        ``lattice.points``.
 
     Returns
     -------
@@ -988,7 +999,7 @@ def with_edge_springs(lattice, ratio=0.1, reference=None, k=None):
     --------
     >>> lat = with_edge_springs(equilateral(4, 4))
     >>> lat
-    Lattice(16 nodes, 53 springs (33 mesh edges, 20 extra), 18 triangles, a=1)
+    Lattice(16 nodes, 55 springs (33 mesh edges, 22 extra), 18 triangles, a=1)
     """
     ratio = _positive(ratio, "ratio")
     if k is None:
@@ -1005,11 +1016,9 @@ def with_edge_springs(lattice, ratio=0.1, reference=None, k=None):
             raise ValueError(f"reference must have shape ({lattice.n_nodes}, 3), got {ref.shape}")
         _check_points(ref)
 
+    max_distance = _positive(max_distance, "max_distance")
     n = lattice.n_nodes
-    h = lattice.hinges()
-    boundary = lattice.boundary_nodes()
-    pairs = h[boundary[h[:, 0]] | boundary[h[:, 3]]][:, [0, 3]]
-    key = np.unique(_edge_keys(pairs, n))
+    key = _second_shell_keys(lattice, max_distance * lattice.a)
     existing = np.sort(_edge_keys(lattice.springs, n))
     pos = np.minimum(np.searchsorted(existing, key), max(len(existing) - 1, 0))
     if len(existing):
@@ -1024,3 +1033,21 @@ def with_edge_springs(lattice, ratio=0.1, reference=None, k=None):
     )
     _validate_springs(n, new, rest, out.stiffness[lattice.n_springs:], lattice.n_springs)
     return out
+
+
+def _second_shell_keys(lattice, max_length):
+    """Sorted pair keys (:func:`_edge_keys`) of the rule of :func:`with_edge_springs`."""
+    n = lattice.n_nodes
+    e = lattice.edges()
+    adj = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])),
+                        shape=(n, n)).tocsr()
+    two = sp.triu(adj @ adj, k=1).tocoo()
+    pairs = np.column_stack([two.row, two.col]).astype(np.int64)
+    boundary = lattice.boundary_nodes()
+    pairs = pairs[boundary[pairs].any(axis=1)]
+    x = lattice.points
+    pairs = pairs[np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) < max_length]
+    key = np.unique(_edge_keys(pairs, n))
+    direct = np.sort(_edge_keys(e, n))
+    pos = np.minimum(np.searchsorted(direct, key), max(len(direct) - 1, 0))
+    return key[direct[pos] != key] if len(direct) else key

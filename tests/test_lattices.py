@@ -251,6 +251,60 @@ def test_hinges_follow_the_convention(rows, cols):
     np.testing.assert_allclose(np.linalg.norm(x[h[:, 0]] - x[h[:, 3]], axis=1), np.sqrt(3))
 
 
+def _second_shell_by_distance(x, a=1.0):
+    """Brute force over all node pairs: sqrt(3) a apart, one of them with < 6 neighbours."""
+    d = np.linalg.norm(x[:, None, :] - x[None, :, :], axis=2)
+    boundary = (np.abs(d - a) < 1e-9).sum(axis=1) < 6
+    i, j = np.nonzero(np.triu(np.abs(d - np.sqrt(3) * a) < 1e-9))
+    return {(int(p), int(q)) for p, q in zip(i, j) if boundary[p] or boundary[q]}
+
+
+def _second_shell_by_offsets(rows, cols):
+    """Enumerate second-shell pairs by lattice offsets in (i, j) indices of offset rows."""
+    pairs = set()
+    for j in range(rows):
+        for i in range(cols):
+            s = j % 2  # odd rows are shifted by a/2 to the right
+            # the six sqrt(3) a offsets: (+-3/2, +-sqrt3/2) and (0, +-sqrt3)
+            offsets = [(0, 2), (0, -2), (1 + s, 1), (s - 2, 1), (1 + s, -1), (s - 2, -1)]
+            for di, dj in offsets:
+                p, q = i + di, j + dj
+                if 0 <= p < cols and 0 <= q < rows:
+                    pairs.add(tuple(sorted((j * cols + i, q * cols + p))))
+    inner = lambda i, j: 0 < i < cols - 1 and 0 < j < rows - 1  # noqa: E731
+    on_boundary = {j * cols + i for j in range(rows) for i in range(cols) if not inner(i, j)}
+    return {p for p in pairs if p[0] in on_boundary or p[1] in on_boundary}
+
+
+@pytest.mark.parametrize("n, count", [(4, 22), (7, 58), (8, 70), (10, 94)])
+def test_edge_spring_counts_and_pairs_match_lattice_offsets(n, count):
+    lat = L.puckered(n, n)
+    out = L.with_edge_springs(lat)
+    new = {tuple(p) for p in out.springs[out.spring_kind == L.EDGE_SPRING].tolist()}
+    assert len(new) == count
+    assert new == _second_shell_by_offsets(n, n) == _second_shell_by_distance(lat.points)
+    # the zig-zag sides: node (0, j) and node (0, j + 2) are joined on every row
+    cols = n
+    assert all((j * cols, (j + 2) * cols) in new for j in range(n - 2))
+
+
+def test_edge_springs_on_a_mesh_lattice_keep_sqrt3_pairs_and_drop_straight_pairs():
+    # a flat triangulated hexagon of side 3, built from the lattice and read back as a mesh
+    big = L.equilateral(9, 9)
+    centre = big.points[4 * 9 + 4]
+    keep = np.linalg.norm(big.points - centre, axis=1) < 3.01
+    tri = big.triangles[keep[big.triangles].all(axis=1)]
+    used = np.unique(tri)
+    remap = -np.ones(big.n_nodes, dtype=int)
+    remap[used] = np.arange(len(used))
+    mesh = meshio.Mesh(big.points[used] * 2.0, [("triangle", remap[tri])])
+    lat = L.from_mesh(mesh)
+    out = L.with_edge_springs(lat)
+    new = {tuple(p) for p in out.springs[out.spring_kind == L.EDGE_SPRING].tolist()}
+    assert new == _second_shell_by_distance(lat.points, a=2.0)
+    assert len(new) > 0
+
+
 def test_edge_springs_only_at_the_boundary_and_relaxed():
     lat = L.random(6, 7, seed=2)
     lat.stiffness[:] = 2.0
@@ -265,11 +319,7 @@ def test_edge_springs_only_at_the_boundary_and_relaxed():
     np.testing.assert_allclose(out.stiffness[extra], 0.2)  # ratio * mean mesh-edge k
     keys = {tuple(sorted(s)) for s in out.springs.tolist()}
     assert len(keys) == out.n_springs  # no duplicates, nothing joined twice
-    # every hinge pair (a, d) touching the boundary became a spring
-    h = lat.hinges()
-    want = {tuple(sorted(p)) for p in h[lat.boundary_nodes()[h[:, [0, 3]]].any(axis=1)][:, [0, 3]]
-            .tolist()}
-    assert want == {tuple(s) for s in new.tolist()}
+    assert {tuple(s) for s in new.tolist()} == _second_shell_by_distance(lat.points)
     assert L.with_edge_springs(out).n_springs == out.n_springs  # idempotent
 
 
@@ -281,7 +331,6 @@ def test_edge_springs_reference_and_stiffness():
     np.testing.assert_allclose(out.rest_length[extra], 1.1 * np.sqrt(3))
     np.testing.assert_allclose(lengths(out, ref)[extra], out.rest_length[extra])
     np.testing.assert_array_equal(out.stiffness[extra], 2.0)
-    assert L.with_edge_springs(L.equilateral(4, 4)).spring_kind.sum() == 20
     with pytest.raises(ValueError, match="reference"):
         L.with_edge_springs(lat, reference=ref[:-1])
     with pytest.raises(ValueError, match="ratio"):

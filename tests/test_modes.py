@@ -128,7 +128,7 @@ def test_relaxed_random_sheet_obeys_maxwell_and_edge_springs_remove_modes():
     assert r.gap > 1e6
     # the same count from the compatibility matrix alone (dense null space)
     assert null_space_floppiness(lat, x)[0] == 17
-    # edge springs at their lengths in x: still stress-free, 42 more constraints
+    # edge springs at their lengths in x: still stress-free, more constraints
     edge = lattices.with_edge_springs(lat, reference=x)
     model_e = springfem.Model(edge)
     assert model_e.energy(x) < 1e-20
@@ -136,9 +136,9 @@ def test_relaxed_random_sheet_obeys_maxwell_and_edge_springs_remove_modes():
     n_ss_e = self_stress_count(edge, x)
     assert r_e.n_floppy < r.n_floppy and r_e.n_rigid == 6
     assert r_e.n_floppy == maxwell(edge, n_ss_e)
-    # the 42 extra springs remove all 17 floppy (edge) modes; the other 25 are redundant
-    assert edge.n_springs - lat.n_springs == 42
-    assert (r_e.n_floppy, n_ss_e) == (0, 25)
+    # the extra springs remove all 17 floppy (edge) modes; the others are redundant
+    extra = edge.n_springs - lat.n_springs
+    assert (r_e.n_floppy, n_ss_e) == (0, extra - r.n_floppy)
     assert not np.any(r_e.floppiness)
 
 
