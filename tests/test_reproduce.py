@@ -114,3 +114,18 @@ def test_ensembles_on_a_local_dask_cluster_equal_the_serial_run(tmp_path):
                    if not p.name.endswith("summary.csv"))
         rows[workers] = [{k: v for k, v in r.items() if k != "time_s"} for r in read_csv(csv)]
     assert len(rows[1]) > 1 and rows[1] == rows[2]
+
+
+def test_doc_holds_the_printed_tables_and_links_the_copied_figures(tmp_path):
+    doc = tmp_path / "docs" / "reproduce.md"
+    status, text, err = _cli("reproduce", "puckered-variants", "--quick", "--quiet",
+                             "--out", str(tmp_path / "out"), "--png-dir",
+                             str(tmp_path / "docs" / "img"), "--doc", str(doc))
+    assert status == 0, err
+    body = doc.read_text()
+    table = [line for line in text.splitlines() if line.startswith("|")]
+    assert table and all(line in body for line in table)
+    links = [line.split("](")[1].rstrip(")") for line in body.splitlines()
+             if line.startswith("![")]
+    assert links and all((doc.parent / link).is_file() for link in links)
+    assert "load average" in body and "issue" not in body.lower()
