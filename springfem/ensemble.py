@@ -1,8 +1,8 @@
 """Ensembles: one task function over a list of parameter dicts, and their summaries.
 
 Results that depend on which energy minimum a relaxation finds (eta, hysteresis,
-bistability) are quoted over ensembles of start seeds and lattice seeds (MODEL.md section
-3). :func:`run` maps one *task*, a picklable top-level function ``task(params) -> dict``,
+bistability) are quoted over ensembles of start seeds and lattice seeds (docs/model.md).
+:func:`run` maps one *task*, a picklable top-level function ``task(params) -> dict``,
 over a list of parameter dicts through any executor with a ``concurrent.futures``-style
 ``map(fn, iterable)``: serial by default, a ``ProcessPoolExecutor``, or a Dask client (whose
 ``map`` returns futures, which are resolved here). Results always come back in input order.

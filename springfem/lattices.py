@@ -3,7 +3,7 @@
 A lattice is a triangle mesh (nodes and consistently oriented triangles) plus a list of
 springs (node pairs with rest length and stiffness). The springs are usually the mesh
 edges (``spring_kind`` 0), possibly with extra edge springs (kind 1, see
-:func:`with_edge_springs`). The builders follow MODEL.md section 1: ``rows`` rows of
+:func:`with_edge_springs`). The builders (docs/model.md): ``rows`` rows of
 ``cols`` nodes, node ``i`` of row ``j`` has index ``j * cols + i`` and sits at
 ``(i + (j mod 2) / 2, j sqrt(3) / 2) a`` with ``z = 0``; triangles are counter-clockwise
 seen from +z. Such a patch has
@@ -745,7 +745,7 @@ def _puckered_rest(on_centre, rim_colour, swapped, a_m, a_l, a):
 
 
 def puckered(rows, cols, a_m=1.05, a_l=1.15, rotate=True, a=1.0, *, k=1.0):
-    """Puckered lattice: hexagon centres with alternating lengthened springs (MODEL.md 1).
+    """Puckered lattice: hexagon centres with alternating lengthened springs.
 
     Nodes are coloured ``(q - r) mod 3`` (axial q = i - floor(j/2), r = j; node (0, 0) has
     colour 0; plain ``(i - j) mod 3`` would not be a proper colouring). Colour-0 nodes

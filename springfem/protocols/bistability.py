@@ -1,6 +1,6 @@
 """Bistability survey: which nodes of a relaxed sheet have a second, mirrored stable state.
 
-MODEL.md section 4. For every interior node (six neighbours): fit a plane to its six
+See docs/model.md. For every interior node (six neighbours): fit a plane to its six
 neighbours and mirror the node through it; holding all other nodes fixed, find the nearby
 stationary point of the energy in that node's three coordinates by Newton's method. If it
 lands within ``tol * a`` of the original position, retry from the mirror point plus a seeded
@@ -8,7 +8,7 @@ random displacement of up to ``kick * a``, up to ``trials`` times. If a distinct
 found, relax the whole sheet from there; the node is bistable if it still ends more than
 ``tol * a`` from where it started.
 
-Choices made here (MODEL.md leaves them open):
+Choices made here (the survey's definition leaves them open):
 
 - *Local Newton.* The node's 3-vector of the gradient and 3 x 3 diagonal block of the
   Hessian come from :meth:`springfem.Model.evaluate` on the whole sheet. The step is
@@ -345,7 +345,7 @@ def _relax_trials(model, x, rings, nodes, starts, opts):
 
 def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, method="flow",
            progress=None, executor=None, **relax_options):
-    """Survey interior nodes for a second stable state (MODEL.md section 4).
+    """Survey interior nodes for a second stable state (docs/model.md).
 
     Parameters
     ----------
@@ -356,11 +356,11 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
     nodes : array_like of int, optional
         Interior nodes (six neighbours) to survey; default all interior nodes.
     tol : float
-        Distinctness threshold, units of the lattice spacing ``a`` (MODEL.md: 0.05).
+        Distinctness threshold, units of the lattice spacing ``a`` (the study's: 0.05).
     kick : float
-        Radius of the random retry displacements, units of ``a`` (MODEL.md: 0.3).
+        Radius of the random retry displacements, units of ``a`` (the study's: 0.3).
     trials : int
-        Retries after the plain mirror start (MODEL.md: 30).
+        Retries after the plain mirror start (the study's: 30).
     seed : int
         Seed of the retries; node ``i`` uses ``np.random.default_rng([seed, i])``.
     method : str

@@ -1,4 +1,4 @@
-"""The experiments of issue #5 (MODEL.md section 4), as run by ``springfem reproduce``.
+"""The experiments of the shape-memory study, as run by ``springfem reproduce``.
 
 Each experiment is a function ``fn(out_dir, *, quick=False, executor=None, progress=None)``
 returning a :class:`~springfem.reproduce._report.Report`: it runs its ensemble through

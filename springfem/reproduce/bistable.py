@@ -1,7 +1,7 @@
 """``bistability``: which nodes have a second stable state, in random and puckered sheets.
 
 Random part: flat random 8 x 8 sheets with edge springs and paper bending, 7 lattice seeds;
-every interior node surveyed (:func:`springfem.protocols.bistability.survey`, MODEL.md's
+every interior node surveyed (:func:`springfem.protocols.bistability.survey`, the
 0.05 a and 0.3 a / 30-trial rules); the angular deficits of bistable and monostable nodes.
 Puckered part: a flat 7 x 7 puckered sheet and the same sheet shaped onto the 3 pi / 2
 cylinder, both surveyed: which apexes are bistable and which nodes change status when the
