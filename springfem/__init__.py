@@ -13,3 +13,17 @@ from springfem.relax import METHODS, relax
 __version__ = "0.1.0"
 
 __all__ = ["lattices", "Model", "relax", "Constraints", "METHODS", "__version__"]
+
+# Subpackages and modules that ``springfem.NAME`` imports on first use, so that
+# ``import springfem`` stays light and ``springfem.io.write_vtu(...)`` works without an
+# explicit ``import springfem.io``.
+_LAZY = ("constraints", "elements", "ensemble", "geometry", "io", "linalg", "modes",
+         "periodic", "potentials", "protocols", "scene")
+
+
+def __getattr__(name):
+    if name in _LAZY:
+        import importlib
+
+        return importlib.import_module(f"springfem.{name}")
+    raise AttributeError(f"module 'springfem' has no attribute {name!r}")

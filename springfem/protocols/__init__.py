@@ -1,1 +1,14 @@
-"""Experimental protocols built on relax: shaping, bistability survey, continuation, hysteresis."""
+"""Experimental protocols built on relax: shaping, bistability survey, continuation, hysteresis.
+
+Each protocol is a module (``springfem.protocols.shape``, ...), imported on first use.
+"""
+
+_MODULES = ("bistability", "continuation", "hysteresis", "shape", "springback")
+
+
+def __getattr__(name):
+    if name in _MODULES:
+        import importlib
+
+        return importlib.import_module(f"{__name__}.{name}")
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
