@@ -9,8 +9,11 @@ other than the six rigid motions. This module computes
   (``scipy.sparse.linalg.eigsh``, the shifted matrix factorised by :mod:`springfem.linalg`)
   for large ones;
 - :func:`floppy_modes`: counts of zero, rigid and floppy modes, the floppy subspace and
-  the floppiness ``F_i`` of every coordinate (the norm of the projection of the unit
-  vector ``e_i`` onto the floppy subspace, in [0, 1]);
+  the floppiness ``F_i`` of every coordinate in both readings: the norm of the projection
+  of the unit vector ``e_i`` onto the floppy subspace (rigid motions removed), and onto the
+  whole null space (rigid motions included), both in [0, 1];
+- :func:`floppiness_by_class`: mean floppiness per node class (acute corners, obtuse
+  corners, other boundary nodes, interior; :mod:`springfem.perimeter`) and every corner alone;
 - :func:`compatibility_matrix` and :func:`self_stress_count`: the rigidity matrix of the
   springs and its number of states of self-stress, for the Maxwell-Calladine count
   ``n_floppy = 3N - S - 6 + n_self_stress`` (springs only, a generic non-planar sheet at
@@ -34,7 +37,12 @@ from springfem import linalg
 from springfem.linalg import rigid_modes
 
 __all__ = ["rigid_modes", "lowest_modes", "largest_eigenvalue", "FloppyResult",
-           "floppy_modes", "compatibility_matrix", "self_stress_count", "DENSE_MAX"]
+           "floppy_modes", "floppiness_by_class", "compatibility_matrix", "self_stress_count",
+           "DENSE_MAX", "RIGID_READINGS"]
+
+#: Readings of the floppiness: onto the floppy subspace (rigid motions removed) or onto the
+#: whole null space (rigid motions included).
+RIGID_READINGS = ("remove", "include")
 
 #: Matrices with at most this many rows are diagonalised densely (``scipy.linalg.eigh``).
 DENSE_MAX = 3000
@@ -295,7 +303,13 @@ class FloppyResult:
         motions projected out (any basis of it; within it all eigenvalues are ~0).
     floppiness : ndarray, shape (N, 3)
         ``F_i`` = norm of the projection of the unit displacement ``e_i`` (coordinate c of
-        node j, ``i = 3 j + c``) onto the floppy subspace, in [0, 1].
+        node j, ``i = 3 j + c``) onto the floppy subspace, in [0, 1] (rigid motions removed).
+    floppiness_null : ndarray, shape (N, 3)
+        The same onto the whole zero-mode space (rigid motions included), in [0, 1]. The
+        floppy subspace lies in it, so ``floppiness_null >= floppiness`` coordinate by
+        coordinate: ``floppiness_null**2 = floppiness**2 + |P_rigid e_i|**2``, P_rigid the
+        projector onto the ``n_rigid`` directions of the zero-mode space split off as rigid
+        motions (at a free minimum: the six rigid motions themselves).
     method : str
         ``"dense"`` or ``"sparse"``: how the eigenpairs were computed.
     """
@@ -310,7 +324,15 @@ class FloppyResult:
     eigenvalues: np.ndarray
     modes: np.ndarray
     floppiness: np.ndarray
+    floppiness_null: np.ndarray
     method: str
+
+    def reading(self, rigid="remove"):
+        """The floppiness of one reading: ``"remove"`` (floppy subspace) or ``"include"``
+        (whole null space); shape (N, 3)."""
+        if rigid not in RIGID_READINGS:
+            raise ValueError(f"rigid must be one of {RIGID_READINGS}, got {rigid!r}")
+        return self.floppiness if rigid == "remove" else self.floppiness_null
 
 
 def _split_rigid(Z, R):
@@ -361,7 +383,7 @@ def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, back
     FloppyResult
         ``n_zero``, ``n_negative``, ``n_rigid``, ``n_floppy``, ``threshold``,
         ``lambda_max``, ``gap``, ``eigenvalues``, ``modes`` (3N, n_floppy),
-        ``floppiness`` (N, 3), ``method``.
+        ``floppiness`` and ``floppiness_null`` (N, 3), ``method``.
 
     Examples
     --------
@@ -374,6 +396,8 @@ def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, back
     >>> r.n_zero, r.n_rigid, r.n_floppy
     (19, 6, 13)
     >>> bool(np.all(r.floppiness[:, :2] < 1e-6))  # in plane the sheet is rigid
+    True
+    >>> bool(np.all(r.floppiness_null[:, 2] > 0.999))  # every z displacement is a zero mode
     True
     """
     if not (np.isfinite(rel_tol) and 0 < rel_tol < 1):
@@ -388,13 +412,62 @@ def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, back
     zero = slice(int(np.searchsorted(w, -threshold, side="left")),
                  int(np.searchsorted(w, threshold, side="right")))
     n_zero = zero.stop - zero.start
-    n_rigid, Q = _split_rigid(V[:, zero], rigid_modes(x))
+    Z = V[:, zero]
+    n_rigid, Q = _split_rigid(Z, rigid_modes(x))
     F = np.sqrt(np.sum(Q * Q, axis=1)).reshape(-1, 3)
+    F_null = np.sqrt(np.sum(Z * Z, axis=1)).reshape(-1, 3)
     return FloppyResult(n_zero=n_zero, n_negative=zero.start, n_rigid=n_rigid,
                         n_floppy=n_zero - n_rigid, threshold=float(threshold),
                         lambda_max=lam_max, gap=_gap(w, zero, lam_max), eigenvalues=w, modes=Q,
-                        floppiness=np.minimum(F, 1.0),
+                        floppiness=np.minimum(F, 1.0), floppiness_null=np.minimum(F_null, 1.0),
                         method="dense" if n <= dense_max else "sparse")
+
+
+def floppiness_by_class(F, lattice, x=None):
+    """Mean floppiness per node class, and every corner alone.
+
+    Parameters
+    ----------
+    F : array_like, shape (N, 3)
+        Floppiness of each coordinate (either reading of :func:`floppy_modes`).
+    lattice : springfem.lattices.Lattice
+        Its classes come from :func:`springfem.perimeter.node_classes` (reference geometry).
+    x : array_like, shape (N, 3), optional
+        Positions that define the classes (default the reference ``lattice.points``).
+
+    Returns
+    -------
+    dict
+        ``classes``: class name (:data:`springfem.perimeter.NODE_CLASSES`) -> ``{"nodes": count,
+        "F": [mean F_x, mean F_y, mean F_z] or None when the class is empty}``; ``corners``: one
+        ``{"node", "class", "col", "row", "F": [F_x, F_y, F_z]}`` per corner (``col`` / ``row``
+        None without builder point data).
+
+    Examples
+    --------
+    >>> import springfem
+    >>> lat = springfem.lattices.equilateral(4, 4)
+    >>> s = floppiness_by_class(np.ones((16, 3)), lat)
+    >>> {k: v["nodes"] for k, v in s["classes"].items()}
+    {'acute_corner': 2, 'obtuse_corner': 2, 'boundary': 8, 'interior': 4}
+    >>> [(c["node"], c["class"]) for c in s["corners"]][:2]
+    [(0, 'acute_corner'), (3, 'obtuse_corner')]
+    """
+    from springfem.perimeter import NODE_CLASSES, node_classes
+
+    F = np.asarray(F, dtype=float).reshape(-1, 3)
+    cls = node_classes(lattice, x)
+    classes = {}
+    for k, name in enumerate(NODE_CLASSES):
+        members = cls == k
+        mean = F[members].mean(axis=0).tolist() if members.any() else None
+        classes[name] = {"nodes": int(members.sum()), "F": mean}
+    pd = lattice.point_data
+    corners = [{"node": int(i), "class": NODE_CLASSES[cls[i]],
+                "col": int(pd["col"][i]) if "col" in pd else None,
+                "row": int(pd["row"][i]) if "row" in pd else None, "F": F[i].tolist()}
+               for i in np.flatnonzero(cls <= 1)]
+    return {"classes": classes, "corners": corners}
 
 
 # --------------------------------------------------------------------------------------

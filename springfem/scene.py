@@ -94,7 +94,7 @@ _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "sprin
                   "ds": ("continuation",), "steps": ("continuation",),
                   "max_load": ("continuation",), "max_displacement": ("continuation",),
                   "relax": ("modes",), "rel_tol": ("modes",), "write_modes": ("modes",),
-                  "max_modes": ("modes",), "route": ("bulk-modulus",),
+                  "max_modes": ("modes",), "rigid": ("modes",), "route": ("bulk-modulus",),
                   "max_strain": ("bulk-modulus",), "n_points": ("bulk-modulus",),
                   "tension_only": ("bulk-modulus",), "amplitude": ("hysteresis",),
                   "step": ("hysteresis",), "cycles": ("hysteresis",),
@@ -336,7 +336,8 @@ def _resolve_modes(where, t):
             "rel_tol": _number(f"{where} rel_tol", t.get("rel_tol", 1e-8),
                                lambda x: 0 < x < 1, "a number in (0, 1)"),
             "write_modes": _boolean(f"{where} write_modes", t.get("write_modes", False)),
-            "max_modes": _integer(f"{where} max_modes", t.get("max_modes", 10), 0)}
+            "max_modes": _integer(f"{where} max_modes", t.get("max_modes", 10), 0),
+            "rigid": _choice(f"{where} rigid", t.get("rigid", "remove"), ("remove", "include"))}
 
 
 def _resolve_lattice(t, base_dir):
@@ -876,7 +877,7 @@ def _run_flip(s, callback):
 
 
 def _run_modes(s, callback):
-    from springfem.modes import floppy_modes, self_stress_count
+    from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
 
     p = s["protocol"]
     if p["relax"]:
@@ -896,8 +897,10 @@ def _run_modes(s, callback):
                n_rigid=r.n_rigid, n_floppy=r.n_floppy, n_self_stress=n_ss, gap=r.gap,
                threshold=r.threshold, lambda_max=r.lambda_max,
                maxwell_floppy=3 * lat.n_nodes - lat.n_springs - 6 + n_ss,
-               modes_method=r.method)
-    point_data = {"floppiness": r.floppiness}
+               modes_method=r.method, rigid=p["rigid"],
+               floppiness_by_class=floppiness_by_class(r.reading(p["rigid"]), lat))
+    point_data = {"floppiness": r.reading(p["rigid"]), "floppiness_floppy": r.floppiness,
+                  "floppiness_null": r.floppiness_null}
     if p["write_modes"]:
         for j in range(min(r.n_floppy, p["max_modes"])):
             point_data[f"mode_{j}"] = r.modes[:, j].reshape(-1, 3)
@@ -1015,8 +1018,10 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         ``R``, ``angle``, ``surface``, ``energy_flat`` (``nit`` and ``nfactor`` then count
         both relaxations); for modes ``relaxed``, ``n_zero``, ``n_negative``, ``n_rigid``,
         ``n_floppy``, ``n_self_stress``, ``gap``, ``threshold``, ``lambda_max``,
-        ``maxwell_floppy`` and ``modes_method`` (the VTU then carries the point vectors
-        ``floppiness`` and, with ``write_modes``, ``mode_0``, ...).
+        ``maxwell_floppy``, ``modes_method``, ``rigid`` and ``floppiness_by_class`` (see
+        :func:`springfem.modes.floppiness_by_class`; the reading ``rigid`` asks for) (the VTU
+        then carries the point vectors ``floppiness`` (that reading), ``floppiness_floppy``,
+        ``floppiness_null`` and, with ``write_modes``, ``mode_0``, ...).
     """
     t0 = time.perf_counter()
     s = load_scene(scene)

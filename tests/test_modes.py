@@ -15,6 +15,7 @@ from springfem import lattices, linalg
 from springfem.cli import main
 from springfem.modes import (
     compatibility_matrix,
+    floppiness_by_class,
     floppy_modes,
     lowest_modes,
     rigid_modes,
@@ -192,6 +193,68 @@ def test_vertical_corner_displacements_of_a_puckered_sheet_are_almost_floppy():
         assert r.floppiness[c, 2] >= abs(qf[3 * c + 2]) / np.linalg.norm(qf) - 1e-12
 
 
+def rigid_projector_diagonal(x):
+    """diag of the projector onto the 6 rigid motions, in closed form: (N, 3).
+
+    Translations give 1/N per coordinate. Rotations about the centroid, u_j = w x c_j =
+    A_j w with A_j = -[c_j]_x, are orthogonal to them and have the Gram matrix
+    sum A_j^T A_j = I (the inertia tensor sum |c|^2 1 - c c^T), so their projector's
+    block at node j is A_j I^-1 A_j^T.
+    """
+    c = x - x.mean(axis=0)
+    inertia = np.sum(c * c) * np.eye(3) - c.T @ c
+    cross = np.zeros((len(c), 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -c[:, 2], c[:, 1], -c[:, 0]
+    cross -= np.transpose(cross, (0, 2, 1))  # [c]_x
+    blocks = cross @ np.linalg.inv(inertia) @ np.transpose(cross, (0, 2, 1))
+    return 1.0 / len(c) + np.diagonal(blocks, axis1=1, axis2=2)
+
+
+def test_null_space_reading_adds_the_rigid_motions():
+    lat, x = relaxed("puckered", 7, 1e-3)
+    r = floppy_modes(springfem.Model(lat), x)
+    assert r.n_rigid == 6
+    assert np.all(r.floppiness_null >= r.floppiness - 1e-12)
+    # the zero-mode space is the floppy subspace plus the six rigid motions, orthogonally
+    np.testing.assert_allclose(r.floppiness_null**2 - r.floppiness**2,
+                               rigid_projector_diagonal(x), atol=1e-9)
+    assert np.sum(r.floppiness_null**2) == pytest.approx(r.n_zero, rel=1e-10)
+    assert r.reading("include") is r.floppiness_null and r.reading() is r.floppiness
+    with pytest.raises(ValueError, match="rigid"):
+        r.reading("keep")
+
+
+def test_rigid_only_null_space_gives_the_rigid_projector():
+    # edge springs at their lengths in x remove every floppy mode of the random sheet: the
+    # null space is the six rigid motions, and the included reading is their projector
+    lat, x = relaxed("random", 6, 1e-2)
+    edge = lattices.with_edge_springs(lat, reference=x)
+    r = floppy_modes(springfem.Model(edge), x)
+    assert (r.n_zero, r.n_rigid, r.n_floppy) == (6, 6, 0)
+    assert not np.any(r.floppiness)
+    np.testing.assert_allclose(r.floppiness_null, np.sqrt(rigid_projector_diagonal(x)),
+                               atol=1e-9)
+
+
+def test_floppiness_by_class_of_a_puckered_sheet():
+    lat, x = relaxed("puckered", 7, 1e-3)
+    r = floppy_modes(springfem.Model(lat), x)
+    s = floppiness_by_class(r.floppiness, lat)
+    counts = {k: v["nodes"] for k, v in s["classes"].items()}
+    assert counts == {"acute_corner": 2, "obtuse_corner": 2, "boundary": 20, "interior": 25}
+    assert [c["node"] for c in s["corners"]] == CORNERS_7
+    assert [c["class"] for c in s["corners"]] == ["acute_corner", "obtuse_corner",
+                                                   "acute_corner", "obtuse_corner"]
+    assert [(c["col"], c["row"]) for c in s["corners"]] == [(0, 0), (6, 0), (0, 6), (6, 6)]
+    np.testing.assert_allclose([c["F"] for c in s["corners"]], r.floppiness[CORNERS_7])
+    interior = ~lat.boundary_nodes()
+    np.testing.assert_allclose(s["classes"]["interior"]["F"],
+                               r.floppiness[interior].mean(axis=0))
+    side = lat.boundary_nodes()
+    side[CORNERS_7] = False
+    np.testing.assert_allclose(s["classes"]["boundary"]["F"], r.floppiness[side].mean(axis=0))
+
+
 # -- eigen-solvers ---------------------------------------------------------------------
 
 
@@ -292,7 +355,8 @@ def test_modes_protocol_json_and_vtu(tmp_path):
     assert (result["n_zero"], result["n_rigid"], result["n_floppy"], result["n_self_stress"],
             result["maxwell_floppy"]) == (23, 6, 17, 0, 17)
     mesh = meshio.read(result["files"]["vtu"])
-    assert {"floppiness", "mode_0", "mode_1", "mode_2"} <= set(mesh.point_data)
+    assert {"floppiness", "floppiness_floppy", "floppiness_null", "mode_0", "mode_1",
+            "mode_2"} <= set(mesh.point_data)
     assert "mode_3" not in mesh.point_data
     lat = lattices.random(6, 6, seed=1)
     r = floppy_modes(springfem.Model(lat), mesh.points)
@@ -300,6 +364,26 @@ def test_modes_protocol_json_and_vtu(tmp_path):
     modes = np.stack([mesh.point_data[f"mode_{j}"].ravel() for j in range(3)], axis=1)
     np.testing.assert_allclose(modes.T @ modes, np.eye(3), atol=1e-6)
     assert np.linalg.norm(modes - r.modes @ (r.modes.T @ modes)) < 1e-6  # in the subspace
+
+
+def test_modes_protocol_rigid_key_picks_the_reading(tmp_path):
+    base = {"lattice": {"type": "puckered", "rows": 5, "cols": 5}, "start": {"noise": 1e-3},
+            "solver": {"gtol": 1e-12, "method": "newton"}, "output": {"vtu": "m.vtu"}}
+    got = {}
+    for rigid in ("remove", "include"):
+        scene = {**base, "protocol": {"type": "modes", "rigid": rigid}}
+        result = run_scene(scene, out_dir=tmp_path / rigid)
+        mesh = meshio.read(result["files"]["vtu"])
+        F, F_f, F_n = (mesh.point_data[k] for k in ("floppiness", "floppiness_floppy",
+                                                    "floppiness_null"))
+        assert result["rigid"] == rigid
+        np.testing.assert_array_equal(F, F_f if rigid == "remove" else F_n)
+        assert np.all(F_n >= F_f - 1e-9) and np.max(F_n - F_f) > 0.01
+        interior = result["floppiness_by_class"]["classes"]["interior"]
+        np.testing.assert_allclose(interior["F"], F[~lattices.puckered(5, 5).boundary_nodes()]
+                                   .mean(axis=0), atol=1e-6)
+        got[rigid] = interior["F"]
+    assert got["include"][0] > got["remove"][0] + 1e-3  # in-plane: only rigid motions
 
 
 def test_modes_protocol_without_relaxation():
@@ -328,6 +412,9 @@ def test_modes_example_through_the_cli(tmp_path, capsys):
     ({"type": "modes", "rel_tol": 0.0}, {}, "[protocol] rel_tol: expected a number in (0, 1)"),
     ({"type": "modes", "relax": 1}, {}, "[protocol] relax: expected true or false"),
     ({"type": "modes", "max_modes": -1}, {}, "[protocol] max_modes: expected an integer >= 0"),
+    ({"type": "modes", "rigid": "keep"}, {}, "[protocol] rigid: "),
+    ({"type": "relax", "rigid": "include"}, {},
+     "[protocol] rigid: applies only to protocol type 'modes'"),
     ({"type": "relax", "write_modes": True}, {},
      "[protocol] write_modes: applies only to protocol type 'modes'"),
     ({"type": "modes"}, {"fixed": [0]}, "[constraints]: protocol 'modes'"),
@@ -342,4 +429,4 @@ def test_modes_protocol_validation(protocol, constraints, message):
 def test_modes_protocol_defaults():
     p = load_scene({"protocol": {"type": "modes"}})["protocol"]
     assert p == {"type": "modes", "relax": True, "rel_tol": 1e-8, "write_modes": False,
-                 "max_modes": 10}
+                 "max_modes": 10, "rigid": "remove"}

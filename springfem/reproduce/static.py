@@ -1,10 +1,11 @@
 """``floppy`` and ``bulk-modulus``: linear analysis, no dependence on which minimum is found.
 
 ``floppy``: the floppiness map of a free 7 x 7 puckered sheet (springs only, relaxed by
-Newton to round-off): every coordinate's projection onto the floppy subspace
-(:func:`springfem.modes.floppy_modes`), drawn as one box per node, and the Maxwell-Calladine
-count. ``bulk-modulus``: the periodic cells of :mod:`springfem.periodic`, both routes
-(:func:`springfem.periodic.bulk_modulus`).
+Newton to round-off): every coordinate's projection onto the floppy subspace and onto the
+whole null space (:func:`springfem.modes.floppy_modes`), summarised per node class and per
+corner (:func:`springfem.modes.floppiness_by_class`), drawn as one box per node, and the
+Maxwell-Calladine count. ``bulk-modulus``: the periodic cells of :mod:`springfem.periodic`,
+both routes (:func:`springfem.periodic.bulk_modulus`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,8 @@ import numpy as np
 
 from springfem import ensemble, io, lattices, periodic
 from springfem.model import Model
-from springfem.modes import floppy_modes, self_stress_count
+from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
+from springfem.perimeter import NODE_CLASSES, node_classes
 from springfem.protocols.shape import flat_start
 from springfem.relax import relax
 from springfem.reproduce._plot import figure, label_axes
@@ -44,41 +46,70 @@ def _plot_floppiness(plt, lat, F):
     return fig
 
 
+READINGS = (("remove", "floppy subspace (rigid motions removed)"),
+            ("include", "null space (rigid motions included)"))
+
+
+def _reading_summary(lat, r, rigid, head):
+    """One summary row: mean F_z per node class and F_z of each corner, in one reading."""
+    F = r.reading(rigid)
+    s = floppiness_by_class(F, lat)
+    row = {"reading": READINGS[[k for k, _ in READINGS].index(rigid)][1], **head}
+    for name, c in s["classes"].items():
+        row[f"F_z_{name}"] = None if c["F"] is None else c["F"][2]
+        row[f"nodes_{name}"] = c["nodes"]
+    for c in s["corners"]:
+        row[f"F_z_corner_{c['col']}_{c['row']}"] = c["F"][2]
+    row["F_inplane_max"] = float(F[:, :2].max())
+    return row, s["corners"]
+
+
 @timed
 def floppy_experiment(out_dir, *, quick=False, executor=None, progress=None):
-    """Floppiness map of a free 7 x 7 (quick: 5 x 5) puckered sheet, springs only."""
+    """Floppiness of a free 7 x 7 (quick: 5 x 5) puckered sheet, springs only, by node class
+    and corner, onto the floppy subspace and onto the whole null space."""
     n = 5 if quick else 7
     lat = lattices.puckered(n, n)
     model = Model(lat)
     res = relax(model, flat_start(lat, 1e-3, 0), method="newton", gtol=1e-12)
     r = floppy_modes(model, res.x, rel_tol=1e-8)
     n_ss = self_stress_count(lat, res.x, rel_tol=1e-8)
-    F = r.floppiness
-    boundary = lat.boundary_nodes()
-    corner = np.asarray(lat.neighbour_count()) <= 3
+    F, F_null = r.floppiness, r.floppiness_null
+    cls = node_classes(lat)
     rows = [{"node": i, "row": int(lat.point_data["row"][i]), "col": int(lat.point_data["col"][i]),
-             "boundary": bool(boundary[i]), "F_x": F[i, 0], "F_y": F[i, 1], "F_z": F[i, 2]}
+             "class": NODE_CLASSES[cls[i]], "F_x": F[i, 0], "F_y": F[i, 1], "F_z": F[i, 2],
+             "F_x_null": F_null[i, 0], "F_y_null": F_null[i, 1], "F_z_null": F_null[i, 2]}
             for i in range(lat.n_nodes)]
-    summary = [{"n": n, "nodes": lat.n_nodes, "springs": lat.n_springs, "n_zero": r.n_zero,
-                "n_rigid": r.n_rigid, "n_floppy": r.n_floppy, "n_negative": r.n_negative,
-                "maxwell": 3 * lat.n_nodes - lat.n_springs - 6 + n_ss, "self_stress": n_ss,
-                "gap": r.gap, "F_z_boundary": float(F[boundary, 2].mean()),
-                "F_z_interior": float(F[~boundary, 2].mean()) if (~boundary).any() else None,
-                "F_z_corners": float(F[corner, 2].mean()),
-                "F_inplane_max": float(F[:, :2].max()), "converged": bool(res.converged)}]
+    head = {"n": n, "nodes": lat.n_nodes, "springs": lat.n_springs, "n_zero": r.n_zero,
+            "n_rigid": r.n_rigid, "n_floppy": r.n_floppy, "n_negative": r.n_negative,
+            "maxwell": 3 * lat.n_nodes - lat.n_springs - 6 + n_ss, "self_stress": n_ss,
+            "gap": r.gap, "converged": bool(res.converged)}
+    summary, corners = [], []
+    for rigid, _ in READINGS:
+        row, corners = _reading_summary(lat, r, rigid, head)
+        summary.append(row)
     files = write_outputs(out_dir, "floppy", rows, summary,
                           plot=lambda path: _plot_floppiness(path, lat, F))
     files.append(io.write_vtu(out_dir / "vtu" / "floppy.vtu", lat, res.x,
-                              point_data={"floppiness": F}))
+                              point_data={"floppiness": F, "floppiness_floppy": F,
+                                          "floppiness_null": F_null}))
+    corner_cols = [(f"F_z {c['class'].split('_')[0]} corner ({c['col']}, {c['row']})",
+                    f"F_z_corner_{c['col']}_{c['row']}") for c in corners]
     table = markdown_table(summary, [
-        ("sheet", lambda s: f"puckered {s['n']} x {s['n']}"), ("nodes", "nodes"),
-        ("springs", "springs"), ("zero modes", "n_zero"), ("rigid", "n_rigid"),
+        ("reading", "reading"), ("zero modes", "n_zero"), ("rigid", "n_rigid"),
         ("floppy", "n_floppy"), ("3N - S - 6 + self-stress", "maxwell"), ("gap", "gap"),
-        ("mean F_z boundary", "F_z_boundary"), ("mean F_z interior", "F_z_interior"),
-        ("mean F_z corners", "F_z_corners"), ("max in-plane F", "F_inplane_max")], digits=3)
-    notes = ["springs only, relaxed by Newton to gradient max-norm 1e-12 from flat plus 1e-3 a "
-             "noise (seed 0); zero eigenvalue: |lambda| <= 1e-8 lambda_max; corners: nodes "
-             "with at most 3 neighbours"]
+        ("mean F_z acute corners", "F_z_acute_corner"),
+        ("mean F_z obtuse corners", "F_z_obtuse_corner"),
+        ("mean F_z other boundary", "F_z_boundary"), ("mean F_z interior", "F_z_interior"),
+        *corner_cols, ("max in-plane F", "F_inplane_max")], digits=3)
+    counts = {name: summary[0][f"nodes_{name}"] for name in NODE_CLASSES}
+    notes = [f"puckered {n} x {n} sheet ({lat.n_nodes} nodes, {lat.n_springs} springs), springs "
+             "only, relaxed by Newton to gradient max-norm 1e-12 from flat plus 1e-3 a noise "
+             "(seed 0); zero eigenvalue: |lambda| <= 1e-8 lambda_max",
+             "node classes (springfem.perimeter): {acute_corner} acute corners (2 neighbours), "
+             "{obtuse_corner} obtuse corners (3 neighbours), {boundary} other boundary nodes "
+             "(the zig-zag side nodes with 3 neighbours among them), {interior} interior "
+             "nodes".format(**counts)]
     return Report("floppy", f"floppy modes of a free {n} x {n} puckered sheet", rows, summary,
                   table, files, notes)
 
