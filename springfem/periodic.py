@@ -77,8 +77,11 @@ BOX_MODES = ("fixed", "free")
 #: Values of ``route`` in :func:`bulk_modulus`.
 ROUTES = ("strain", "pressure", "both")
 
-#: Relative rms residual of a fit above which :func:`bulk_modulus` warns.
+#: Relative rms residual of a fit above which :func:`bulk_modulus` halves its range (and
+#: warns).
 FIT_WARNING = 1e-2
+#: How many times :func:`bulk_modulus` halves its strain range at most, by default.
+MAX_HALVINGS = 3
 
 # Axial neighbour directions: three of the six, so that each spring is made once.
 _DIRECTIONS = np.array([[1, 0], [0, 1], [-1, 1]])
@@ -903,9 +906,50 @@ def _fit(t, y, degree=2):
     return c, rel
 
 
-def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_only=False,
-                 noise=1e-3, pop=0.02, seed=0, backend=None, gtol=1e-10, maxiter=1000,
-                 ground=None, **problem_options):
+def _sampled_changes(max_strain, n_points, tension_only):
+    """Relative area changes d_i of the fits and the polynomial degree (see bulk_modulus)."""
+    if tension_only:  # area changes in [0, d_max]; a cubic fit keeps the curvature exact
+        return np.linspace(0.0, (1 + max_strain) ** 2 - 1, int(n_points)), 3
+    d_max = 1 - (1 - max_strain) ** 2  # |strain| <= max_strain on both sides
+    return np.linspace(-d_max, d_max, int(n_points)), 2  # the cubic term drops out
+
+
+def _strain_route(cell, ground, d, degree, opts):
+    """E(A) at areas A0 (1 + d_i), inside relaxed with the box fixed; K = A0 d^2E/dA^2."""
+    xg, Lg = ground.x, ground.box
+    A0 = _area(Lg)
+    fixed, E, runs = None, [], []
+    for di in d:
+        x0, L0 = _scaled(xg, Lg, np.sqrt(1 + di), 0)
+        r = relax_cell(cell, "fixed", x0=x0, box0=L0, problem=fixed, **opts)
+        fixed = r.problem
+        runs.append(r)
+        E.append(r.spring_energy)
+    c, residual = _fit(A0 * d, np.array(E), degree)
+    return {"K_strain": float(2 * c[2] * A0), "fit_residual_strain": residual,
+            "strain_areas": (A0 * (1 + d)).tolist(),
+            "strain_energies": [float(e) for e in E]}, runs
+
+
+def _pressure_route(cell, ground, d, degree, K_est, opts):
+    """A(P) minimising E + P A over positions and box; K = -A0 / (dA/dP) at P = 0."""
+    if not (np.isfinite(K_est) and K_est > 0):
+        K_est = float(np.mean(cell.stiffness))
+    P = -d * K_est  # P < 0 stretches
+    A, runs = [], []
+    for Pi in P:
+        r = relax_cell(cell, "free", x0=ground.x, box0=ground.box, pressure=Pi,
+                       problem=ground.problem, **opts)
+        runs.append(r)
+        A.append(r.area)
+    c, residual = _fit(P, np.array(A), degree)
+    return {"K_pressure": float(-_area(ground.box) / c[1]), "fit_residual_pressure": residual,
+            "pressures": P.tolist(), "pressure_areas": [float(v) for v in A]}, runs
+
+
+def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_only=True,
+                 halvings=MAX_HALVINGS, noise=1e-3, pop=0.02, seed=0, backend=None, gtol=1e-10,
+                 maxiter=1000, ground=None, **problem_options):
     """Bulk modulus K of a periodic cell by uniform strains and/or by pressure (MODEL.md 4).
 
     1. Ground state (:func:`find_ground_state`): relax positions and box (``box="free"``,
@@ -913,38 +957,48 @@ def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_onl
        if the cell has none) lifted by ``pop a`` plus seeded out-of-plane noise of rms
        ``noise a``, so that all apexes pop to the same side; a cell of several primitive
        cells starts from its primitive cell's ground state, tiled.
-    2. ``route="strain"``: areas ``A_i = A0 (1 + d_i)``, ``d_i`` evenly spaced and symmetric
-       with ``|strain| <= max_strain`` (box scaled by ``sqrt(1 + d_i)``, positions scaled
-       with it as the start); relax the inside with the box fixed; fit ``E(A)`` with a
-       quadratic about ``A0`` (symmetric points: the cubic term drops out of the curvature)
-       and take ``K = A0 d^2E/dA^2``.
+    2. ``route="strain"``: areas ``A_i = A0 (1 + d_i)``, ``d_i`` evenly spaced for in-plane
+       strains from 0 to ``+max_strain`` (stretching only, the default) or symmetric about 0
+       with ``|strain| <= max_strain`` (``tension_only=False``); the box is scaled by
+       ``sqrt(1 + d_i)``, positions with it as the start; relax the inside with the box
+       fixed; fit ``E(A)`` with a polynomial about ``A0`` (a cubic for stretched states, a
+       quadratic for symmetric ones, whose cubic term drops out of the curvature) and take
+       ``K = A0 d^2E/dA^2`` at ``A0``.
     3. ``route="pressure"``: minimise ``E + P A`` over positions and box for ``n_points``
        pressures ``P_i = -K_est d_i`` (``K_est`` the linear-response pressure modulus of
        :func:`elastic_constants`, so the area changes match the strain route's); fit
-       ``A(P)`` with a quadratic and take ``K = -A0 / (dA/dP)`` at ``P = 0``.
+       ``A(P)`` the same way and take ``K = -A0 / (dA/dP)`` at ``P = 0``.
+    4. When a fit's relative rms residual exceeds ``FIT_WARNING`` (1e-2), the response is not
+       smooth over the range (typically the cell left the ground state's branch: it buckled),
+       so both routes are repeated with ``max_strain`` halved, at most ``halvings`` times;
+       every halving is reported by a :class:`PeriodicWarning` line, and by
+       ``max_strain_used`` and ``strain_ranges`` in the result. A fit still not smooth at the
+       last range warns too.
 
     The two routes agree for elastically isotropic cells (all 3-fold symmetric lattices:
     equilateral, symmetric and unrotated puckered). The rotated puckered cell is
     orthotropic: isotropic strain measures ``(C11 + C22 + 2 C12) / 4``, pressure
     ``1 / (S11 + S22 + 2 S12)``; both are in ``elastic_constants`` too.
 
-    Compression can make a supercell leave the ground state's branch (it buckles along a
-    soft mode a smaller cell cannot represent; the larger the cell, the smaller the strain
-    that does it): the fit residual then grows and a :class:`PeriodicWarning` is issued.
-    ``tension_only=True`` samples only stretched states (``d_i`` in ``[0, d_max]``, P <= 0)
-    and fits cubics instead, which such cells survive.
+    Stretching only follows the reference study (strains 0 to +0.3 %): compression can make
+    a supercell leave the ground state's branch (it buckles along a soft mode a smaller cell
+    cannot represent; the larger the cell, the smaller the strain that does it; the
+    unrotated puckered 2 x 2 cell does beyond about 0.2 %).
 
     Parameters
     ----------
     cell : PeriodicCell
     route : {"strain", "pressure", "both"}
     max_strain : float
-        Largest in-plane strain magnitude (strain route; also sets the pressure range).
+        Largest in-plane strain (strain route; also sets the pressure range), before any
+        halving.
     n_points : int
-        Points of each fit (>= 3, >= 4 with ``tension_only``; an odd number includes the
-        ground state itself).
+        Points of each fit (>= 4 stretching only, >= 3 with ``tension_only=False``, where an
+        odd number includes the ground state itself).
     tension_only : bool
-        Sample stretched states only (see above).
+        True (default): stretched states only. False: compressions too, symmetrically.
+    halvings : int
+        Largest number of times the range is halved when a fit is not smooth (0: never).
     noise, pop, seed : float, float, int
         Start of the ground-state search (see 1.).
     backend, gtol, maxiter
@@ -960,19 +1014,23 @@ def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_onl
         ``K_strain``, ``K_pressure`` (units of k; None for a route not run),
         ``area`` (the box's area ``A0`` at the ground state), ``area_per_cell``
         (``A0 / (n1 n2)``, per primitive cell), ``ground_energy`` (of the whole box),
-        ``fit_residual`` (the largest relative rms residual of the fits run),
-        ``fit_residual_strain``, ``fit_residual_pressure``, the fitted points
-        (``strain_areas``, ``strain_energies``, ``pressures``, ``pressure_areas``),
-        ``K_strain_linear``, ``K_pressure_linear`` and ``elastic_constants`` (3 x 3 list)
-        from :func:`elastic_constants` at the ground state, ``converged`` (every
-        relaxation), ``n_relax``, ``n_nodes``, ``n_springs``, ``cells``, and the ground state
-        ``x`` (N, 3) and ``box`` (2, 3).
+        ``fit_residual`` (the largest relative rms residual of the fits run at the range
+        used), ``fit_residual_strain``, ``fit_residual_pressure``, ``max_strain_used`` (the
+        range of the reported fits), ``strain_ranges`` (``[max_strain, fit_residual]`` of
+        every range tried, in order), the fitted points (``strain_areas``,
+        ``strain_energies``, ``pressures``, ``pressure_areas``), ``K_strain_linear``,
+        ``K_pressure_linear`` and ``elastic_constants`` (3 x 3 list) from
+        :func:`elastic_constants` at the ground state, ``converged`` (every relaxation),
+        ``n_relax``, ``n_nodes``, ``n_springs``, ``cells``, and the ground state ``x``
+        (N, 3) and ``box`` (2, 3).
 
     Examples
     --------
-    >>> out = bulk_modulus(equilateral_cell(), route="both", n_points=3)
+    >>> out = bulk_modulus(equilateral_cell(), route="both", n_points=4)
     >>> [round(out[key] / (3**0.5 / 2), 4) for key in ("K_strain", "K_pressure")]
     [1.0, 1.0]
+    >>> out["max_strain_used"]
+    0.003
     """
     if route not in ROUTES:
         raise ValueError(f"route must be one of {ROUTES}, got {route!r}")
@@ -981,65 +1039,53 @@ def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_onl
     if int(n_points) != n_points or n_points < 3 + bool(tension_only):
         raise ValueError(f"n_points must be an integer >= {3 + bool(tension_only)}, "
                          f"got {n_points!r}")
+    if int(halvings) != halvings or halvings < 0:
+        raise ValueError(f"halvings must be an integer >= 0, got {halvings!r}")
     opts = {"backend": backend, "gtol": gtol, "maxiter": maxiter, **problem_options}
-    runs = []
     if ground is None:
         ground = find_ground_state(cell, noise=noise, pop=pop, seed=seed, **opts)
-    runs.append(ground)
-    xg, Lg = ground.x, ground.box
-    A0 = _area(Lg)
-    out = {"K_strain": None, "K_pressure": None, "fit_residual_strain": None,
-           "fit_residual_pressure": None}
+    runs = [ground]
     try:
-        lin = elastic_constants(cell, xg, Lg, backend=backend, **problem_options)
+        lin = elastic_constants(cell, ground.x, ground.box, backend=backend, **problem_options)
     except linalg.NotPositiveDefinite:
         lin = {"C": np.full((3, 3), np.nan), "K_strain": np.nan, "K_pressure": np.nan}
-    out.update(K_strain_linear=lin["K_strain"], K_pressure_linear=lin["K_pressure"],
-               elastic_constants=lin["C"].tolist())
-    if tension_only:  # area changes in [0, d_max]; a cubic fit keeps the curvature exact
-        d_max, degree = (1 + max_strain) ** 2 - 1, 3
-        d = np.linspace(0.0, d_max, int(n_points))
-    else:  # symmetric area changes: the cubic term drops out of a quadratic's curvature
-        d_max, degree = 1 - (1 - max_strain) ** 2, 2  # |strain| <= max_strain on both sides
-        d = np.linspace(-d_max, d_max, int(n_points))
-    if route in ("strain", "both"):
-        fixed = None
-        E = []
-        for di in d:
-            x0, L0 = _scaled(xg, Lg, np.sqrt(1 + di), 0)
-            r = relax_cell(cell, "fixed", x0=x0, box0=L0, problem=fixed, **opts)
-            fixed = r.problem
-            runs.append(r)
-            E.append(r.spring_energy)
-        c, out["fit_residual_strain"] = _fit(A0 * d, np.array(E), degree)
-        out.update(K_strain=float(2 * c[2] * A0), strain_areas=(A0 * (1 + d)).tolist(),
-                   strain_energies=[float(e) for e in E])
-    if route in ("pressure", "both"):
-        free = ground.problem
-        K_est = lin["K_pressure"]
-        if not (np.isfinite(K_est) and K_est > 0):
-            K_est = float(np.mean(cell.stiffness))
-        P = -d * K_est  # P < 0 stretches
-        A = []
-        for Pi in P:
-            r = relax_cell(cell, "free", x0=xg, box0=Lg, pressure=Pi, problem=free, **opts)
-            runs.append(r)
-            A.append(r.area)
-        c, out["fit_residual_pressure"] = _fit(P, np.array(A), degree)
-        out.update(K_pressure=float(-A0 / c[1]), pressures=P.tolist(),
-                   pressure_areas=[float(v) for v in A])
-    n_cells = cell.cells[0] * cell.cells[1]
-    residuals = [v for v in (out["fit_residual_strain"], out["fit_residual_pressure"])
-                 if v is not None]
-    if max(residuals) > FIT_WARNING:
-        warnings.warn(f"bulk_modulus: relative fit residual {max(residuals):.2g}: the response "
-                      "is not quadratic, the cell probably left the ground state's branch "
-                      "(buckled under compression); try a smaller max_strain",
+    strain, tried = float(max_strain), []
+    for attempt in range(int(halvings) + 1):
+        d, degree = _sampled_changes(strain, n_points, tension_only)
+        out = {"K_strain": None, "K_pressure": None, "fit_residual_strain": None,
+               "fit_residual_pressure": None}
+        if route in ("strain", "both"):
+            fit, r = _strain_route(cell, ground, d, degree, opts)
+            out.update(fit)
+            runs += r
+        if route in ("pressure", "both"):
+            fit, r = _pressure_route(cell, ground, d, degree, lin["K_pressure"], opts)
+            out.update(fit)
+            runs += r
+        residual = max(v for v in (out["fit_residual_strain"], out["fit_residual_pressure"])
+                       if v is not None)
+        tried.append([strain, residual])
+        if residual <= FIT_WARNING or attempt == halvings:
+            break
+        warnings.warn(f"bulk_modulus: relative fit residual {residual:.2g} at max_strain "
+                      f"{strain:.3g}: the response is not smooth (the cell probably left the "
+                      f"ground state's branch); halving the range to {strain / 2:.3g}",
                       PeriodicWarning, stacklevel=2)
-    out.update(area=A0, area_per_cell=A0 / n_cells, ground_energy=float(ground.spring_energy),
-               fit_residual=max(residuals), converged=all(r.converged for r in runs),
-               n_relax=len(runs), n_nodes=cell.n_nodes, n_springs=cell.n_springs,
-               cells=list(cell.cells), x=xg, box=Lg)
+        strain /= 2
+    if residual > FIT_WARNING:
+        warnings.warn(f"bulk_modulus: relative fit residual {residual:.2g} at max_strain "
+                      f"{strain:.3g}: the response is not quadratic, the cell probably left "
+                      "the ground state's branch (buckled); try a smaller max_strain",
+                      PeriodicWarning, stacklevel=2)
+    n_cells = cell.cells[0] * cell.cells[1]
+    out.update(K_strain_linear=lin["K_strain"], K_pressure_linear=lin["K_pressure"],
+               elastic_constants=lin["C"].tolist(), area=_area(ground.box),
+               area_per_cell=_area(ground.box) / n_cells,
+               ground_energy=float(ground.spring_energy), fit_residual=residual,
+               max_strain_used=strain, strain_ranges=tried,
+               converged=all(r.converged for r in runs), n_relax=len(runs),
+               n_nodes=cell.n_nodes, n_springs=cell.n_springs, cells=list(cell.cells),
+               x=ground.x, box=ground.box)
     return out
 
 
@@ -1125,7 +1171,7 @@ def run_bulk_modulus_scene(scene):
           ``"dihedral"`` with ``k_theta`` are passed on); ``edge_springs`` must be 0.
         - ``protocol``: ``type = "bulk-modulus"``, ``route = "both"``
           (``"strain"``, ``"pressure"``), ``max_strain = 3e-3``, ``n_points = 7``,
-          ``tension_only = false`` (see :func:`bulk_modulus`).
+          ``tension_only = true`` (``false``: compressions too; see :func:`bulk_modulus`).
         - ``start`` (optional): ``noise = 1e-3``, ``seed = 0``.
         - ``solver`` (optional): ``backend`` (``"cholmod"`` / ``"scipy"``), ``gtol = 1e-10``,
           ``maxiter = 1000``; other keys are ignored.
@@ -1135,7 +1181,9 @@ def run_bulk_modulus_scene(scene):
     dict
         JSON-able: ``K_strain``, ``K_pressure`` (null for a route not run), ``area_per_cell``,
         ``ground_energy``, ``fit_residual``, ``converged``, ``n_nodes``, ``n_springs``,
-        ``cells``, ``route``, ``max_strain``, ``box`` (2 x 3 list, the ground-state lattice
+        ``cells``, ``route``, ``max_strain`` (asked for), ``max_strain_used`` (of the fits
+        reported, after any halving), ``strain_ranges`` (``[max_strain, fit_residual]`` of
+        every range tried), ``tension_only``, ``box`` (2 x 3 list, the ground-state lattice
         vectors), ``area`` (of the whole box), ``K_strain_linear``, ``K_pressure_linear``
         (the Hessian's linear response at the ground state, see :func:`elastic_constants`).
 
@@ -1143,9 +1191,9 @@ def run_bulk_modulus_scene(scene):
     --------
     >>> out = run_bulk_modulus_scene({"lattice": {"type": "equilateral", "periodic": True},
     ...                               "protocol": {"type": "bulk-modulus", "route": "strain",
-    ...                                            "n_points": 3}})
-    >>> round(out["K_strain"], 4), out["K_pressure"], out["n_nodes"]
-    (0.866, None, 1)
+    ...                                            "n_points": 4}})
+    >>> round(out["K_strain"], 4), out["K_pressure"], out["n_nodes"], out["max_strain_used"]
+    (0.866, None, 1, 0.003)
     """
     lat = scene.get("lattice", {})
     if not lat.get("periodic", False):
@@ -1163,14 +1211,17 @@ def run_bulk_modulus_scene(scene):
     cell = _scene_cell(lat, energy.get("k", 1.0))
     route = proto.get("route", "both")
     max_strain = proto.get("max_strain", 3e-3)
+    tension_only = proto.get("tension_only", True)
     r = bulk_modulus(cell, route=route, max_strain=max_strain,
                      n_points=proto.get("n_points", 7),
-                     tension_only=proto.get("tension_only", False), noise=start.get("noise", 1e-3),
+                     tension_only=tension_only, noise=start.get("noise", 1e-3),
                      seed=start.get("seed", 0), backend=solver.get("backend"),
                      gtol=solver.get("gtol", 1e-10), maxiter=solver.get("maxiter", 1000), **opts)
     keys = ("K_strain", "K_pressure", "area_per_cell", "ground_energy", "fit_residual",
             "converged", "n_nodes", "n_springs", "cells", "area", "K_strain_linear",
             "K_pressure_linear")
     out = {key: r[key] for key in keys}
-    out.update(route=route, max_strain=float(max_strain), box=r["box"].tolist())
+    out.update(route=route, max_strain=float(max_strain),
+               max_strain_used=float(r["max_strain_used"]), strain_ranges=r["strain_ranges"],
+               tension_only=bool(tension_only), box=r["box"].tolist())
     return out

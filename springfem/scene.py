@@ -323,11 +323,13 @@ def _resolve_protocol(t):
 
 def _resolve_bulk_modulus(where, t):
     """Keys of the bulk-modulus protocol (periodic cells, MODEL.md section 4)."""
+    tension_only = _boolean(f"{where} tension_only", t.get("tension_only", True))
     return {"route": _choice(f"{where} route", t.get("route", "both"), ROUTES),
             "max_strain": _number(f"{where} max_strain", t.get("max_strain", 3e-3),
                                   lambda x: 0 < x < 0.1, "a strain in (0, 0.1)"),
-            "n_points": _integer(f"{where} n_points", t.get("n_points", 7), 3),
-            "tension_only": _boolean(f"{where} tension_only", t.get("tension_only", False))}
+            # a cubic through the stretched states needs 4 points, a quadratic 3
+            "n_points": _integer(f"{where} n_points", t.get("n_points", 7), 3 + tension_only),
+            "tension_only": tension_only}
 
 
 def _resolve_modes(where, t):

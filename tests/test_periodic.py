@@ -2,6 +2,7 @@
 
 import json
 import tomllib
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +33,7 @@ def moduli():
                 "rotated": lambda c: P.puckered_cell(c, rotate=True)}
     cache = {}
 
-    def get(name, cells=(1, 1), max_strain=3e-3, tension_only=False):
+    def get(name, cells=(1, 1), max_strain=3e-3, tension_only=True):
         key = (name, cells, max_strain, tension_only)
         if key not in cache:
             cache[key] = P.bulk_modulus(builders[name](cells), max_strain=max_strain,
@@ -271,16 +272,45 @@ def test_bulk_modulus_does_not_depend_on_the_cells_per_side(moduli, name, sizes,
             assert rel(out[key], out[key + "_linear"]) < 1e-4, (cells, key)
 
 
-def test_supercell_buckling_under_compression_is_flagged():
-    """At 0.3 % the unrotated 2 x 2 cell buckles under compression (a zone-boundary soft
-    mode; the 1 x 1 cell cannot show it): the fit is no longer quadratic and says so."""
+def test_supercell_buckling_under_compression_halves_the_range():
+    """Beyond about 0.2 % compression the unrotated 2 x 2 cell buckles (a zone-boundary soft
+    mode; the 1 x 1 cell cannot show it). Symmetric strains of 0.3 % then give a fit that is
+    not quadratic; halving the range once recovers the linear response (the Hessian's own
+    value, an independent route), and says so."""
+    cell = P.puckered_cell((2, 2), rotate=False)
     with pytest.warns(P.PeriodicWarning, match="not quadratic"):
-        out = P.bulk_modulus(P.puckered_cell((2, 2), rotate=False), route="strain")
-    assert out["fit_residual"] > 1e-2
-    assert out["K_strain"] < 0.8 * out["K_strain_linear"]
-    stretched = P.bulk_modulus(P.puckered_cell((2, 2), rotate=False), route="strain",
-                               tension_only=True)
-    assert rel(stretched["K_strain"], out["K_strain_linear"]) < 1e-5
+        kept = P.bulk_modulus(cell, route="strain", tension_only=False, halvings=0)
+    assert kept["fit_residual"] > 1e-2 and kept["max_strain_used"] == 3e-3
+    assert kept["K_strain"] < 0.8 * kept["K_strain_linear"]
+    with pytest.warns(P.PeriodicWarning, match="halving the range to 0.0015"):
+        halved = P.bulk_modulus(cell, route="strain", tension_only=False)
+    assert halved["max_strain_used"] == 1.5e-3 and len(halved["strain_ranges"]) == 2
+    assert halved["strain_ranges"][0] == [3e-3, kept["fit_residual"]]
+    assert halved["fit_residual"] < 1e-3
+    assert rel(halved["K_strain"], kept["K_strain_linear"]) < 1e-4
+    # the default, stretching only as the study does: no buckling, no halving
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", P.PeriodicWarning)
+        stretched = P.bulk_modulus(cell, route="strain")
+    assert stretched["max_strain_used"] == 3e-3 and len(stretched["strain_ranges"]) == 1
+    assert rel(stretched["K_strain"], kept["K_strain_linear"]) < 1e-5
+    assert min(stretched["strain_areas"]) == pytest.approx(stretched["area"], rel=1e-12)
+
+
+def test_halving_is_bounded(monkeypatch):
+    # a fit that is never smooth: the range is halved `halvings` times, then a warning
+    fit = P._fit
+    monkeypatch.setattr(P, "_fit", lambda t, y, degree=2: (fit(t, y, degree)[0], 0.5))
+    with pytest.warns(P.PeriodicWarning) as record:
+        out = P.bulk_modulus(P.equilateral_cell(), route="both", halvings=2)
+    assert [r[0] for r in out["strain_ranges"]] == [3e-3, 1.5e-3, 7.5e-4]
+    assert out["max_strain_used"] == 7.5e-4 and out["fit_residual"] == 0.5
+    assert sum("halving" in str(w.message) for w in record) == 2
+    assert sum("not quadratic" in str(w.message) for w in record) == 1
+    # the strain range sampled at the last try: stretches up to 0.075 %
+    assert max(out["strain_areas"]) / out["area"] == pytest.approx(1.00075**2, rel=1e-12)
+    with pytest.raises(ValueError, match="halvings"):
+        P.bulk_modulus(P.equilateral_cell(), halvings=-1)
 
 
 def test_supercell_ground_state_is_the_tiled_primitive_state():
@@ -338,6 +368,7 @@ def test_run_bulk_modulus_scene_returns_json():
     assert (out["n_nodes"], out["n_springs"], out["cells"]) == (12, 36, [2, 2])
     assert out["area_per_cell"] == pytest.approx(3 * SQRT3 / 2, rel=1e-9)
     assert out["ground_energy"] < 1e-18
+    assert (out["max_strain_used"], out["tension_only"]) == (3e-3, True)
     only = P.run_bulk_modulus_scene({"lattice": {"type": "equilateral", "periodic": True},
                                      "protocol": {"route": "pressure"}})
     assert only["K_strain"] is None and rel(only["K_pressure"], K_EQUILATERAL) < 1e-3
@@ -345,6 +376,20 @@ def test_run_bulk_modulus_scene_returns_json():
         P.run_bulk_modulus_scene({"lattice": {"type": "equilateral"}})
     with pytest.raises(ValueError, match="type"):
         P.run_bulk_modulus_scene({"lattice": {"type": "random", "periodic": True}})
+
+
+def test_scene_strain_keys_reach_bulk_modulus(monkeypatch):
+    seen = []
+    real = P.bulk_modulus
+    monkeypatch.setattr(P, "bulk_modulus", lambda *a, **kw: seen.append(kw) or real(*a, **kw))
+    base = {"lattice": {"type": "equilateral", "periodic": True}}
+    out = P.run_bulk_modulus_scene({**base, "protocol": {"tension_only": False,
+                                                         "max_strain": 2e-3, "n_points": 3}})
+    assert seen[-1]["tension_only"] is False and seen[-1]["max_strain"] == 2e-3
+    assert seen[-1]["n_points"] == 3 and out["tension_only"] is False
+    assert out["strain_ranges"][0][0] == 2e-3
+    P.run_bulk_modulus_scene(base)
+    assert seen[-1]["tension_only"] is True and seen[-1]["max_strain"] == 3e-3
 
 
 EXAMPLES = sorted((ROOT / "examples").glob("bulk-modulus-*.toml"))
@@ -361,3 +406,16 @@ def test_bulk_modulus_examples_run(path):
 
 def test_there_are_bulk_modulus_examples():
     assert len(EXAMPLES) >= 3
+
+
+def test_scene_n_points_minimum_follows_tension_only():
+    from springfem.scene import SceneError, load_scene
+
+    lattice = {"type": "equilateral", "periodic": True}
+    with pytest.raises(SceneError, match=r"^\[protocol\] n_points: expected an integer >= 4"):
+        load_scene({"lattice": lattice, "protocol": {"type": "bulk-modulus", "n_points": 3}})
+    p = load_scene({"lattice": lattice, "protocol": {"type": "bulk-modulus", "n_points": 3,
+                                                      "tension_only": False}})["protocol"]
+    assert (p["n_points"], p["tension_only"]) == (3, False)
+    assert load_scene({"lattice": lattice,
+                       "protocol": {"type": "bulk-modulus"}})["protocol"]["tension_only"]

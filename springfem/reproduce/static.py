@@ -117,12 +117,12 @@ def floppy_experiment(out_dir, *, quick=False, executor=None, progress=None):
 # -- bulk modulus --------------------------------------------------------------------------
 
 #: Cell name -> (builder arguments of periodic.puckered_cell or None for equilateral,
-#: largest strain, exact K or None).
+#: largest strain, exact K or None). Stretched by 0 to +0.3 %, as the reference study does.
 CELLS = {
     "equilateral": (None, 3e-3, np.sqrt(3) / 2),
     "symmetric puckered (a_m = a_l = 1.1)": ({"a_m": 1.1, "a_l": 1.1, "rotate": False}, 3e-3,
                                              np.sqrt(3) / 6),
-    "unrotated puckered 1.05 / 1.15": ({"a_m": 1.05, "a_l": 1.15, "rotate": False}, 1e-3, None),
+    "unrotated puckered 1.05 / 1.15": ({"a_m": 1.05, "a_l": 1.15, "rotate": False}, 3e-3, None),
     "rotated puckered 1.05 / 1.15": ({"a_m": 1.05, "a_l": 1.15, "rotate": True}, 3e-3, None),
 }
 
@@ -139,8 +139,9 @@ def bulk_task(params):
     -------
     dict
         ``K_strain``, ``K_pressure``, their linear-response values (units of k), ``exact``
-        (NaN if unknown), ``area_per_cell`` (a^2), ``fit_residual``, ``converged``, ``n_nodes``,
-        ``time_s``; ``_areas``, ``_energies`` (strain route points).
+        (NaN if unknown), ``area_per_cell`` (a^2), ``fit_residual``, ``max_strain_used`` (the
+        stretch range of the fits, after any halving), ``converged``, ``n_nodes``, ``time_s``;
+        ``_areas``, ``_energies`` (strain route points).
     """
     timer = Timer()
     spec, max_strain, exact = CELLS[params["cell"]]
@@ -153,7 +154,8 @@ def bulk_task(params):
             "K_pressure_linear": float(r["K_pressure_linear"]),
             "exact": float("nan") if exact is None else float(exact),
             "area_per_cell": r["area_per_cell"], "fit_residual": r["fit_residual"],
-            "converged": r["converged"], "n_nodes": r["n_nodes"], "time_s": timer(),
+            "max_strain_used": r["max_strain_used"], "converged": r["converged"],
+            "n_nodes": r["n_nodes"], "time_s": timer(),
             "_areas": np.array(r["strain_areas"]) / r["area"] - 1.0,
             "_energies": np.array(r["strain_energies"]) - r["ground_energy"]}
 
@@ -183,10 +185,11 @@ def bulk_modulus_experiment(out_dir, *, quick=False, executor=None, progress=Non
         ("K_pressure", "K_pressure"), ("exact", "exact"),
         ("K_strain / exact - 1", "strain_vs_exact"),
         ("K_strain / K_pressure - 1", "strain_vs_pressure"),
-        ("K_strain linear", "K_strain_linear"), ("K_pressure linear", "K_pressure_linear")],
-        digits=6)
+        ("K_strain linear", "K_strain_linear"), ("K_pressure linear", "K_pressure_linear"),
+        ("max strain used", "max_strain_used")], digits=6)
     notes = [f"{params[0]['cells']} x {params[0]['cells']} primitive cells, k = a = 1, springs "
-             "only; the rotated cell is orthotropic, so its two routes measure different "
-             "moduli (each matches its own linear response)"]
+             "only, stretched by 0 to +0.3 % (the range halved where a fit is not smooth: "
+             "'max strain used'); the rotated cell is orthotropic, so its two routes measure "
+             "different moduli (each matches its own linear response)"]
     return Report("bulk-modulus", "2-D bulk modulus K = A d^2E/dA^2 (strain) and -A dP/dA "
                   "(pressure) of periodic cells", rows, rows, table, files, notes)
