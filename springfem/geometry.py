@@ -17,7 +17,7 @@ the z axis, lowest point at ``(0, -R)``, opening towards +z.
 """
 
 import numpy as np
-from scipy.optimize import least_squares
+from scipy.optimize import least_squares, minimize
 
 __all__ = [
     "angular_deficit",
@@ -37,6 +37,8 @@ __all__ = [
     "arc_distance",
     "align_to_arc",
     "eta",
+    "ETA_DISTANCES",
+    "ETA_FITS",
     "wrap_on_sphere",
     "wrap_on_saddle",
     "sphere_cap_foot",
@@ -601,18 +603,73 @@ def _rotate2d(p, theta):
     return p @ np.array([[c, -s], [s, c]]).T
 
 
-def align_to_arc(points2d, R, angle):
+#: Distances of the cylinder's eta: to the nearest point of the goal arc, or to the
+#: corresponding point (where the row was placed when the sheet was wrapped).
+ETA_DISTANCES = ("nearest", "corresponding")
+#: Rigid fits of the cylinder's eta: minimise sum Z_i^2, or sum Z_i.
+ETA_FITS = ("least-squares", "sum")
+
+_SUM_RESTARTS = 4  # Nelder-Mead restarts of the sum fit from its own result, at most
+
+
+def _check_eta_options(distance, fit):
+    if distance not in ETA_DISTANCES:
+        raise ValueError(f"distance must be one of {ETA_DISTANCES}, got {distance!r}")
+    if fit not in ETA_FITS:
+        raise ValueError(f"fit must be one of {ETA_FITS}, got {fit!r}")
+
+
+def _profile_distances(moved, R, angle, goal, distance):
+    """Residual rows (n, 1) signed arc distances or (n, 2) vectors to the goal points."""
+    if distance == "nearest":
+        return _arc_residual(moved, R, angle)[:, None]
+    return moved - goal
+
+
+def _sum_fit(move, residual, q0, scale, length):
+    """Minimise ``sum_i |r_i(q)|`` from q0 by Nelder-Mead, restarted from its own result.
+
+    ``sum |r_i|`` has kinks where some ``r_i = 0`` (the minimum often sits on one), which
+    gradient methods handle badly; a simplex method does not need derivatives, and a restart
+    with a fresh simplex (size ``scale`` in rotation and ``scale R`` in translation: ``q`` is
+    (angle, ty / R, tz / R)) gets it off a ridge where it stalled. It stops when the simplex
+    is within 1e-10 in q and 1e-12 relative in the sum (floored at 1e-12 ``length``).
+    Returns (q, sum |r_i|), never worse than at q0. Deterministic.
+    """
+    def total(q):
+        return float(np.sum(np.linalg.norm(residual(move(q)), axis=1)))
+
+    q, best = np.asarray(q0, dtype=float), total(q0)
+    for _ in range(_SUM_RESTARTS):
+        simplex = q + np.vstack([np.zeros(3), scale * np.eye(3)])
+        sol = minimize(total, q, method="Nelder-Mead",
+                       options={"initial_simplex": simplex, "xatol": 1e-10,
+                                "fatol": 1e-12 * max(best, length), "maxiter": 2000})
+        if not sol.fun < best * (1 - 1e-12):
+            break
+        q, best, scale = sol.x, float(sol.fun), 0.1 * scale
+    return q, best
+
+
+def align_to_arc(points2d, R, angle, *, distance="nearest", fit="least-squares", goal=None):
     """Best 2D rigid alignment of a profile to the goal arc.
 
-    Minimises ``sum_i Z_i^2`` over rotations and translations of the (y, z) plane (no
-    reflection), with ``Z_i`` the :func:`arc_distance` of point i (nearest point of the arc;
-    no point-to-point correspondence is imposed).
+    Minimises ``sum_i Z_i^2`` (``fit="least-squares"``) or ``sum_i Z_i`` (``fit="sum"``)
+    over rotations and translations of the (y, z) plane (no reflection). ``Z_i`` is the
+    :func:`arc_distance` of point i (``distance="nearest"``: the nearest point of the arc,
+    no point-to-point correspondence) or its distance to the corresponding goal point
+    ``goal[i]`` (``distance="corresponding"``: where row i was placed when the sheet was
+    wrapped, :func:`goal_profile`).
 
     Starts: the Kabsch alignment of point i onto the i-th of n equally spaced points of the arc
     (:func:`goal_profile`), the same onto the reversed arc (profile in the reverse
     orientation), and both of these rotated by pi about the arc's centroid. Each start is
     refined by ``scipy.optimize.least_squares`` over (rotation angle, ty, tz), the rotation
-    about the start's centroid; the lowest cost wins (first start on ties). Deterministic.
+    about the start's centroid; the lowest cost wins (first start on ties). The sum fit
+    starts from every least-squares result (the best one included, so its ``sum Z_i`` is
+    never larger than the least-squares fit's) and minimises ``sum Z_i`` by Nelder-Mead,
+    restarted from its own result (``sum Z_i`` has kinks where some ``Z_i = 0``).
+    Deterministic.
 
     Parameters
     ----------
@@ -620,45 +677,80 @@ def align_to_arc(points2d, R, angle):
         Profile points ``(y, z)``, in order along the profile.
     R, angle : float
         Goal arc, see :func:`arc_distance`.
+    distance : {"nearest", "corresponding"}
+    fit : {"least-squares", "sum"}
+    goal : ndarray, shape (n, 2), optional
+        The corresponding goal points (default ``goal_profile(n, R, angle)``).
 
     Returns
     -------
     aligned : ndarray, shape (n, 2)
         The moved profile.
     Z : ndarray, shape (n,)
-        Distance of each aligned point to the arc.
+        Distance of each aligned point to the arc (nearest) or to its goal point.
+
+    Examples
+    --------
+    A copy of the goal points, rotated and shifted, is moved back onto them:
+
+    >>> goal = goal_profile(5, 2.0, np.pi)
+    >>> p = _rotate2d(goal, 0.3) + [1.0, -0.5]
+    >>> [float(np.round(align_to_arc(p, 2.0, np.pi, distance=d, fit=f)[1].max(), 8))
+    ...  for d in ETA_DISTANCES for f in ETA_FITS]
+    [0.0, 0.0, 0.0, 0.0]
     """
+    _check_eta_options(distance, fit)
     p = _as_points(points2d, 2)
-    goal = goal_profile(len(p), R, angle)
-    gc = goal.mean(axis=0)
+    arc = goal_profile(len(p), R, angle)
+    goal = arc if goal is None else _as_points(goal, 2)
+    if goal.shape != p.shape:
+        raise ValueError(f"goal must have shape {p.shape}, got {goal.shape}")
+    gc = arc.mean(axis=0)
+
+    def residual(moved):
+        return _profile_distances(moved, R, angle, goal, distance)
+
     starts = []
-    for target in (goal, goal[::-1]):
+    for target in (arc, arc[::-1]):
         s = align(p, target)
         starts += [s, 2.0 * gc - s]  # the second: rotated by pi about gc
-    best, best_cost = None, np.inf
+    fitted = []
     for s in starts:
         c = s.mean(axis=0)
 
-        def residual(q, s=s, c=c):
-            return _arc_residual(_rotate2d(s - c, q[0]) + c + R * q[1:], R, angle)
+        def move(q, s=s, c=c):
+            return _rotate2d(s - c, q[0]) + c + R * q[1:]
 
-        sol = least_squares(residual, np.zeros(3), xtol=1e-14, ftol=1e-14, gtol=1e-14)
-        moved = _rotate2d(s - c, sol.x[0]) + c + R * sol.x[1:]
-        cost = np.sum(arc_distance(moved, R, angle) ** 2)
-        if cost < best_cost:
-            best, best_cost = moved, cost
-    return best, arc_distance(best, R, angle)
+        sol = least_squares(lambda q, move=move: residual(move(q)).ravel(), np.zeros(3),
+                            xtol=1e-14, ftol=1e-14, gtol=1e-14)
+        fitted.append((move, sol.x, float(np.sum(residual(move(sol.x)) ** 2))))
+    if fit == "least-squares":
+        move, q, _ = min(fitted, key=lambda f: f[2])  # first on ties
+    else:
+        distinct = []  # starts whose least-squares fits coincide need one sum fit only
+        for move, q, _ in fitted:
+            if all(np.max(np.abs(move(q) - m(r))) > 1e-6 * R for m, r in distinct):
+                distinct.append((move, q))
+        runs = [(move,) + _sum_fit(move, residual, q, 1e-2, 1e-3 * R) for move, q in distinct]
+        move, q, _ = min(runs, key=lambda f: f[2])
+    moved = move(q)
+    return moved, np.linalg.norm(residual(moved), axis=1)
 
 
-def eta(x_shaped, x_flat, rows, R, angle):
+def eta(x_shaped, x_flat, rows, R, angle, *, distance="nearest", fit="least-squares"):
     """Shaping error eta of MODEL.md section 4.
 
     Both relaxed sheets are reduced to a (y, z) profile by :func:`row_profile` (the mean (y, z)
     of the nodes of each row: "averaging along x", the rows being the lines of constant y of
     the flat lattice). Each profile is aligned to the goal arc independently by
-    :func:`align_to_arc` (best 2D rotation + translation, no reflection, minimising the sum of
-    squared distances), and ``Z_i`` is the distance of aligned point i to the nearest point of
-    the arc (end points included). Then ``eta = sum Z_i^2 / sum Z0_i^2``.
+    :func:`align_to_arc` (best 2D rotation + translation, no reflection), and
+    ``eta = sum Z_i^2 / sum Z0_i^2``. The default (``distance="nearest"``,
+    ``fit="least-squares"``): ``Z_i`` is the distance of aligned point i to the nearest point
+    of the arc (end points included), the alignment minimises ``sum Z_i^2``. The reference
+    study's wording reads differently, and is offered too: ``distance="corresponding"``
+    measures each row point's distance to the goal point it was placed at when wrapped
+    (:func:`goal_profile`, row i at the i-th of n equally spaced arc points), and
+    ``fit="sum"`` aligns so that ``sum Z_i`` (not ``sum Z_i^2``) is minimal.
 
     Parameters
     ----------
@@ -671,26 +763,33 @@ def eta(x_shaped, x_flat, rows, R, angle):
         Row index of each node.
     R, angle : float
         Goal arc: radius and subtended angle (see :func:`wrap_on_cylinder`).
+    distance : {"nearest", "corresponding"}
+    fit : {"least-squares", "sum"}
 
     Returns
     -------
     dict
         ``eta`` (float; NaN if ``sum Z0^2 = 0``), ``Z`` and ``Z0`` (n_rows,) the distances of
         the shaped and flat profiles, ``profile`` and ``profile0`` (n_rows, 2) the aligned
-        profiles. eta near 0: shape kept; near 1: the sheet sprang back flat; exactly 1 when
-        both sheets are the same.
+        profiles, ``distance`` and ``fit``. eta near 0: shape kept; near 1: the sheet sprang
+        back flat; exactly 1 when both sheets are the same.
 
     Notes
     -----
     Only the (y, z) coordinates of the row means are used, so a residual 3D rotation of a sheet
     about the y or z axis shows up only at second order (and as a translation at first order);
-    rotations about x and all translations are removed by the alignment.
+    rotations about x and all translations are removed by the alignment. For a given
+    alignment, the corresponding point is never nearer than the nearest one, so the
+    corresponding reading's minimal sums are never smaller; eta is a ratio of two such sums
+    and can move either way.
     """
-    profile, Z = align_to_arc(row_profile(x_shaped, rows), R, angle)
-    profile0, Z0 = align_to_arc(row_profile(x_flat, rows), R, angle)
+    _check_eta_options(distance, fit)
+    opts = {"distance": distance, "fit": fit}
+    profile, Z = align_to_arc(row_profile(x_shaped, rows), R, angle, **opts)
+    profile0, Z0 = align_to_arc(row_profile(x_flat, rows), R, angle, **opts)
     den = float(Z0 @ Z0)
     value = float(Z @ Z) / den if den > 0 else float("nan")
-    return {"eta": value, "Z": Z, "Z0": Z0, "profile": profile, "profile0": profile0}
+    return {"eta": value, "Z": Z, "Z0": Z0, "profile": profile, "profile0": profile0, **opts}
 
 
 # --------------------------------------------------------------------------- compound goals

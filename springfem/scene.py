@@ -87,7 +87,8 @@ _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": 
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
 _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
-_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "springback"),
+_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "eta": ("shape",), "fit": ("shape",),
+                  "angle": ("shape", "springback"),
                   "curvature": ("shape",), "node": ("flip",),
                   "strengths": ("springback",), "return_tol": ("springback",),
                   "nodes": ("continuation",), "direction": ("continuation",),
@@ -281,6 +282,7 @@ def _resolve_protocol(t):
                                                        "curvature (sphere: 1 / R; saddle: c in "
                                                        "z = c (x^2 - y^2))")
             out["curvature"] = _positive(f"{where} curvature", t["curvature"])
+        out.update(_resolve_eta(where, t, surface))
     elif typ == "modes":
         out.update(_resolve_modes(where, t))
     elif typ == "bulk-modulus":
@@ -318,6 +320,19 @@ def _resolve_protocol(t):
                    kick=_positive(f"{where} kick", t.get("kick", 0.3)),
                    trials=_integer(f"{where} trials", t.get("trials", 30), 1),
                    seed=_integer(f"{where} seed", t.get("seed", 0), 0))
+    return out
+
+
+def _resolve_eta(where, t, surface):
+    """``eta`` and ``fit`` of the shape protocol (the non-defaults for the cylinder only)."""
+    from springfem.geometry import ETA_DISTANCES, ETA_FITS
+
+    out = {"eta": _choice(f"{where} eta", t.get("eta", "nearest"), ETA_DISTANCES),
+           "fit": _choice(f"{where} fit", t.get("fit", "least-squares"), ETA_FITS)}
+    for key, default in (("eta", "nearest"), ("fit", "least-squares")):
+        if surface != "cylinder" and out[key] != default:
+            raise SceneError(f"{where} {key}", f"{out[key]!r} is implemented for the cylinder "
+                                               f"only; surface {surface!r} takes {default!r}")
     return out
 
 
@@ -808,7 +823,8 @@ def _shaped(s, opts):
     bending, C, k_theta = _bending(s["energy"])
     try:
         return shape(_lattice(s), angle=p.get("angle"), surface=p.get("surface", "cylinder"),
-                     curvature=p.get("curvature"), bending=bending, C=C, k_theta=k_theta,
+                     curvature=p.get("curvature"), eta_distance=p.get("eta", "nearest"),
+                     eta_fit=p.get("fit", "least-squares"), bending=bending, C=C, k_theta=k_theta,
                      edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
                      seed=s["start"]["seed"], **opts)
     except GoalError as err:  # e.g. a sphere cap beyond a hemisphere for this sheet
@@ -824,6 +840,7 @@ def _run_shape(s, callback):
     out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
                nfactor=int(flat.get("nfactor", 0) + shaped.get("nfactor", 0)),
                converged=bool(r["converged"]), eta=float(r["eta"]),
+               eta_distance=r["eta_distance"], eta_fit=r["eta_fit"],
                R=None if r["R"] is None else float(r["R"]),
                angle=None if r["angle"] is None else float(r["angle"]), surface=p["surface"],
                curvature=float(r["curvature"]), energy_flat=float(r["energy_flat"]),
@@ -1017,6 +1034,7 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         None for a PNG that could not be rendered); with edge springs in a relax scene also
         ``reference_energy`` and ``reference_converged`` of the free sheet relaxed from flat
         (``nit`` then counts only the relaxation that follows); for shape ``eta``,
+        ``eta_distance``, ``eta_fit`` (the reading of eta, ``[protocol] eta`` and ``fit``),
         ``R``, ``angle``, ``surface``, ``energy_flat`` (``nit`` and ``nfactor`` then count
         both relaxations); for modes ``relaxed``, ``n_zero``, ``n_negative``, ``n_rigid``,
         ``n_floppy``, ``n_self_stress``, ``gap``, ``threshold``, ``lambda_max``,

@@ -94,6 +94,11 @@ CASES = {
                        "[lattice] rows: expected an integer >= 2, got 1"),
     "size-and-rows": (lambda t: ["run", _scene(t, {"lattice": {"size": 4, "rows": 4}})], 2,
                       "[lattice] size: give either size or rows, not both"),
+    "eta-reading-off-the-cylinder": (
+        lambda t: ["run", _scene(t, {"protocol": {"type": "shape", "surface": "sphere",
+                                                  "curvature": 0.1, "fit": "sum"}})], 2,
+        "[protocol] fit: 'sum' is implemented for the cylinder only; surface 'sphere' takes "
+        "'least-squares'"),
     "node-out-of-range": (lambda t: ["run", _scene(t, {"constraints": {"fixed": [64]}})], 2,
                           "[constraints] fixed[0]: expected a node index in [0, 64)"),
     "missing-mesh": (lambda t: ["run", _scene(t, {"lattice": {"type": "mesh",

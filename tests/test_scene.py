@@ -99,7 +99,8 @@ def test_variant_defaults():
     dih = load_scene({"energy": {"bending": "dihedral", "k": 2.0}, "lattice": {"a": 0.5}})
     assert dih["energy"]["k_theta"] == pytest.approx(1e-3 * 2.0 * 0.25)
     shape = load_scene({"protocol": {"type": "shape"}})
-    assert shape["protocol"] == {"type": "shape", "surface": "cylinder", "angle": 1.5 * math.pi}
+    assert shape["protocol"] == {"type": "shape", "surface": "cylinder", "angle": 1.5 * math.pi,
+                                 "eta": "nearest", "fit": "least-squares"}
     assert shape["solver"]["method"] == "flow" and shape["solver"]["maxiter"] == 2000
     assert "tol" in shape["solver"] and "radius" not in shape["solver"]
     explicit = load_scene({"protocol": {"type": "shape"}, "solver": {"method": "newton"}})

@@ -13,7 +13,10 @@ box at the goal's symmetry point:
   defines it (:func:`springfem.geometry.eta`): each row of nodes is averaged into one (y, z)
   point (the cylinder is invariant along x), each profile is aligned to the goal arc by the
   best 2D rotation + translation, and ``eta = sum Z_i^2 / sum Z0_i^2`` with ``Z_i`` the
-  distance of row point i to the nearest point of the arc (its ends included).
+  distance of row point i to the nearest point of the arc (its ends included). The
+  reference study's wording is offered too (``eta_distance="corresponding"``: the distance to
+  the point where the row was placed when wrapped; ``eta_fit="sum"``: the alignment minimises
+  ``sum Z_i``), for the cylinder only.
 - ``"sphere"`` of ``curvature`` 1 / R and ``"saddle"`` z = c (x^2 - y^2) of ``curvature`` c
   (principal curvatures +-2c, Gaussian curvature -4c^2 at the saddle point). No isometric
   placement exists; both use the *geodesic polar map* about the middle of the sheet
@@ -53,7 +56,7 @@ from springfem.model import Model
 from springfem.relax import relax
 
 __all__ = ["SURFACES", "GoalError", "flat_start", "relaxed_flat", "wrapped_start", "goal_start",
-           "goal_eta", "shape"]
+           "check_eta_options", "goal_eta", "shape"]
 
 #: Goal surfaces of :func:`shape`.
 SURFACES = ("cylinder", "sphere", "saddle")
@@ -156,6 +159,20 @@ def _check_goal(surface, angle, curvature):
     return None, float(curvature)
 
 
+def check_eta_options(surface, distance, fit):
+    """GoalError (naming ``eta`` or ``fit``) for an unknown reading of eta, or one that the
+    surface does not offer: only the cylinder's row profile has the ``"corresponding"``
+    distance and the ``"sum"`` fit."""
+    for key, value, choices, default in (("eta", distance, geometry.ETA_DISTANCES, "nearest"),
+                                         ("fit", fit, geometry.ETA_FITS, "least-squares")):
+        if value not in choices:
+            raise GoalError(key, f"expected one of {', '.join(map(repr, choices))}, "
+                                 f"got {value!r}")
+        if surface != "cylinder" and value != default:
+            raise GoalError(key, f"{value!r} is implemented for the cylinder only; the {surface} "
+                                 f"takes {default!r}")
+
+
 def goal_start(lattice, x_flat, surface="cylinder", *, angle=None, curvature=None):
     """Regular lattice with the relaxed sheet's projected area per node, placed on the goal.
 
@@ -200,7 +217,7 @@ def goal_start(lattice, x_flat, surface="cylinder", *, angle=None, curvature=Non
     return x, {**goal, "R": None, "half_widths": half_widths}
 
 
-def goal_eta(x_shaped, x_flat, rows, goal, x_goal):
+def goal_eta(x_shaped, x_flat, rows, goal, x_goal, *, distance="nearest", fit="least-squares"):
     """eta of a shaped sheet on the goal of :func:`goal_start` (see the module docstring).
 
     Parameters
@@ -213,15 +230,27 @@ def goal_eta(x_shaped, x_flat, rows, goal, x_goal):
         From :func:`goal_start`.
     x_goal : ndarray, shape (N, 3)
         The placed start (starts of the 3D alignments; not used for the cylinder).
+    distance : {"nearest", "corresponding"}
+        Cylinder only (the sphere and saddle take ``"nearest"``): see
+        :func:`springfem.geometry.eta`.
+    fit : {"least-squares", "sum"}
+        Cylinder only (the sphere and saddle take ``"least-squares"``).
 
     Returns
     -------
     dict
         ``eta``, ``Z``, ``Z0``: per row for the cylinder (:func:`springfem.geometry.eta`), per
         node for the sphere and the saddle (:func:`springfem.geometry.surface_eta`).
+
+    Raises
+    ------
+    GoalError
+        ``eta`` or ``fit`` other than the default on a sphere or saddle.
     """
+    check_eta_options(goal["surface"], distance, fit)
     if goal["surface"] == "cylinder":
-        return geometry.eta(x_shaped, x_flat, rows, goal["R"], goal["angle"])
+        return geometry.eta(x_shaped, x_flat, rows, goal["R"], goal["angle"], distance=distance,
+                            fit=fit)
     if goal["surface"] == "sphere":
         foot = functools.partial(geometry.sphere_cap_foot, R=goal["R"],
                                  theta_max=goal["theta_max"])
@@ -232,7 +261,8 @@ def goal_eta(x_shaped, x_flat, rows, goal, x_goal):
 
 
 def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="paper", C=None,
-          k_theta=None, edge_springs=0.0, noise=1e-3, seed=0, method="flow", **relax_options):
+          k_theta=None, edge_springs=0.0, noise=1e-3, seed=0, method="flow",
+          eta_distance="nearest", eta_fit="least-squares", **relax_options):
     """Run the shaping protocol on a goal surface and return eta with the relaxed states.
 
     Parameters
@@ -257,13 +287,18 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
         Out-of-plane noise (units of a) and seed of the flat start.
     method : str
         Minimiser for both relaxations (default the physical gradient flow).
+    eta_distance, eta_fit : str
+        The reading of eta (:func:`springfem.geometry.eta`): ``"nearest"`` or
+        ``"corresponding"``, ``"least-squares"`` or ``"sum"``; the non-defaults for the
+        cylinder only.
     **relax_options
         Passed to :func:`springfem.relax` (backend, gtol, maxiter, ...).
 
     Returns
     -------
     dict
-        ``eta``, ``energy`` (shaped), ``energy_flat``, ``nit`` (both relaxations),
+        ``eta``, ``eta_distance``, ``eta_fit``, ``energy`` (shaped), ``energy_flat``, ``nit``
+        (both relaxations),
         ``converged``, ``surface``, ``angle`` (None unless cylinder), ``curvature`` (1 / R for
         the cylinder), ``R`` (cylinder or sphere radius, None for the saddle), ``goal`` (see
         :func:`goal_start`), ``lattice`` (with edge springs), ``model``, ``x_flat``,
@@ -277,11 +312,13 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
     Raises
     ------
     GoalError
-        (a ``ValueError``) for a missing, misplaced or unfitting ``angle`` or ``curvature``.
+        (a ``ValueError``) for a missing, misplaced or unfitting ``angle`` or ``curvature``,
+        or a reading of eta the surface does not offer (``eta``, ``fit``).
     """
     if "row" not in lattice.point_data:
         raise ValueError("shape needs a lattice with 'row' point data (a builder lattice)")
     _check_goal(surface, angle, curvature)  # fail before the relaxation where possible
+    check_eta_options(surface, eta_distance, eta_fit)
     t0 = time.perf_counter()
     opts = dict(relax_options, method=method)
     lattice, model, flat = relaxed_flat(lattice, bending=bending, C=C, k_theta=k_theta,
@@ -290,9 +327,10 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
     x_start, goal = goal_start(lattice, flat.x, surface, angle=angle, curvature=curvature)
     shaped = relax(model, x_start, **opts)
     rows = np.asarray(lattice.point_data["row"])
-    m = goal_eta(shaped.x, flat.x, rows, goal, x_start)
+    m = goal_eta(shaped.x, flat.x, rows, goal, x_start, distance=eta_distance, fit=eta_fit)
     return {
-        "eta": float(m["eta"]), "energy": shaped.energy, "energy_flat": flat.energy,
+        "eta": float(m["eta"]), "eta_distance": eta_distance, "eta_fit": eta_fit,
+        "energy": shaped.energy, "energy_flat": flat.energy,
         "nit": int(flat.nit + shaped.nit), "converged": bool(flat.converged and shaped.converged),
         "grad_norm": shaped.grad_norm, "surface": surface, "angle": goal["angle"],
         "curvature": float(goal["curvature"]),
