@@ -151,3 +151,14 @@ def test_shape_refuses_other_readings_off_the_cylinder():
     with pytest.raises(shape_mod.GoalError, match="cylinder only"):
         shape_mod.shape(lattices.puckered(4, 4), surface="sphere", curvature=0.1,
                         eta_fit="sum")
+
+
+def test_eta_size_task_reports_the_four_readings():
+    from springfem.reproduce.shaping import ETA_READINGS, shape_task
+
+    row = shape_task({"sheet": "random", "n": 4, "seed": 0, "readings": True})
+    assert set(ETA_READINGS) <= set(row)
+    assert set(ETA_READINGS.values()) == set(READINGS)
+    assert row["eta_nearest_lsq"] == pytest.approx(row["eta"], rel=1e-12)  # the headline
+    assert all(np.isfinite(row[k]) and row[k] >= 0 for k in ETA_READINGS)
+    assert "eta_nearest_sum" not in shape_task({"sheet": "random", "n": 4, "seed": 0})

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import ensemble, io, lattices
+from springfem import ensemble, geometry, io, lattices
 from springfem.protocols.shape import shape
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
@@ -49,6 +49,19 @@ MINIMISERS = {
 ANGLE = 1.5 * np.pi
 EDGE = 0.1
 
+#: The four readings of eta (``eta_<distance>_<fit>``): nearest or corresponding distance,
+#: least-squares (``lsq``) or sum fit; ``eta`` itself is the first, nearest + least-squares.
+ETA_READINGS = {f"eta_{d}_{'lsq' if f == 'least-squares' else f}": (d, f)
+                for d in geometry.ETA_DISTANCES for f in geometry.ETA_FITS}
+
+
+def eta_readings(r):
+    """eta of one shaped sheet (a :func:`shape` result, cylinder) in all four readings."""
+    rows = np.asarray(r["lattice"].point_data["row"])
+    return {key: float(geometry.eta(r["x"], r["x_flat"], rows, r["R"], r["angle"],
+                                    distance=d, fit=f)["eta"])
+            for key, (d, f) in ETA_READINGS.items()}
+
 
 def shape_task(params):
     """Shape one sheet and measure eta (an ensemble task: top-level and picklable).
@@ -59,15 +72,17 @@ def shape_task(params):
         ``sheet`` (a key of :data:`SHEETS`), ``n`` (rows = cols), ``seed`` (start noise),
         optional ``lattice_seed`` (random sheets, default 0), ``angle`` (rad, default
         3 pi / 2), ``edge_springs`` (default 0.1), ``method`` (default ``"flow"``),
-        ``options`` (dict of further :func:`springfem.relax` options).
+        ``options`` (dict of further :func:`springfem.relax` options), ``readings`` (default
+        False: also eta in the four readings of :data:`ETA_READINGS`).
 
     Returns
     -------
     dict
         ``eta``, ``energy``, ``energy_flat`` (k a^2), ``nit``, ``converged``, ``R`` (a),
-        ``time_s``; for plots and files ``_lattice`` (with edge springs), ``_x`` and
-        ``_x_flat`` (N, 3), ``_profile`` and ``_profile0`` (n_rows, 2): the aligned
-        x-averaged (y, z) profiles of the shaped and flat sheets in units of R.
+        ``time_s``, with ``readings`` the keys of :data:`ETA_READINGS`; for plots and files
+        ``_lattice`` (with edge springs), ``_x`` and ``_x_flat`` (N, 3), ``_profile`` and
+        ``_profile0`` (n_rows, 2): the aligned x-averaged (y, z) profiles of the shaped and
+        flat sheets in units of R.
     """
     _, build = SHEETS[params["sheet"]]
     angle = params.get("angle", ANGLE)
@@ -76,7 +91,8 @@ def shape_task(params):
               seed=int(params["seed"]), method=params.get("method", "flow"),
               **params.get("options", {}))
     prof = [r["profile"] / r["R"], r["profile0"] / r["R"]]  # aligned while computing eta
-    return {"eta": r["eta"], "energy": float(r["energy"]), "energy_flat": float(r["energy_flat"]),
+    return {"eta": r["eta"], **(eta_readings(r) if params.get("readings") else {}),
+            "energy": float(r["energy"]), "energy_flat": float(r["energy_flat"]),
             "nit": r["nit"], "converged": r["converged"], "R": r["R"],
             "time_s": r["time_s"], "_lattice": r["lattice"], "_x": r["x"],
             "_x_flat": r["x_flat"], "_profile": prof[0], "_profile0": prof[1]}
@@ -86,8 +102,8 @@ def _run(params, executor, progress):
     return ensemble.run(shape_task, params, executor=executor, progress=progress)
 
 
-def _summary(rows, by=("sheet", "n")):
-    out = ensemble.summarise(rows, by=by, values=["eta", "time_s"])
+def _summary(rows, by=("sheet", "n"), extra=()):
+    out = ensemble.summarise(rows, by=by, values=["eta", *extra, "time_s"])
     for s in out:
         members = [r for r in rows if all(r[k] == s[k] for k in by)]
         s["converged"] = sum(bool(r["converged"]) for r in members)
@@ -133,11 +149,26 @@ def _eta_report(name, title, out_dir, rows, summary, columns, plot, vtu_by):
 
 def _eta_size_params(quick):
     if quick:
-        return (ensemble.grid(sheet=["random"], n=[4, 6], lattice_seed=[0, 1], seed=[0])
-                + ensemble.grid(sheet=["puckered"], n=[4, 7], seed=[0]))
-    return (ensemble.grid(sheet=["random"], n=[4, 6, 8, 10, 12], lattice_seed=range(4),
-                          seed=range(2))
-            + ensemble.grid(sheet=["puckered"], n=[4, 7, 10, 13], seed=range(4)))
+        params = (ensemble.grid(sheet=["random"], n=[4, 6], lattice_seed=[0, 1], seed=[0])
+                  + ensemble.grid(sheet=["puckered"], n=[4, 7], seed=[0]))
+    else:
+        params = (ensemble.grid(sheet=["random"], n=[4, 6, 8, 10, 12], lattice_seed=range(4),
+                                seed=range(2))
+                  + ensemble.grid(sheet=["puckered"], n=[4, 7, 10, 13], seed=range(4)))
+    return [{**p, "readings": True} for p in params]
+
+
+def _reading_columns():
+    """Mean (SE) of the three other readings of eta, for the eta-size table."""
+    def cell(key):
+        def text(s):
+            se = s[key + "_se"]
+            return f"{s[key + '_mean']:.4g} ({se:.2g})" if np.isfinite(se) else \
+                f"{s[key + '_mean']:.4g} (-)"
+        return text
+
+    return [(f"eta {d}, {f}: mean (SE)", cell(key)) for key, (d, f) in ETA_READINGS.items()
+            if key != "eta_nearest_lsq"]
 
 
 @figure
@@ -167,12 +198,18 @@ def _plot_eta_size(plt, summary, by_method=False):
 def eta_size(out_dir, *, quick=False, executor=None, progress=None):
     """eta against sheet size n for random and puckered sheets (both with edge springs)."""
     rows = _run(_eta_size_params(quick), executor, progress)
-    summary = _summary(rows)
-    return _eta_report("eta-size", "eta vs n, random (lattice seeds x start seeds) and "
-                       "puckered (start seeds) sheets, edge springs 0.1, paper bending, "
-                       "3 pi / 2 cylinder, gradient flow", out_dir, rows, summary,
-                       [("n", "n"), ("runs", "count"), *ETA_COLUMNS],
-                       lambda path: _plot_eta_size(path, summary), ("sheet", "n"))
+    summary = _summary(rows, extra=list(ETA_READINGS))
+    report = _eta_report("eta-size", "eta vs n, random (lattice seeds x start seeds) and "
+                         "puckered (start seeds) sheets, edge springs 0.1, paper bending, "
+                         "3 pi / 2 cylinder, gradient flow", out_dir, rows, summary,
+                         [("n", "n"), ("runs", "count"), *ETA_COLUMNS, *_reading_columns()],
+                         lambda path: _plot_eta_size(path, summary), ("sheet", "n"))
+    report.notes.append("eta (the headline columns): nearest point of the goal arc, "
+                        "least-squares alignment (= eta_nearest_lsq in the CSV); the other "
+                        "readings: the distance to the corresponding arc point (where the row "
+                        "was wrapped) and/or the alignment minimising sum Z_i (sum); every "
+                        "reading is sum Z_i^2 / sum Z0_i^2")
+    return report
 
 
 # -- puckered-variants ---------------------------------------------------------------------
