@@ -122,9 +122,8 @@ def node_classes(lattice, x=None):
 
     Parameters
     ----------
-    lattice : springfem.lattices.Lattice
-    x : array_like, shape (N, 3), optional
-        Positions that define the geometry (default the reference ``lattice.points``).
+    lattice, x
+        As :func:`corner_nodes` takes them.
 
     Returns
     -------
