@@ -87,14 +87,15 @@ _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": 
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
 _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
-_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "springback"),
+_PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "eta": ("shape",), "fit": ("shape",),
+                  "angle": ("shape", "springback"),
                   "curvature": ("shape",), "node": ("flip",),
                   "strengths": ("springback",), "return_tol": ("springback",),
                   "nodes": ("continuation",), "direction": ("continuation",),
                   "ds": ("continuation",), "steps": ("continuation",),
                   "max_load": ("continuation",), "max_displacement": ("continuation",),
                   "relax": ("modes",), "rel_tol": ("modes",), "write_modes": ("modes",),
-                  "max_modes": ("modes",), "route": ("bulk-modulus",),
+                  "max_modes": ("modes",), "rigid": ("modes",), "route": ("bulk-modulus",),
                   "max_strain": ("bulk-modulus",), "n_points": ("bulk-modulus",),
                   "tension_only": ("bulk-modulus",), "amplitude": ("hysteresis",),
                   "step": ("hysteresis",), "cycles": ("hysteresis",),
@@ -281,6 +282,7 @@ def _resolve_protocol(t):
                                                        "curvature (sphere: 1 / R; saddle: c in "
                                                        "z = c (x^2 - y^2))")
             out["curvature"] = _positive(f"{where} curvature", t["curvature"])
+        out.update(_resolve_eta(where, t, surface))
     elif typ == "modes":
         out.update(_resolve_modes(where, t))
     elif typ == "bulk-modulus":
@@ -321,13 +323,28 @@ def _resolve_protocol(t):
     return out
 
 
+def _resolve_eta(where, t, surface):
+    """``eta`` and ``fit`` of the shape protocol (the non-defaults for the cylinder only)."""
+    from springfem.geometry import ETA_DISTANCES, ETA_FITS
+
+    out = {"eta": _choice(f"{where} eta", t.get("eta", "nearest"), ETA_DISTANCES),
+           "fit": _choice(f"{where} fit", t.get("fit", "least-squares"), ETA_FITS)}
+    for key, default in (("eta", "nearest"), ("fit", "least-squares")):
+        if surface != "cylinder" and out[key] != default:
+            raise SceneError(f"{where} {key}", f"{out[key]!r} is implemented for the cylinder "
+                                               f"only; surface {surface!r} takes {default!r}")
+    return out
+
+
 def _resolve_bulk_modulus(where, t):
     """Keys of the bulk-modulus protocol (periodic cells, MODEL.md section 4)."""
+    tension_only = _boolean(f"{where} tension_only", t.get("tension_only", True))
     return {"route": _choice(f"{where} route", t.get("route", "both"), ROUTES),
             "max_strain": _number(f"{where} max_strain", t.get("max_strain", 3e-3),
                                   lambda x: 0 < x < 0.1, "a strain in (0, 0.1)"),
-            "n_points": _integer(f"{where} n_points", t.get("n_points", 7), 3),
-            "tension_only": _boolean(f"{where} tension_only", t.get("tension_only", False))}
+            # a cubic through the stretched states needs 4 points, a quadratic 3
+            "n_points": _integer(f"{where} n_points", t.get("n_points", 7), 3 + tension_only),
+            "tension_only": tension_only}
 
 
 def _resolve_modes(where, t):
@@ -336,7 +353,8 @@ def _resolve_modes(where, t):
             "rel_tol": _number(f"{where} rel_tol", t.get("rel_tol", 1e-8),
                                lambda x: 0 < x < 1, "a number in (0, 1)"),
             "write_modes": _boolean(f"{where} write_modes", t.get("write_modes", False)),
-            "max_modes": _integer(f"{where} max_modes", t.get("max_modes", 10), 0)}
+            "max_modes": _integer(f"{where} max_modes", t.get("max_modes", 10), 0),
+            "rigid": _choice(f"{where} rigid", t.get("rigid", "remove"), ("remove", "include"))}
 
 
 def _resolve_lattice(t, base_dir):
@@ -805,7 +823,8 @@ def _shaped(s, opts):
     bending, C, k_theta = _bending(s["energy"])
     try:
         return shape(_lattice(s), angle=p.get("angle"), surface=p.get("surface", "cylinder"),
-                     curvature=p.get("curvature"), bending=bending, C=C, k_theta=k_theta,
+                     curvature=p.get("curvature"), eta_distance=p.get("eta", "nearest"),
+                     eta_fit=p.get("fit", "least-squares"), bending=bending, C=C, k_theta=k_theta,
                      edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
                      seed=s["start"]["seed"], **opts)
     except GoalError as err:  # e.g. a sphere cap beyond a hemisphere for this sheet
@@ -821,6 +840,7 @@ def _run_shape(s, callback):
     out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
                nfactor=int(flat.get("nfactor", 0) + shaped.get("nfactor", 0)),
                converged=bool(r["converged"]), eta=float(r["eta"]),
+               eta_distance=r["eta_distance"], eta_fit=r["eta_fit"],
                R=None if r["R"] is None else float(r["R"]),
                angle=None if r["angle"] is None else float(r["angle"]), surface=p["surface"],
                curvature=float(r["curvature"]), energy_flat=float(r["energy_flat"]),
@@ -876,7 +896,7 @@ def _run_flip(s, callback):
 
 
 def _run_modes(s, callback):
-    from springfem.modes import floppy_modes, self_stress_count
+    from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
 
     p = s["protocol"]
     if p["relax"]:
@@ -896,8 +916,10 @@ def _run_modes(s, callback):
                n_rigid=r.n_rigid, n_floppy=r.n_floppy, n_self_stress=n_ss, gap=r.gap,
                threshold=r.threshold, lambda_max=r.lambda_max,
                maxwell_floppy=3 * lat.n_nodes - lat.n_springs - 6 + n_ss,
-               modes_method=r.method)
-    point_data = {"floppiness": r.floppiness}
+               modes_method=r.method, rigid=p["rigid"],
+               floppiness_by_class=floppiness_by_class(r.reading(p["rigid"]), lat))
+    point_data = {"floppiness": r.reading(p["rigid"]), "floppiness_floppy": r.floppiness,
+                  "floppiness_null": r.floppiness_null}
     if p["write_modes"]:
         for j in range(min(r.n_floppy, p["max_modes"])):
             point_data[f"mode_{j}"] = r.modes[:, j].reshape(-1, 3)
@@ -1012,11 +1034,14 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         None for a PNG that could not be rendered); with edge springs in a relax scene also
         ``reference_energy`` and ``reference_converged`` of the free sheet relaxed from flat
         (``nit`` then counts only the relaxation that follows); for shape ``eta``,
+        ``eta_distance``, ``eta_fit`` (the reading of eta, ``[protocol] eta`` and ``fit``),
         ``R``, ``angle``, ``surface``, ``energy_flat`` (``nit`` and ``nfactor`` then count
         both relaxations); for modes ``relaxed``, ``n_zero``, ``n_negative``, ``n_rigid``,
         ``n_floppy``, ``n_self_stress``, ``gap``, ``threshold``, ``lambda_max``,
-        ``maxwell_floppy`` and ``modes_method`` (the VTU then carries the point vectors
-        ``floppiness`` and, with ``write_modes``, ``mode_0``, ...).
+        ``maxwell_floppy``, ``modes_method``, ``rigid`` and ``floppiness_by_class`` (see
+        :func:`springfem.modes.floppiness_by_class`; the reading ``rigid`` asks for) (the VTU
+        then carries the point vectors ``floppiness`` (that reading), ``floppiness_floppy``,
+        ``floppiness_null`` and, with ``write_modes``, ``mode_0``, ...).
     """
     t0 = time.perf_counter()
     s = load_scene(scene)
