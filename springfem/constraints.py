@@ -150,6 +150,7 @@ class Problem:
     def _selection_map(self):
         """Positions in the full Hessian's data of the reduced Hessian's entries."""
         a = self.model.assembler
+        self._hmap_for = a
         probe = sp.csr_matrix((np.arange(1, a.nnz + 1, dtype=float), a.indices, a.indptr),
                               shape=a.shape)
         sub = probe[self._free][:, self._free].tocsr()
@@ -189,6 +190,8 @@ class Problem:
             g = self.reduce(g)
         if self._free is not None:
             if H is not None:
+                if self._hmap_for is not self.model.assembler:  # the pattern grew (contact)
+                    self._hmap = self._selection_map()
                 H = sp.csr_matrix((H.data[self._hmap], self._sub_indices, self._sub_indptr),
                                   shape=(self.n, self.n))
         elif self._T is not None:

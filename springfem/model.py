@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 
 from springfem.assembly import Assembler, Term
+from springfem.contact import contact_kernel
 from springfem.elements import bars, hinges
 
 __all__ = ["Model", "BENDING"]
@@ -37,6 +38,11 @@ class Model:
         The 1.1 of the paper hinge.
     terms : sequence of springfem.assembly.Term
         Extra terms (external potentials, point forces; see :mod:`springfem.potentials`).
+    contact : springfem.contact.Contact, optional
+        Repulsion between non-bonded nodes closer than its range (:mod:`springfem.contact`).
+        Its pairs are searched at every evaluation; when a new pair comes into range the
+        assembly pattern is rebuilt with the union of all pairs found so far (``assembler``
+        is then a new object, and ``pattern_version`` grows by one).
 
     Examples
     --------
@@ -48,7 +54,7 @@ class Model:
     """
 
     def __init__(self, lattice, bending=None, *, C=None, k_theta=None, theta0=None,
-                 offset=1.1, terms=()):
+                 offset=1.1, terms=(), contact=None):
         if bending not in BENDING:
             raise ValueError(f"bending must be one of {BENDING[1:]}, got {bending!r}")
         self.lattice = lattice
@@ -77,6 +83,9 @@ class Model:
                                   (self.k_theta, self.theta0)))
         self.extra_terms = list(terms)
         self.terms = built + self.extra_terms
+        self.contact = contact
+        self._contact_keys = np.zeros(0, dtype=np.int64)
+        self.pattern_version = 0
         self.assembler = Assembler(self.n_nodes, self.terms)
 
     @property
@@ -87,7 +96,27 @@ class Model:
     def with_terms(self, terms):
         """The same lattice and hinges with extra ``terms`` (e.g. a squeeze) added."""
         return Model(self.lattice, self.bending, C=self.C, k_theta=self.k_theta,
-                     theta0=self.theta0, terms=self.extra_terms + list(terms))
+                     theta0=self.theta0, terms=self.extra_terms + list(terms),
+                     contact=self.contact)
+
+    def with_contact(self, contact):
+        """The same model with ``contact`` (a :class:`springfem.contact.Contact` or None)."""
+        return Model(self.lattice, self.bending, C=self.C, k_theta=self.k_theta,
+                     theta0=self.theta0, terms=self.extra_terms, contact=contact)
+
+    def _update_contact(self, x):
+        """Grow the contact term by the pairs in range at ``x`` that it does not hold yet."""
+        found = self.contact.keys(self.contact.pairs(x))
+        new = np.setdiff1d(found, self._contact_keys, assume_unique=True)
+        if not len(new):
+            return
+        self._contact_keys = np.union1d(self._contact_keys, new)
+        N = self.n_nodes
+        pairs = np.column_stack([self._contact_keys // N, self._contact_keys % N])
+        term = Term("contact", pairs, contact_kernel, (self.contact.k_c,),
+                    {"r_c": self.contact.r_c})
+        self.assembler = Assembler(N, self.terms + [term])
+        self.pattern_version += 1
 
     def _x(self, x):
         x = np.asarray(x)
@@ -106,7 +135,10 @@ class Model:
 
     def evaluate(self, x, order=2):
         """Energy, gradient (3N,) and Hessian (CSR, 3N x 3N) up to ``order`` (0, 1 or 2)."""
-        return self.assembler.evaluate(self._x(x), order)
+        x = self._x(x)
+        if self.contact is not None:
+            self._update_contact(x)
+        return self.assembler.evaluate(x, order)
 
     def energy(self, x):
         """Total energy at positions ``x`` (N, 3) or (3N,), in units of k a^2."""
