@@ -90,6 +90,7 @@ _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "ma
 _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "springback"),
                   "curvature": ("shape",), "node": ("flip",),
                   "strengths": ("springback",), "return_tol": ("springback",),
+                  "contact": ("springback",), "contact_range": ("springback",),
                   "nodes": ("continuation",), "direction": ("continuation",),
                   "ds": ("continuation",), "steps": ("continuation",),
                   "max_load": ("continuation",), "max_displacement": ("continuation",),
@@ -112,6 +113,13 @@ def _flow_default(name):
     from springfem.flow import flow
 
     return inspect.signature(flow).parameters[name].default
+
+
+def _springback_default(name):
+    """Default contact ``range`` or ``stiffness`` of the springback protocol."""
+    from springfem.protocols import springback
+
+    return {"range": springback.CONTACT_RANGE, "stiffness": springback.CONTACT_STIFFNESS}[name]
 
 
 class SceneError(ValueError):
@@ -296,6 +304,9 @@ def _resolve_protocol(t):
                                                    f"positive numbers, got {_show(strengths)}")
         out["strengths"] = [float(v) for v in strengths]
         out["return_tol"] = _positive(f"{where} return_tol", t.get("return_tol", 1e-3))
+        out["contact"] = _boolean(f"{where} contact", t.get("contact", True))
+        out["contact_range"] = _positive(f"{where} contact_range",
+                                         t.get("contact_range", _springback_default("range")))
     elif typ == "continuation":
         if "nodes" not in t:
             raise SceneError(f"{where} nodes", "missing: the loaded nodes")
@@ -825,7 +836,7 @@ def _run_shape(s, callback):
                angle=None if r["angle"] is None else float(r["angle"]), surface=p["surface"],
                curvature=float(r["curvature"]), energy_flat=float(r["energy_flat"]),
                fit_curvatures=fit["shaped"], fit_curvatures_flat=fit["flat"],
-               fit_curvatures_goal=fit["goal"])
+               fit_curvatures_goal=fit["goal"], self_intersecting=bool(r["self_intersecting"]))
     return out, r["lattice"], r["model"], r["x"]
 
 
@@ -912,12 +923,14 @@ def _run_springback(s, callback, out_dir, checkpoint=None):
     r = _shaped(s, opts)
     method = opts.pop("method")
     sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
-                    method=method, series=None if pvd is None else out_dir / pvd,
+                    contact=p["contact"], contact_range=p["contact_range"], method=method,
+                    series=None if pvd is None else out_dir / pvd,
                     callback=opts.pop("callback", None), checkpoint=checkpoint, **opts)
     out = _summary_of(r["shaped"])
     out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
                ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
                moved_most=[int(i) for i in sb["moved_most"]],
+               self_intersecting=bool(sb["self_intersecting"]), contact=sb["contact"],
                converged=bool(r["converged"] and all(st["converged"] for st in sb["steps"])))
     if pvd is not None:
         out["series"] = str(out_dir / pvd)
@@ -955,6 +968,7 @@ def _run_hysteresis(s, callback, out_dir, checkpoint=None):
     out.update(z_mid=r["z_mid"].tolist(), z_avg=r["z_avg"].tolist(),
                loop_area=float(r["loop_area"]), loop_areas=np.asarray(r["loop_areas"]).tolist(),
                n_jumps=int(r["n_jumps"]), n_plateaus=int(r["n_plateaus"]),
+               self_intersecting=bool(r["self_intersecting"]),
                converged=bool(out["converged"] and r["converged"]))
     if pvd is not None:
         out["series"] = str(out_dir / pvd)

@@ -187,6 +187,10 @@ BAD = [
     ({"protocol": {"type": "continuation"}}, "[protocol] nodes: missing"),
     ({"protocol": {"type": "springback", "strengths": [1e-2, 1e-3]}},
      "[protocol] strengths: expected a non-empty increasing list"),
+    ({"protocol": {"type": "springback", "contact": 1}}, "[protocol] contact:"),
+    ({"protocol": {"type": "springback", "contact_range": 0}}, "[protocol] contact_range:"),
+    ({"protocol": {"type": "shape", "contact": True}},
+     "[protocol] contact: applies only to protocol type 'springback'"),
     ({"protocol": {"type": "shape", "angle": 7.0}}, "[protocol] angle: expected an angle"),
     ({"protocol": {"angle": 1.0}}, "[protocol] angle: applies only to protocol type 'shape'"),
     ({"protocol": {"type": "shape"}, "constraints": {"fixed": [0]}},
@@ -433,7 +437,30 @@ def test_springback_scene_json(tmp_path):
     weak, strong = result["steps"]
     assert weak["returned"] and weak["deformation"] < strong["deformation"]
     assert result["max_recovered"] == pytest.approx(weak["deformation"])
+    assert result["contact"] == {"range": 0.9, "stiffness": 10.0}
+    assert isinstance(result["self_intersecting"], bool)  # 0.3 k squeezes through
+    assert {"max_strain", "max_residual_strain", "self_intersecting_squeezed"} <= set(weak)
     json.dumps(result)  # JSON-able
+
+
+@pytest.mark.parametrize(("keys", "expected"), [({}, (True, 0.9)),
+                                                ({"contact": False}, (False, 0.9)),
+                                                ({"contact_range": 0.7}, (True, 0.7))])
+def test_springback_contact_keys_reach_the_protocol(tmp_path, monkeypatch, keys, expected):
+    from springfem.protocols import springback as sb
+
+    seen = []
+
+    def recording(model, x, **kw):
+        seen.append((kw["contact"], kw["contact_range"]))
+        return {"steps": [], "max_recovered": 0.0, "ipr": None, "moved_most": [],
+                "x_released": None, "self_intersecting": False, "contact": None}
+
+    monkeypatch.setattr(sb, "springback", recording)
+    run_scene({"lattice": {"type": "puckered", "rows": 4, "cols": 4},
+               "protocol": {"type": "springback", "strengths": [1e-3], **keys}},
+              out_dir=tmp_path)
+    assert seen == [expected]
 
 
 def test_continuation_scene_snaps_a_truss_through(tmp_path):

@@ -118,3 +118,34 @@ def test_a_resumed_run_writes_the_complete_series(shaped, run, monkeypatch):
     again, _ = _frames(resumed["series"])
     assert again.shape == whole.shape
     np.testing.assert_allclose(again, whole, atol=1e-12)
+
+
+def test_contact_keeps_the_squeezed_cylinder_from_passing_through_itself(shaped):
+    # The nearly closed 1.9 pi cylinder squeezed at 0.01 k: without contact its ends slide
+    # through each other (triangles of the two ends intersect); with the default contact
+    # they cannot. Both start from the same shaped sheet, which does not intersect itself.
+    from springfem.intersection import self_intersects
+
+    assert not self_intersects(shaped["x"], shaped["lattice"].triangles)
+    free = springback(shaped["model"], shaped["x"], strengths=[1e-2], contact=False)
+    held = springback(shaped["model"], shaped["x"], strengths=[1e-2])
+    assert free["contact"] is None and held["contact"] == {"range": 0.9, "stiffness": 10.0}
+    assert free["steps"][0]["self_intersecting_squeezed"] and free["self_intersecting"]
+    assert not held["self_intersecting"]
+    assert not held["steps"][0]["self_intersecting_released"]
+    assert held["steps"][0]["converged"]
+
+
+def test_strains_are_those_of_the_springs(shaped, run):
+    # max_strain: largest |L / L0 - 1| over springs in the squeezed state, recomputed from
+    # the series frames; max_residual_strain bounds the rms residual strain from above.
+    out, _ = run
+    x, _ = _frames(out["series"])
+    springs = shaped["lattice"].springs
+    L0 = spring_lengths(springs, shaped["x"])
+    for k, step in enumerate(out["steps"]):
+        squeezed = np.abs(spring_lengths(springs, x[2 * k]) / L0 - 1).max()
+        released = np.abs(spring_lengths(springs, x[2 * k + 1]) / L0 - 1).max()
+        assert step["max_strain"] == pytest.approx(squeezed, rel=1e-6, abs=1e-12)
+        assert step["max_residual_strain"] == pytest.approx(released, rel=1e-6, abs=1e-12)
+        assert step["max_residual_strain"] >= step["residual_strain"]

@@ -1,4 +1,4 @@
-"""``springfem bench precision|scaling|stability``: measured cost and accuracy.
+"""``springfem bench precision|scaling|stability|fidelity``: measured cost and accuracy.
 
 Each benchmark is a module of :mod:`springfem.bench` with ``add_arguments(parser)`` and
 ``run(args) -> int``; this command only dispatches to them.
@@ -15,12 +15,15 @@ BENCHMARKS = {
     "precision": ("springfem.bench.precision", "work-precision diagrams: error against run time"),
     "scaling": ("springfem.bench.scaling", "assembly and factorisation cost from 1e2 to 1e6 nodes"),
     "stability": ("springfem.bench.stability", "stiff and extreme cases: converge or fail loudly"),
+    "fidelity": ("springfem.bench.fidelity",
+                 "does the gradient flow end in a tight integration's minimum, per tol"),
 }
 
 
 def add_parser(subparsers):
     """Add ``bench`` and its sub-commands to the ``springfem`` parser."""
-    bench = subparsers.add_parser("bench", help="benchmarks: precision, scaling, stability",
+    bench = subparsers.add_parser("bench",
+                                  help="benchmarks: precision, scaling, stability, fidelity",
                                   description="Measure what answers cost and how accurate "
                                               "they are (timings are written, never asserted).")
     sub = bench.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from springfem.constraints import Constraints
+from springfem.intersection import self_intersects
 from springfem.relax import relax
 
 __all__ = ["hysteresis", "corner_nodes", "corner_frame", "schedule", "loop_area",
@@ -260,7 +261,9 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         |oint Z_avg dZ_mid| over the last cycle (units of length^2); ``loop_areas``: the same
         for every cycle; ``jumps``: record indices that jumped, ``n_jumps``; ``plateaus``:
         (start, stop) index ranges, ``n_plateaus``; ``converged``: every relaxation
-        converged; ``nit``: total iterations; ``x_start`` (corner frame), ``x_held`` and
+        converged; ``nit``: total iterations; ``self_intersecting``: some held or released
+        surface passes through itself (:func:`springfem.intersection.self_intersects`);
+        ``x_start`` (corner frame), ``x_held`` and
         ``x_released`` (M, N, 3); ``mid``, ``corners``, ``series`` (the path or None),
         ``time_s``.
 
@@ -341,6 +344,8 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         z_mid=z_mid, cycle=np.r_[0, np.repeat(np.arange(1, int(cycles) + 1), n)],
         loop_area=areas[-1], loop_areas=np.array(areas), jumps=jumps, n_jumps=int(len(jumps)),
         plateaus=plateaus, n_plateaus=len(plateaus), converged=bool(converged), nit=nit,
+        self_intersecting=any(self_intersects(xs, lattice.triangles)
+                              for xs in (*x_held, *x_rel)),
         x_start=x_start, x_held=np.array(x_held), x_released=x_rel, mid=mid,
         corners=corners, series=series, time_s=time.perf_counter() - t0,
     )

@@ -48,6 +48,7 @@ import time
 import numpy as np
 
 from springfem import geometry
+from springfem.intersection import self_intersects
 from springfem.lattices import with_edge_springs
 from springfem.model import Model
 from springfem.relax import relax
@@ -272,7 +273,8 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
         ``flat``, ``goal``, ``shaped`` -> the principal curvatures (2,) of
         :func:`springfem.geometry.quadric_curvatures` of the relaxed flat sheet, the placed
         start and the relaxed shaped sheet: where eta says how far, these say which way),
-        ``time_s``.
+        ``self_intersecting`` (the shaped sheet passes through itself,
+        :func:`springfem.intersection.self_intersects`), ``time_s``.
 
     Raises
     ------
@@ -300,6 +302,7 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
         "model": model, "x_flat": flat.x, "x_start": x_start, "x": shaped.x, "flat": flat,
         "shaped": shaped, "Z": m["Z"], "Z0": m["Z0"],
         "profile": m.get("profile"), "profile0": m.get("profile0"),
+        "self_intersecting": self_intersects(shaped.x, lattice.triangles),
         "fit_curvatures": {name: geometry.quadric_curvatures(x)[0] for name, x in
                            (("flat", flat.x), ("goal", x_start), ("shaped", shaped.x))},
         "time_s": time.perf_counter() - t0,

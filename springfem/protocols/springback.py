@@ -5,10 +5,20 @@ of its (y, z) positions (the axis is along x, as the shaping protocol builds it)
 strength ``s`` of a radial potential ``1/2 s r^2`` towards that axis, the sheet is squeezed
 from the shaped state and relaxed, then released (potential removed) and relaxed again.
 Per step: the deformation reached (relative decrease of the mean distance to the axis), the
-residual strain after release (rms relative change of spring lengths from the shaped state)
-and whether the sheet returned (residual strain below ``return_tol``). Each squeeze starts
-from the shaped state, so the steps are independent trials of growing strength. The squeezed
-and the released state of every step can be written as a PVD series (``series=``).
+largest strain of any spring in the squeezed state, the residual strain after release (rms
+relative change of spring lengths from the shaped state: the strain between start and end),
+its largest spring, whether the sheet returned (residual strain below ``return_tol``) and
+whether the squeezed or the released surface passes through itself
+(:func:`springfem.intersection.self_intersects`). Each squeeze starts from the shaped state,
+so the steps are independent trials of growing strength.
+
+By default the sheet cannot pass through itself: a contact repulsion between non-bonded
+nodes (:mod:`springfem.contact`) acts during the squeeze and the release. Its default range
+is 0.9 a and stiffness 10 k: at 0.5 a the squeezed 1.9 pi puckered 7 x 7 cylinder still
+passes through itself (a node slips through a triangle, whose centroid is a / sqrt 3 = 0.58 a
+from its corners), and at 1 k the strongest default squeeze (0.1 k) pushes it through.
+The squeezed and the released state of every step can be written as a PVD series
+(``series=``).
 """
 
 from __future__ import annotations
@@ -16,10 +26,15 @@ from __future__ import annotations
 import numpy as np
 
 from springfem import geometry, potentials
+from springfem.contact import Contact
+from springfem.intersection import self_intersects
 from springfem.lattices import spring_lengths
 from springfem.relax import relax
 
-__all__ = ["fit_axis", "springback"]
+__all__ = ["fit_axis", "springback", "CONTACT_RANGE", "CONTACT_STIFFNESS"]
+
+#: Default contact range (units of a) and stiffness (units of k); see the module docstring.
+CONTACT_RANGE, CONTACT_STIFFNESS = 0.9, 10.0
 
 
 def fit_axis(x):
@@ -43,10 +58,18 @@ def _mean_radius(x, point):
     return float(np.mean(np.linalg.norm(x[:, 1:] - point[1:], axis=1)))
 
 
-_STEP_FIELDS = ("strength", "deformation", "residual_strain", "returned", "converged")
+_STEP_FIELDS = ("strength", "deformation", "max_strain", "residual_strain",
+                "max_residual_strain", "returned", "self_intersecting_squeezed",
+                "self_intersecting_released", "converged")
+
+
+def _strains(springs, x, L0):
+    """Relative length change of every spring from ``L0``, shape (n_springs,)."""
+    return (spring_lengths(springs, x) - L0) / L0
 
 
 def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow",
+               contact=True, contact_range=CONTACT_RANGE, contact_stiffness=CONTACT_STIFFNESS,
                series=None, callback=None, checkpoint=None, **relax_options):
     """Squeeze-and-release steps of growing strength on a shaped sheet.
 
@@ -64,6 +87,12 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         below this.
     method : str
         Minimiser (default the gradient flow: which minimum is found matters here).
+    contact : bool
+        Add the contact repulsion between non-bonded nodes (default True), so the sheet
+        cannot pass through itself.
+    contact_range, contact_stiffness : float
+        Its range ``r_c`` (units of a, default 0.9) and stiffness ``k_c`` (units of k,
+        default 10); see :class:`springfem.contact.Contact`.
     series : str or Path, optional
         A ``.pvd`` path: the squeezed and then the released state of every step are written
         there, 2 frames per step (frame ``2 k`` squeezed, ``2 k + 1`` released; time = frame
@@ -78,10 +107,16 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     Returns
     -------
     dict
-        ``steps`` (list of dicts: ``strength``, ``deformation``, ``residual_strain``,
-        ``returned``, ``converged``), ``max_recovered`` (largest deformation after which the
-        sheet returned, before the first irreversible step; 0 if none), ``ipr`` (IPR of the
-        dihedral change at the first irreversible step, None if every step returned),
+        ``steps`` (list of dicts: ``strength``, ``deformation`` (relative decrease of the
+        mean radius), ``max_strain`` (largest relative length change of any spring, squeezed
+        against shaped), ``residual_strain`` (rms relative spring-length change, released
+        against shaped), ``max_residual_strain`` (its largest spring), ``returned``,
+        ``self_intersecting_squeezed``, ``self_intersecting_released``, ``converged``),
+        ``self_intersecting`` (any step's surface passed through itself), ``contact``
+        (None, or the range and stiffness used), ``max_recovered`` (largest deformation
+        after which the sheet returned, before the first irreversible step; 0 if none),
+        ``ipr`` (IPR of the dihedral change at the first irreversible step, None if every
+        step returned),
         ``moved_most`` (nodes that moved most there, after rigid alignment), ``radius`` (of
         the shaped cylinder), ``x_released`` (the first irreversible end state or None) and
         ``series`` (the PVD path or None).
@@ -92,6 +127,10 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         raise ValueError("strengths must be positive and increasing")
     point, radius = fit_axis(x_shaped)
     L0 = spring_lengths(lat.springs, x_shaped)
+    used, touch = None, model.contact  # contact=False keeps the model's own (usually none)
+    if contact:
+        touch = Contact(lat, range=contact_range, stiffness=contact_stiffness)
+        used = {"range": float(contact_range), "stiffness": float(contact_stiffness)}
     r0 = _mean_radius(x_shaped, point)
     opts = dict(relax_options, method=method)
     if callback is not None:  # else keep a callback given among the relax options
@@ -99,22 +138,32 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     steps, states, max_recovered, first = [], [], 0.0, None
     from springfem.store import resume  # the store sits above the protocols
 
-    checkpoint, saved = resume(checkpoint, model, x_shaped, return_tol, method, relax_options)
+    checkpoint, saved = resume(checkpoint, model, x_shaped, return_tol, method, relax_options,
+                               str(used))
     for k, s in enumerate(strengths):
-        # a checkpoint from before the squeezed state was kept cannot fill the series: redo
-        if k < len(saved) and saved[k]["strength"] == s and "x_squeezed" in saved[k]:
+        # a checkpoint from before the squeezed state (or a field) was kept cannot fill the
+        # series: redo
+        if (k < len(saved) and saved[k]["strength"] == s
+                and all(f in saved[k] for f in (*_STEP_FIELDS, "x_squeezed"))):
             step = {f: saved[k][f].item() for f in _STEP_FIELDS}
             squeezed_x, released_x = saved[k]["x_squeezed"], saved[k]["x_released"]
         else:
             squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
-            squeezed = relax(model.with_terms([squeeze]), x_shaped, **opts)
-            released = relax(model, squeezed.x, **opts)
+            # fresh models: each relaxation's contact pattern grows from empty, so a step
+            # does not depend on the steps before it (nor on a resumed checkpoint)
+            squeezed = relax(model.with_terms([squeeze]).with_contact(touch), x_shaped, **opts)
+            released = relax(model.with_contact(touch), squeezed.x, **opts)
             squeezed_x, released_x = squeezed.x, released.x
-            strain = float(np.sqrt(np.mean(((spring_lengths(lat.springs, released_x) - L0)
-                                            / L0) ** 2)))
+            residual = _strains(lat.springs, released_x, L0)
+            strain = float(np.sqrt(np.mean(residual**2)))
             step = {"strength": float(s),
                     "deformation": 1.0 - _mean_radius(squeezed.x, point) / r0,
-                    "residual_strain": strain, "returned": strain < return_tol,
+                    "max_strain": float(np.max(np.abs(_strains(lat.springs, squeezed_x, L0)))),
+                    "residual_strain": strain,
+                    "max_residual_strain": float(np.max(np.abs(residual))),
+                    "returned": strain < return_tol,
+                    "self_intersecting_squeezed": self_intersects(squeezed_x, lat.triangles),
+                    "self_intersecting_released": self_intersects(released_x, lat.triangles),
                     "converged": bool(squeezed.converged and released.converged)}
             if checkpoint is not None:
                 saved = saved[:k]  # a step of other strengths: redo from here
@@ -129,7 +178,10 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         from springfem import io
 
         series = io.write_series(series, lat, iter(states), reference=x_shaped)
+    crossed = any(st["self_intersecting_squeezed"] or st["self_intersecting_released"]
+                  for st in steps)
     out = {"steps": steps, "max_recovered": max_recovered, "radius": radius, "ipr": None,
+           "self_intersecting": bool(crossed), "contact": used,
            "moved_most": [], "x_released": first, "series": series}
     if first is not None:
         hinges = lat.hinges()

@@ -134,8 +134,13 @@ def springback_task(params):
     -------
     dict
         ``eta``, ``max_recovered`` (largest recovered relative deformation),
-        ``first_irreversible`` (deformation of the first step that did not return, NaN if
-        none), ``ipr`` (of its dihedral change, NaN if none), ``n_returned``, ``converged``,
+        ``max_strain_recovered`` (largest strain of any spring among the steps before the
+        first irreversible one), ``first_irreversible`` (deformation of the first step that
+        did not return, NaN if none), ``residual_strain`` (rms strain between start and end
+        after release at that step, NaN if none), ``ipr`` (of its dihedral change, NaN if
+        none), ``n_returned``, ``self_intersecting`` (some step's surface passed through
+        itself; the contact of :func:`springfem.protocols.springback.springback` is on),
+        ``converged``,
         ``time_s``; ``_steps`` (list of dicts), ``_lattice``, ``_x`` (shaped),
         ``_x_released`` (the first irreversible end state or None).
     """
@@ -144,9 +149,14 @@ def springback_task(params):
               edge_springs=0.1, seed=int(params["seed"]))
     sb = springback(r["model"], r["x"], strengths=params["strengths"])
     steps = sb["steps"]
-    kept = [s["deformation"] for s in steps if not s["returned"]]
+    kept = [k for k, s in enumerate(steps) if not s["returned"]]
+    before = steps[:kept[0]] if kept else steps
+    first = steps[kept[0]] if kept else None
     return {"eta": r["eta"], "max_recovered": sb["max_recovered"],
-            "first_irreversible": kept[0] if kept else float("nan"),
+            "max_strain_recovered": max((s["max_strain"] for s in before), default=0.0),
+            "first_irreversible": first["deformation"] if first else float("nan"),
+            "residual_strain": first["residual_strain"] if first else float("nan"),
+            "self_intersecting": bool(sb["self_intersecting"]),
             "ipr": float("nan") if sb["ipr"] is None else float(sb["ipr"]),
             "n_returned": sum(s["returned"] for s in steps),
             "converged": bool(r["converged"] and all(s["converged"] for s in steps)),
@@ -187,7 +197,9 @@ def springback_experiment(out_dir, *, quick=False, executor=None, progress=None)
     for r in rows:
         del r["strengths"]
     summary = ensemble.summarise(rows, by=["n"], values=["eta", "max_recovered",
-                                                         "first_irreversible", "ipr"])
+                                                         "max_strain_recovered",
+                                                         "first_irreversible",
+                                                         "residual_strain", "ipr"])
     steps = [{"seed": r["seed"], **s} for r in rows for s in r["_steps"]]
     files = write_outputs(out_dir, "springback", rows, summary, tables={"steps": steps},
                           plot=lambda path: _plot_springback(path, rows))
@@ -198,7 +210,9 @@ def springback_experiment(out_dir, *, quick=False, executor=None, progress=None)
                                   first["_x_released"], reference=first["_x"]))
     cols = [("n", "n"), ("runs", "count")]
     for key, head in (("eta", "eta"), ("max_recovered", "max recovered"),
-                      ("first_irreversible", "first irreversible"), ("ipr", "IPR")):
+                      ("max_strain_recovered", "max spring strain recovered"),
+                      ("first_irreversible", "first irreversible"),
+                      ("residual_strain", "its residual strain"), ("ipr", "IPR")):
         cols += [(f"{head} mean", f"{key}_mean"), ("SE", f"{key}_se"),
                  ("min", f"{key}_min"), ("max", f"{key}_max")]
     table = markdown_table(summary, cols, digits=3)
@@ -207,7 +221,12 @@ def springback_experiment(out_dir, *, quick=False, executor=None, progress=None)
              "shaped state; deformation = relative decrease of the mean radius; returned when "
              "the rms spring-length change after release is below 1e-3; IPR of the dihedral "
              "change at the first irreversible step (of "
-             f"{len(first['_lattice'].hinges())} hinges)"]
+             f"{len(first['_lattice'].hinges())} hinges); residual strain = rms relative "
+             "spring-length change between the shaped state and the released one at that "
+             "step; max spring strain = the largest relative length change of any spring while "
+             "squeezed; contact repulsion on (range 0.9 a, stiffness 10 k): "
+             f"{sum(r['self_intersecting'] for r in rows)} of {len(rows)} runs passed through "
+             "themselves"]
     notes += convergence_notes(rows)
     return Report("springback", "7 x 7 puckered sheet (edge springs 0.1, paper bending) on a "
                   "1.9 pi cylinder, squeezed towards its axis and released, gradient flow, "
