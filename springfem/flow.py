@@ -34,7 +34,7 @@ KICK = 1e-3
 __all__ = ["flow"]
 
 
-def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3, rtol=0.0,
+def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5, rtol=0.0,
          basin=1e-2, dt=None, extrapolate=True, callback=None, backend="", radius=None,
          max_radius=None):
     """Follow the gradient flow from ``u0`` to a minimum.

@@ -29,7 +29,7 @@ Ensembles (30 realisations each, seeds 0..29; ``--quick``: 4):
   protocol does (:func:`springfem.protocols.shape.wrapped_start`);
 - ``puckered flat paper``: the puckered 7 x 7 sheet, flat plus seeded noise, paper bending.
 
-Run: ``springfem bench fidelity [--out DIR] [--quick] [--jobs J] [--only TEXT]``.
+Run: ``springfem bench fidelity [--out DIR] [--quick] [--jobs J] [--only TEXT] [--tols T,...]``.
 """
 
 from __future__ import annotations
@@ -161,6 +161,9 @@ def add_arguments(parser):
                         help="worker processes (default 1)")
     parser.add_argument("--only", metavar="TEXT", default=None,
                         help="run only the ensembles whose name contains TEXT")
+    parser.add_argument("--tols", metavar="T,T,...", default=None,
+                        help="step-error tolerances, loose to tight (default "
+                             + ",".join(f"{t:g}" for t in TOLERANCES) + ")")
 
 
 def _summary(rows):
@@ -181,7 +184,7 @@ def chosen_tol(summary):
     reference's minimum, or None: per ensemble the first (loosest) tolerance that passes,
     then the tightest of those."""
     first = {}
-    for s in summary:
+    for s in summary:  # tolerances run loose to tight: keep each ensemble's loosest pass
         if s["same"] == s["count"]:
             first[s["ensemble"]] = max(first.get(s["ensemble"], 0.0), s["tol"])
     names = {s["ensemble"] for s in summary}
@@ -230,7 +233,9 @@ def run(args):
     """Run the benchmark; write FIDELITY.md and fidelity.csv (rows as they come)."""
     argv = ([f"--out {args.out}"] + (["--quick"] if args.quick else [])
             + ([f"--jobs {args.jobs}"] if args.jobs != 1 else [])
-            + ([f"--only {args.only!r}"] if args.only else []))
+            + ([f"--only {args.only!r}"] if args.only else [])
+            + ([f"--tols {args.tols}"] if args.tols else []))
+    tols = TOLERANCES if not args.tols else tuple(float(t) for t in args.tols.split(","))
     names = [n for n in ENSEMBLES if args.only is None or args.only in n]
     seeds = range(4 if args.quick else 30)
     out = Path(args.out)
@@ -244,7 +249,7 @@ def run(args):
         writer.writeheader()
         for name in names:
             cached = {}
-            for tol in TOLERANCES:
+            for tol in tols:
                 params = [{"ensemble": name, "seed": s, "tols": [tol],
                            "ref": cached.get(s)} for s in seeds]
                 done = ensemble.run(realisation, params, executor=executor, merge=False)
