@@ -201,6 +201,8 @@ class KrylovFactor:
     ----------
     nfactor, nanalyze : int
         ``factor`` calls, and full AMG setups among them.
+    nsolve : int
+        V-cycles applied (each CG iteration of ``solve`` applies one).
     last_cg_iterations : int
         CG iterations of the last ``solve``.
     last_converged : bool
@@ -234,6 +236,7 @@ class KrylovFactor:
         self.amg_options = dict(amg_options or {})
         self.nfactor = 0
         self.nanalyze = 0
+        self.nsolve = 0
         self.shift = 0.0
         self.last_cg_iterations = 0
         self.last_converged = True
@@ -333,6 +336,7 @@ class KrylovFactor:
         """One V-cycle of the current hierarchy: ``z ~ (A + shift I)^{-1} r``."""
         if self._h is None:
             raise RuntimeError("factor() has not succeeded yet")
+        self.nsolve += 1
         return self._h.vcycle(np.asarray(r, dtype=float))
 
     def matvec(self, x):

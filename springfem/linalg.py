@@ -143,6 +143,7 @@ class CholmodFactor:
         self._pattern = None
         self.nfactor = 0
         self.nanalyze = 0
+        self.nsolve = 0
 
     def factor(self, A, shift=0.0):
         """Factorise ``A + shift I``; raise NotPositiveDefinite if it is not SPD."""
@@ -164,6 +165,7 @@ class CholmodFactor:
 
     def solve(self, b):
         """Solve ``(A + shift I) x = b`` with the current factor."""
+        self.nsolve += 1
         return self._factor.solve_A(b)
 
     def nnz_factor(self):
@@ -180,6 +182,7 @@ class ScipyFactor:
         self.dense_max = dense_max
         self.nfactor = 0
         self.nanalyze = 0
+        self.nsolve = 0
         self._solve = None
 
     def factor(self, A, shift=0.0):
@@ -207,6 +210,7 @@ class ScipyFactor:
 
     def solve(self, b):
         """Solve with the current factor."""
+        self.nsolve += 1
         return self._solve(b)
 
 

@@ -45,6 +45,9 @@ class DirectSubproblem:
         A step with ``(1 - tol) radius <= |p| <= (1 + tol) radius`` counts as on the boundary.
     """
 
+    #: A direct factorisation: the saddle test factorises, see :func:`negative_curvature`.
+    direct = True
+
     def __init__(self, factor, max_factor=4, tol=0.5):
         self.factor = factor
         self.max_factor = max_factor
@@ -115,6 +118,10 @@ class DirectSubproblem:
         self._hint = lam / 2 if lam > floor else None
         return p, hits, lam
 
+    def norm(self, p):
+        """The trust-region norm: Euclidean."""
+        return float(np.linalg.norm(p))
+
 
 #: Fractions of a rejected step tried along its direction before the region shrinks: on
 #: random sheets from flat (``benchmarks/relax.py``) this cut the iterations from 67 to 39
@@ -142,7 +149,8 @@ def negative_curvature(H, subproblem, noise=0.0):
     Parameters
     ----------
     H : scipy.sparse.csr_matrix, shape (n, n)
-    subproblem : DirectSubproblem or springfem.krylov.SteihaugSubproblem
+    subproblem : DirectSubproblem, springfem.lagged.LaggedNewtonCG or
+        springfem.krylov.SteihaugSubproblem (``direct`` says whether its factor factorises)
     noise : float
         Curvature that residual forces of the size of the gradient tolerance can create
         (about ``gtol / a``, units of k): eigenvalues above ``-SADDLE_NOISE * noise`` (and
@@ -157,7 +165,7 @@ def negative_curvature(H, subproblem, noise=0.0):
     scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
     factor = getattr(subproblem, "factor", None)
     n = H.shape[0]
-    if isinstance(subproblem, DirectSubproblem):
+    if getattr(subproblem, "direct", False):
         try:
             factor.factor(H, SHIFT_FLOOR * scale)
             return None
@@ -205,14 +213,16 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
         Provides ``evaluate(u, order)``, ``full(u)``, ``n`` and ``scale`` (typical length).
     u0 : ndarray, shape (n,)
         Start (reduced unknowns).
-    subproblem : DirectSubproblem or springfem.krylov.SteihaugSubproblem
-        ``solve(H, g, radius) -> (p, hits_boundary, shift)`` and ``nfactor``.
+    subproblem : DirectSubproblem, springfem.lagged.LaggedNewtonCG or SteihaugSubproblem
+        ``solve(H, g, radius) -> (p, hits_boundary, shift)``, ``nfactor`` and optionally
+        ``norm(p)``, the norm in which the trust region is measured (default Euclidean).
     gtol : float
         Convergence when the gradient max-norm is <= gtol (units of k a).
     maxiter : int
         Maximum number of iterations.
     radius, max_radius : float, optional
-        Initial and largest trust radius (Euclidean norm over all unknowns, units of length).
+        Initial and largest trust radius (in the subproblem's norm over all unknowns, units
+        of length: Euclidean, or the lagged preconditioner's ``|p|_M``).
         Defaults: ``0.1 a sqrt(n / 3)``, and the larger of 1000 times that and 10 times the
         start's extent (the root sum of squared node distances from their centroid), ``a``
         the problem's scale.
@@ -231,6 +241,7 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     RelaxResult
     """
     t0 = time.perf_counter()
+    norm = getattr(subproblem, "norm", np.linalg.norm)
     u = np.array(u0, dtype=float)
     base = 0.1 * problem.scale * np.sqrt(max(problem.n, 3) / 3)
     radius = base if radius is None else float(radius)
@@ -261,10 +272,11 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
         if v is None:
             p, hits, lam = subproblem.solve(H, g, radius)
         else:  # a saddle: step onto the boundary along the negative-curvature direction
+            v = v / norm(v)
             p, hits, lam = radius * (v if g @ v <= 0 else -v), True, 0.0
+        pn = norm(p)
         pred = _pred(g, H, p)
         E1, g1, H1 = problem.evaluate(u + p, 2)
-        pn = np.linalg.norm(p)
         if not (np.isfinite(E1) and np.all(np.isfinite(g1))):
             rho = -np.inf
         elif abs(E - E1) <= 1e3 * np.finfo(float).eps * max(abs(E), abs(E1), 1e-300):
@@ -304,6 +316,11 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     return _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend)
 
 
+def _nsolve(subproblem):
+    """Linear solves (or preconditioner applications) of the subproblem's factor so far."""
+    return int(getattr(getattr(subproblem, "factor", None), "nsolve", 0))
+
+
 def _check_finite(E, g, where):
     if not np.isfinite(E) or not np.all(np.isfinite(g)):
         raise ValueError(f"non-finite energy or gradient at {where} (E = {E})")
@@ -312,6 +329,7 @@ def _check_finite(E, g, where):
 def _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend):
     msg = RelaxResult.STATUS_MESSAGES.get(status, "running")
     return RelaxResult(x=problem.full(u), u=u, energy=float(E), grad_norm=float(gn), nit=nit,
-                       nfactor=subproblem.nfactor, converged=status == 0, status=status,
+                       nfactor=subproblem.nfactor, nsolve=_nsolve(subproblem),
+                       converged=status == 0, status=status,
                        message=msg, success=status == 0, method=method, backend=backend,
                        history=hist)

@@ -12,10 +12,11 @@ from springfem.threads import blas_threads, threads_for
 
 __all__ = ["relax", "METHODS", "MAXITER"]
 
-METHODS = ("newton", "flow", "lbfgs", "fire")
+METHODS = ("newton", "flow", "lbfgs", "fire", "plbfgs")
 
 #: Default iteration limits per method.
-MAXITER = {"newton": 1000, "flow": 2000, "lbfgs": 100_000, "fire": 1_000_000}
+MAXITER = {"newton": 1000, "flow": 2000, "lbfgs": 100_000, "fire": 1_000_000,
+           "plbfgs": 100_000}
 
 
 def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=1e-10,
@@ -27,14 +28,18 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     model : springfem.Model
     x0 : array_like, shape (N, 3) or (3N,), optional
         Start positions (default: the lattice's points).
-    method : {"newton", "flow", "lbfgs", "fire"}
-        ``newton``: trust-region Newton with sparse factorisations (default);
+    method : {"newton", "flow", "lbfgs", "fire", "plbfgs"}
+        ``newton``: trust-region Newton (default): Steihaug-Toint PCG on the current
+        Hessian, preconditioned by the lagged factor of an earlier shifted Hessian
+        (:mod:`springfem.lagged`), or the exact shifted-factorisation subproblem with
+        ``subproblem="exact"``;
         ``flow``: implicit overdamped gradient flow, then Newton in the minimum's basin (the
         physical relaxation: use it when which minimum is found matters);
-        ``lbfgs``: scipy's L-BFGS-B; ``fire``: FIRE (Bitzek et al. 2006).
+        ``lbfgs``: scipy's L-BFGS-B; ``fire``: FIRE (Bitzek et al. 2006); ``plbfgs``:
+        L-BFGS preconditioned by a lagged factor of the Hessian (:mod:`springfem.plbfgs`).
     backend : {"cholmod", "krylov", "scipy"}, optional
-        Linear algebra for ``newton`` and ``flow``. Default: ``cholmod`` when scikit-sparse
-        is installed, else a fallback (with one warning).
+        Linear algebra for ``newton``, ``flow`` and ``plbfgs``. Default: ``cholmod`` when
+        scikit-sparse is installed, else a fallback (with one warning).
     constraints : springfem.Constraints, optional
         Fixed / line / plane / prescribed nodes, removed from the unknowns.
     gtol : float
@@ -47,9 +52,14 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         Called with an intermediate :class:`~springfem.result.RelaxResult` after each
         iteration; returning True stops the run (status 3).
     **options
-        Method options: ``radius``, ``max_radius`` (newton, flow's final phase); ``tol``,
+        Method options: ``radius``, ``max_radius`` (newton, flow's final phase);
+        ``subproblem`` (``"cg"``, default, or ``"exact"``), ``refresh`` (PCG iterations
+        above which the lagged factor is renewed, default 20 on direct backends) and
+        ``cg_iterations`` (PCG iterations per subproblem, default 40) (newton, flow's final
+        phase); ``tol``,
         ``rtol``, ``basin``, ``dt`` and ``extrapolate`` (flow); ``ordering`` (cholmod);
-        ``maxcor`` (lbfgs); ``dt``, ``dt_max`` (fire).
+        ``maxcor`` (lbfgs, plbfgs); ``refactor_every``, ``maxstep`` (plbfgs); ``dt``, ``dt_max``
+        (fire).
 
     Returns
     -------
@@ -87,6 +97,12 @@ def _solve(problem, method, backend, gtol, maxiter, callback, options):
     backend = linalg.default_backend(problem.n) if backend is None else backend
     if backend not in linalg.BACKENDS:
         raise ValueError(f"backend must be one of {linalg.BACKENDS}, got {backend!r}")
+    if method == "plbfgs":
+        from springfem.plbfgs import plbfgs
+
+        factor = _factor(backend, options, problem)
+        return plbfgs(problem, u0, factor, gtol=gtol, maxiter=maxiter, callback=callback,
+                      backend=backend, **options)
     factor, subproblem = _linear_algebra(backend, options, problem)
     kw = {k: options.pop(k) for k in ("radius", "max_radius") if k in options}
     if method == "newton":
@@ -126,10 +142,33 @@ def _check_gtol(model, x, gtol):
                       RuntimeWarning, stacklevel=3)
 
 
+#: Trust-region subproblems of ``newton`` (option ``subproblem``).
+SUBPROBLEMS = ("cg", "exact")
+
+
 def _linear_algebra(backend, options, problem):
     """The (factor, trust-region subproblem) pair for a backend; pops its options."""
+    from springfem.lagged import LaggedNewtonCG
     from springfem.newton import DirectSubproblem
 
+    kind = options.pop("subproblem", "cg")
+    if kind not in SUBPROBLEMS:
+        raise ValueError(f"subproblem must be one of {SUBPROBLEMS}, got {kind!r}")
+    lagged = {k: options.pop(k) for k in ("refresh", "cg_iterations") if k in options}
+    if "cg_iterations" in lagged:
+        lagged["maxiter"] = lagged.pop("cg_iterations")
+    factor = _factor(backend, options, problem)
+    if backend == "krylov":
+        from springfem import krylov
+
+        sub = krylov.SteihaugSubproblem(factor) if kind == "exact" else None
+    else:
+        sub = DirectSubproblem(factor) if kind == "exact" else None
+    return factor, LaggedNewtonCG(factor, **lagged) if sub is None else sub
+
+
+def _factor(backend, options, problem):
+    """The factor object of a backend; pops its options."""
     if backend == "krylov":
         from springfem import krylov
 
@@ -138,10 +177,8 @@ def _linear_algebra(backend, options, problem):
             # Rigid-body modes of the start as AMG near-null space: 2-3x fewer CG iterations
             # than translations alone on thin sheets (benchmarks/krylov.py).
             kopts["near_null"] = krylov.rigid_body_modes(problem.x_base, dofs=problem.free_dofs)
-        factor = krylov.KrylovFactor(**kopts)
-        return factor, krylov.SteihaugSubproblem(factor)
+        return krylov.KrylovFactor(**kopts)
     fopts = {"ordering": options.pop("ordering")} if "ordering" in options else {}
     if backend == "cholmod" and not linalg.have_cholmod():
         raise ValueError("backend 'cholmod' needs scikit-sparse, which is not installed")
-    factor = linalg.make_factor(backend, **fopts)
-    return factor, DirectSubproblem(factor)
+    return linalg.make_factor(backend, **fopts)

@@ -56,7 +56,9 @@ class RelaxResult(OptimizeResult):
     nit : int
         Iterations taken.
     nfactor : int
-        Sparse factorisations performed (0 for gradient-only methods).
+        Sparse factorisations performed (0 for gradient-only methods), failed ones included.
+    nsolve : int
+        Solves with a factor (or AMG V-cycles on the Krylov backend) performed.
     converged : bool
         True only if ``grad_norm <= gtol``.
     status : int

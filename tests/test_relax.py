@@ -21,15 +21,18 @@ def _aligned_distance(x, y):
 @pytest.fixture(scope="module")
 def random_sheet():
     """Random 8 x 8 sheet with edge springs (relaxed reference) and paper bending."""
+    # Its edge springs are relaxed in the minimum the exact-subproblem Newton finds.
     lat, model, res = relaxed_flat(springfem.lattices.random(8, 8, seed=3), bending="paper",
-                                   edge_springs=0.1, seed=1)
+                                   edge_springs=0.1, seed=1,
+                                   relax_options={"subproblem": "exact"})
     return lat, model, res
 
 
 def test_newton_converges_quadratically_from_flat(random_sheet):
     lat, _, _ = random_sheet
     model = springfem.Model(lat, bending="paper")
-    res = springfem.relax(model, flat_start(lat, 1e-3, seed=5))
+    # The exact subproblem (a factorisation per iteration) gives Newton's quadratic rate.
+    res = springfem.relax(model, flat_start(lat, 1e-3, seed=5), subproblem="exact")
     assert res.converged and res.grad_norm <= 1e-10
     assert res.status == 0 and res.nfactor >= res.nit
     g = res.history["grad_norm"]
@@ -146,7 +149,8 @@ def _explicit_flow(model, x0, t_end):
 
 def test_flow_lands_where_the_explicit_flow_goes():
     # A small sheet with stiff bending so that the explicit flow settles in a short time; for
-    # this start plain Newton ends in another minimum, so the case tells the two apart.
+    # this start Newton with the exact subproblem ends in another minimum, so the case tells
+    # the two apart.
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(5, 5, seed=3), 0.1)
     model = springfem.Model(lat, bending="paper", C=0.02)
     x0 = flat_start(lat, 0.05, seed=2)
@@ -157,7 +161,7 @@ def test_flow_lands_where_the_explicit_flow_goes():
     # follows (to t ~ 3e4) is finished by a tightly controlled implicit flow.
     polished = springfem.relax(model, x_explicit, method="flow", tol=1e-5)
     assert kabsch(res.x, polished.x)[2] < 1e-6
-    assert kabsch(springfem.relax(model, x0).x, polished.x)[2] > 1e-2
+    assert kabsch(springfem.relax(model, x0, subproblem="exact").x, polished.x)[2] > 1e-2
 
 
 @pytest.mark.parametrize("method,backend", [("newton", b) for b in BACKENDS]

@@ -2,8 +2,9 @@
 
 ``springfem bench precision [SCENE ...] --out DIR [--budget S] [--quick]``
 
-For each scene, every applicable solver/backend (newton and flow with cholmod, krylov and
-scipy (small sheets only); lbfgs; fire) relaxes the same start. Along the run a callback
+For each scene, every applicable solver/backend (newton -- lagged-preconditioner Newton-CG --
+and flow with cholmod, krylov and scipy (small sheets only); newton-exact, Newton with the
+exact subproblem; plbfgs; lbfgs; fire) relaxes the same start. Along the run a callback
 records the wall time and a copy of the positions (all iterations at first, then on a
 geometric grid in time so that memory stays bounded); the errors are computed after the
 run, and the time spent inside the callback is subtracted from the clock, so measuring
@@ -13,13 +14,14 @@ does not inflate the timed cost. Per sample:
 - ``position_error``: ||x - x*|| / sqrt(N) after the best rigid alignment (Kabsch),
 - ``grad_norm``: gradient max-norm over the free coordinates (units of k a).
 
-The reference x* is newton/cholmod driven to the round-off floor (it stops when the
-gradient has not improved for a few iterations). Its own uncertainty, the *reference floor*,
-is measured by perturbing x* by 1e-8 a and polishing again: position errors below that floor
-carry no information. A run whose end point is further than ``--same-tol`` (1e-3 a) from x*
-landed in a different minimum: it is flagged, and measured against that minimum, located by
-polishing its end point with newton/cholmod to the floor (minima B, C, ... ; runs that end
-in the same one share it). Ratios to the fastest are taken among the runs of one minimum.
+The reference x* is newton-exact/cholmod (Newton with the exact subproblem) driven to the
+round-off floor (it stops when the gradient has not improved for a few iterations). Its own
+uncertainty, the *reference floor*, is measured by perturbing x* by 1e-8 a and polishing
+again: position errors below that floor carry no information. A run whose end point is
+further than ``--same-tol`` (1e-3 a) from x* landed in a different minimum: it is flagged,
+and measured against that minimum, located by polishing its end point with
+newton-exact/cholmod to the floor (minima B, C, ... ; runs that end in the same one share it).
+Ratios to the fastest are taken among the runs of one minimum.
 
 Outputs in DIR: ``precision.csv`` (one row per sample), ``precision.json`` (per run summary),
 ``precision.md`` (the time each run needs to reach position error 1e-4, 1e-8 and 1e-12, and
@@ -49,12 +51,24 @@ def _direct():
 
 
 def reference_run():
-    """The run that computes x*: ``newton/cholmod``, or ``newton/scipy`` without CHOLMOD."""
-    return f"newton/{_direct()}"
+    """The run that computes x*: Newton with the exact subproblem (a direct solve per step)
+    on ``cholmod``, or on ``scipy`` without CHOLMOD."""
+    return f"newton-exact/{_direct()}"
 
 
-RUNS = ("newton/cholmod", "newton/krylov", "newton/scipy", "flow/cholmod", "flow/krylov",
-        "flow/scipy", "lbfgs", "fire")
+#: ``method/backend``; ``newton-exact`` is Newton with ``subproblem="exact"``.
+RUNS = ("newton/cholmod", "newton-exact/cholmod", "newton/krylov", "newton-exact/krylov",
+        "newton/scipy", "plbfgs/cholmod", "flow/cholmod", "flow/krylov", "flow/scipy", "lbfgs",
+        "fire")
+
+
+def run_options(run):
+    """``(method, relax keyword arguments)`` of a run name such as ``newton-exact/cholmod``."""
+    method, _, backend = run.partition("/")
+    kw = {"backend": backend} if backend else {}
+    if method.endswith("-exact"):
+        method, kw["subproblem"] = method[:-len("-exact")], "exact"
+    return method, kw
 #: Position errors (units of a) of the table.
 TARGETS = (1e-4, 1e-8, 1e-12)
 CSV_COLUMNS = ("scene", "run", "sample", "iteration", "time_s", "energy", "energy_error",
@@ -93,7 +107,7 @@ def add_arguments(parser):
                         help="wall-time budget per run, seconds (default 300)")
     parser.add_argument("--reference-budget", type=float, default=None,
                         help="wall-time budget of the reference run, which is also the "
-                             "newton/cholmod run (default --budget)")
+                             "newton-exact/cholmod run (default --budget)")
     parser.add_argument("--scipy-max", type=int, default=2500,
                         help="largest number of nodes for the scipy backend (default 2500)")
     parser.add_argument("--same-tol", type=float, default=1e-3,
@@ -249,8 +263,7 @@ def _relax_run(model, cons, x0, run, recorder, gtol):
     """Relax with one ``method/backend``; returns (RelaxResult, total seconds)."""
     from springfem import relax
 
-    method, _, backend = run.partition("/")
-    kw = {"backend": backend} if backend else {}
+    method, kw = run_options(run)
     maxiter = {"newton": 100_000, "flow": 100_000}.get(method)
     recorder.start()
     res = relax(model, x0, method=method, constraints=cons, gtol=gtol, maxiter=maxiter,
@@ -259,14 +272,14 @@ def _relax_run(model, cons, x0, run, recorder, gtol):
 
 
 def reference_minimum(model, cons, x0, budget, progress=None, perturb=1e-8, seed=0):
-    """x* by newton/cholmod to the round-off floor, and the floor of position errors.
+    """x* by newton-exact/cholmod to the round-off floor, and the floor of position errors.
 
     Returns
     -------
     dict
         ``x`` (N, 3), ``energy``, ``grad_norm``, ``converged`` (within the budget, the
         gradient max-norm reached 1e-14 k a, or stopped improving below 1e-11), ``time_s``,
-        ``status``, ``result`` and ``recorder`` (the run, reused as the newton/cholmod
+        ``status``, ``result`` and ``recorder`` (the run, reused as the newton-exact/cholmod
         curve: the same computation), and ``floor``: the aligned rms distance between x* and
         x* perturbed by ``perturb`` a and polished the same way (what round-off leaves
         undetermined in x*; NaN when x* did not converge).
@@ -285,7 +298,7 @@ def reference_minimum(model, cons, x0, budget, progress=None, perturb=1e-8, seed
         if cons is not None:  # keep the constrained coordinates where they are
             x_pert = np.where(_free_mask(model, cons, x), x_pert, x)
         polished = relax(model, x_pert, method="newton", backend=_direct(), constraints=cons,
-                         gtol=1e-14, callback=Recorder(budget, patience=4))
+                         gtol=1e-14, callback=Recorder(budget, patience=4), subproblem="exact")
         floor = _aligned_rms(polished.x, x) if cons is None else _rms(polished.x, x)
         floor_energy = abs(float(polished.energy) - float(res.energy))
     return {"x": x, "energy": float(res.energy), "grad_norm": float(res.grad_norm),
@@ -355,7 +368,7 @@ def _which_minimum(model, cons, res, run, minima, args, dist):
     from springfem import relax
 
     polished = relax(model, res.x, method="newton", backend=_direct(), constraints=cons,
-                     gtol=1e-14, callback=Recorder(args.budget, patience=4))
+                     gtol=1e-14, callback=Recorder(args.budget, patience=4), subproblem="exact")
     label = f"{chr(ord('A') + len(minima))} (from {run})"
     minima.append({"label": label, "x": np.asarray(polished.x), "energy": polished.energy,
                    "grad_norm": float(polished.grad_norm)})
@@ -367,8 +380,8 @@ def _one_run(model, cons, x0, run, ref, args, progress, minima):
     if run == reference_run():  # the reference run is this computation: reuse it
         rec, res, t = ref["recorder"], ref["result"], ref["time_s"]
     else:
-        rec = Recorder(args.budget, patience=6 if run.split("/")[0] in ("newton", "flow")
-                       else None, progress=progress)
+        lagged = run_options(run)[0] in ("newton", "flow", "plbfgs")
+        rec = Recorder(args.budget, patience=6 if lagged else None, progress=progress)
         try:
             res, t = _relax_run(model, cons, x0, run, rec, 1e-14)
         except Exception as err:  # a solver failure is a measured outcome, not a crash
@@ -612,8 +625,7 @@ def _warm_up():
     lat = springfem.lattices.random(3, 3, seed=0)
     model = springfem.Model(lat, bending="paper")
     for r in RUNS:
-        method, _, backend = r.partition("/")
-        if backend == "cholmod" and not have_cholmod():
+        method, kw = run_options(r)
+        if kw.get("backend") == "cholmod" and not have_cholmod():
             continue
-        kw = {"backend": backend} if backend else {}
         springfem.relax(model, lat.points + 1e-3, method=method, maxiter=50, **kw)

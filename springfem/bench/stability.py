@@ -254,7 +254,13 @@ def dangling(bending):
         keep = ~np.all(lat.springs == [0, 1], axis=1)
         lat = L.Lattice(lat.points, lat.triangles, lat.springs[keep], lat.rest_length[keep],
                         1.0, a=lat.a)
-        return Setup(springfem.Model(lat, bending=bending), _noisy(lat))
+        setup = Setup(springfem.Model(lat, bending=bending), _noisy(lat))
+        if bending:
+            # The node hangs on a mode of curvature ~1e-12 k: at |g| = gtol its position is
+            # fixed only to |g| / 1e-12 a, so agreement between backends needs the same path
+            # to round-off, which only the exact subproblem (a direct solve per step) gives.
+            setup.options = {"newton": {"subproblem": "exact"}}
+        return setup
     return build
 
 
