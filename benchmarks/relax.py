@@ -3,10 +3,19 @@
 Sheets: ``random(n, n)`` with edge springs (ratio 0.1, rest lengths from the flat reference)
 and paper hinges, started flat plus 1e-3 a seeded out-of-plane noise, relaxed to gradient
 max-norm 1e-8. Each run is capped in wall time (``--cap`` seconds); a capped run reports the
-gradient it reached, and its ratio to Newton is then a lower bound (shown as ">").
+gradient it reached, and its time ratios are then bounds (shown with ">" or "<").
 Each (size, solver) runs in a fresh process so its peak resident memory is its own.
 
-Run: ``python benchmarks/relax.py [--sizes 10 32 100 316] [--cap 600] [--methods ...]``
+Runs are ``method/backend``; ``newton`` is the default trust-region Newton-CG with the lagged
+preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation subproblem.
+Per run: iterations, factorisations (failed rungs of the shift ladders included), linear
+solves (applications of a factor, or AMG V-cycles), evaluations (energy and gradient, with
+the Hessian assemblies among them), the wall time split into assembly (energy, gradient and
+Hessian evaluations), factorisation, solves and the rest, and the ratio of its time to
+L-BFGS, FIRE and newton-exact on the same sheet in the same run (``--runs`` order: those
+three should come first for the ratios of the others to be filled in).
+
+Run: ``python benchmarks/relax.py [--sizes 10 32 100 316] [--cap 600] [--runs ...]``
 """
 
 from __future__ import annotations
@@ -18,36 +27,95 @@ import subprocess
 import sys
 import time
 
-RUNS = ["newton/cholmod", "newton/krylov", "newton/scipy", "flow/cholmod", "lbfgs", "fire"]
+RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton/krylov",
+        "plbfgs/cholmod", "flow/cholmod", "newton/scipy"]
+#: Runs whose times are the denominators of the ratio columns.
+BASES = {"lbfgs": "vs_lbfgs", "fire": "vs_fire", "newton-exact/cholmod": "vs_exact"}
+
+
+class _Meter:
+    """Wall time and calls of the methods that assemble, factorise and solve."""
+
+    def __init__(self):
+        self.time = {"assembly": 0.0, "factor": 0.0, "solve": 0.0}
+        self.calls = {"evaluate": 0, "hessian": 0}
+        self._depth = 0
+
+    def wrap(self, cls, name, bucket):
+        real = getattr(cls, name)
+        meter = self
+
+        def timed(obj, *args, **kw):
+            if meter._depth:  # nested (a solve inside a solve): counted by the outer call
+                return real(obj, *args, **kw)
+            meter._depth += 1
+            t = time.perf_counter()
+            try:
+                return real(obj, *args, **kw)
+            finally:
+                meter.time[bucket] += time.perf_counter() - t
+                meter._depth -= 1
+                if name == "evaluate":
+                    meter.calls["evaluate"] += 1
+                    order = args[1] if len(args) > 1 else kw.get("order", 2)
+                    meter.calls["hessian"] += order >= 2
+
+        setattr(cls, name, timed)
+
+
+def _install_meter():
+    from springfem import constraints, krylov, linalg
+
+    m = _Meter()
+    m.wrap(constraints.Problem, "evaluate", "assembly")
+    for cls in (linalg.CholmodFactor, linalg.ScipyFactor, krylov.KrylovFactor):
+        m.wrap(cls, "factor", "factor")
+        m.wrap(cls, "solve", "solve")
+    m.wrap(krylov.KrylovFactor, "precondition", "solve")
+    return m
 
 
 def one(side, run, cap, gtol=1e-8):
     """Relax one sheet with one solver; returns a dict of measurements."""
     import springfem
+    from springfem.bench.precision import run_options
     from springfem.protocols.shape import flat_start
 
+    meter = _install_meter()
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=0))
     model = springfem.Model(lat, bending="paper")
     x0 = flat_start(lat, 1e-3, seed=0)
-    method, _, backend = run.partition("/")
+    method, kw = run_options(run)
     t0 = time.perf_counter()
 
     def stop(_):
         return time.perf_counter() - t0 > cap
 
-    res = springfem.relax(model, x0, method=method, backend=backend or None, gtol=gtol,
-                          callback=stop)
-    return {"nodes": lat.n_nodes, "run": run, "time_s": time.perf_counter() - t0,
-            "nit": int(res.nit), "nfactor": int(res.nfactor), "grad_norm": float(res.grad_norm),
+    res = springfem.relax(model, x0, method=method, gtol=gtol, callback=stop, **kw)
+    total = time.perf_counter() - t0
+    lowest = _lowest_eigenvalue(model, res.x) if lat.n_nodes <= 1100 else float("nan")
+    t = meter.time
+    return {"nodes": lat.n_nodes, "run": run, "time_s": total, "nit": int(res.nit),
+            "nfactor": int(res.get("nfactor", 0)), "nsolve": int(res.get("nsolve", 0)),
+            "nfev": meter.calls["evaluate"], "nhess": meter.calls["hessian"],
+            "assembly_s": t["assembly"], "factor_s": t["factor"], "solve_s": t["solve"],
+            "rest_s": total - sum(t.values()), "grad_norm": float(res.grad_norm),
             "energy": float(res.energy), "converged": bool(res.converged),
-            "capped": res.status == 3,
+            "capped": res.status == 3, "lowest_eig": lowest,
             "peak_rss_GB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}
+
+
+def _lowest_eigenvalue(model, x):
+    """Lowest Hessian eigenvalue at x, rigid-body zeros included (dense, small sheets)."""
+    import numpy as np
+
+    return float(np.linalg.eigvalsh(model.hessian(x).toarray())[0])
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[10, 32, 100, 316])
-    p.add_argument("--runs", nargs="+", default=RUNS, choices=RUNS)
+    p.add_argument("--runs", nargs="+", default=RUNS)
     p.add_argument("--cap", type=float, default=600.0, help="wall-time cap per run (s)")
     p.add_argument("--scipy-max", type=int, default=10_000, help="largest N for newton/scipy")
     p.add_argument("--jsonl", help="also append every record to this file")
@@ -56,14 +124,15 @@ def main(argv=None):
     if args.one:
         print(json.dumps(one(int(args.one[0]), args.one[1], args.cap)))
         return 0
-    cols = ["nodes", "run", "time_s", "nit", "nfactor", "grad_norm", "converged", "peak_rss_GB",
-            "vs_newton"]
+    cols = ["nodes", "run", "nit", "nfactor", "nsolve", "nfev", "nhess", "time_s", "assembly_s",
+            "factor_s", "solve_s", "rest_s", "grad_norm", "converged", "lowest_eig",
+            "peak_rss_GB", *BASES.values()]
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for side in args.sizes:
-        base = None
+        base = {}
         for run in args.runs:
-            if run == "newton/scipy" and side * side > args.scipy_max:
+            if "scipy" in run and side * side > args.scipy_max:
                 continue
             cmd = [sys.executable, __file__, "--one", str(side), run, "--cap", str(args.cap)]
             out = subprocess.run(cmd, capture_output=True, text=True)
@@ -71,15 +140,25 @@ def main(argv=None):
                 print(f"| {side * side} | {run} | failed: {out.stderr.strip().splitlines()[-1]} |")
                 continue
             r = json.loads(out.stdout)
-            if run == "newton/cholmod" and r["converged"]:
-                base = r["time_s"]
-            ratio = "-" if base is None else f"{'>' if r['capped'] else ''}{r['time_s'] / base:.3g}"
-            r["vs_newton"] = ratio
+            if run in BASES:
+                base[run] = r
+            for b, col in BASES.items():
+                r[col] = _ratio(r, base.get(b))
             if args.jsonl:
                 with open(args.jsonl, "a") as fh:
                     fh.write(json.dumps(r) + "\n")
             print("| " + " | ".join(_fmt(r[c]) for c in cols) + " |", flush=True)
     return 0
+
+
+def _ratio(r, b):
+    """Time of run r over that of base run b; a bound when either was capped."""
+    if b is None:
+        return "-"
+    q = r["time_s"] / b["time_s"]
+    if r["capped"] and b["capped"]:
+        return "?"
+    return f"{'>' if r['capped'] else '<' if b['capped'] else ''}{q:.3g}"
 
 
 def _fmt(v):

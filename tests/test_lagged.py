@@ -207,3 +207,30 @@ def test_refresh_and_cg_iterations_options_reach_the_subproblem(sheet, monkeypat
     _, model, x0 = sheet
     springfem.relax(model, x0, refresh=7, cg_iterations=11, maxiter=1)
     assert seen == [(7, 11)]
+
+
+# -- plbfgs ------------------------------------------------------------------------------
+
+
+def test_plbfgs_reaches_newtons_minimum(sheet):
+    from springfem.geometry import kabsch
+
+    _, model, x0 = sheet
+    ref = springfem.relax(model, x0, gtol=1e-11, subproblem="exact")
+    start = ref.x + 1e-2 * np.random.default_rng(0).standard_normal(ref.x.shape)
+    newton = springfem.relax(model, start, gtol=1e-10)
+    pl = springfem.relax(model, start, method="plbfgs", gtol=1e-10)
+    assert pl.converged and newton.converged and pl.method == "plbfgs"
+    assert kabsch(pl.x, newton.x)[2] < 1e-6
+    assert pl.energy == pytest.approx(newton.energy, rel=1e-9)
+    # Hessians only at the refreshes of the preconditioner, every 15 iterations by default
+    assert pl.nhess <= pl.nit // 15 + 2 and pl.nfactor >= pl.nhess
+
+
+def test_plbfgs_options_reach_the_run(sheet):
+    _, model, x0 = sheet
+    res = springfem.relax(model, x0, method="plbfgs", gtol=1e-9, refactor_every=5,
+                          maxiter=40)
+    assert res.nhess == -(-res.nit // 5)  # one refresh per started block of 5 iterations
+    with pytest.raises(TypeError):
+        springfem.relax(model, x0, method="plbfgs", subproblem="exact")
