@@ -7,7 +7,8 @@ gradient it reached, and its time ratios are then bounds (shown with ">" or "<")
 Each (size, solver) runs in a fresh process so its peak resident memory is its own.
 
 Runs are ``method/backend``; ``newton`` is the default trust-region Newton-CG with the lagged
-preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation subproblem.
+preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation subproblem;
+``flow`` solves its steps by PCG with a lagged factor, ``flow-direct`` factorises each.
 Per run: iterations, factorisations (failed rungs of the shift ladders included), linear
 solves (applications of a factor, or AMG V-cycles), evaluations (energy and gradient, with
 the Hessian assemblies among them), the wall time split into assembly (energy, gradient and
@@ -28,7 +29,7 @@ import sys
 import time
 
 RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton/krylov",
-        "plbfgs/cholmod", "flow/cholmod", "newton/scipy"]
+        "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "newton/scipy"]
 #: Runs whose times are the denominators of the ratio columns.
 BASES = {"lbfgs": "vs_lbfgs", "fire": "vs_fire", "newton-exact/cholmod": "vs_exact"}
 

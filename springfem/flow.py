@@ -19,6 +19,7 @@ steps in the same one from ``tol = 1e-3`` down.
 
 from __future__ import annotations
 
+import copy
 import time
 
 import numpy as np
@@ -36,7 +37,7 @@ __all__ = ["flow"]
 
 def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3, rtol=0.0,
          basin=1e-2, dt=None, extrapolate=True, callback=None, backend="", radius=None,
-         max_radius=None):
+         max_radius=None, steps="pcg"):
     """Follow the gradient flow from ``u0`` to a minimum.
 
     Parameters
@@ -64,6 +65,13 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3,
         Trust radii of the final Newton phase (see :func:`springfem.newton.newton`).
     dt : float, optional
         First time step (units of 1/k with unit mobility). Default ``0.1 / max|diag H|``.
+    steps : {"pcg", "direct"}
+        How the steps' systems ``(H + I/dt) dx = -g`` are solved: ``pcg`` (default on direct
+        backends): preconditioned CG to relative residual 1e-10 with the lagged factor of an
+        earlier ``H + I/dt`` (:class:`springfem.lagged.ShiftedPCG`, refactorised when dt
+        moved by more than 4x or CG needed more than 20 iterations), and a rough PCG Newton
+        step gating the basin test's factorisation; ``direct``: a factorisation per system.
+        The Krylov backend always takes its own AMG-preconditioned solves.
 
     Returns
     -------
@@ -71,6 +79,14 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3,
         With ``nflow`` (accepted flow steps) and ``flow_time`` (physical time followed).
     """
     t0 = time.perf_counter()
+    if steps not in ("pcg", "direct"):
+        raise ValueError(f"steps must be 'pcg' or 'direct', got {steps!r}")
+    lagged = None
+    if steps == "pcg" and getattr(factor, "name", "") != "krylov":
+        from springfem.lagged import ShiftedPCG
+
+        # its own factor object: the basin test and the final Newton factorise the other
+        lagged = ShiftedPCG(copy.copy(factor))
     u = np.array(u0, dtype=float)
     atol_abs = tol * problem.scale
     check_basin = True
@@ -104,14 +120,15 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3,
                 continue
         if status is not None:
             break
-        if check_basin and _in_basin(factor, H, g, scale, basin * problem.scale):
+        if check_basin and _in_basin(factor, H, g, scale, basin * problem.scale, lagged):
             break
         nit += 1
+        solver = factor if lagged is None else lagged
         try:
-            dx1 = _step(factor, H, g, dt)
-            dxa = _step(factor, H, g, 0.5 * dt)  # first half step
+            dx1 = _step(solver, H, g, dt)
+            dxa = _step(solver, H, g, 0.5 * dt)  # first half step
             ga = problem.evaluate(u + dxa, 1)[1]
-            dxb = factor.solve(-ga)  # second half step, Hessian frozen at the start
+            dxb = solver.solve(-ga)  # second half step, Hessian frozen at the start
         except NotPositiveDefinite:
             dt *= 0.25
             hist.append(time.perf_counter() - t0, E, gn, np.nan, 1.0 / dt)
@@ -136,7 +153,8 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3,
         if callback is not None and callback(RelaxResult(x=problem.full(u), energy=E,
                                                          grad_norm=gn, nit=nit)):
             status = 3
-    nfactor = factor.nfactor
+    extra_f = 0 if lagged is None else lagged.nfactor
+    extra_s = 0 if lagged is None else lagged.nsolve
     if status is None:  # in the basin: Newton to the end
         res = newton(problem, u, subproblem, gtol=gtol, maxiter=maxiter - nit, method="flow",
                      backend=backend, callback=callback, radius=radius, max_radius=max_radius)
@@ -144,22 +162,39 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-3,
         for row in zip(*(res.history[c] for c in History.columns)):
             hist.append(row[0] + offset, *row[1:])
         res.update(nit=nit + res.nit, history=hist, nflow=nflow, flow_time=t_phys,
-                   nfactor=subproblem.nfactor)
+                   nfactor=subproblem.nfactor + extra_f, nsolve=res.nsolve + extra_s)
         return res
     return RelaxResult(x=problem.full(u), u=u, energy=float(E), grad_norm=float(gn), nit=nit,
-                       nfactor=nfactor, converged=status == 0, status=status, success=status == 0,
+                       nfactor=factor.nfactor + extra_f,
+                       nsolve=getattr(factor, "nsolve", 0) + extra_s, converged=status == 0,
+                       status=status, success=status == 0,
                        message=RelaxResult.STATUS_MESSAGES[status], method="flow",
                        backend=backend, history=hist, nflow=nflow, flow_time=t_phys)
 
 
-def _step(factor, H, g, dt):
-    """Linearly implicit Euler step: solve (H + I/dt) dx = -g."""
-    factor.factor(H, 1.0 / dt)
-    return factor.solve(-g)
+def _step(solver, H, g, dt):
+    """Linearly implicit Euler step: solve (H + I/dt) dx = -g (a factor, or ShiftedPCG)."""
+    if hasattr(solver, "prepare"):
+        solver.prepare(H, 1.0 / dt)
+    else:
+        solver.factor(H, 1.0 / dt)
+    return solver.solve(-g)
 
 
-def _in_basin(factor, H, g, scale, tol_abs):
-    """True when H is positive definite and the Newton step is shorter than ``tol_abs``."""
+def _in_basin(factor, H, g, scale, tol_abs, lagged=None):
+    """True when H is positive definite and the Newton step is shorter than ``tol_abs``.
+
+    With ``lagged`` (:class:`springfem.lagged.ShiftedPCG`), a rough PCG Newton step decides
+    first: non-positive curvature, or a step longer than twice ``tol_abs``, means outside
+    without a factorisation.
+    """
+    if lagged is not None:
+        try:
+            est = lagged.newton_step_estimate(H, g)
+        except NotPositiveDefinite:
+            return False
+        if est is not None and float(np.max(np.abs(est))) > 2.0 * tol_abs:
+            return False
     try:
         factor.factor(H, SHIFT_FLOOR * scale)
         step = factor.solve(-g)  # an iterative backend may find indefiniteness only here

@@ -28,7 +28,8 @@ import numpy as np
 
 from springfem.linalg import NotPositiveDefinite
 
-__all__ = ["LaggedPreconditioner", "LaggedNewtonCG", "pcg", "SHIFT_START", "LADDER"]
+__all__ = ["LaggedPreconditioner", "LaggedNewtonCG", "ShiftedPCG", "pcg", "steihaug", "SHIFT_START",
+           "LADDER"]
 
 #: First shift of the first ladder, times the largest Hessian diagonal.
 SHIFT_START = 1e-8
@@ -350,3 +351,91 @@ def pcg(A, b, Minv, rtol, maxiter):
         d = z + (rz_new / rz) * d
         rz = rz_new
     return x, maxiter, False
+
+
+class _Shifted:
+    """The operator ``H + s I`` (products only)."""
+
+    def __init__(self, H, s):
+        self.H, self.s = H, s
+
+    def __matmul__(self, x):
+        return self.H @ x + self.s * x
+
+
+class ShiftedPCG:
+    """Solve ``(H + s I) x = b`` by PCG preconditioned with the factor of an earlier
+    ``H_j + s_j I`` (the implicit flow's steps, ``s = 1/dt``).
+
+    The factor is renewed when ``s`` has moved by more than a factor ``ratio`` from ``s_j``,
+    after a solve that took more than ``refresh`` iterations, and at once when a solve does
+    not reach ``rtol`` within ``maxiter`` iterations (it is then redone with the new factor,
+    which solves it in one or two iterations).
+
+    Parameters
+    ----------
+    factor : springfem.linalg.CholmodFactor or ScipyFactor
+        Used by this solver alone (a factorisation by anyone else would replace it).
+    rtol : float
+        Relative residual ``|b - (H + s I) x| <= rtol |b|`` of every solve.
+    refresh, maxiter : int
+    ratio : float
+
+    Attributes
+    ----------
+    nfactor, nsolve : int
+        Factorisations and solves with the factor (PCG iterations) so far.
+    """
+
+    def __init__(self, factor, rtol=1e-10, refresh=20, maxiter=40, ratio=4.0):
+        self.factor = factor
+        self.rtol, self.refresh, self.maxiter, self.ratio = float(rtol), refresh, maxiter, ratio
+        self._s = None  # shift of the factor
+        self._stale = True
+        self._A = None
+        self._H = None
+
+    @property
+    def nfactor(self):
+        return self.factor.nfactor
+
+    @property
+    def nsolve(self):
+        return getattr(self.factor, "nsolve", 0)
+
+    def prepare(self, H, s):
+        """Use ``H + s I`` from now on; refactorise if the factor is too far from it.
+
+        Raises
+        ------
+        NotPositiveDefinite
+            The refactorisation found ``H + s I`` indefinite.
+        """
+        far = self._s is None or not (1 / self.ratio <= s / self._s <= self.ratio)
+        self._H, self._A = H, _Shifted(H, s)
+        if self._stale or far:
+            self._factorise(H, s)
+
+    def _factorise(self, H, s):
+        self._stale = True
+        self.factor.factor(H, s)
+        self._s, self._stale = s, False
+
+    def solve(self, b):
+        """``x`` with ``|b - (H + s I) x| <= rtol |b|``; raises NotPositiveDefinite on
+        non-positive curvature."""
+        x, its, ok = pcg(self._A, b, self.factor.solve, self.rtol, self.maxiter)
+        if not ok:
+            self._factorise(self._H, self._A.s)
+            x, its, ok = pcg(self._A, b, self.factor.solve, self.rtol, self.maxiter)
+        if its > self.refresh:
+            self._stale = True
+        return x
+
+    def newton_step_estimate(self, H, g, rtol=0.1):
+        """A rough Newton step ``-H^{-1} g`` by PCG with the current factor, or None when
+        PCG did not converge; raises NotPositiveDefinite on non-positive curvature."""
+        if self._s is None or self._stale:
+            return None
+        x, _, ok = pcg(H, -g, self.factor.solve, rtol, self.maxiter)
+        return x if ok else None

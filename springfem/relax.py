@@ -57,7 +57,8 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         above which the lagged factor is renewed, default 20 on direct backends) and
         ``cg_iterations`` (PCG iterations per subproblem, default 40) (newton, flow's final
         phase); ``tol``,
-        ``rtol``, ``basin``, ``dt`` and ``extrapolate`` (flow); ``ordering`` (cholmod);
+        ``rtol``, ``basin``, ``dt``, ``extrapolate`` and ``steps`` (``"pcg"`` or
+        ``"direct"``) (flow); ``ordering`` (cholmod);
         ``maxcor`` (lbfgs, plbfgs); ``refactor_every``, ``maxstep`` (plbfgs); ``dt``, ``dt_max``
         (fire).
 
@@ -114,7 +115,7 @@ def _solve(problem, method, backend, gtol, maxiter, callback, options):
                       backend=backend, **kw)
     from springfem.flow import flow
 
-    unknown = set(options) - {"tol", "rtol", "basin", "dt", "extrapolate"}
+    unknown = set(options) - {"tol", "rtol", "basin", "dt", "extrapolate", "steps"}
     if unknown:
         raise TypeError(f"unknown options for flow: {sorted(unknown)}")
     return flow(problem, u0, factor, subproblem, gtol=gtol, maxiter=maxiter, callback=callback,

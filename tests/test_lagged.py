@@ -234,3 +234,43 @@ def test_plbfgs_options_reach_the_run(sheet):
     assert res.nhess == -(-res.nit // 5)  # one refresh per started block of 5 iterations
     with pytest.raises(TypeError):
         springfem.relax(model, x0, method="plbfgs", subproblem="exact")
+
+
+# -- flow steps by PCG -------------------------------------------------------------------
+
+
+def test_shifted_pcg_solves_to_tolerance_and_lags_its_factor():
+    from springfem.lagged import ShiftedPCG
+
+    H = _sym(60, 13, -0.5)
+    b = np.random.default_rng(14).standard_normal(60)
+    f = _Recorder()
+    solver = ShiftedPCG(f, rtol=1e-10)
+    for s in (1.0, 1.5, 3.0, 12.0, 4.0):  # within 4x of the factor's shift, or not
+        solver.prepare(H, s)
+        x = solver.solve(b)
+        A = H.toarray() + s * np.eye(60)
+        assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
+    assert f.shifts == [1.0, 12.0]
+    with pytest.raises(linalg.NotPositiveDefinite):  # H + 0.3 I is indefinite: refactorised
+        solver.prepare(H, 0.3)
+    solver.prepare(H, 1.0)
+    solver.prepare(H, 0.3)  # within 4x: no factorisation, CG finds the negative curvature
+    with pytest.raises(linalg.NotPositiveDefinite):
+        solver.solve(b)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_flow_pcg_steps_land_where_direct_steps_do(seed):
+    from springfem.geometry import kabsch
+
+    lat = springfem.lattices.with_edge_springs(springfem.lattices.random(6, 6, seed=seed))
+    model = springfem.Model(lat, bending="paper")
+    x0 = flat_start(lat, 1e-3, seed=seed)
+    direct = springfem.relax(model, x0, method="flow", gtol=1e-9, steps="direct")
+    pcg = springfem.relax(model, x0, method="flow", gtol=1e-9)
+    assert direct.converged and pcg.converged
+    assert kabsch(pcg.x, direct.x)[2] < 1e-6
+    assert pcg.nfactor < direct.nfactor / 3 and pcg.nflow == direct.nflow
+    with pytest.raises(ValueError, match="steps"):
+        springfem.relax(model, x0, method="flow", steps="exact")

@@ -2,13 +2,14 @@
 
 ``springfem bench precision [SCENE ...] --out DIR [--budget S] [--quick]``
 
-For each scene, every applicable solver/backend (newton -- lagged-preconditioner Newton-CG --
-and flow with cholmod, krylov and scipy (small sheets only); newton-exact, Newton with the
-exact subproblem; plbfgs; lbfgs; fire) relaxes the same start. Along the run a callback
-records the wall time and a copy of the positions (all iterations at first, then on a
-geometric grid in time so that memory stays bounded); the errors are computed after the
-run, and the time spent inside the callback is subtracted from the clock, so measuring
-does not inflate the timed cost. Per sample:
+For each scene, every applicable solver/backend (newton -- lagged-preconditioner Newton-CG
+-- and flow with cholmod, krylov and scipy (small sheets only); newton-exact, Newton with
+the exact subproblem; flow-direct, the flow with a factorisation per step; plbfgs; lbfgs;
+fire) relaxes the same start. Along the run a callback records the wall time and a copy of
+the positions (all iterations at first, then on a geometric grid in time so that memory
+stays bounded); the errors are computed after the run, and the time spent inside the
+callback is subtracted from the clock, so measuring does not inflate the timed cost. Per
+sample:
 
 - ``energy_error``: E - E*,
 - ``position_error``: ||x - x*|| / sqrt(N) after the best rigid alignment (Kabsch),
@@ -56,10 +57,11 @@ def reference_run():
     return f"newton-exact/{_direct()}"
 
 
-#: ``method/backend``; ``newton-exact`` is Newton with ``subproblem="exact"``.
+#: ``method/backend``; ``newton-exact`` is Newton with ``subproblem="exact"``,
+#: ``flow-direct`` the flow with ``steps="direct"``.
 RUNS = ("newton/cholmod", "newton-exact/cholmod", "newton/krylov", "newton-exact/krylov",
-        "newton/scipy", "plbfgs/cholmod", "flow/cholmod", "flow/krylov", "flow/scipy", "lbfgs",
-        "fire")
+        "newton/scipy", "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow/krylov",
+        "flow/scipy", "lbfgs", "fire")
 
 
 def run_options(run):
@@ -68,6 +70,8 @@ def run_options(run):
     kw = {"backend": backend} if backend else {}
     if method.endswith("-exact"):
         method, kw["subproblem"] = method[:-len("-exact")], "exact"
+    elif method.endswith("-direct"):
+        method, kw["steps"] = method[:-len("-direct")], "direct"
     return method, kw
 #: Position errors (units of a) of the table.
 TARGETS = (1e-4, 1e-8, 1e-12)
