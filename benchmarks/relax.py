@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import resource
 import subprocess
 import sys
@@ -103,7 +104,8 @@ def one(side, run, cap, gtol=1e-8):
             "rest_s": total - sum(t.values()), "grad_norm": float(res.grad_norm),
             "energy": float(res.energy), "converged": bool(res.converged),
             "capped": res.status == 3, "lowest_eig": lowest,
-            "peak_rss_GB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6}
+            "peak_rss_GB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
+            "load_1min": os.getloadavg()[0]}
 
 
 def _lowest_eigenvalue(model, x):
@@ -120,16 +122,17 @@ def main(argv=None):
     p.add_argument("--cap", type=float, default=600.0, help="wall-time cap per run (s)")
     p.add_argument("--scipy-max", type=int, default=10_000, help="largest N for newton/scipy")
     p.add_argument("--jsonl", help="also append every record to this file")
+    p.add_argument("--table", nargs="+", metavar="JSONL",
+                   help="only print the table (ratios included) of records saved by --jsonl")
     p.add_argument("--one", nargs=2, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.one:
         print(json.dumps(one(int(args.one[0]), args.one[1], args.cap)))
         return 0
-    cols = ["nodes", "run", "nit", "nfactor", "nsolve", "nfev", "nhess", "time_s", "assembly_s",
-            "factor_s", "solve_s", "rest_s", "grad_norm", "converged", "lowest_eig",
-            "peak_rss_GB", *BASES.values()]
-    print("| " + " | ".join(cols) + " |")
-    print("|" + "---|" * len(cols))
+    print("| " + " | ".join(COLUMNS) + " |")
+    print("|" + "---|" * len(COLUMNS))
+    if args.table:
+        return _table(args.table)
     for side in args.sizes:
         base = {}
         for run in args.runs:
@@ -148,7 +151,27 @@ def main(argv=None):
             if args.jsonl:
                 with open(args.jsonl, "a") as fh:
                     fh.write(json.dumps(r) + "\n")
-            print("| " + " | ".join(_fmt(r[c]) for c in cols) + " |", flush=True)
+            print("| " + " | ".join(_fmt(r[c]) for c in COLUMNS) + " |", flush=True)
+    return 0
+
+
+COLUMNS = ["nodes", "run", "nit", "nfactor", "nsolve", "nfev", "nhess", "time_s", "assembly_s",
+           "factor_s", "solve_s", "rest_s", "grad_norm", "converged", "lowest_eig", "peak_rss_GB",
+           "load_1min", *BASES.values()]
+
+
+def _table(paths):
+    """Print the records of JSONL files, by size in the order of RUNS, with the ratios."""
+    recs = [json.loads(line) for path in paths for line in open(path) if line.strip()]
+    order = {r: i for i, r in enumerate(RUNS)}
+    recs.sort(key=lambda r: (r["nodes"], order.get(r["run"], len(order))))
+    for nodes in sorted({r["nodes"] for r in recs}):
+        mine = [r for r in recs if r["nodes"] == nodes]
+        base = {r["run"]: r for r in mine if r["run"] in BASES}
+        for r in mine:
+            for b, col in BASES.items():
+                r[col] = _ratio(r, base.get(b))
+            print("| " + " | ".join(_fmt(r.get(c, "-")) for c in COLUMNS) + " |")
     return 0
 
 
