@@ -11,7 +11,9 @@ preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation sub
 ``flow`` solves its steps by PCG with a lagged factor, ``flow-direct`` factorises each.
 Per run: iterations, factorisations (failed rungs of the shift ladders included), linear
 solves (applications of a factor, or AMG V-cycles), evaluations (energy and gradient, with
-the Hessian assemblies among them), the wall time split into assembly (energy, gradient and
+the Hessian assemblies among them), whether the end is a minimum (no Hessian eigenvalue
+below -1e-6 k: dense eigenvalues up to 1100 nodes, a Cholesky factorisation of H + 1e-6 k I
+above), the wall time split into assembly (energy, gradient and
 Hessian evaluations), factorisation, solves and the rest, and the ratio of its time to
 L-BFGS, FIRE and newton-exact on the same sheet in the same run (``--runs`` order: those
 three should come first for the ratios of the others to be filled in).
@@ -96,6 +98,7 @@ def one(side, run, cap, gtol=1e-8):
     res = springfem.relax(model, x0, method=method, gtol=gtol, callback=stop, **kw)
     total = time.perf_counter() - t0
     lowest = _lowest_eigenvalue(model, res.x) if lat.n_nodes <= 1100 else float("nan")
+    minimum = bool(lowest > -NOISE) if lat.n_nodes <= 1100 else _factorises(model, res.x)
     t = meter.time
     return {"nodes": lat.n_nodes, "run": run, "time_s": total, "nit": int(res.nit),
             "nfactor": int(res.get("nfactor", 0)), "nsolve": int(res.get("nsolve", 0)),
@@ -103,9 +106,25 @@ def one(side, run, cap, gtol=1e-8):
             "assembly_s": t["assembly"], "factor_s": t["factor"], "solve_s": t["solve"],
             "rest_s": total - sum(t.values()), "grad_norm": float(res.grad_norm),
             "energy": float(res.energy), "converged": bool(res.converged),
-            "capped": res.status == 3, "lowest_eig": lowest,
+            "capped": res.status == 3, "lowest_eig": lowest, "minimum": minimum,
             "peak_rss_GB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6,
             "load_1min": os.getloadavg()[0]}
+
+
+#: Eigenvalues above -NOISE (units of k) count as zero: residual forces of gtol = 1e-8 k a
+#: leave compressed springs with negative geometric stiffness of about that size.
+NOISE = 1e-6
+
+
+def _factorises(model, x):
+    """Whether H(x) + NOISE I has a Cholesky factor (no eigenvalue below -NOISE)."""
+    from springfem import linalg
+
+    try:
+        linalg.make_factor(linalg.direct_backend()).factor(model.hessian(x), NOISE)
+    except linalg.NotPositiveDefinite:
+        return False
+    return True
 
 
 def _lowest_eigenvalue(model, x):
@@ -156,8 +175,8 @@ def main(argv=None):
 
 
 COLUMNS = ["nodes", "run", "nit", "nfactor", "nsolve", "nfev", "nhess", "time_s", "assembly_s",
-           "factor_s", "solve_s", "rest_s", "grad_norm", "converged", "lowest_eig", "peak_rss_GB",
-           "load_1min", *BASES.values()]
+           "factor_s", "solve_s", "rest_s", "grad_norm", "converged", "lowest_eig", "minimum",
+           "peak_rss_GB", "load_1min", *BASES.values()]
 
 
 def _table(paths):
