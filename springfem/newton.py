@@ -1,16 +1,21 @@
-"""Trust-region Newton with a sparse shifted-Cholesky subproblem.
+"""Trust-region Newton: the driver, and the exact shifted-Cholesky subproblem.
 
-Each iteration assembles g and H and solves ``(H + lambda I) p = -g`` (Nocedal & Wright,
-*Numerical Optimization*, 2nd ed., section 4.3). ``lambda`` is the smallest shift, starting
-from a tiny floor that regularises the rigid-body zero modes of free sheets, for which the
-factorisation succeeds (raised when the sparse Cholesky reports an indefinite matrix) and
-``|p| <= radius`` (a few Newton steps on the secular equation 1/|p(lambda)| = 1/radius,
-equation (4.44), then the step is scaled onto the boundary). The radius follows the ratio
-``rho = actual / predicted`` decrease, equation (4.4); a rejected step is first retried at
-half and a quarter of its length along the same direction (energy evaluations only, an
-Armijo-type test on the model), which spares the factorisations of a new subproblem. The
-symbolic analysis of the factorisation is done once; each iteration refactorises
-numerically.
+The driver takes the subproblem as an object. By default (:mod:`springfem.relax`) it is
+:class:`springfem.lagged.LaggedNewtonCG`, Steihaug-Toint PCG on the current Hessian in the
+norm of a lagged factor; :class:`DirectSubproblem` here solves ``(H + lambda I) p = -g``
+exactly at every iteration (Nocedal & Wright, *Numerical Optimization*, 2nd ed., section
+4.3): ``lambda`` is the smallest shift, starting from a tiny floor that regularises the
+rigid-body zero modes of free sheets, for which the factorisation succeeds (raised when the
+sparse Cholesky reports an indefinite matrix) and ``|p| <= radius`` (a few Newton steps on
+the secular equation 1/|p(lambda)| = 1/radius, equation (4.44), then the step is scaled onto
+the boundary). The symbolic analysis of the factorisation is done once; each iteration
+refactorises numerically.
+
+The radius follows the ratio ``rho = actual / predicted`` decrease, equation (4.4), in the
+subproblem's norm; a rejected step is first retried at half and a quarter of its length
+along the same direction (energy evaluations only, an Armijo-type test on the model), which
+spares the work of a new subproblem. Trial points are evaluated without the Hessian (a fifth
+of the cost at 1e4 nodes), which is assembled only where a step is taken.
 """
 
 from __future__ import annotations
@@ -276,7 +281,7 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
             p, hits, lam = radius * (v if g @ v <= 0 else -v), True, 0.0
         pn = norm(p)
         pred = _pred(g, H, p)
-        E1, g1, H1 = problem.evaluate(u + p, 2)
+        E1, g1, _ = problem.evaluate(u + p, 1)  # the Hessian only once the step is taken
         if not (np.isfinite(E1) and np.all(np.isfinite(g1))):
             rho = -np.inf
         elif abs(E - E1) <= 1e3 * np.finfo(float).eps * max(abs(E), abs(E1), 1e-300):
@@ -293,8 +298,7 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
                 pa = -(alpha * gp + 0.5 * alpha * alpha * pHp)
                 if np.isfinite(Ea) and pa > 0 and (E - Ea) / pa > 0.25:
                     p, pn = alpha * p, alpha * pn
-                    E1, g1, H1 = problem.evaluate(u + p, 2)
-                    rho, hits = (E - E1) / pa, False
+                    rho, hits = (E - Ea) / pa, False
                     break
         if rho < 0.25:  # eq. (4.4) ratio test
             radius = 0.25 * pn
@@ -302,7 +306,8 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
             radius = min(2.0 * radius, max_radius)
         nit += 1
         if rho > eta:
-            u, E, g, H = u + p, E1, g1, H1
+            u = u + p
+            E, g, H = problem.evaluate(u, 2)
             gn = np.max(np.abs(g))
             rejected = 0
         else:
