@@ -1,16 +1,21 @@
-"""Trust-region Newton with a sparse shifted-Cholesky subproblem.
+"""Trust-region Newton: the driver, and the exact shifted-Cholesky subproblem.
 
-Each iteration assembles g and H and solves ``(H + lambda I) p = -g`` (Nocedal & Wright,
-*Numerical Optimization*, 2nd ed., section 4.3). ``lambda`` is the smallest shift, starting
-from a tiny floor that regularises the rigid-body zero modes of free sheets, for which the
-factorisation succeeds (raised when the sparse Cholesky reports an indefinite matrix) and
-``|p| <= radius`` (a few Newton steps on the secular equation 1/|p(lambda)| = 1/radius,
-equation (4.44), then the step is scaled onto the boundary). The radius follows the ratio
-``rho = actual / predicted`` decrease, equation (4.4); a rejected step is first retried at
-half and a quarter of its length along the same direction (energy evaluations only, an
-Armijo-type test on the model), which spares the factorisations of a new subproblem. The
-symbolic analysis of the factorisation is done once; each iteration refactorises
-numerically.
+The driver takes the subproblem as an object. By default (:mod:`springfem.relax`) it is
+:class:`springfem.lagged.LaggedNewtonCG`, Steihaug-Toint PCG on the current Hessian in the
+norm of a lagged factor; :class:`DirectSubproblem` here solves ``(H + lambda I) p = -g``
+exactly at every iteration (Nocedal & Wright, *Numerical Optimization*, 2nd ed., section
+4.3): ``lambda`` is the smallest shift, starting from a tiny floor that regularises the
+rigid-body zero modes of free sheets, for which the factorisation succeeds (raised when the
+sparse Cholesky reports an indefinite matrix) and ``|p| <= radius`` (a few Newton steps on
+the secular equation 1/|p(lambda)| = 1/radius, equation (4.44), then the step is scaled onto
+the boundary). The symbolic analysis of the factorisation is done once; each iteration
+refactorises numerically.
+
+The radius follows the ratio ``rho = actual / predicted`` decrease, equation (4.4), in the
+subproblem's norm; a rejected step is first retried at half and a quarter of its length
+along the same direction (energy evaluations only, an Armijo-type test on the model), which
+spares the work of a new subproblem. Trial points are evaluated without the Hessian (a fifth
+of the cost at 1e4 nodes), which is assembled only where a step is taken.
 """
 
 from __future__ import annotations
@@ -44,6 +49,9 @@ class DirectSubproblem:
     tol : float
         A step with ``(1 - tol) radius <= |p| <= (1 + tol) radius`` counts as on the boundary.
     """
+
+    #: A direct factorisation: the saddle test factorises, see :func:`negative_curvature`.
+    direct = True
 
     def __init__(self, factor, max_factor=4, tol=0.5):
         self.factor = factor
@@ -115,6 +123,10 @@ class DirectSubproblem:
         self._hint = lam / 2 if lam > floor else None
         return p, hits, lam
 
+    def norm(self, p):
+        """The trust-region norm: Euclidean."""
+        return float(np.linalg.norm(p))
+
 
 #: Fractions of a rejected step tried along its direction before the region shrinks: on
 #: random sheets from flat (``benchmarks/relax.py``) this cut the iterations from 67 to 39
@@ -142,7 +154,8 @@ def negative_curvature(H, subproblem, noise=0.0):
     Parameters
     ----------
     H : scipy.sparse.csr_matrix, shape (n, n)
-    subproblem : DirectSubproblem or springfem.krylov.SteihaugSubproblem
+    subproblem : DirectSubproblem, springfem.lagged.LaggedNewtonCG or
+        springfem.krylov.SteihaugSubproblem (``direct`` says whether its factor factorises)
     noise : float
         Curvature that residual forces of the size of the gradient tolerance can create
         (about ``gtol / a``, units of k): eigenvalues above ``-SADDLE_NOISE * noise`` (and
@@ -157,7 +170,7 @@ def negative_curvature(H, subproblem, noise=0.0):
     scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
     factor = getattr(subproblem, "factor", None)
     n = H.shape[0]
-    if isinstance(subproblem, DirectSubproblem):
+    if getattr(subproblem, "direct", False):
         try:
             factor.factor(H, SHIFT_FLOOR * scale)
             return None
@@ -205,14 +218,16 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
         Provides ``evaluate(u, order)``, ``full(u)``, ``n`` and ``scale`` (typical length).
     u0 : ndarray, shape (n,)
         Start (reduced unknowns).
-    subproblem : DirectSubproblem or springfem.krylov.SteihaugSubproblem
-        ``solve(H, g, radius) -> (p, hits_boundary, shift)`` and ``nfactor``.
+    subproblem : DirectSubproblem, springfem.lagged.LaggedNewtonCG or SteihaugSubproblem
+        ``solve(H, g, radius) -> (p, hits_boundary, shift)``, ``nfactor`` and optionally
+        ``norm(p)``, the norm in which the trust region is measured (default Euclidean).
     gtol : float
         Convergence when the gradient max-norm is <= gtol (units of k a).
     maxiter : int
         Maximum number of iterations.
     radius, max_radius : float, optional
-        Initial and largest trust radius (Euclidean norm over all unknowns, units of length).
+        Initial and largest trust radius (in the subproblem's norm over all unknowns, units
+        of length: Euclidean, or the lagged preconditioner's ``|p|_M``).
         Defaults: ``0.1 a sqrt(n / 3)``, and the larger of 1000 times that and 10 times the
         start's extent (the root sum of squared node distances from their centroid), ``a``
         the problem's scale.
@@ -231,6 +246,7 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     RelaxResult
     """
     t0 = time.perf_counter()
+    norm = getattr(subproblem, "norm", np.linalg.norm)
     u = np.array(u0, dtype=float)
     base = 0.1 * problem.scale * np.sqrt(max(problem.n, 3) / 3)
     radius = base if radius is None else float(radius)
@@ -261,10 +277,11 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
         if v is None:
             p, hits, lam = subproblem.solve(H, g, radius)
         else:  # a saddle: step onto the boundary along the negative-curvature direction
+            v = v / norm(v)
             p, hits, lam = radius * (v if g @ v <= 0 else -v), True, 0.0
+        pn = norm(p)
         pred = _pred(g, H, p)
-        E1, g1, H1 = problem.evaluate(u + p, 2)
-        pn = np.linalg.norm(p)
+        E1, g1, _ = problem.evaluate(u + p, 1)  # the Hessian only once the step is taken
         if not (np.isfinite(E1) and np.all(np.isfinite(g1))):
             rho = -np.inf
         elif abs(E - E1) <= 1e3 * np.finfo(float).eps * max(abs(E), abs(E1), 1e-300):
@@ -281,8 +298,7 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
                 pa = -(alpha * gp + 0.5 * alpha * alpha * pHp)
                 if np.isfinite(Ea) and pa > 0 and (E - Ea) / pa > 0.25:
                     p, pn = alpha * p, alpha * pn
-                    E1, g1, H1 = problem.evaluate(u + p, 2)
-                    rho, hits = (E - E1) / pa, False
+                    rho, hits = (E - Ea) / pa, False
                     break
         if rho < 0.25:  # eq. (4.4) ratio test
             radius = 0.25 * pn
@@ -290,7 +306,8 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
             radius = min(2.0 * radius, max_radius)
         nit += 1
         if rho > eta:
-            u, E, g, H = u + p, E1, g1, H1
+            u = u + p
+            E, g, H = problem.evaluate(u, 2)
             gn = np.max(np.abs(g))
             rejected = 0
         else:
@@ -304,6 +321,11 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     return _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend)
 
 
+def _nsolve(subproblem):
+    """Linear solves (or preconditioner applications) of the subproblem's factor so far."""
+    return int(getattr(getattr(subproblem, "factor", None), "nsolve", 0))
+
+
 def _check_finite(E, g, where):
     if not np.isfinite(E) or not np.all(np.isfinite(g)):
         raise ValueError(f"non-finite energy or gradient at {where} (E = {E})")
@@ -312,6 +334,7 @@ def _check_finite(E, g, where):
 def _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend):
     msg = RelaxResult.STATUS_MESSAGES.get(status, "running")
     return RelaxResult(x=problem.full(u), u=u, energy=float(E), grad_norm=float(gn), nit=nit,
-                       nfactor=subproblem.nfactor, converged=status == 0, status=status,
+                       nfactor=subproblem.nfactor, nsolve=_nsolve(subproblem),
+                       converged=status == 0, status=status,
                        message=msg, success=status == 0, method=method, backend=backend,
                        history=hist)
