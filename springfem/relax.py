@@ -10,16 +10,62 @@ from springfem import linalg
 from springfem.constraints import Constraints, Problem
 from springfem.threads import blas_threads, threads_for
 
-__all__ = ["relax", "METHODS", "MAXITER"]
+__all__ = ["relax", "force_unit", "absolute_gtol", "METHODS", "MAXITER", "GTOL"]
 
 METHODS = ("newton", "flow", "lbfgs", "fire")
 
 #: Default iteration limits per method.
 MAXITER = {"newton": 1000, "flow": 2000, "lbfgs": 100_000, "fire": 1_000_000}
 
+#: Default convergence tolerance: gradient max-norm in units of the force unit k a.
+GTOL = 1e-10
 
-def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=1e-10,
-          maxiter=None, callback=None, **options):
+
+def force_unit(model):
+    """The force unit ``k a`` of a model (energy / length), which ``gtol`` is measured in.
+
+    ``k`` is the mean spring stiffness and ``a`` the lattice spacing; 1 for a lattice
+    without springs.
+
+    Examples
+    --------
+    >>> from springfem import Model, lattices
+    >>> force_unit(Model(lattices.equilateral(3, 3, a=2.0, k=5.0)))
+    10.0
+    """
+    k = model.lattice.stiffness
+    if not len(k):
+        return 1.0
+    return float(np.mean(k)) * float(model.lattice.a)
+
+
+def absolute_gtol(model, gtol=GTOL, gtol_abs=None):
+    """The absolute gradient max-norm (energy / length) a run stops at.
+
+    Parameters
+    ----------
+    model : springfem.Model
+    gtol : float
+        Tolerance in units of :func:`force_unit` (k a): scale-free, the same sheet at any
+        ``a`` and ``k`` stops at the same relative distance from its minimum.
+    gtol_abs : float, optional
+        An absolute tolerance (energy / length); when given it is used as is and ``gtol``
+        is ignored.
+
+    Returns
+    -------
+    float
+    """
+    for name, v in (("gtol", gtol), ("gtol_abs", gtol_abs)):
+        if v is not None and not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be positive, got {v!r}")
+    if gtol_abs is not None:
+        return float(gtol_abs)
+    return float(gtol) * force_unit(model)
+
+
+def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=GTOL,
+          gtol_abs=None, maxiter=None, callback=None, **options):
     """Relax a model to a nearby local minimum of its energy.
 
     Parameters
@@ -38,9 +84,13 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     constraints : springfem.Constraints, optional
         Fixed / line / plane / prescribed nodes, removed from the unknowns.
     gtol : float
-        Converged when the gradient max-norm over the unknowns is <= gtol, an absolute force
-        (energy / length). A RuntimeWarning says when it is below the gradient's round-off
-        (coordinates far from the origin) or looser than 1e-5 k a (k the mean stiffness).
+        Converged when the gradient max-norm over the unknowns is <= ``gtol`` k a
+        (:func:`force_unit`: k the mean spring stiffness, a the lattice spacing), so the
+        same tolerance means the same at every scale of a and k.
+    gtol_abs : float, optional
+        An absolute tolerance instead (energy / length, the gradient's own unit); overrides
+        ``gtol``. A RuntimeWarning says when the absolute tolerance used is below the
+        gradient's round-off (coordinates far from the origin) or looser than 1e-5 k a.
     maxiter : int, optional
         Iteration limit (default depends on the method).
     callback : callable, optional
@@ -59,14 +109,13 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if not (np.isfinite(gtol) and gtol > 0):
-        raise ValueError(f"gtol must be positive, got {gtol!r}")
+    gtol = absolute_gtol(model, gtol, gtol_abs)  # what the solvers receive: absolute
     if x0 is None:
         x0 = model.lattice.points
     if constraints is not None and not isinstance(constraints, Constraints):
         raise TypeError("constraints must be a springfem.Constraints")
     problem = Problem(model, x0, constraints)
-    _check_gtol(model, problem.x_base, gtol)
+    _check_gtol(model, problem.x_base, gtol, absolute=gtol_abs is not None)
     with blas_threads(threads_for(problem.n)):
         return _solve(problem, method, backend, gtol, maxiter, callback, options)
 
@@ -105,24 +154,25 @@ def _solve(problem, method, backend, gtol, maxiter, callback, options):
                 backend=backend, **kw, **options)
 
 
-def _check_gtol(model, x, gtol):
-    """Warn when ``gtol`` (absolute) is below the gradient's round-off, or loose for k a."""
+def _check_gtol(model, x, gtol, absolute=True):
+    """Warn when ``gtol`` (absolute) is below the gradient's round-off, or (given as an
+    absolute tolerance) loose for k a."""
     k = model.lattice.stiffness
     if not len(k):
         return
     extent = float(np.max(np.abs(x), initial=0.0))
     floor = np.finfo(float).eps * float(np.max(k)) * extent
-    unit = float(np.mean(k)) * model.lattice.a  # the force scale k a
+    unit = force_unit(model)
     if gtol < floor:
         warnings.warn(f"gtol = {gtol:.3g} is below the round-off of the gradient (about "
                       f"{floor:.1g} for coordinates up to {extent:.3g} and stiffness up to "
                       f"{np.max(k):.3g}): the run will likely stop with 'no further progress "
                       "possible'; move the sheet near the origin or raise gtol",
                       RuntimeWarning, stacklevel=3)
-    elif gtol >= 1e-5 * unit:
+    elif absolute and gtol >= 1e-5 * unit:
         warnings.warn(f"gtol = {gtol:.3g} is an absolute gradient max-norm, {gtol / unit:.2g} "
                       f"in units of k a = {unit:.3g} here: the run may stop far from the "
-                      "minimum; pass gtol in proportion to k a (e.g. 1e-10 k a)",
+                      "minimum; pass a relative gtol (units of k a, e.g. 1e-10)",
                       RuntimeWarning, stacklevel=3)
 
 

@@ -50,7 +50,7 @@ import numpy as np
 from springfem import io, lattices, linalg
 from springfem.constraints import Constraints
 from springfem.model import Model
-from springfem.relax import MAXITER, METHODS, relax
+from springfem.relax import GTOL, MAXITER, METHODS, absolute_gtol, force_unit, relax
 
 __all__ = ["SceneError", "load_scene", "build_lattice", "build", "run_scene", "dumps_scene",
            "dumps_toml",
@@ -85,7 +85,8 @@ _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",
 _START_KEYS = {"noise": None, "seed": None}
 _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": None}
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
-_SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
+_SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "gtol_abs": None,
+                "maxiter": None,
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
 _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "angle": ("shape", "springback"),
                   "curvature": ("shape",), "node": ("flip",),
@@ -419,7 +420,10 @@ def _resolve_solver(t, protocol, n_nodes):
         if backend is None:
             backend = linalg.default_backend(3 * n_nodes)
         out["backend"] = _check_backend(f"{where} backend", backend)
-    out["gtol"] = _positive(f"{where} gtol", t.get("gtol", 1e-10))
+    out["gtol"] = _positive(f"{where} gtol", t.get("gtol", GTOL))
+    # an absolute tolerance (energy / length) instead of gtol (units of k a)
+    out["gtol_abs"] = (None if t.get("gtol_abs") is None
+                       else _positive(f"{where} gtol_abs", t["gtol_abs"]))
     out["maxiter"] = _integer(f"{where} maxiter", t.get("maxiter", MAXITER[method]), 0)
     if method == "newton":
         r = t.get("radius")
@@ -679,6 +683,8 @@ def build_lattice(scene):
 def _relax_options(solver, callback=None):
     """Keyword arguments of :func:`springfem.relax` for a resolved ``[solver]`` table."""
     opts = {"method": solver["method"], "gtol": solver["gtol"], "maxiter": solver["maxiter"]}
+    if solver.get("gtol_abs") is not None:
+        opts["gtol_abs"] = solver["gtol_abs"]
     if "backend" in solver:
         opts["backend"] = solver["backend"]
     if solver.get("radius") is not None:
@@ -687,6 +693,14 @@ def _relax_options(solver, callback=None):
         opts["tol"] = solver["tol"]
     if callback is not None:
         opts["callback"] = callback
+    return opts
+
+
+def _tolerances(solver):
+    """The convergence tolerances of a resolved ``[solver]`` table, as relax takes them."""
+    opts = {"gtol": solver["gtol"]}
+    if solver.get("gtol_abs") is not None:
+        opts["gtol_abs"] = solver["gtol_abs"]
     return opts
 
 
@@ -885,7 +899,8 @@ def _run_modes(s, callback):
         lat, model, _, x, _ = _build(s, callback)
         energy, g = model.evaluate(x, 1)[:2]
         grad_norm = float(np.max(np.abs(g))) if len(g) else 0.0
-        converged = grad_norm <= s["solver"]["gtol"]
+        converged = grad_norm <= absolute_gtol(model, s["solver"]["gtol"],
+                                               s["solver"].get("gtol_abs"))
         out = {"energy": float(energy), "grad_norm": grad_norm, "nit": 0, "nfactor": 0,
                "converged": converged, "status": 0 if converged else 1,
                "message": "not relaxed ([protocol] relax = false)", "method": "none",
@@ -932,7 +947,9 @@ def _run_continuation(s, callback, out_dir, checkpoint=None):
     p, pvd = s["protocol"], s["output"]["pvd"]
     r = continuation(model, x, p["nodes"], p["direction"], constraints=_constraints(
         s["constraints"]), ds=p["ds"], steps=p["steps"], max_load=p["max_load"],
-        max_displacement=p["max_displacement"], tol=max(s["solver"]["gtol"], 1e-12),
+        max_displacement=p["max_displacement"],
+        tol=max(absolute_gtol(model, s["solver"]["gtol"], s["solver"].get("gtol_abs")),
+                1e-12 * force_unit(model)),
         series=None if pvd is None else out_dir / pvd, callback=callback,
         checkpoint=checkpoint)
     out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
@@ -950,7 +967,7 @@ def _run_hysteresis(s, callback, out_dir, checkpoint=None):
     out, lat, model, x = _run_relax(s, callback)
     p, pvd = s["protocol"], s["output"]["pvd"]
     r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
-                   method=s["solver"]["method"], callback=callback,
+                   method=s["solver"]["method"], callback=callback, **_tolerances(s["solver"]),
                    series=None if pvd is None else out_dir / pvd, checkpoint=checkpoint)
     out.update(z_mid=r["z_mid"].tolist(), z_avg=r["z_avg"].tolist(),
                loop_area=float(r["loop_area"]), loop_areas=np.asarray(r["loop_areas"]).tolist(),
@@ -967,7 +984,7 @@ def _run_bistability(s, callback, out_dir):
     out, lat, model, x = _run_relax(s, callback)
     p = s["protocol"]
     r = survey(model, x, tol=p["tol"], kick=p["kick"], trials=p["trials"], seed=p["seed"],
-               method=s["solver"]["method"], progress=callback)
+               method=s["solver"]["method"], progress=callback, **_tolerances(s["solver"]))
     out.update(n_surveyed=int(r["n_surveyed"]), n_bistable=int(r["n_bistable"]),
                bistable_nodes=np.flatnonzero(r["bistable"]).tolist())
     point_data = {"bistable": r["bistable"].astype(float), "angular_deficit": r["angular_deficit"],
@@ -985,6 +1002,15 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
         path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view)
         files["png"] = None if path is None else str(path)
     return files
+
+
+def _tolerance_info(solver, model, grad_norm):
+    """What ``converged`` was judged against, each with its unit named."""
+    unit = force_unit(model)
+    return {"gtol": solver["gtol"], "gtol_unit": "k a" if solver.get("gtol_abs") is None
+            else "absolute (energy / length)",
+            "gtol_abs": absolute_gtol(model, solver["gtol"], solver.get("gtol_abs")),
+            "force_unit": unit, "grad_norm_rel": float(grad_norm) / unit}
 
 
 def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
@@ -1039,6 +1065,7 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
+              **_tolerance_info(s["solver"], model, out["grad_norm"]),
               "time_s": time.perf_counter() - t0}
     # A shaped cylinder is seen end-on, along its generator (the x axis).
     view = "x" if s["protocol"]["type"] in ("shape", "springback") else "oblique"
@@ -1078,7 +1105,8 @@ def _toml_value(v):
 #: Comments that :func:`dumps_scene` writes for keys without a value.
 UNSET_NOTES = {"radius": "automatic: 0.1 a sqrt(n / 3), n the number of unknowns",
                "node": "automatic: the interior apex nearest the middle of the sheet",
-               "radial": "none", "wall": "none", "vtu": "not written", "png": "not written"}
+               "radial": "none", "wall": "none", "vtu": "not written", "png": "not written",
+               "gtol_abs": "none: gtol (units of k a) applies"}
 
 
 def dumps_scene(scene):

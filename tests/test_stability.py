@@ -69,7 +69,7 @@ def test_scaled_sheets_keep_their_shape(name):
 def test_loose_absolute_gtol_on_a_tiny_sheet_warns():
     lat = springfem.lattices.random(4, 4, a=1e-6)
     with pytest.warns(RuntimeWarning, match="0.0001 in units of k a"):
-        springfem.relax(springfem.Model(lat), lat.points * (1 + 1e-3))
+        springfem.relax(springfem.Model(lat), lat.points * (1 + 1e-3), gtol_abs=1e-10)
 
 
 def test_translated_sheet_matches_to_round_off_and_says_why_it_stops():

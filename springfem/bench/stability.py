@@ -471,7 +471,7 @@ def run_one(setup, method, backend, cap, loose=False):
         warnings.simplefilter("always")
         try:
             res = springfem.relax(setup.model, setup.x0, method=method, backend=backend,
-                                  gtol=setup.gtol, callback=stop,
+                                  gtol_abs=setup.gtol, callback=stop,
                                   **setup.options.get(method, {}))
         except ValueError as err:
             res = None
