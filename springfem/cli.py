@@ -77,6 +77,9 @@ def _parser():
     run.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     run.add_argument("--print-scene", action="store_true",
                      help="print the fully resolved scene as TOML (JSON with --json) and exit")
+    run.add_argument("--max-memory", metavar="GB", type=float, default=None,
+                     help="memory the run may use (default: the available memory); a scene "
+                          "estimated to need more is refused before it starts")
     run.add_argument("--results", metavar="DIR", default=None,
                      help="also keep the result in a results directory (springfem results "
                           "DIR; files in DIR/tasks/ unless --out); a re-run resumes")
@@ -215,8 +218,12 @@ def _check_converged(scene, result):
 
 
 def _cmd_run(args):
+    from springfem.memory import check_scene
+
     try:
         scene = load_scene(args.scene)
+        if not args.print_scene:
+            check_scene(scene, None if args.max_memory is None else args.max_memory * 1e9)
     except SceneError as err:
         error(err)
         return EXIT_USAGE
@@ -278,11 +285,22 @@ def main(argv=None):
         return EXIT_USAGE
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        if args.command == "run":
-            return _cmd_run(args)
-        if args.command == "demo":
-            return _cmd_demo(args)
-        return args._main(args)
+        try:
+            if args.command == "run":
+                return _cmd_run(args)
+            if args.command == "demo":
+                return _cmd_demo(args)
+            return args._main(args)
+        except BrokenPipeError:  # e.g. `springfem run s.toml --json | head -c 10`: quietly
+            _quiet_stdout()
+            return EXIT_OK
+
+
+def _quiet_stdout():
+    """Point stdout at /dev/null, so that the interpreter's final flush does not complain."""
+    import os
+
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -120,6 +120,7 @@ class SceneError(ValueError):
 
     def __init__(self, key, message):
         self.key = key
+        self.message = message  # without the key
         super().__init__(f"{key}: {message}" if key else message)
 
 
@@ -629,9 +630,13 @@ def _read_toml(path):
     except (OSError, UnicodeDecodeError) as err:
         raise SceneError(str(path), f"cannot read the scene file ({err})") from None
     try:
-        return tomllib.loads(text), path
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(str(path), f"TOML syntax error: {err}") from None
+    if not data:
+        raise SceneError(str(path), "the scene file is empty (no tables): give at least a "
+                                    "[lattice] table (docs/scenes.md)")
+    return data, path
 
 
 # --------------------------------------------------------------------------------------

@@ -7,6 +7,8 @@ A results directory holds everything a run or a sweep produced::
     DIR/records/<task>.parquet     one record (one row) per finished task
     DIR/tasks/<task>/...           the task's files ([output] VTU, PNG, PVD series)
     DIR/checkpoints/<task>/...     per-step state of a long protocol while it runs
+    DIR/quarantine/...             records found damaged, moved aside (their tasks re-run)
+    DIR/.lock                      held (``fcntl``) by the process writing into DIR
 
 ``<task>`` is :func:`task_id` of the task's parameter values, so the same parameters always
 map to the same record, whatever order or subset of a sweep runs.
@@ -16,8 +18,14 @@ Why one Parquet file per record: a finished task is committed by a single
 rename), which is atomic on POSIX file systems. A crash or a SIGKILL at any moment leaves
 either the complete record or no record (plus a temporary file whose name never matches
 ``*.parquet`` and which is removed on the next open), never a half-written record read as
-good; resuming is "run every task without a record", with no lock, journal or writer
-process. Parquet (through pyarrow) is typed, compressed, self-describing, and read
+good; resuming is "run every task without a good record", with no journal or writer
+process. A record damaged outside springfem (truncated, emptied, overwritten) is found
+when a sweep resumes (:meth:`Store.verify`: it must read, hold one row of its own task
+and the directory's scene digest), moved to ``DIR/quarantine/`` and its task re-run.
+One process at a time writes into a directory: :meth:`Store.open` takes an ``fcntl`` lock
+on ``DIR/.lock`` (released when the process ends, also by ``kill -9``, so a stale lock
+never blocks) and refuses, naming the holder's PID, when another process holds it.
+Parquet (through pyarrow) is typed, compressed, self-describing, and read
 directly by pyarrow, pandas, polars and DuckDB (``pyarrow.dataset.dataset(DIR /
 "records")``). The alternatives fit less well: appending to one HDF5 file rewrites shared
 metadata in place, so a kill during a write can corrupt every record in it, and HDF5 files
@@ -44,6 +52,7 @@ Examples
 from __future__ import annotations
 
 import datetime
+import fcntl
 import hashlib
 import io
 import json
@@ -61,16 +70,22 @@ import numpy as np
 
 from springfem.scene import SceneError
 
-__all__ = ["Store", "StoreError", "Checkpoint", "task_id", "scene_digest", "write_atomic",
-           "writable_dir", "read_records", "scalars", "fingerprint", "resume", "timestamp",
+__all__ = ["Store", "StoreError", "BadRecord", "Checkpoint", "task_id", "scene_digest",
+           "write_atomic", "writable_dir", "read_records", "scalars", "fingerprint", "resume",
+           "timestamp",
            "TIMING_FIELDS", "MANIFEST", "FORMAT"]
 
 MANIFEST = "manifest.json"
+#: The lock file of a results directory (holds the PID of the process writing into it).
+LOCK = ".lock"
+#: Where damaged records are moved.
+QUARANTINE = "quarantine"
 #: ``format`` of a manifest: what marks a folder as a springfem results directory.
 FORMAT = "springfem-results/1"
 #: Record fields that depend on when and where a task ran, not on what it computed.
 TIMING_FIELDS = ("time_s", "finished", "host")
 _PARAMS_META = b"springfem.params"
+_SCENE_META = b"springfem.scene_sha256"
 _TMP = ".tmp-"  # prefix of temporary files; never matches the record pattern *.parquet
 
 
@@ -79,6 +94,10 @@ class StoreError(SceneError):
 
     ``key`` is the directory, e.g. ``"out: made by a different scene ..."``.
     """
+
+
+class BadRecord(ValueError):
+    """A record file that cannot be used: unreadable, or not the record of its task."""
 
 
 # --------------------------------------------------------------------------------------
@@ -212,7 +231,7 @@ def scalars(result):
     return out
 
 
-def _record_table(params, result, extra):
+def _record_table(params, result, extra, digest=None):
     import pyarrow as pa
 
     body = {k: v for k, v in result.items() if k != "time_s"}
@@ -220,7 +239,10 @@ def _record_table(params, result, extra):
            "result_json": json.dumps(body, default=_json_default),
            **extra}
     table = pa.Table.from_pylist([row])
-    return table.replace_schema_metadata({_PARAMS_META: json.dumps(list(params)).encode()})
+    meta = {_PARAMS_META: json.dumps(list(params)).encode()}
+    if digest is not None:
+        meta[_SCENE_META] = digest.encode()
+    return table.replace_schema_metadata(meta)
 
 
 def _json_default(v):
@@ -240,13 +262,35 @@ def _to_bytes(table):
     return sink.getvalue().to_pybytes()
 
 
-def _read_record(path):
+def _read_record(path, digest=None):
+    """(row, parameter names) of a record file; BadRecord saying why it cannot be used.
+
+    The file must read as Parquet, hold one row whose ``task`` is the file's name and the
+    digest of its own parameters, and (when ``digest`` is given and the record carries one)
+    the scene digest of the directory.
+    """
     import pyarrow.parquet as pq
 
-    table = pq.read_table(path)
-    meta = table.schema.metadata or {}
-    params = json.loads(meta.get(_PARAMS_META, b"[]"))
-    return table.to_pylist()[0], params
+    path = Path(path)
+    try:
+        table = pq.read_table(path)
+        meta = table.schema.metadata or {}
+        params = json.loads(meta.get(_PARAMS_META, b"[]"))
+        rows = table.to_pylist()
+    except Exception as err:  # pyarrow raises ArrowInvalid, OSError, ...
+        why = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise BadRecord(f"unreadable ({why})") from None
+    if len(rows) != 1:
+        raise BadRecord(f"holds {len(rows)} rows, not 1")
+    row = rows[0]
+    if row.get("task") != path.stem:
+        raise BadRecord(f"is the record of task {row.get('task')!r}, not {path.stem!r}")
+    if not isinstance(params, list) or task_id({k: row.get(k) for k in params}) != path.stem:
+        raise BadRecord("its parameter values do not match its task id")
+    own = meta.get(_SCENE_META)
+    if digest is not None and own is not None and own.decode() != digest:
+        raise BadRecord("was written for another scene")
+    return row, params
 
 
 def read_records(path):
@@ -369,6 +413,30 @@ def resume(checkpoint, model, x, *inputs):
 # --------------------------------------------------------------------------------------
 
 
+def _lock(path):
+    """Take the lock of a results directory; StoreError naming the PID that holds it.
+
+    An ``fcntl`` (POSIX record) lock on ``DIR/.lock``: the kernel drops it when the process
+    ends, however it ends, so a lock left by ``kill -9`` never blocks. The file holds the
+    holder's PID, for the message only.
+    """
+    fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        try:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+        finally:
+            os.close(fd)
+        raise StoreError(str(path), f"in use by another springfem process (PID {holder}) "
+                                    "writing into it; wait until it ends, or stop it and "
+                                    "re-run to resume") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+    return fd
+
+
+
 def timestamp():
     """The current time, UTC, ISO 8601 to the second (manifest and record times)."""
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
@@ -399,6 +467,13 @@ class Store:
     def __init__(self, path, manifest):
         self.path = Path(path)
         self.manifest = manifest
+        self._lock = None
+
+    def close(self):
+        """Release the directory's lock (also released when the process ends)."""
+        if self._lock is not None:
+            os.close(self._lock)
+            self._lock = None
 
     # -- opening ---------------------------------------------------------------------
 
@@ -427,6 +502,7 @@ class Store:
             directory, or holds the results of a different scene (resume refused).
         """
         path = writable_dir(path, "results directory")
+        lock = _lock(path)
         manifest_path = path / MANIFEST
         digest = scene_digest(scene)
         if manifest_path.is_file():
@@ -439,7 +515,8 @@ class Store:
             if manifest.get("tasks") and set(old) != set(new):
                 raise StoreError(str(path), f"holds a sweep over {old or 'no parameters'}, not "
                                             f"{new or 'no parameters'}: use another directory")
-        elif any(p.name != MANIFEST and not p.name.startswith(_TMP) for p in path.iterdir()):
+        elif any(p.name not in (MANIFEST, LOCK) and not p.name.startswith(_TMP)
+                 for p in path.iterdir()):
             raise StoreError(str(path), "exists and is not a springfem results directory "
                                         f"(no {MANIFEST}): use an empty or new directory")
         else:
@@ -452,6 +529,7 @@ class Store:
                         "created": timestamp(), "params": {}, "tasks": [], "seeds": {},
                         "machine": _machine(), "runs": []}
         store = cls(path, manifest)
+        store._lock = lock
         for sub in ("records", "tasks"):
             (path / sub).mkdir(exist_ok=True)
         store._clean_temporaries()
@@ -559,33 +637,76 @@ class Store:
         tid = task_id(params)
         extra = {"time_s": float(result.get("time_s", np.nan) if time_s is None else time_s),
                  "finished": timestamp(), "host": host or socket.gethostname()}
-        write_atomic(self._record_path(tid), _to_bytes(_record_table(params, result, extra)))
+        table = _record_table(params, result, extra, self.manifest.get("scene_sha256"))
+        write_atomic(self._record_path(tid), _to_bytes(table))
         self.checkpoint(tid).clear()
         return tid
 
     def record(self, tid):
-        """The record of task ``tid`` as a dict, or None."""
+        """The record of task ``tid`` as a dict, or None (also for a damaged record)."""
         path = self._record_path(tid)
-        return _read_record(path)[0] if path.is_file() else None
+        if not path.is_file():
+            return None
+        try:
+            return _read_record(path, self.manifest.get("scene_sha256"))[0]
+        except BadRecord:
+            return None
 
-    def records(self, with_params=False):
-        """Every record, in the manifest's task order (unknown tasks last, by id).
+    def _scan(self):
+        """(good (path, row, params) in manifest task order, bad (path, why))."""
+        order = {t["task"]: j for j, t in enumerate(self.manifest.get("tasks", []))}
+        paths = sorted((self.path / "records").glob("*.parquet"),
+                       key=lambda p: (order.get(p.stem, len(order)), p.stem))
+        good, bad = [], []
+        for p in paths:
+            try:
+                good.append((p, *_read_record(p, self.manifest.get("scene_sha256"))))
+            except BadRecord as err:
+                bad.append((p, str(err)))
+        return good, bad
+
+    def records(self, with_params=False, with_bad=False):
+        """Every good record, in the manifest's task order (unknown tasks last, by id).
 
         Parameters
         ----------
         with_params : bool
             Also return the list of parameter columns.
+        with_bad : bool
+            Also return the damaged record files, a list of (path, why); without it a
+            damaged record raises :class:`BadRecord` naming every one.
         """
-        order = {t["task"]: j for j, t in enumerate(self.manifest.get("tasks", []))}
-        paths = sorted((self.path / "records").glob("*.parquet"),
-                       key=lambda p: (order.get(p.stem, len(order)), p.stem))
-        rows, params = [], list(self.manifest.get("params", {}))
-        for p in paths:
-            row, keys = _read_record(p)
-            rows.append(row)
+        good, bad = self._scan()
+        if bad and not with_bad:
+            raise BadRecord("; ".join(f"{p}: {why}" for p, why in bad))
+        rows, params = [row for _, row, _ in good], list(self.manifest.get("params", {}))
+        for _, _, keys in good:
             params += [k for k in keys if k not in params]
         present = [k for k in params if any(k in r for r in rows)]
-        return (rows, present) if with_params else rows
+        out = (rows, present) if with_params else (rows,)
+        out = (*out, bad) if with_bad else out
+        return out if len(out) > 1 else out[0]
+
+    def verify(self):
+        """Check every record; move the damaged ones to ``DIR/quarantine/``.
+
+        Returns
+        -------
+        list of (str, str)
+            (where the file was moved, why it is bad), one per damaged record; their tasks
+            count as not done.
+        """
+        _, bad = self._scan()
+        moved = []
+        if bad:
+            folder = self.path / QUARANTINE
+            folder.mkdir(exist_ok=True)
+            stamp = timestamp().replace(":", "")
+            for p, why in bad:
+                dest = folder / f"{p.name}.{stamp}"
+                os.replace(p, dest)
+                moved.append((str(dest), why))
+        return moved
 
     def missing(self):
         """Manifest tasks that have no record yet, as a list of parameter dicts."""

@@ -218,7 +218,7 @@ def plan(scene, params):
             if not p:
                 raise
             where = ", ".join(f"{k}={v!r}" for k, v in p.items())
-            raise SceneError(err.key, f"{err} (task {where})") from None
+            raise SceneError(err.key, f"{err.message} (task {where})") from None
         tasks.append({"task": task_id(p), "params": p, "scene": resolved})
     return raw, scene_file, tasks
 
@@ -400,7 +400,7 @@ def _log_task(log, k, n, out):
         f"{state}, {out['time_s']:.2f} s")
 
 
-def prepare(scene, params, out):
+def prepare(scene, params, out, *, max_memory=None):
     """Validate a sweep and open its results directory, before any cluster starts.
 
     Parameters
@@ -411,11 +411,15 @@ def prepare(scene, params, out):
         Dotted key -> list of values (:func:`parse_param`).
     out : path-like
         The results directory (:class:`springfem.store.Store`).
+    max_memory : float, optional
+        Bytes one task may use (:func:`springfem.memory.check_scene`; default the
+        available memory).
 
     Returns
     -------
     dict
-        ``store``, ``tasks`` (every task, :func:`plan`), ``todo`` (those without a record).
+        ``store``, ``tasks`` (every task, :func:`plan`), ``todo`` (those without a good
+        record), ``quarantined`` (list of (moved to, why) of the damaged records found).
 
     Raises
     ------
@@ -425,12 +429,17 @@ def prepare(scene, params, out):
     """
     t0, started = time.perf_counter(), timestamp()
     raw, scene_file, tasks = plan(scene, params)
+    from springfem.memory import check_scene
+
+    for t in tasks:
+        check_scene(t["scene"], max_memory)
     store = Store.open(out, raw, scene_file=scene_file, params=params,
                        tasks=[t["params"] for t in tasks])
     store.add_seeds(_seeds(tasks))
+    quarantined = store.verify()  # damaged records: moved aside, their tasks run again
     done = store.done()
     return {"store": store, "tasks": tasks, "todo": [t for t in tasks if t["task"] not in done],
-            "t0": t0, "started": started}
+            "quarantined": quarantined, "t0": t0, "started": started}
 
 
 def sweep(scene, params, out, *, executor=None, log=None):
@@ -565,6 +574,9 @@ def stored_run(results, scene_file):
     def run(scene, out_dir=None, callback=None):
         raw, _, name = _read_scene(scene_file)
         store = Store.open(results, raw, scene_file=name, params={}, tasks=[{}])
+        for where, why in store.verify():
+            print(f"springfem: warning: damaged record ({why}) moved to {where}; running the "
+                  "scene again", file=sys.stderr)
         tid = task_id({})
         done = store.record(tid)
         if done is not None:

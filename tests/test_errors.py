@@ -65,6 +65,36 @@ def _other_scene(tmp, command):
     return ["sweep", second, "--scheduler", "none", "--param", "start.seed=0:2", "--out", out]
 
 
+def _damaged_record(tmp):
+    out = str(tmp / "r")
+    assert main(["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--param",
+                 "start.seed=0:2", "--out", out, "-q"]) == 0
+    os.truncate(sorted((tmp / "r" / "records").glob("*.parquet"))[0], 100)
+    return ["results", out]
+
+
+_HOLD = """
+import sys, time
+from springfem.store import Store
+Store.open(sys.argv[1], {"lattice": {"type": "equilateral", "size": 3}})
+print("locked", flush=True)
+time.sleep(30)
+"""
+
+
+def _locked(tmp):
+    """A results directory held by another process (which ends by itself after 30 s)."""
+    import subprocess
+    import sys
+
+    out = tmp / "r"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
+                              text=True, env=env)
+    assert holder.stdout.readline().strip() == "locked"
+    return ["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--out", str(out)]
+
+
 def _plain_folder(tmp):
     (tmp / "mine").mkdir()
     (tmp / "mine" / "notes.txt").write_text("not springfem's")
@@ -134,6 +164,17 @@ CASES = {
                                "made by a different scene"),
     "results-not-a-results-dir": (lambda t: ["results", str(t)], 2,
                                   "not a springfem results directory"),
+    "results-damaged-record": (_damaged_record, 1, "damaged record"),
+    "results-dir-in-use": (_locked, 2, "in use by another springfem process (PID"),
+    "empty-scene": (lambda t: ["run", _scene(t, "# nothing here\n")], 2,
+                    "the scene file is empty (no tables)"),
+    "scene-too-large": (lambda t: ["run", _scene(t, {"lattice": {"rows": 10_000_000,
+                                                                 "cols": 4}})], 2,
+                        "[lattice] rows, cols: a 10000000 x 4 sheet (4e+07 nodes) needs about"),
+    "scene-too-large-sweep": (lambda t: ["sweep", _scene(t, SMALL), "--scheduler", "none",
+                                         "--param", "lattice.size=3,100000", "--out",
+                                         str(t / "r")], 2,
+                              "[lattice] rows, cols: a 100000 x 100000 sheet"),
     "not-converged-required": (lambda t: ["run", _scene(t, {
         "lattice": {"type": "random", "size": 5}, "energy": {"bending": "paper"},
         "solver": {"maxiter": 1, "require_converged": True}})], 1,

@@ -220,3 +220,79 @@ def test_continuation_resume_and_a_longer_run_continue_the_saved_path(tmp_path):
     assert len(list(ck.path.glob("step-*.npz"))) == 40
     for key in ("load", "x", "lowest_eigenvalue", "limit_loads"):
         np.testing.assert_array_equal(longer[key], whole[key], err_msg=key)
+
+
+# --------------------------------------------------------------------------------------
+# damaged records, and one writer at a time
+# --------------------------------------------------------------------------------------
+
+
+def _damage(records, how):
+    """Damage the first two records: truncated, emptied, random bytes, or another task's."""
+    first, second = sorted(records.glob("*.parquet"))[:2]
+    if how == "truncate":
+        os.truncate(first, 100)
+        os.truncate(second, 0)
+    elif how == "random":
+        first.write_bytes(np.random.default_rng(0).bytes(3000))
+        second.write_bytes(b"PAR1" + b"\0" * 50 + b"PAR1")
+    else:  # a record copied over another task's name
+        second.write_bytes(first.read_bytes())
+        first.write_bytes(b"")
+    return {first.name, second.name}
+
+
+@pytest.mark.parametrize("how", ["truncate", "random", "other-task"])
+def test_damaged_records_are_listed_then_quarantined_and_rerun(tmp_path, capsys, how):
+    argv = ["sweep", scene_file(tmp_path), "--scheduler", "none", "--param",
+            "start.seed=0:4", "--out", str(tmp_path / "r"), "-q"]
+    assert main(argv) == 0
+    good = comparable(Store.read(tmp_path / "r").records())
+    bad = _damage(tmp_path / "r" / "records", how)
+    capsys.readouterr()
+    # springfem results: the good rows, every damaged file named, exit 1
+    assert main(["results", str(tmp_path / "r"), "--csv"]) == 1
+    out, err = capsys.readouterr()
+    assert len(out.strip().splitlines()) == 1 + 2  # header and the two good rows
+    assert all(name in err for name in bad) and "2 damaged records" in err
+    # the sweep moves them aside, says so, runs their tasks again: records as before
+    assert main(argv) == 0
+    out, err = capsys.readouterr()
+    assert "4 tasks: 2 already done, 2 run" in out
+    assert err.count("damaged record") == 2 and "quarantine" in err
+    moved = {p.name.split(".parquet")[0] + ".parquet"
+             for p in (tmp_path / "r" / "quarantine").iterdir()}
+    assert moved == bad
+    assert comparable(Store.read(tmp_path / "r").records()) == good
+    assert main(["results", str(tmp_path / "r")]) == 0
+
+
+_HOLD = """
+import sys, time
+from springfem.store import Store
+store = Store.open(sys.argv[1], {"lattice": {"type": "random", "size": 5},
+                                 "energy": {"bending": "paper"}})
+print("locked", flush=True)
+time.sleep(120)
+"""
+
+
+def test_a_second_writer_is_refused_naming_the_holder_and_kill_9_frees_it(tmp_path, capsys):
+    out = tmp_path / "r"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
+                              text=True, env=env)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        argv = ["sweep", scene_file(tmp_path), "--scheduler", "none", "--param",
+                "start.seed=0:2", "--out", str(out), "-q"]
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert f"in use by another springfem process (PID {holder.pid})" in err
+        assert not list((out / "records").glob("*.parquet"))  # nothing ran twice
+    finally:
+        holder.send_signal(signal.SIGKILL)
+        holder.wait(timeout=30)
+    assert (out / ".lock").read_text().strip() == str(holder.pid)  # the stale lock file
+    assert main(argv) == 0
+    assert "2 tasks: 0 already done, 2 run" in capsys.readouterr().out

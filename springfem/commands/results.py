@@ -4,7 +4,10 @@ Prints a table, one row per record: the swept parameters (dotted scene paths, e.
 ``lattice.seed``), then the scalar results (``energy``, ``grad_norm``, ``converged``,
 ``eta``, ...). ``--csv`` writes every scalar column as CSV on stdout instead (lists and
 other non-scalar results stay in the records' ``result_json``, see :mod:`springfem.store`).
-A line on stderr tells how many of the manifest's tasks have no record yet.
+A line on stderr tells how many of the manifest's tasks have no record yet. Damaged record
+files (truncated, emptied, not the record of their task) are listed on stderr, every one,
+after the good rows; the exit status is then 1 (re-running the sweep moves them to
+``DIR/quarantine/`` and runs their tasks again).
 """
 
 from __future__ import annotations
@@ -14,7 +17,7 @@ import math
 import os
 import sys
 
-from springfem.commands._common import EXIT_OK, EXIT_USAGE, error
+from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error
 
 #: Scalar results shown first, when present (then every other numeric or boolean one).
 FIRST = ("energy", "grad_norm", "converged", "eta", "nit", "nfactor")
@@ -77,11 +80,11 @@ def main(args):
 
     try:
         store = Store.read(args.dir)
-        records, params = store.records(with_params=True)
+        records, params, bad = store.records(with_params=True, with_bad=True)
     except SceneError as err:
         error(err)
         return EXIT_USAGE
-    except (OSError, ValueError) as err:  # e.g. a record damaged outside springfem
+    except OSError as err:
         error(f"{args.dir}: cannot read the records: {err}")
         return EXIT_USAGE
     try:
@@ -92,8 +95,13 @@ def main(args):
     missing, total = len(store.missing()), len(store.manifest.get("tasks", []))
     note = f"{len(records)} records" + (f", {missing} of {total} tasks not done yet (re-run "
                                         "the sweep to resume)" if missing else "")
+    for path, why in bad:
+        error(f"damaged record {path}: {why}")
+    if bad:
+        error(f"{len(bad)} damaged records (not shown above); re-run the sweep to move them "
+              f"to {os.path.join(args.dir, 'quarantine')} and run their tasks again")
     print(f"springfem: {args.dir}: {note}", file=sys.stderr)
-    return EXIT_OK
+    return EXIT_FAILED if bad else EXIT_OK
 
 
 def _print(args, records, params):

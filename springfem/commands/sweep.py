@@ -44,6 +44,9 @@ def add_parser(subparsers):
                    help="how long to wait for the scheduler (default 5)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="results directory (default: <scene name>-results)")
+    p.add_argument("--max-memory", metavar="GB", type=float, default=None,
+                   help="memory one task may use (default: the available memory); a task "
+                        "estimated to need more is refused before the sweep starts")
     p.add_argument("--quiet", "-q", action="store_true", help="no line per finished task")
     return p
 
@@ -74,7 +77,11 @@ def main(args):
     log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     executor = None
     try:
-        prepared = sw.prepare(args.scene, _params(args.param), out)  # before a cluster starts
+        limit = None if args.max_memory is None else args.max_memory * 1e9
+        prepared = sw.prepare(args.scene, _params(args.param), out,  # before a cluster starts
+                              max_memory=limit)
+        for where, why in prepared["quarantined"]:
+            warning(f"damaged record ({why}) moved to {where}; its task runs again")
         if args.scheduler != "none" and prepared["todo"]:
             timeout = sw.CONNECT_TIMEOUT if args.timeout is None else args.timeout
             executor = sw.DaskExecutor(args.scheduler, workers=args.workers, timeout=timeout)
