@@ -2,7 +2,12 @@
 
 import sys
 
-from springfem.cli import main
-
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        from springfem.cli import main
+
+        status = main()
+    except KeyboardInterrupt:  # Ctrl-C while the modules load: no traceback
+        print("springfem: error: interrupted", file=sys.stderr)
+        status = 130
+    sys.exit(status)

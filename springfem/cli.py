@@ -202,8 +202,13 @@ def _bulk_summary(scene, result):
 def _files(result):
     lines = []
     for name, path in result["files"].items():
-        lines.append(f"wrote     {path}" if path else f"no {name} written: rendering unavailable")
-    return lines
+        if isinstance(path, list):
+            lines.append(f"wrote     {len(path)} files of the series: {path[0]} ... {path[-1]}"
+                         if path else "")
+        else:
+            lines.append(f"wrote     {path}" if path else
+                         f"no {name} written: rendering unavailable")
+    return [line for line in lines if line]
 
 
 def _check_converged(scene, result):
@@ -238,8 +243,17 @@ def _cmd_run(args):
     if result is None:
         return status
     result = {"scene": str(args.scene), **result}
-    print(json.dumps(result) if args.json else _summary(scene, result))
-    return _check_converged(scene, result)
+    print(json.dumps(result) if args.json else _summary(scene, result), flush=True)
+    status = _check_converged(scene, result)
+    return _check_written(result) or status
+
+
+def _check_written(result):
+    """EXIT_FAILED (with a line per output) when an output could not be written."""
+    for name, why in result.get("write_errors", {}).items():
+        error(f"[output] {name} could not be written ({why}); the numbers above are the "
+              "run's result, an older file of that name is left as it was")
+    return EXIT_FAILED if result.get("write_errors") else EXIT_OK
 
 
 def _cmd_demo(args):
@@ -258,7 +272,7 @@ def _cmd_demo(args):
     print("\n".join(_files(result)))
     if not result["converged"]:
         warning(f"the demo did not converge: {result['message']}")
-    return EXIT_OK
+    return _check_written(result)
 
 
 def main(argv=None):

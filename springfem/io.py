@@ -6,21 +6,27 @@ reader, and it carries the springs, rest lengths, stiffnesses and kinds, so
 PVD index, which meshio does not write, is a few lines of :mod:`xml.etree`.
 pyvista is needed only by :func:`snapshot_png`, which imports it itself.
 
-Layout of a VTU written by :func:`write_vtu`
---------------------------------------------
-cells
-    a ``"triangle"`` block (the lattice's triangles) followed by a ``"line"``
-    block (its springs, in spring order); an empty block is left out.
-point data
-    ``displacement`` (x - reference), ``height`` (z), ``force`` (-gradient),
-    then the lattice's own ``point_data``, then the caller's; bool arrays are
-    stored as uint8 named ``"<name>:bool"`` (VTU has no bool type).
-cell data
-    ``rest_length``, ``stiffness``, ``spring_kind``, ``strain`` and
-    ``spring_energy`` belong to the springs; ``normal`` to the triangles.
-    VTK stores every cell array on every cell, so an array is padded on the
-    block it does not describe: with NaN, or with -1 for integer arrays
-    (``spring_kind``), which cannot hold NaN.
+Layout of a snapshot written by :func:`write_vtu`
+--------------------------------------------------
+``NAME.vtu`` (surface)
+    the lattice's triangles; point data ``displacement`` (x - reference),
+    ``height`` (z), ``force`` (-gradient), then the lattice's own ``point_data``,
+    then the caller's (bool arrays are stored as uint8 named ``"<name>:bool"``:
+    VTU has no bool type); cell data ``normal`` and the caller's triangle arrays.
+``NAME_springs.vtu`` (springs)
+    the springs as lines, in spring order; cell data ``rest_length``,
+    ``stiffness``, ``spring_kind``, ``strain``, ``spring_energy`` and the caller's
+    spring arrays.
+``NAME.vtm``
+    a multiblock of the two (blocks ``surface`` and ``springs``), what ParaView
+    opens as one dataset.
+
+Each file carries only the arrays of its own cells (nothing padded with NaN),
+and all carry the caller's run metadata as VTK field data (its strings, such as the
+scene, in the ``.vtm`` only: meshio cannot read VTK string arrays). A series
+(:func:`write_series`) writes the two VTU files per frame, referenced by the PVD
+as parts 0 and 1 of each time step. Every file is written under a temporary
+name and renamed when complete (:func:`atomic_files`).
 """
 
 from __future__ import annotations
@@ -39,7 +45,8 @@ import numpy as np
 
 from springfem.lattices import spring_lengths
 
-__all__ = ["write_vtu", "write_series", "snapshot_png", "read_vtu"]
+__all__ = ["write_vtu", "write_series", "snapshot_png", "read_vtu", "read_field_data",
+           "vtu_files", "series_files", "atomic_files"]
 
 #: Point arrays that :func:`write_vtu` derives from x, reference and gradient.
 DERIVED_POINT_DATA = ("displacement", "height", "force")
@@ -177,61 +184,208 @@ def _cell_data(lattice, x, sizes, extra):
     return out
 
 
-def _pad(blocks, sizes):
-    """Spread {block: array} over every block, padding with NaN (or -1 for integers)."""
-    first = next(iter(blocks.values()))
-    dtype = np.result_type(*(a.dtype for a in blocks.values()))
-    if np.issubdtype(dtype, np.signedinteger):
-        fill = -1
-    else:
-        fill, dtype = np.nan, np.result_type(dtype, np.float64)
-    return [
-        np.asarray(blocks[b], dtype=dtype)
-        if b in blocks
-        else np.full((size, *first.shape[1:]), fill, dtype=dtype)
-        for b, size in sizes.items()
-    ]
-
-
-def to_mesh(lattice, x=None, *, reference=None, gradient=None, point_data=None, cell_data=None):
-    """Return the :class:`meshio.Mesh` that :func:`write_vtu` writes (same parameters)."""
+def _positions(lattice, x, reference):
+    """(x, reference or None) as (N, 3) arrays; no reference when x is the reference itself."""
     n = lattice.n_nodes
     points = _node_array(lattice.points, n, "lattice.points")
     if x is None:
-        x, ref = points, None
-    else:
-        x_is_ref = x is (lattice.points if reference is None else reference)
-        x = _node_array(x, n, "x")
-        ref = (
-            None
-            if x_is_ref
-            else (points if reference is None else _node_array(reference, n, "reference"))
-        )
+        return points, None
+    x_is_ref = x is (lattice.points if reference is None else reference)
+    x = _node_array(x, n, "x")
+    if x_is_ref:
+        return x, None
+    return x, points if reference is None else _node_array(reference, n, "reference")
+
+
+def to_meshes(lattice, x=None, *, reference=None, gradient=None, point_data=None,
+              cell_data=None):
+    """The two :class:`meshio.Mesh` blocks that :func:`write_vtu` writes (same parameters).
+
+    Returns
+    -------
+    dict
+        ``"surface"``: the triangles with every point array and the triangle arrays;
+        ``"springs"``: the springs as lines with the spring arrays. No array is padded.
+    """
+    x, ref = _positions(lattice, x, reference)
     sizes = {"triangle": lattice.n_triangles, "line": lattice.n_springs}
-    sizes = {b: size for b, size in sizes.items() if size > 0}
+    cdata = _cell_data(lattice, x, {b: n for b, n in sizes.items() if n > 0}, cell_data)
     conn = {"triangle": lattice.triangles, "line": lattice.springs}
-    cells = [(b, np.asarray(conn[b], dtype=np.int64)) for b in sizes]
-    cdata = _cell_data(lattice, x, sizes, cell_data)
-    return meshio.Mesh(
-        x,
-        cells,
-        point_data=_point_data(lattice, x, ref, gradient, point_data),
-        cell_data={name: _pad(blocks, sizes) for name, blocks in cdata.items()},
-    )
+    out = {}
+    for name, block in (("surface", "triangle"), ("springs", "line")):
+        cells = [(block, np.asarray(conn[block], dtype=np.int64).reshape(-1, 3 if block ==
+                                                                           "triangle" else 2))]
+        data = {k: [np.asarray(v[block])] for k, v in cdata.items() if block in v}
+        pdata = _point_data(lattice, x, ref, gradient, point_data) if name == "surface" else {}
+        out[name] = meshio.Mesh(x, cells if sizes[block] else [], point_data=pdata,
+                                cell_data=data if sizes[block] else {})
+    return out
+
+
+# -- field data (run metadata) ------------------------------------------------------------
+
+
+def _field_arrays(field_data, strings=True):
+    """XML elements of VTK field data: numbers as Float64/Int64, strings as String arrays
+    (left out with ``strings=False``: meshio cannot read VTK string arrays)."""
+    arrays = []
+    for name, value in (field_data or {}).items():
+        if value is None or (isinstance(value, str) and not strings):
+            continue
+        if isinstance(value, str):
+            codes = " ".join(str(b) for b in value.encode("utf-8")) + " 0"
+            el = ET.Element("Array", type="String", Name=name, NumberOfTuples="1",
+                            format="ascii")
+            el.text = codes
+        else:
+            a = np.atleast_1d(np.asarray(value))
+            if a.dtype == bool:
+                a = a.astype(np.uint8)
+            if a.ndim != 1 or not (np.issubdtype(a.dtype, np.number)):
+                raise ValueError(f"field_data {name!r}: expected a string, a number or a list "
+                                 f"of numbers, got {value!r}")
+            kind = "Int64" if np.issubdtype(a.dtype, np.integer) else "Float64"
+            a = a.astype(np.int64 if kind == "Int64" else np.float64)
+            el = ET.Element("DataArray", type=kind, Name=name, NumberOfTuples=str(a.size),
+                            format="ascii")
+            el.text = " ".join(repr(v) for v in a.tolist())
+        arrays.append(el)
+    return arrays
+
+
+def _add_field_data(path, field_data):
+    """Insert the numeric field data into the VTU file meshio wrote at ``path``."""
+    arrays = _field_arrays(field_data, strings=False)
+    if not arrays:
+        return
+    tree = ET.parse(path)
+    grid = tree.getroot().find("UnstructuredGrid")
+    block = ET.Element("FieldData")
+    block.extend(arrays)
+    grid.insert(0, block)
+    tree.write(path, encoding="utf-8", xml_declaration=True)
+
+
+# -- atomic files ------------------------------------------------------------------------
+
+
+def _tmp_name(path):
+    """A temporary name beside ``path`` (same folder and suffix), never a written name."""
+    import uuid
+
+    return path.with_name(f".tmp-{path.stem}.{uuid.uuid4().hex[:8]}{path.suffix}")
+
+
+def _commit(pairs):
+    """fsync then rename every (temporary, final) pair; on error remove the temporaries."""
+    try:
+        for tmp, _ in pairs:
+            fd = os.open(tmp, os.O_RDONLY)
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+        for tmp, final in pairs:
+            os.replace(tmp, final)
+    except BaseException:
+        _discard(pairs)
+        raise
+
+
+def _discard(pairs):
+    for tmp, _ in pairs:
+        Path(tmp).unlink(missing_ok=True)
+
+
+@contextlib.contextmanager
+def atomic_files(*paths):
+    """Write files under temporary names, renamed over ``paths`` only when all are complete.
+
+    Yields the temporary paths (same folders and suffixes). On any error, including a full
+    disk, the temporaries are removed and the files at ``paths`` are left as they were.
+
+    Examples
+    --------
+    >>> import tempfile, pathlib
+    >>> with tempfile.TemporaryDirectory() as d:
+    ...     path = pathlib.Path(d) / "a.txt"
+    ...     with atomic_files(path) as (tmp,):
+    ...         _ = tmp.write_text("complete")
+    ...     path.read_text(), sorted(p.name for p in path.parent.iterdir())
+    ('complete', ['a.txt'])
+    """
+    paths = [Path(p) for p in paths]
+    pairs = [(_tmp_name(p), p) for p in paths]
+    try:
+        yield [tmp for tmp, _ in pairs]
+    except BaseException:
+        _discard(pairs)
+        raise
+    _commit(pairs)
 
 
 # -- public writers ---------------------------------------------------------------------
 
 
+def vtu_files(path):
+    """The files :func:`write_vtu` writes for ``path``: surface, springs, multiblock.
+
+    Examples
+    --------
+    >>> [p.name for p in vtu_files("out/sheet.vtu")]
+    ['sheet.vtu', 'sheet_springs.vtu', 'sheet.vtm']
+    """
+    path = Path(path)
+    return [path, path.with_name(f"{path.stem}_springs.vtu"), path.with_suffix(".vtm")]
+
+
+def _write_vtm(path, blocks, field_data=None):
+    """A ``vtkMultiBlockDataSet`` file naming (block name, relative file) pairs, with the
+    whole field data (strings too: VTK reads them, meshio does not read .vtm)."""
+    root = ET.Element("VTKFile", type="vtkMultiBlockDataSet", version="1.0",
+                      byte_order="LittleEndian" if sys.byteorder == "little" else "BigEndian")
+    mb = ET.SubElement(root, "vtkMultiBlockDataSet")
+    for j, (name, file) in enumerate(blocks):
+        ET.SubElement(mb, "DataSet", index=str(j), name=name, file=file)
+    arrays = _field_arrays(field_data)
+    if arrays:
+        ET.SubElement(root, "FieldData").extend(arrays)
+    ET.indent(root)
+    ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
+
+
+def _write_parts(path, meshes, field_data, vtm):
+    """Write the surface and springs files of ``path`` (and the .vtm), all or nothing."""
+    surface, springs, multiblock = vtu_files(path)
+    finals = [surface, springs] + ([multiblock] if vtm else [])
+    surface.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_files(*finals) as tmps:
+        for tmp, key in zip(tmps, ("surface", "springs")):
+            meshio.write(tmp, meshes[key], file_format="vtu")
+            _add_field_data(tmp, field_data)
+        if vtm:
+            _write_vtm(tmps[2], [("surface", surface.name), ("springs", springs.name)],
+                       field_data)
+    return surface, springs
+
+
 def write_vtu(
-    path, lattice, x=None, *, reference=None, gradient=None, point_data=None, cell_data=None
+    path, lattice, x=None, *, reference=None, gradient=None, point_data=None, cell_data=None,
+    field_data=None,
 ):
-    """Write one VTU snapshot of `lattice` at positions `x`, through meshio.
+    """Write a snapshot of `lattice` at positions `x`: surface, springs and a multiblock.
+
+    Three files (:func:`vtu_files`), written under temporary names and renamed together
+    once all are complete (a full disk or a crash leaves the previous files as they were):
+    ``path`` the surface (triangles, every point array, the triangle arrays),
+    ``<stem>_springs.vtu`` the springs (lines, the spring arrays) and ``<stem>.vtm`` a
+    multiblock of the two (blocks ``surface`` and ``springs``), which ParaView opens as
+    one. No array is padded onto cells it does not describe.
 
     Parameters
     ----------
     path : str or Path
-        File to write; parent directories are created.
+        The surface file (``.vtu``); parent directories are created.
     lattice : Lattice
         Supplies triangles, springs, rest lengths, stiffnesses, kinds and ``point_data``.
     x : (N, 3) or (3N,) float array, optional
@@ -242,11 +396,15 @@ def write_vtu(
     gradient : (N, 3) or (3N,) float array, optional
         Energy gradient at `x`; written as point data ``force = -gradient``.
     point_data : dict of (N,) or (N, k) arrays, optional
-        Extra point arrays.
+        Extra point arrays (on the surface).
     cell_data : dict, optional
         Extra cell arrays, each either an (S,...) array (one value per spring) or a
         (T,...) array (one per triangle), told apart by length, or a dict
         ``{"line": array, "triangle": array}`` naming the block(s) explicitly.
+    field_data : dict, optional
+        Run metadata written as VTK field data: numbers, booleans (as 0/1) and lists of
+        numbers in all three files, strings (VTK string arrays) in the ``.vtm`` only (so
+        that meshio still reads the VTU files).
 
     Returns
     -------
@@ -258,12 +416,8 @@ def write_vtu(
     ValueError
         For an array of the wrong shape, non-finite positions, a cell array whose
         length matches no block (or both), or a name that clashes with another array.
-
-    Notes
-    -----
-    Cell arrays cover every cell of the file, so each is padded on the block it
-    does not describe: NaN for float arrays, -1 for integer ones (see the module
-    docstring for the full layout).
+    OSError
+        If a file cannot be written (the previous files are kept).
 
     Examples
     --------
@@ -273,28 +427,22 @@ def write_vtu(
     >>> x = lat.points * [1.1, 1.0, 1.0]
     >>> with tempfile.TemporaryDirectory() as tmp:
     ...     p = write_vtu(pathlib.Path(tmp) / "out" / "sheet.vtu", lat, x)
-    ...     sorted(meshio.read(p).point_data)
-    ['col', 'displacement', 'height', 'row']
+    ...     sorted(meshio.read(p).point_data), sorted(f.name for f in p.parent.iterdir())
+    (['col', 'displacement', 'height', 'row'], ['sheet.vtm', 'sheet.vtu', 'sheet_springs.vtu'])
     """
-    path = Path(path)
-    mesh = to_mesh(
-        lattice,
-        x,
-        reference=reference,
-        gradient=gradient,
-        point_data=point_data,
-        cell_data=cell_data,
-    )
-    path.parent.mkdir(parents=True, exist_ok=True)
-    meshio.write(path, mesh, file_format="vtu")
-    return path
+    meshes = to_meshes(lattice, x, reference=reference, gradient=gradient,
+                       point_data=point_data, cell_data=cell_data)
+    _write_parts(Path(path), meshes, field_data, vtm=True)
+    return Path(path)
 
 
 def write_series(path, lattice, frames, *, times=None, **kwargs):
-    """Write a time series as ``<stem>_0000.vtu``, ... plus a PVD index at `path`.
+    """Write a time series: per frame a surface and a springs VTU, plus a PVD index at `path`.
 
-    Frames are consumed one at a time, so `frames` may be a generator that
-    produces each configuration as it is computed.
+    Frame ``k`` is ``<stem>_<kkkk>.vtu`` (surface) and ``<stem>_<kkkk>_springs.vtu``
+    (springs), parts 0 and 1 of its time step in the PVD. Frames are consumed one at a
+    time, so `frames` may be a generator that produces each configuration as it is
+    computed. Every file is written under a temporary name and renamed when complete.
 
     Parameters
     ----------
@@ -305,7 +453,8 @@ def write_series(path, lattice, frames, *, times=None, **kwargs):
         Each item is either positions x, or a dict of :func:`write_vtu` keyword
         arguments with the positions under ``"x"`` (e.g. ``{"x": x, "gradient": g}``).
     times : sequence of float, optional
-        Time of each frame; default 0, 1, 2, ...
+        Time of each frame, e.g. the protocol's own parameter (imposed height, squeeze
+        strength, arc length); default 0, 1, 2, ...
     **kwargs
         Passed to every :func:`write_vtu` call; a frame's dict overrides them.
 
@@ -325,11 +474,11 @@ def write_series(path, lattice, frames, *, times=None, **kwargs):
     >>> import tempfile, pathlib
     >>> from springfem.lattices import equilateral
     >>> lat = equilateral(3, 3)
-    >>> frames = (lat.points * [1 + 0.1 * k, 1, 1] for k in range(3))
+    >>> frames = (lat.points * [1 + 0.1 * k, 1, 1] for k in range(2))
     >>> with tempfile.TemporaryDirectory() as tmp:
-    ...     p = write_series(pathlib.Path(tmp) / "run.pvd", lat, frames, times=[0, 0.5, 1])
+    ...     p = write_series(pathlib.Path(tmp) / "run.pvd", lat, frames, times=[0, 0.5])
     ...     sorted(f.name for f in p.parent.iterdir())
-    ['run.pvd', 'run_0000.vtu', 'run_0001.vtu', 'run_0002.vtu']
+    ['run.pvd', 'run_0000.vtu', 'run_0000_springs.vtu', 'run_0001.vtu', 'run_0001_springs.vtu']
     """
     path = Path(path)
     if path.suffix.lower() != ".pvd":
@@ -347,19 +496,29 @@ def write_series(path, lattice, frames, *, times=None, **kwargs):
         if isinstance(frame, Mapping):
             args.update(frame)
             frame = args.pop("x", None)
-        name = f"{path.stem}_{k:04d}.vtu"
-        write_vtu(path.with_name(name), lattice, frame, **args)
-        entries.append((float(t), name))
+        field = args.pop("field_data", None)
+        meshes = to_meshes(lattice, frame, **args)
+        surface, springs = _write_parts(path.with_name(f"{path.stem}_{k:04d}.vtu"), meshes,
+                                        field, vtm=False)
+        entries += [(float(t), surface.name, 0), (float(t), springs.name, 1)]
     if not entries:
         raise ValueError("write_series needs at least one frame")
     if next(clock, None) is not None and times is not None:
-        raise ValueError(f"times has more entries than the {len(entries)} frames")
-    _write_pvd(path, entries)
+        raise ValueError(f"times has more entries than the {len(entries) // 2} frames")
+    with atomic_files(path) as (tmp,):
+        _write_pvd(tmp, entries)
     return path
 
 
+def series_files(path):
+    """Every file of a series written by :func:`write_series`: the PVD, then its pieces."""
+    path = Path(path)
+    root = ET.parse(path).getroot()
+    return [path] + [path.with_name(d.get("file")) for d in root.iter("DataSet")]
+
+
 def _write_pvd(path, entries):
-    """Write a ParaView collection listing (time, relative file name) pairs."""
+    """Write a ParaView collection listing (time, relative file name, part) triples."""
     root = ET.Element(
         "VTKFile",
         type="Collection",
@@ -367,18 +526,20 @@ def _write_pvd(path, entries):
         byte_order="LittleEndian" if sys.byteorder == "little" else "BigEndian",
     )
     collection = ET.SubElement(root, "Collection")
-    for t, name in entries:
-        ET.SubElement(collection, "DataSet", timestep=repr(t), group="", part="0", file=name)
+    for t, name, part in entries:
+        ET.SubElement(collection, "DataSet", timestep=repr(t), group="", part=str(part),
+                      file=name)
     ET.indent(root)
     ET.ElementTree(root).write(path, encoding="utf-8", xml_declaration=True)
 
 
 def read_vtu(path):
-    """Read a VTU written by :func:`write_vtu` back into a lattice.
+    """Read a snapshot written by :func:`write_vtu` back into a lattice.
 
     Parameters
     ----------
     path : str or Path
+        The surface ``.vtu`` (its ``<stem>_springs.vtu`` is read too) or the ``.vtm``.
 
     Returns
     -------
@@ -395,14 +556,49 @@ def read_vtu(path):
     """
     from springfem.lattices import from_mesh
 
-    mesh = meshio.read(path)
-    x = np.asarray(mesh.points, dtype=float)
-    point_data = {name: np.asarray(a) for name, a in mesh.point_data.items()}
+    path = Path(path)
+    if path.suffix.lower() == ".vtm":
+        files = {d.get("name"): path.with_name(d.get("file"))
+                 for d in ET.parse(path).getroot().iter("DataSet")}
+        surface_path, springs_path = files["surface"], files["springs"]
+    else:
+        surface_path, springs_path = vtu_files(path)[:2]
+    surface, springs = meshio.read(surface_path), meshio.read(springs_path)
+    x = np.asarray(surface.points, dtype=float)
+    point_data = {name: np.asarray(a) for name, a in surface.point_data.items()}
     reference = x - point_data["displacement"] if "displacement" in point_data else x.copy()
     own = {k: a for k, a in point_data.items() if k not in DERIVED_POINT_DATA}
-    spring_data = {k: a for k, a in mesh.cell_data.items() if k in SPRING_DATA}
-    source = meshio.Mesh(reference, mesh.cells, point_data=own, cell_data=spring_data)
+    cells = [*surface.cells, *springs.cells]
+    spring_data = {k: [np.zeros(len(c)) for c in surface.cells] + list(a)
+                   for k, a in springs.cell_data.items() if k in SPRING_DATA}
+    source = meshio.Mesh(reference, cells, point_data=own, cell_data=spring_data)
     return from_mesh(source), x, point_data
+
+
+def read_field_data(path):
+    """The run metadata (VTK field data) of a file written by :func:`write_vtu`.
+
+    The ``.vtm`` holds all of it; each ``.vtu`` the numbers (meshio, which reads the VTU
+    files, cannot read VTK string arrays).
+
+    Returns
+    -------
+    dict
+        Name -> str for string arrays, float or int for one value, list for several.
+    """
+    out = {}
+    root = ET.parse(path).getroot()
+    grid = root if root.get("type") == "vtkMultiBlockDataSet" else root.find("UnstructuredGrid")
+    block = grid.find("FieldData") if grid is not None else None
+    for el in [] if block is None else list(block):
+        text = (el.text or "").split()
+        if el.get("type") == "String":
+            out[el.get("Name")] = bytes(int(c) for c in text[:-1]).decode("utf-8")
+            continue
+        cast = int if el.get("type", "").startswith(("Int", "UInt")) else float
+        values = [cast(v) for v in text]
+        out[el.get("Name")] = values[0] if len(values) == 1 else values
+    return out
 
 
 # -- PNG ---------------------------------------------------------------------------------
@@ -450,8 +646,8 @@ def _headless_gl():
 _VIEWS = ("oblique", "x", "y", "z", "iso")
 
 
-def _render_png(path, lattice, x, values, label, window_size, title, springs, view="oblique"):
-    """Render with pyvista off screen and save to `path`; raise on any failure."""
+def _render_png(lattice, x, values, label, window_size, title, springs, view="oblique"):
+    """Render with pyvista off screen; return the PNG bytes; raise on any failure."""
     import pyvista as pv
 
     width, height = (int(s) for s in window_size)
@@ -488,13 +684,19 @@ def _render_png(path, lattice, x, values, label, window_size, title, springs, vi
                 if view == "oblique":
                     pl.camera.elevation = -35.0
             pl.reset_camera()
-            img = pl.screenshot(str(path))
+            img = pl.screenshot(None, return_img=True)
         finally:
             pl.close()
     if img is None or img.shape[:2] != (height, width) or np.ptp(img) == 0:
-        path.unlink(missing_ok=True)
         shape = None if img is None else img.shape
         raise RuntimeError(f"blank or missing image (shape {shape})")
+    import io as _bytes_io
+
+    from PIL import Image
+
+    buf = _bytes_io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(img)).save(buf, format="PNG")
+    return buf.getvalue()
 
 
 def snapshot_png(
@@ -534,6 +736,9 @@ def snapshot_png(
 
     Raises
     ------
+    OSError
+        If the rendered PNG cannot be written (it is written under a temporary name and
+        renamed, so a full disk leaves the previous file as it was).
     ValueError
         For positions or scalars of the wrong shape, or an unknown scalar name.
     """
@@ -543,9 +748,8 @@ def snapshot_png(
     x = lattice.points if x is None else x
     x = _node_array(x, lattice.n_nodes, "x")
     values, label = _point_scalars(lattice, x, scalars)
-    path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        _render_png(path, lattice, x, values, label, window_size, title, springs, view)
+        png = _render_png(lattice, x, values, label, window_size, title, springs, view)
     except Exception as exc:  # any import or VTK failure means: no PNG, but no crash
         why = (
             "pyvista cannot be imported"
@@ -558,4 +762,7 @@ def snapshot_png(
             stacklevel=2,
         )
         return None
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with atomic_files(path) as (tmp,):  # a failed write (a full disk) raises OSError
+        tmp.write_bytes(png)
     return path

@@ -518,8 +518,13 @@ def _resolve_loads(t, n):
 
 def _resolve_output(t):
     _check_keys("[output]", t, _OUTPUT_KEYS)
-    return {name: None if t.get(name) is None else _string(f"[output] {name}", t[name], f".{name}")
-            for name in _OUTPUT_KEYS}
+    out = {name: None if t.get(name) is None else _string(f"[output] {name}", t[name], f".{name}")
+           for name in _OUTPUT_KEYS}
+    for name, v in out.items():
+        if v is not None and (Path(v).is_absolute() or ".." in Path(v).parts):
+            raise SceneError(f"[output] {name}", f"{v!r} leaves the output folder (--out): "
+                                                 "give a relative path without '..'")
+    return out
 
 
 def _check_combination(s):
@@ -932,15 +937,23 @@ def _run_springback(s, callback, out_dir, checkpoint=None):
     r = _shaped(s, opts)
     method = opts.pop("method")
     sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
-                    method=method, series=None if pvd is None else out_dir / pvd,
-                    callback=opts.pop("callback", None), checkpoint=checkpoint, **opts)
+                    method=method, callback=opts.pop("callback", None), checkpoint=checkpoint,
+                    **opts)
     out = _summary_of(r["shaped"])
+    # every relaxation: the flat and shaped ones, then two per squeeze step
+    nit = r["flat"].nit + r["shaped"].nit + sum(st.get("nit", 0) for st in sb["steps"])
     out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
+               nit=int(nit),
                ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
                moved_most=[int(i) for i in sb["moved_most"]],
                converged=bool(r["converged"] and all(st["converged"] for st in sb["steps"])))
     if pvd is not None:
-        out["series"] = str(out_dir / pvd)
+        # squeezed and released states alternate: the strength repeats, so the PVD time is
+        # the state's index and each frame names its strength and state in field data
+        frames = [{"x": xk, "field_data": {"strength": st["strength"], "released": state}}
+                  for st, pair in zip(sb["steps"], zip(sb["states"][::2], sb["states"][1::2]))
+                  for state, xk in zip((False, True), pair)]
+        out["_series"] = {"path": out_dir / pvd, "frames": frames, "reference": r["x"]}
     x = r["x"] if sb["x_released"] is None else sb["x_released"]
     return out, r["lattice"], r["model"], x
 
@@ -955,14 +968,20 @@ def _run_continuation(s, callback, out_dir, checkpoint=None):
         max_displacement=p["max_displacement"],
         tol=max(absolute_gtol(model, s["solver"]["gtol"], s["solver"].get("gtol_abs")),
                 1e-12 * force_unit(model)),
-        series=None if pvd is None else out_dir / pvd, callback=callback,
-        checkpoint=checkpoint)
+        callback=callback, checkpoint=checkpoint)
     out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
                lowest_eigenvalue=r["lowest_eigenvalue"].tolist(),
                limit_points=r["limit_points"].tolist(), limit_loads=r["limit_loads"].tolist(),
-               converged=bool(out["converged"] and r["converged"]))
+               converged=bool(out["converged"] and r["converged"]), n_steps=len(r["load"]))
     if pvd is not None:
-        out["series"] = str(out_dir / pvd)
+        f = np.zeros((lat.n_nodes, 3))
+        f[p["nodes"]] = p["direction"]
+        frames = [{"x": xk, "point_data": {"applied_force": lam * f},
+                   "field_data": {"load": float(lam), "arc_length": float(sk)}}
+                  for lam, sk, xk in zip(r["load"], r["arc_length"], r["x"])]
+        # PVD time: the arc length of the path (monotonic, unlike the load)
+        out["_series"] = {"path": out_dir / pvd, "frames": frames, "reference": r["x"][0],
+                          "times": [float(v) for v in r["arc_length"]]}
     return out, lat, model, r["x"][-1]
 
 
@@ -973,13 +992,18 @@ def _run_hysteresis(s, callback, out_dir, checkpoint=None):
     p, pvd = s["protocol"], s["output"]["pvd"]
     r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
                    method=s["solver"]["method"], callback=callback, **_tolerances(s["solver"]),
-                   series=None if pvd is None else out_dir / pvd, checkpoint=checkpoint)
+                   checkpoint=checkpoint)
     out.update(z_mid=r["z_mid"].tolist(), z_avg=r["z_avg"].tolist(),
                loop_area=float(r["loop_area"]), loop_areas=np.asarray(r["loop_areas"]).tolist(),
                n_jumps=int(r["n_jumps"]), n_plateaus=int(r["n_plateaus"]),
-               converged=bool(out["converged"] and r["converged"]))
+               converged=bool(out["converged"] and r["converged"]),
+               nit=int(out["nit"] + r["nit"]))  # every relaxation, resumed ones too
     if pvd is not None:
-        out["series"] = str(out_dir / pvd)
+        # the imposed height Z_mid goes up and down again: the PVD time is the record index,
+        # each frame names its Z_mid and Z_avg in field data
+        frames = [{"x": xk, "field_data": {"z_mid": float(zm), "z_avg": float(za)}}
+                  for zm, za, xk in zip(r["z_mid"], r["z_avg"], r["x_released"])]
+        out["_series"] = {"path": out_dir / pvd, "frames": frames}
     return out, lat, model, r["x_released"][-1]
 
 
@@ -997,16 +1021,95 @@ def _run_bistability(s, callback, out_dir):
     return out, lat, model, x, point_data
 
 
-def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique"):
-    files = {}
+def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique",
+                   series=None, meta=None):
+    """Write the ``[output]`` files; return (files, errors).
+
+    ``files``: output name -> path written (every file: ``vtu`` the surface, ``vtu_springs``
+    and ``vtm`` beside it, ``pvd`` and its pieces ``pvd_files``); ``errors``: output name ->
+    why it could not be written (an OSError: a full disk, say). Each file is written under a
+    temporary name and renamed when complete, so a failed write leaves the old file.
+    """
+    files, errors = {}, {}
+
+    def attempt(name, write):
+        try:
+            write()
+        except OSError as err:
+            errors[name] = f"{type(err).__name__}: {err}"
+
+    if series is not None:
+        def write_pvd():
+            path = io.write_series(series["path"], lattice, iter(series["frames"]),
+                                   times=series.get("times"), reference=series.get("reference"))
+            pieces = io.series_files(path)
+            files.update(pvd=str(path), pvd_files=[str(q) for q in pieces[1:]])
+        attempt("pvd", write_pvd)
     if output["vtu"] is not None:
-        path = out_dir / output["vtu"]
-        io.write_vtu(path, lattice, x, gradient=model.gradient(x), point_data=point_data)
-        files["vtu"] = str(path)
+        def write_vtu():
+            path = io.write_vtu(out_dir / output["vtu"], lattice, x, gradient=model.gradient(x),
+                                point_data=point_data, field_data=meta)
+            surface, springs, vtm = io.vtu_files(path)
+            files.update(vtu=str(surface), vtu_springs=str(springs), vtm=str(vtm))
+        attempt("vtu", write_vtu)
     if output["png"] is not None:
-        path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view)
-        files["png"] = None if path is None else str(path)
-    return files
+        def write_png():
+            path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view)
+            files["png"] = None if path is None else str(path)
+        attempt("png", write_png)
+    return files, errors
+
+
+def _metadata(s, result):
+    """Run metadata for the VTU field data: what ran, how it ended, the scene."""
+    from springfem import __version__
+
+    keys = ("protocol", "energy", "grad_norm", "grad_norm_rel", "gtol_abs", "converged", "nit",
+            "eta")
+    meta = {k: result[k] for k in keys if result.get(k) is not None}
+    meta.update(springfem_version=__version__, scene=dumps_toml(s))
+    return meta
+
+
+def output_paths(scene, out_dir):
+    """Every file the ``[output]`` table of a resolved scene names, by output name.
+
+    The VTU output is three files (:func:`springfem.io.vtu_files`); a PVD series writes its
+    pieces beside the ``.pvd``.
+    """
+    out_dir = Path(out_dir)
+    paths = {}
+    for name, rel in scene["output"].items():
+        if rel is not None:
+            paths[name] = io.vtu_files(out_dir / rel) if name == "vtu" else [out_dir / rel]
+    return paths
+
+
+def check_outputs(scene, out_dir):
+    """Check, before a run, that every ``[output]`` file can be written inside ``out_dir``.
+
+    Raises
+    ------
+    SceneError
+        Naming the ``[output]`` key, for a path outside ``out_dir`` (also through a
+        symbolic link), an existing directory in the way, or a folder that is not writable.
+    """
+    from springfem.store import StoreError, writable_dir
+
+    root = Path(out_dir).resolve()
+    for name, paths in output_paths(scene, out_dir).items():
+        key = f"[output] {name}"
+        for path in paths:
+            where = path.resolve()
+            if not where.is_relative_to(root):
+                raise SceneError(key, f"{scene['output'][name]!r} is outside the output folder "
+                                      f"{root}: give a path inside it")
+            if where.is_dir():
+                raise SceneError(key, f"{where} is a directory, not a file")
+        try:
+            writable_dir(paths[0].parent, "its folder")
+        except StoreError as err:
+            raise SceneError(key, str(err)) from None
 
 
 def _tolerance_info(solver, model, grad_norm):
@@ -1058,24 +1161,49 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         result.update(time_s=time.perf_counter() - t0, files={})
         return result
     out_dir = Path.cwd() if out_dir is None else Path(out_dir)
+    if any(s["output"].values()):
+        check_outputs(s, out_dir)  # before the run, not after it
     typ = s["protocol"]["type"]
+    counter = _Counter(callback)
     if typ in ("hysteresis", "bistability", "springback", "continuation"):
         ck = {} if typ == "bistability" else {"checkpoint": checkpoint}
         run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability,
                "springback": _run_springback, "continuation": _run_continuation}[typ]
-        out, lat, model, x, *extra = run(s, callback, out_dir, **ck)
+        out, lat, model, x, *extra = run(s, counter, out_dir, **ck)
     else:
         run = {"shape": _run_shape, "modes": _run_modes,
                "flip": _run_flip}.get(typ, _run_relax)
-        out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
+        out, lat, model, x, *extra = run(s, counter)  # extra: point data for the VTU
+    if typ in ("bistability", "flip"):
+        # every relaxation of the protocol: the iterations its relaxations reported through
+        # the callback (the survey's relaxations return no count of their own)
+        out["nit"] = counter.calls
+    series = out.pop("_series", None)
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
               **_tolerance_info(s["solver"], model, out["grad_norm"]),
               "time_s": time.perf_counter() - t0}
     # A shaped cylinder is seen end-on, along its generator (the x axis).
     view = "x" if s["protocol"]["type"] in ("shape", "springback") else "oblique"
-    result["files"] = _write_outputs(s["output"], out_dir, lat, model, x, *extra, view=view)
+    files, errors = _write_outputs(s["output"], out_dir, lat, model, x, *extra, view=view,
+                                   series=series, meta=_metadata(s, result))
+    result["files"] = files
+    if series is not None and "pvd" in files:
+        result["series"] = files["pvd"]
+    if errors:
+        result["write_errors"] = errors
     return result
+
+
+class _Counter:
+    """A relax callback that counts the iterations it sees, passing each call on."""
+
+    def __init__(self, callback):
+        self.callback, self.calls = callback, 0
+
+    def __call__(self, res):
+        self.calls += 1
+        return None if self.callback is None else self.callback(res)
 
 
 # --------------------------------------------------------------------------------------

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import copy
+import importlib.util
 import json
 import logging
 import math
@@ -32,8 +33,10 @@ import os
 import socket
 import sys
 import tempfile
+import threading
 import time
 import tomllib
+import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
@@ -303,6 +306,9 @@ class DaskExecutor(concurrent.futures.Executor):
         Worker processes of a local cluster (ignored for an address).
     timeout : float
         Seconds to wait for the scheduler (:data:`CONNECT_TIMEOUT`).
+    dashboard : bool
+        Serve the Dask dashboard of a local cluster (on a free loopback port, printed on
+        stderr; needs bokeh). Off by default.
 
     Raises
     ------
@@ -317,19 +323,25 @@ class DaskExecutor(concurrent.futures.Executor):
     is reached. Functions and arguments travel by (cloud)pickle, so they must be
     importable or picklable. Use the executor as a context manager, or call
     :meth:`shutdown`, to stop a local cluster.
+
+    A local cluster talks TLS with temporary credentials
+    (:meth:`distributed.security.Security.temporary`: a fresh key and certificate held in
+    memory by this process and handed to its workers), so no other local process can
+    connect to its scheduler and run code in the workers. Its worker processes ignore
+    SIGINT: Ctrl-C reaches this process only, which then stops the cluster in order (no
+    tracebacks from the workers, no leaked semaphores).
     """
 
-    def __init__(self, scheduler="local", *, workers=None, timeout=CONNECT_TIMEOUT):
-        from distributed import Client, LocalCluster
+    def __init__(self, scheduler="local", *, workers=None, timeout=CONNECT_TIMEOUT,
+                 dashboard=False):
+        from distributed import Client
 
         self.cluster = None
         self.scheduler = scheduler
         if scheduler == "local":
             n = (os.cpu_count() or 1) if workers is None else int(workers)
             try:
-                self.cluster = LocalCluster(
-                    n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                    dashboard_address=None, silence_logs=logging.ERROR)
+                self.cluster = _local_cluster(n, dashboard)
                 self.client = Client(self.cluster, timeout=timeout)
             except Exception as err:
                 self.shutdown()
@@ -343,6 +355,18 @@ class DaskExecutor(concurrent.futures.Executor):
                 why = f"{type(err).__name__}: {err}"
                 raise SchedulerError(f"--scheduler {scheduler}", f"cannot reach the Dask "
                                      f"scheduler within {timeout:g} s ({why})") from None
+
+    @property
+    def dashboard_link(self):
+        """The dashboard's address, or None when it is not served."""
+        if self.cluster is None or not self.dashboard:
+            return None
+        return self.cluster.dashboard_link
+
+    @property
+    def dashboard(self):
+        """True when a local cluster serves the dashboard."""
+        return bool(getattr(self.cluster, "_springfem_dashboard", False))
 
     @property
     def n_workers(self):
@@ -374,14 +398,53 @@ class DaskExecutor(concurrent.futures.Executor):
         return as_completed(futures)
 
     def shutdown(self, wait=True, *, cancel_futures=False):
-        """Close the client and stop a local cluster."""
-        client = getattr(self, "client", None)
-        if client is not None:
-            client.close()
-            self.client = None
-        if self.cluster is not None:
-            self.cluster.close()
-            self.cluster = None
+        """Close the client and stop a local cluster (a Ctrl-C meanwhile waits for it)."""
+        import signal
+
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        try:
+            client = getattr(self, "client", None)
+            if client is not None:
+                client.close()
+                self.client = None
+            if self.cluster is not None:
+                self.cluster.close()
+                self.cluster = None
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _local_cluster(n, dashboard):
+    """A TLS LocalCluster of ``n`` single-threaded worker processes on loopback.
+
+    SIGINT is ignored while the cluster starts: the worker processes inherit that (a
+    signal mask would not survive their exec), so a Ctrl-C later reaches this process only,
+    which stops the cluster in order. A Ctrl-C during those few seconds is lost.
+    """
+    import signal
+
+    from distributed import LocalCluster
+    from distributed.security import Security
+
+    have_bokeh = importlib.util.find_spec("bokeh") is not None
+    if dashboard and not have_bokeh:
+        warnings.warn("the Dask dashboard needs bokeh (pip install bokeh): running without it",
+                      RuntimeWarning, stacklevel=3)
+    serve = bool(dashboard and have_bokeh)
+    # without the dashboard the scheduler still serves /health and /metrics: on a free
+    # loopback port, so that it never clashes with another cluster's 8787
+    options = dict(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                   dashboard_address="127.0.0.1:0", security=Security.temporary(),
+                   scheduler_kwargs={"dashboard": serve}, silence_logs=logging.ERROR)
+    main_thread = threading.current_thread() is threading.main_thread()
+    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
+    try:
+        cluster = LocalCluster(**options)
+    finally:
+        if main_thread:
+            signal.signal(signal.SIGINT, old)
+    cluster._springfem_dashboard = serve
+    return cluster
 
 
 # --------------------------------------------------------------------------------------
@@ -494,6 +557,10 @@ def execute(prepared, *, executor=None, log=None):
     ckpt = {t["task"]: str(store.checkpoint(t["task"]).path) for t in todo}
 
     def finished(out):
+        errors = out["result"].get("write_errors")
+        if errors:  # no record: a re-run redoes the task and its files
+            failed({"params": out["params"]}, OSError(f"files not written: {errors}"))
+            return
         _commit(store, out)
         summary["n_done"] += 1
         summary["not_converged"] += not out["result"].get("converged", True)

@@ -95,7 +95,10 @@ def test_series_has_every_path_point_and_a_resumed_run_writes_it_whole(tmp_path)
     ck = tmp_path / "ck"
     continuation(*args, steps=10, checkpoint=ck, **kw)
     longer = continuation(*args, steps=40, checkpoint=ck, series=tmp_path / "longer.pvd", **kw)
-    assert len(list(tmp_path.glob("longer_*.vtu"))) == 41
+    assert len(list(tmp_path.glob("longer_*[0-9].vtu"))) == 41  # and as many springs files
+    # the PVD time of each frame is its arc length along the path
+    np.testing.assert_allclose(pv.get_reader(longer["series"]).time_values,
+                               longer["arc_length"], rtol=1e-12)
     np.testing.assert_allclose(_read_series(longer["series"])[0], x, atol=1e-12)
 
 

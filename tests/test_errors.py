@@ -95,6 +95,11 @@ def _locked(tmp):
     return ["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--out", str(out)]
 
 
+def _mkdir(path):
+    path.mkdir(parents=True)
+    return path
+
+
 def _plain_folder(tmp):
     (tmp / "mine").mkdir()
     (tmp / "mine" / "notes.txt").write_text("not springfem's")
@@ -166,6 +171,12 @@ CASES = {
                                   "not a springfem results directory"),
     "results-damaged-record": (_damaged_record, 1, "damaged record"),
     "results-dir-in-use": (_locked, 2, "in use by another springfem process (PID"),
+    "output-outside-out": (lambda t: ["run", _scene(t, {**SMALL, "output": {
+        "vtu": "../escaped.vtu"}}), "--out", str(t / "out")], 2,
+        "[output] vtu: '../escaped.vtu' leaves the output folder (--out)"),
+    "output-is-a-directory": (lambda t: ["run", _scene(t, {**SMALL, "output": {
+        "vtu": "d.vtu"}}), "--out", str(_mkdir(t / "out" / "d.vtu").parent)], 2,
+        "is a directory, not a file"),
     "empty-scene": (lambda t: ["run", _scene(t, "# nothing here\n")], 2,
                     "the scene file is empty (no tables)"),
     "scene-too-large": (lambda t: ["run", _scene(t, {"lattice": {"rows": 10_000_000,
@@ -233,7 +244,9 @@ def test_docs_table_lists_every_case_with_its_message():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) >= 4 and re.fullmatch(r"`[a-z0-9-]+`", cells[-1]):
             rows[cells[-1].strip("`")] = (cells[-2], line)
-    cases = {**CASES, "disk-full": (None, 1, "No space left on device")}
+    cases = {**CASES, "disk-full": (None, 1, "No space left on device"),
+             # tests/test_outputs.py::test_a_failed_write_keeps_the_numbers_...
+             "output-write-failed": (None, 1, "[output] vtu could not be written")}
     assert set(rows) == set(cases)
     for case, (status, line) in rows.items():
         assert status == str(cases[case][1]), case

@@ -116,8 +116,8 @@ def test_corner_constraints_hold_exactly(equilateral_run, random_run):
 def test_series_has_one_frame_per_step(equilateral_run):
     r = equilateral_run
     root = ET.parse(r["series"]).getroot()
-    files = [d.get("file") for d in root.iter("DataSet")]
-    assert len(files) == len(r["z_mid"])
+    files = [d.get("file") for d in root.iter("DataSet") if d.get("part") == "0"]
+    assert len(files) == len(r["z_mid"])  # part 0 the surface, part 1 the springs
     last = meshio.read(r["series"].parent / files[-1])
     np.testing.assert_allclose(last.points, r["x_released"][-1])
 

@@ -4,8 +4,10 @@ import math
 import os
 import sys
 import warnings
+from pathlib import Path
 from xml.etree import ElementTree as ET
 
+import meshio
 import numpy as np
 import pytest
 
@@ -45,17 +47,42 @@ def reference_spring_values(lat, x):
     return np.array(strain), np.array(energy)
 
 
-def padded(per_block, n_tri, n_spr):
-    """Concatenate a (triangle, line) pair of arrays as VTK sees cell data, NaN-padding."""
-    tri, line = per_block
-    if tri is None:
-        tri = np.full((n_tri, *np.shape(line)[1:]), np.nan)
-    if line is None:
-        line = np.full((n_spr, *np.shape(tri)[1:]), np.nan)
-    return np.concatenate([np.asarray(tri, float), np.asarray(line, float)])
+def _vtk_multiblock(vtm):
+    import vtk
+
+    reader = vtk.vtkXMLMultiBlockDataReader()
+    reader.SetFileName(str(vtm))
+    reader.Update()
+    return reader.GetOutput()
+
+
+def _vtk_blocks(vtm):
+    """The blocks of a .vtm through VTK's own multiblock reader: name -> pyvista grid."""
+    import vtk
+
+    mb = _vtk_multiblock(vtm)
+    names = [mb.GetMetaData(j).Get(vtk.vtkCompositeDataSet.NAME())
+             for j in range(mb.GetNumberOfBlocks())]
+    return {name: pv.wrap(mb.GetBlock(j)) for j, name in enumerate(names)}
+
+
+def _vtk_field_data(grid):
+    """Field data of a VTK grid: name -> str (string arrays) or numpy array."""
+    fd = grid.GetFieldData()
+    out = {}
+    for j in range(fd.GetNumberOfArrays()):
+        arr = fd.GetAbstractArray(j)
+        if arr.IsA("vtkStringArray"):
+            out[arr.GetName()] = arr.GetValue(0)
+        else:
+            out[arr.GetName()] = np.array([arr.GetTuple1(i)
+                                           for i in range(arr.GetNumberOfTuples())])
+    return out
 
 
 def test_vtu_read_back_by_vtk(tmp_path, sheet, state):
+    """Surface and springs are separate blocks: every array covers exactly its own cells,
+    nothing is NaN-padded; VTK's multiblock reader sees both, with the field data."""
     x, g = state
     T, S = sheet.n_triangles, sheet.n_springs
     sheet.point_data["tag"] = np.arange(sheet.n_nodes, dtype=float)
@@ -63,6 +90,7 @@ def test_vtu_read_back_by_vtk(tmp_path, sheet, state):
     n = sheet.n_nodes
     extra_pd = {"temperature": np.linspace(0, 1, n), "pair": np.ones((n, 2))}
     extra_cd = {"damage": np.linspace(0, 1, S), "area_ratio": np.linspace(1, 2, T)}
+    meta = {"energy": 1.25, "converged": True, "nit": 7, "scene": '[lattice]\ntype = "x"\n'}
     path = io.write_vtu(
         tmp_path / "sub" / "dir" / "sheet.vtu",
         sheet,
@@ -70,16 +98,21 @@ def test_vtu_read_back_by_vtk(tmp_path, sheet, state):
         gradient=g,
         point_data=extra_pd,
         cell_data=extra_cd,
+        field_data=meta,
     )
     assert path == tmp_path / "sub" / "dir" / "sheet.vtu" and path.is_file()
+    assert sorted(p.name for p in path.parent.iterdir()) == [
+        "sheet.vtm", "sheet.vtu", "sheet_springs.vtu"]
 
-    grid = pv.read(path)
-    np.testing.assert_array_equal(grid.points, x)
-    assert grid.n_cells == T + S
-    assert np.count_nonzero(grid.celltypes == pv.CellType.TRIANGLE) == T
-    assert np.count_nonzero(grid.celltypes == pv.CellType.LINE) == S
-    np.testing.assert_array_equal(grid.cells_dict[pv.CellType.TRIANGLE], sheet.triangles)
-    np.testing.assert_array_equal(grid.cells_dict[pv.CellType.LINE], sheet.springs)
+    blocks = _vtk_blocks(path.with_suffix(".vtm"))
+    assert list(blocks) == ["surface", "springs"]
+    surface, springs = blocks["surface"], blocks["springs"]
+    for grid in (surface, springs):
+        np.testing.assert_array_equal(grid.points, x)
+    assert surface.n_cells == T and set(surface.celltypes) == {pv.CellType.TRIANGLE}
+    assert springs.n_cells == S and set(springs.celltypes) == {pv.CellType.LINE}
+    np.testing.assert_array_equal(surface.cells_dict[pv.CellType.TRIANGLE], sheet.triangles)
+    np.testing.assert_array_equal(springs.cells_dict[pv.CellType.LINE], sheet.springs)
 
     expected_points = {
         "displacement": x - sheet.points,
@@ -89,31 +122,52 @@ def test_vtu_read_back_by_vtk(tmp_path, sheet, state):
         "pinned:bool": sheet.point_data["pinned"].astype(np.uint8),  # VTU has no bool
         **extra_pd,
     }
-    assert set(grid.point_data.keys()) == set(expected_points)
+    assert set(surface.point_data.keys()) == set(expected_points)
     for name, want in expected_points.items():
-        np.testing.assert_array_equal(grid.point_data[name], want, err_msg=name)
+        np.testing.assert_array_equal(surface.point_data[name], want, err_msg=name)
 
     strain, energy = reference_spring_values(sheet, x)
     p0, p1, p2 = (x[sheet.triangles[:, k]] for k in range(3))
     cross = np.cross(p1 - p0, p2 - p0)
     normal = cross / np.linalg.norm(cross, axis=1, keepdims=True)
-    expected_cells = {
-        "rest_length": (None, sheet.rest_length),
-        "stiffness": (None, sheet.stiffness),
-        "strain": (None, strain),
-        "spring_energy": (None, energy),
-        "normal": (normal, None),
-        "damage": (None, extra_cd["damage"]),
-        "area_ratio": (extra_cd["area_ratio"], None),
-    }
-    assert set(grid.cell_data.keys()) == set(expected_cells) | {"spring_kind"}
-    for name, blocks in expected_cells.items():
-        np.testing.assert_allclose(
-            grid.cell_data[name], padded(blocks, T, S), rtol=1e-12, atol=1e-14, err_msg=name
-        )  # NaN compare equal here
-    kind = grid.cell_data["spring_kind"]
+    on_springs = {"rest_length": sheet.rest_length, "stiffness": sheet.stiffness,
+                  "strain": strain, "spring_energy": energy, "damage": extra_cd["damage"]}
+    on_surface = {"normal": normal, "area_ratio": extra_cd["area_ratio"]}
+    assert set(springs.cell_data.keys()) == set(on_springs) | {"spring_kind"}
+    assert set(surface.cell_data.keys()) == set(on_surface)
+    for grid, want in ((springs, on_springs), (surface, on_surface)):
+        for name, values in want.items():
+            assert np.isfinite(grid.cell_data[name]).all(), name  # no padding
+            np.testing.assert_allclose(grid.cell_data[name], values, rtol=1e-12, atol=1e-14,
+                                       err_msg=name)
+    kind = springs.cell_data["spring_kind"]
     assert kind.dtype == np.int8
-    np.testing.assert_array_equal(kind, np.r_[np.full(T, -1), sheet.spring_kind])
+    np.testing.assert_array_equal(kind, sheet.spring_kind)
+    for grid in (surface, springs):  # numbers in every file (meshio reads the VTU files)
+        fd = _vtk_field_data(grid)
+        assert fd["energy"].tolist() == [1.25] and fd["nit"].tolist() == [7]
+        assert fd["converged"].tolist() == [1] and "scene" not in fd
+    assert _vtk_field_data(_vtk_multiblock(path.with_suffix(".vtm")))["scene"] == meta["scene"]
+    assert io.read_field_data(path.with_suffix(".vtm")) == {
+        "energy": 1.25, "converged": 1, "nit": 7, "scene": meta["scene"]}
+    assert meshio.read(path).field_data["energy"].tolist() == [1.25]
+
+
+def test_a_failed_write_leaves_the_previous_files(tmp_path, sheet, state, monkeypatch):
+    """Atomic snapshots: a write that fails half-way (a full disk) keeps the old files whole
+    and leaves no temporary behind."""
+    x, _ = state
+    path = io.write_vtu(tmp_path / "s.vtu", sheet)
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+
+    def full_disk(filename, mesh, **kwargs):
+        Path(filename).write_bytes(b"<VTKFile half")
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(io.meshio, "write", full_disk)
+    with pytest.raises(OSError, match="No space"):
+        io.write_vtu(path, sheet, x)
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
 
 
 def test_strain_and_energy_against_loop(sheet, state):
@@ -190,19 +244,21 @@ def test_series_streams_a_generator_and_pvd_reads(tmp_path, sheet):
             yield sheet.points + [0.0, 0.0, 0.1 * k]
 
     path = io.write_series(tmp_path / "run.pvd", sheet, frames(), times=times)
-    assert sorted(p.name for p in tmp_path.iterdir()) == (
-        ["run.pvd"] + [f"run_{k:04d}.vtu" for k in range(n_frames)]
-    )
+    pieces = [name for k in range(n_frames) for name in (f"run_{k:04d}.vtu",
+                                                           f"run_{k:04d}_springs.vtu")]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.pvd"] + pieces
     files = [d.get("file") for d in ET.parse(path).getroot().iter("DataSet")]
-    assert files == [f"run_{k:04d}.vtu" for k in range(n_frames)]  # relative names
+    assert files == pieces  # relative names, surface (part 0) then springs (part 1)
+    assert [p.name for p in io.series_files(path)] == ["run.pvd"] + pieces
 
     reader = pv.get_reader(path)
     assert reader.number_time_points == n_frames
     np.testing.assert_allclose(reader.time_values, times)
     reader.set_active_time_value(1.5)
-    block = reader.read()[0]
-    np.testing.assert_allclose(block.point_data["height"], 0.3)
-    assert pv.read(path).n_blocks == 1  # one dataset per time step
+    surface, springs = reader.read()  # the two parts of one time step
+    np.testing.assert_allclose(surface.point_data["height"], 0.3)
+    assert surface.n_cells == sheet.n_triangles and springs.n_cells == sheet.n_springs
+    assert np.isfinite(springs.cell_data["strain"]).all()
 
 
 def test_series_dict_frames_and_default_times(tmp_path, sheet, state):
@@ -261,11 +317,13 @@ def test_ambiguous_cell_data_needs_a_block():
         stiffness=1.0,
     )
     with pytest.raises(ValueError, match="ambiguous"):
-        io.to_mesh(tiny, cell_data={"c": np.zeros(2)})
-    mixed = io.to_mesh(tiny, cell_data={"m": {"triangle": [1, 2], "line": [0.5, 1.5]}})
-    np.testing.assert_array_equal(np.concatenate(mixed.cell_data["m"]), [1, 2, 0.5, 1.5])
-    mesh = io.to_mesh(tiny, cell_data={"c": {"triangle": [1.0, 2.0]}})
-    np.testing.assert_array_equal(np.concatenate(mesh.cell_data["c"]), [1, 2, np.nan, np.nan])
+        io.to_meshes(tiny, cell_data={"c": np.zeros(2)})
+    mixed = io.to_meshes(tiny, cell_data={"m": {"triangle": [1, 2], "line": [0.5, 1.5]}})
+    np.testing.assert_array_equal(mixed["surface"].cell_data["m"][0], [1, 2])
+    np.testing.assert_array_equal(mixed["springs"].cell_data["m"][0], [0.5, 1.5])
+    mesh = io.to_meshes(tiny, cell_data={"c": {"triangle": [1.0, 2.0]}})
+    np.testing.assert_array_equal(mesh["surface"].cell_data["c"][0], [1, 2])
+    assert "c" not in mesh["springs"].cell_data  # no padding onto the springs
 
 
 def _png_size(path):

@@ -83,12 +83,14 @@ def write(path, scene):
 
 
 def test_minimal_toml_resolves_to_every_default(tmp_path):
-    scene = load_scene(write(tmp_path / "minimal.toml", {}))
+    scene = load_scene(write(tmp_path / "minimal.toml", {"lattice": {}}))
     assert scene == MINIMAL
     assert list(scene) == list(TABLES)
+    assert load_scene({}) == MINIMAL  # a dict may be empty
     empty = tmp_path / "empty.toml"
-    empty.write_text("# nothing declared\n")
-    assert load_scene(empty) == MINIMAL
+    empty.write_text("# nothing declared\n")  # an empty file is a mistake, not a scene
+    with pytest.raises(SceneError, match="the scene file is empty"):
+        load_scene(empty)
 
 
 def test_variant_defaults():
@@ -325,8 +327,11 @@ def test_outputs_only_when_asked(tmp_path):
     out = tmp_path / "vtu"
     result = run_scene({"lattice": {"rows": 3, "cols": 3}, "output": {"vtu": "sub/r.vtu"}},
                        out_dir=out)
-    assert result["files"] == {"vtu": str(out / "sub" / "r.vtu")}
-    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == ["r.vtu"]
+    assert result["files"] == {"vtu": str(out / "sub" / "r.vtu"),
+                               "vtu_springs": str(out / "sub" / "r_springs.vtu"),
+                               "vtm": str(out / "sub" / "r.vtm")}
+    assert sorted(p.name for p in out.rglob("*") if p.is_file()) == [
+        "r.vtm", "r.vtu", "r_springs.vtu"]
     mesh = meshio.read(out / "sub" / "r.vtu")
     assert {"force", "height", "displacement"} <= set(mesh.point_data)
 
@@ -410,7 +415,10 @@ def test_hysteresis_scene_json_and_series(tmp_path):
     assert result["z_mid"][1] - result["z_mid"][0] == pytest.approx(0.5)
     assert len(result["z_mid"]) == len(result["z_avg"]) == 5
     assert abs(result["loop_area"]) < 1e-3  # flat is the unique ground state: no memory
-    assert len(list(tmp_path.glob("h_*.vtu"))) == 5 and (tmp_path / "h.pvd").is_file()
+    assert len(list(tmp_path.glob("h_*[0-9].vtu"))) == 5 and (tmp_path / "h.pvd").is_file()
+    assert len(list(tmp_path.glob("h_*_springs.vtu"))) == 5  # each frame: surface, springs
+    assert result["files"]["pvd"] == str(tmp_path / "h.pvd")
+    assert len(result["files"]["pvd_files"]) == 10
 
 
 def test_bistability_scene_finds_the_apexes(tmp_path):

@@ -84,14 +84,24 @@ def test_executor_map_keeps_input_order(cluster):
 
 def test_local_cluster_sweep_equals_the_serial_sweep_record_for_record(cluster, tmp_path,
                                                                        capsys):
-    """Through the CLI: the module's 2-worker cluster by its address, then serially."""
+    """Through the CLI: a running scheduler by its address (a plain one, as `dask
+    scheduler` starts it), then serially."""
+    import logging
+
+    from distributed import LocalCluster
+
     path = tmp_path / "scene.toml"
     path.write_text(dumps_toml(SCENE))
     params = ["--param", "lattice.seed=0:3", "--param", "lattice.size=4,5"]
-    address = cluster.client.scheduler.address
+    users = LocalCluster(n_workers=2, threads_per_worker=1, host="127.0.0.1",
+                         dashboard_address="127.0.0.1:0", silence_logs=logging.ERROR)
+    address = users.scheduler_address
     assert address.startswith("tcp://127.0.0.1:")
-    assert main(["sweep", str(path), *params, "--scheduler", address, "--out",
-                 str(tmp_path / "dask"), "-q"]) == 0
+    try:
+        assert main(["sweep", str(path), *params, "--scheduler", address, "--out",
+                     str(tmp_path / "dask"), "-q"]) == 0
+    finally:
+        users.close()
     assert main(["sweep", str(path), *params, "--scheduler", "none", "--out",
                  str(tmp_path / "serial"), "-q"]) == 0
     out = capsys.readouterr().out
@@ -109,6 +119,81 @@ def test_local_cluster_sweep_equals_the_serial_sweep_record_for_record(cluster, 
                  "lattice.size=4,5", "--scheduler", "none", "--out",
                  str(tmp_path / "serial"), "-q"]) == 0
     assert "8 tasks: 6 already done, 2 run, 0 failed" in capsys.readouterr().out
+
+
+def test_local_cluster_speaks_tls_and_serves_no_dashboard(cluster):
+    """Another local process cannot use the scheduler without the temporary credentials,
+    and there is no dashboard unless asked for."""
+    import urllib.error
+    import urllib.request
+
+    from distributed import Client
+
+    address = cluster.client.scheduler.address
+    assert address.startswith("tls://127.0.0.1:")
+    assert cluster.client.submit(sum, [1, 2]).result() == 3  # with the credentials: fine
+    plain = address.replace("tls://", "tcp://")
+    for target in (address, plain):
+        with pytest.raises(Exception):  # noqa: B017 - TypeError (no TLS context), OSError
+            Client(target, timeout=2).submit(sum, [1, 2]).result(timeout=5)
+    assert cluster.dashboard_link is None
+    port = cluster.cluster.scheduler.http_server.port
+    assert port != 8787
+    with pytest.raises(urllib.error.HTTPError, match="404"):
+        urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=5)
+
+
+def test_local_workers_ignore_ctrl_c(cluster):
+    """The workers' SIGINT disposition is 'ignore' (SigIgn of /proc/PID/status): a Ctrl-C
+    on the terminal reaches the sweep's own process only."""
+    import os
+
+    pids = cluster.client.run(os.getpid)
+    assert len(pids) == 2
+    for pid in pids.values():
+        status = dict(line.split(":\t", 1) for line in
+                      open(f"/proc/{pid}/status").read().splitlines() if ":\t" in line)
+        assert int(status["SigIgn"], 16) & (1 << (2 - 1)), pid  # SIGINT is signal 2
+
+
+def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
+    """SIGINT to the whole process group, as a terminal sends it, while the tasks run:
+    exit 130, one line on stderr, no worker traceback, no leaked semaphore, no process left."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "slow.toml"
+    path.write_text(dumps_toml({"lattice": {"type": "random", "size": 5},
+                                "energy": {"bending": "paper"},
+                                "protocol": {"type": "hysteresis", "amplitude": 0.5,
+                                             "step": 0.25, "cycles": 2}}))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-m", "springfem", "sweep", str(path), "--param",
+                             "start.seed=0:8", "--workers", "2", "--out", str(tmp_path / "r")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            start_new_session=True)
+    deadline = time.monotonic() + 120
+    while not any((tmp_path / "r").glob("checkpoints/*/step-*.npz")):  # tasks are running
+        assert proc.poll() is None and time.monotonic() < deadline
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130
+    assert "Traceback" not in err and "leaked" not in err, err
+    assert err.strip().splitlines()[-1].startswith("springfem: error: interrupted")
+    for _ in range(100):  # the workers end too (within 20 s)
+        left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True)
+        if not left.stdout.split():
+            break
+        time.sleep(0.2)
+    assert left.stdout.split() == []
 
 
 def test_bistability_survey_on_the_cluster_equals_the_serial_survey(cluster):

@@ -40,6 +40,9 @@ def add_parser(subparsers):
                         "'none': serially in this process")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes of the local cluster (default: one per core)")
+    p.add_argument("--dashboard", action="store_true",
+                   help="serve the Dask dashboard of the local cluster (off by default; its "
+                        "address is printed)")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
                    help="how long to wait for the scheduler (default 5)")
     p.add_argument("--out", metavar="DIR", default=None,
@@ -84,7 +87,11 @@ def main(args):
             warning(f"damaged record ({why}) moved to {where}; its task runs again")
         if args.scheduler != "none" and prepared["todo"]:
             timeout = sw.CONNECT_TIMEOUT if args.timeout is None else args.timeout
-            executor = sw.DaskExecutor(args.scheduler, workers=args.workers, timeout=timeout)
+            executor = sw.DaskExecutor(args.scheduler, workers=args.workers, timeout=timeout,
+                                       dashboard=args.dashboard)
+            if executor.dashboard_link:
+                print(f"springfem: Dask dashboard at {executor.dashboard_link}",
+                      file=sys.stderr, flush=True)
         summary = sw.execute(prepared, executor=executor, log=log)
     except SceneError as err:  # scene, --param, results directory, scheduler
         error(err)

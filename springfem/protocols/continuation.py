@@ -141,7 +141,7 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
 
         series = io.write_series(series, model.lattice, (
             {"x": x, "point_data": {"applied_force": lam * f}} for lam, x in zip(load, xs)),
-            reference=xs[0])
+            times=s, reference=xs[0])  # PVD time: the arc length of the path
     return {"load": load, "x": xs, "displacement": xs[:, nodes] - xs[0, nodes], "arc_length": s,
             "lowest_eigenvalue": np.array([p[2] for p in path]), "limit_points": limits,
             "limit_loads": np.array([_vertex(s, load, i) for i in limits]), "converged": ok,

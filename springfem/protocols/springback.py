@@ -79,11 +79,13 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     -------
     dict
         ``steps`` (list of dicts: ``strength``, ``deformation``, ``residual_strain``,
-        ``returned``, ``converged``), ``max_recovered`` (largest deformation after which the
-        sheet returned, before the first irreversible step; 0 if none), ``ipr`` (IPR of the
-        dihedral change at the first irreversible step, None if every step returned),
+        ``returned``, ``converged``, ``nit``: iterations of its two relaxations),
+        ``max_recovered`` (largest deformation after which the sheet returned, before the
+        first irreversible step; 0 if none), ``ipr`` (IPR of the dihedral change at the
+        first irreversible step, None if every step returned),
         ``moved_most`` (nodes that moved most there, after rigid alignment), ``radius`` (of
-        the shaped cylinder), ``x_released`` (the first irreversible end state or None) and
+        the shaped cylinder), ``x_released`` (the first irreversible end state or None),
+        ``states`` (the squeezed and released positions of every step, in turn) and
         ``series`` (the PVD path or None).
     """
     lat = model.lattice
@@ -103,7 +105,7 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     for k, s in enumerate(strengths):
         # a checkpoint from before the squeezed state was kept cannot fill the series: redo
         if k < len(saved) and saved[k]["strength"] == s and "x_squeezed" in saved[k]:
-            step = {f: saved[k][f].item() for f in _STEP_FIELDS}
+            step = {f: saved[k][f].item() for f in (*_STEP_FIELDS, "nit") if f in saved[k]}
             squeezed_x, released_x = saved[k]["x_squeezed"], saved[k]["x_released"]
         else:
             squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
@@ -115,7 +117,8 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
             step = {"strength": float(s),
                     "deformation": 1.0 - _mean_radius(squeezed.x, point) / r0,
                     "residual_strain": strain, "returned": strain < return_tol,
-                    "converged": bool(squeezed.converged and released.converged)}
+                    "converged": bool(squeezed.converged and released.converged),
+                    "nit": int(squeezed.nit + released.nit)}
             if checkpoint is not None:
                 saved = saved[:k]  # a step of other strengths: redo from here
                 checkpoint.save(k, x_squeezed=squeezed_x, x_released=released_x, **step)
@@ -130,7 +133,8 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
 
         series = io.write_series(series, lat, iter(states), reference=x_shaped)
     out = {"steps": steps, "max_recovered": max_recovered, "radius": radius, "ipr": None,
-           "moved_most": [], "x_released": first, "series": series}
+           "moved_most": [], "x_released": first, "series": series,
+           "states": states}
     if first is not None:
         hinges = lat.hinges()
         if len(hinges):
