@@ -70,13 +70,14 @@ def add_parser(subparsers):
 
 def _run_one(name, args, executor):
     from springfem.reproduce import run_experiment
+    from springfem.store import write_atomic
 
     with _TaskProgress(quiet=args.quiet, label=name) as progress:
         report = run_experiment(name, args.out, quick=args.quick, executor=executor,
                                 progress=progress.update)
     text = report.text()
     md = Path(args.out) / name / f"{name}.md"
-    md.write_text(text + "\n")
+    write_atomic(md, (text + "\n").encode())
     print(text + "\n", flush=True)
     if args.png_dir is not None:
         dest = Path(args.png_dir)
