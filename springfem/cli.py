@@ -77,6 +77,9 @@ def _parser():
     run.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     run.add_argument("--print-scene", action="store_true",
                      help="print the fully resolved scene as TOML (JSON with --json) and exit")
+    run.add_argument("--max-memory", metavar="GB", type=float, default=None,
+                     help="memory the run may use (default: the available memory); a scene "
+                          "estimated to need more is refused before it starts")
     run.add_argument("--results", metavar="DIR", default=None,
                      help="also keep the result in a results directory (springfem results "
                           "DIR; files in DIR/tasks/ unless --out); a re-run resumes")
@@ -199,8 +202,13 @@ def _bulk_summary(scene, result):
 def _files(result):
     lines = []
     for name, path in result["files"].items():
-        lines.append(f"wrote     {path}" if path else f"no {name} written: rendering unavailable")
-    return lines
+        if isinstance(path, list):
+            lines.append(f"wrote     {len(path)} files of the series: {path[0]} ... {path[-1]}"
+                         if path else "")
+        else:
+            lines.append(f"wrote     {path}" if path else
+                         f"no {name} written: rendering unavailable")
+    return [line for line in lines if line]
 
 
 def _check_converged(scene, result):
@@ -215,8 +223,12 @@ def _check_converged(scene, result):
 
 
 def _cmd_run(args):
+    from springfem.memory import check_scene
+
     try:
         scene = load_scene(args.scene)
+        if not args.print_scene:
+            check_scene(scene, None if args.max_memory is None else args.max_memory * 1e9)
     except SceneError as err:
         error(err)
         return EXIT_USAGE
@@ -231,8 +243,17 @@ def _cmd_run(args):
     if result is None:
         return status
     result = {"scene": str(args.scene), **result}
-    print(json.dumps(result) if args.json else _summary(scene, result))
-    return _check_converged(scene, result)
+    print(json.dumps(result) if args.json else _summary(scene, result), flush=True)
+    status = _check_converged(scene, result)
+    return _check_written(result) or status
+
+
+def _check_written(result):
+    """EXIT_FAILED (with a line per output) when an output could not be written."""
+    for name, why in result.get("write_errors", {}).items():
+        error(f"[output] {name} could not be written ({why}); the numbers above are the "
+              "run's result, an older file of that name is left as it was")
+    return EXIT_FAILED if result.get("write_errors") else EXIT_OK
 
 
 def _cmd_demo(args):
@@ -251,7 +272,7 @@ def _cmd_demo(args):
     print("\n".join(_files(result)))
     if not result["converged"]:
         warning(f"the demo did not converge: {result['message']}")
-    return EXIT_OK
+    return _check_written(result)
 
 
 def main(argv=None):
@@ -278,11 +299,22 @@ def main(argv=None):
         return EXIT_USAGE
     with warnings.catch_warnings():
         warnings.showwarning = _show_warning
-        if args.command == "run":
-            return _cmd_run(args)
-        if args.command == "demo":
-            return _cmd_demo(args)
-        return args._main(args)
+        try:
+            if args.command == "run":
+                return _cmd_run(args)
+            if args.command == "demo":
+                return _cmd_demo(args)
+            return args._main(args)
+        except BrokenPipeError:  # e.g. `springfem run s.toml --json | head -c 10`: quietly
+            _quiet_stdout()
+            return EXIT_OK
+
+
+def _quiet_stdout():
+    """Point stdout at /dev/null, so that the interpreter's final flush does not complain."""
+    import os
+
+    os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 
 if __name__ == "__main__":  # pragma: no cover

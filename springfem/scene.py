@@ -50,7 +50,7 @@ import numpy as np
 from springfem import io, lattices, linalg
 from springfem.constraints import Constraints
 from springfem.model import Model
-from springfem.relax import MAXITER, METHODS, relax
+from springfem.relax import GTOL, MAXITER, METHODS, absolute_gtol, force_unit, relax
 
 __all__ = ["SceneError", "load_scene", "build_lattice", "build", "run_scene", "dumps_scene",
            "dumps_toml",
@@ -85,7 +85,8 @@ _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",
 _START_KEYS = {"noise": None, "seed": None}
 _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": None}
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
-_SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "maxiter": None,
+_SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "gtol_abs": None,
+                "maxiter": None,
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
 _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "eta": ("shape",), "fit": ("shape",),
                   "angle": ("shape", "springback"),
@@ -128,6 +129,7 @@ class SceneError(ValueError):
 
     def __init__(self, key, message):
         self.key = key
+        self.message = message  # without the key
         super().__init__(f"{key}: {message}" if key else message)
 
 
@@ -448,7 +450,10 @@ def _resolve_solver(t, protocol, n_nodes):
         if backend is None:
             backend = linalg.default_backend(3 * n_nodes)
         out["backend"] = _check_backend(f"{where} backend", backend)
-    out["gtol"] = _positive(f"{where} gtol", t.get("gtol", 1e-10))
+    out["gtol"] = _positive(f"{where} gtol", t.get("gtol", GTOL))
+    # an absolute tolerance (energy / length) instead of gtol (units of k a)
+    out["gtol_abs"] = (None if t.get("gtol_abs") is None
+                       else _positive(f"{where} gtol_abs", t["gtol_abs"]))
     out["maxiter"] = _integer(f"{where} maxiter", t.get("maxiter", MAXITER[method]), 0)
     if method == "newton":
         r = t.get("radius")
@@ -542,8 +547,13 @@ def _resolve_loads(t, n):
 
 def _resolve_output(t):
     _check_keys("[output]", t, _OUTPUT_KEYS)
-    return {name: None if t.get(name) is None else _string(f"[output] {name}", t[name], f".{name}")
-            for name in _OUTPUT_KEYS}
+    out = {name: None if t.get(name) is None else _string(f"[output] {name}", t[name], f".{name}")
+           for name in _OUTPUT_KEYS}
+    for name, v in out.items():
+        if v is not None and (Path(v).is_absolute() or ".." in Path(v).parts):
+            raise SceneError(f"[output] {name}", f"{v!r} leaves the output folder (--out): "
+                                                 "give a relative path without '..'")
+    return out
 
 
 def _check_combination(s):
@@ -654,9 +664,13 @@ def _read_toml(path):
     except (OSError, UnicodeDecodeError) as err:
         raise SceneError(str(path), f"cannot read the scene file ({err})") from None
     try:
-        return tomllib.loads(text), path
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(str(path), f"TOML syntax error: {err}") from None
+    if not data:
+        raise SceneError(str(path), "the scene file is empty (no tables): give at least a "
+                                    "[lattice] table (docs/scenes.md)")
+    return data, path
 
 
 # --------------------------------------------------------------------------------------
@@ -708,6 +722,8 @@ def build_lattice(scene):
 def _relax_options(solver, callback=None):
     """Keyword arguments of :func:`springfem.relax` for a resolved ``[solver]`` table."""
     opts = {"method": solver["method"], "gtol": solver["gtol"], "maxiter": solver["maxiter"]}
+    if solver.get("gtol_abs") is not None:
+        opts["gtol_abs"] = solver["gtol_abs"]
     if "backend" in solver:
         opts["backend"] = solver["backend"]
     if solver.get("radius") is not None:
@@ -716,6 +732,14 @@ def _relax_options(solver, callback=None):
         opts["tol"] = solver["tol"]
     if callback is not None:
         opts["callback"] = callback
+    return opts
+
+
+def _tolerances(solver):
+    """The convergence tolerances of a resolved ``[solver]`` table, as relax takes them."""
+    opts = {"gtol": solver["gtol"]}
+    if solver.get("gtol_abs") is not None:
+        opts["gtol_abs"] = solver["gtol_abs"]
     return opts
 
 
@@ -916,7 +940,8 @@ def _run_modes(s, callback):
         lat, model, _, x, _ = _build(s, callback)
         energy, g = model.evaluate(x, 1)[:2]
         grad_norm = float(np.max(np.abs(g))) if len(g) else 0.0
-        converged = grad_norm <= s["solver"]["gtol"]
+        converged = grad_norm <= absolute_gtol(model, s["solver"]["gtol"],
+                                               s["solver"].get("gtol_abs"))
         out = {"energy": float(energy), "grad_norm": grad_norm, "nit": 0, "nfactor": 0,
                "converged": converged, "status": 0 if converged else 1,
                "message": "not relaxed ([protocol] relax = false)", "method": "none",
@@ -946,16 +971,23 @@ def _run_springback(s, callback, out_dir, checkpoint=None):
     method = opts.pop("method")
     sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
                     contact=p["contact"], contact_range=p["contact_range"], method=method,
-                    series=None if pvd is None else out_dir / pvd,
                     callback=opts.pop("callback", None), checkpoint=checkpoint, **opts)
     out = _summary_of(r["shaped"])
+    # every relaxation: the flat and shaped ones, then two per squeeze step
+    nit = r["flat"].nit + r["shaped"].nit + sum(st.get("nit", 0) for st in sb["steps"])
     out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
+               nit=int(nit),
                ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
                moved_most=[int(i) for i in sb["moved_most"]],
                self_intersecting=bool(sb["self_intersecting"]), contact=sb["contact"],
                converged=bool(r["converged"] and all(st["converged"] for st in sb["steps"])))
     if pvd is not None:
-        out["series"] = str(out_dir / pvd)
+        # squeezed and released states alternate: the strength repeats, so the PVD time is
+        # the state's index and each frame names its strength and state in field data
+        frames = [{"x": xk, "field_data": {"strength": st["strength"], "released": state}}
+                  for st, pair in zip(sb["steps"], zip(sb["states"][::2], sb["states"][1::2]))
+                  for state, xk in zip((False, True), pair)]
+        out["_series"] = {"path": out_dir / pvd, "frames": frames, "reference": r["x"]}
     x = r["x"] if sb["x_released"] is None else sb["x_released"]
     return out, r["lattice"], r["model"], x
 
@@ -967,15 +999,23 @@ def _run_continuation(s, callback, out_dir, checkpoint=None):
     p, pvd = s["protocol"], s["output"]["pvd"]
     r = continuation(model, x, p["nodes"], p["direction"], constraints=_constraints(
         s["constraints"]), ds=p["ds"], steps=p["steps"], max_load=p["max_load"],
-        max_displacement=p["max_displacement"], tol=max(s["solver"]["gtol"], 1e-12),
-        series=None if pvd is None else out_dir / pvd, callback=callback,
-        checkpoint=checkpoint)
+        max_displacement=p["max_displacement"],
+        tol=max(absolute_gtol(model, s["solver"]["gtol"], s["solver"].get("gtol_abs")),
+                1e-12 * force_unit(model)),
+        callback=callback, checkpoint=checkpoint)
     out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
                lowest_eigenvalue=r["lowest_eigenvalue"].tolist(),
                limit_points=r["limit_points"].tolist(), limit_loads=r["limit_loads"].tolist(),
-               converged=bool(out["converged"] and r["converged"]))
+               converged=bool(out["converged"] and r["converged"]), n_steps=len(r["load"]))
     if pvd is not None:
-        out["series"] = str(out_dir / pvd)
+        f = np.zeros((lat.n_nodes, 3))
+        f[p["nodes"]] = p["direction"]
+        frames = [{"x": xk, "point_data": {"applied_force": lam * f},
+                   "field_data": {"load": float(lam), "arc_length": float(sk)}}
+                  for lam, sk, xk in zip(r["load"], r["arc_length"], r["x"])]
+        # PVD time: the arc length of the path (monotonic, unlike the load)
+        out["_series"] = {"path": out_dir / pvd, "frames": frames, "reference": r["x"][0],
+                          "times": [float(v) for v in r["arc_length"]]}
     return out, lat, model, r["x"][-1]
 
 
@@ -985,15 +1025,20 @@ def _run_hysteresis(s, callback, out_dir, checkpoint=None):
     out, lat, model, x = _run_relax(s, callback)
     p, pvd = s["protocol"], s["output"]["pvd"]
     r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
-                   method=s["solver"]["method"], callback=callback,
-                   series=None if pvd is None else out_dir / pvd, checkpoint=checkpoint)
+                   method=s["solver"]["method"], callback=callback, **_tolerances(s["solver"]),
+                   checkpoint=checkpoint)
     out.update(z_mid=r["z_mid"].tolist(), z_avg=r["z_avg"].tolist(),
                loop_area=float(r["loop_area"]), loop_areas=np.asarray(r["loop_areas"]).tolist(),
                n_jumps=int(r["n_jumps"]), n_plateaus=int(r["n_plateaus"]),
                self_intersecting=bool(r["self_intersecting"]),
-               converged=bool(out["converged"] and r["converged"]))
+               converged=bool(out["converged"] and r["converged"]),
+               nit=int(out["nit"] + r["nit"]))  # every relaxation, resumed ones too
     if pvd is not None:
-        out["series"] = str(out_dir / pvd)
+        # the imposed height Z_mid goes up and down again: the PVD time is the record index,
+        # each frame names its Z_mid and Z_avg in field data
+        frames = [{"x": xk, "field_data": {"z_mid": float(zm), "z_avg": float(za)}}
+                  for zm, za, xk in zip(r["z_mid"], r["z_avg"], r["x_released"])]
+        out["_series"] = {"path": out_dir / pvd, "frames": frames}
     return out, lat, model, r["x_released"][-1]
 
 
@@ -1003,7 +1048,7 @@ def _run_bistability(s, callback, out_dir):
     out, lat, model, x = _run_relax(s, callback)
     p = s["protocol"]
     r = survey(model, x, tol=p["tol"], kick=p["kick"], trials=p["trials"], seed=p["seed"],
-               method=s["solver"]["method"], progress=callback)
+               method=s["solver"]["method"], progress=callback, **_tolerances(s["solver"]))
     out.update(n_surveyed=int(r["n_surveyed"]), n_bistable=int(r["n_bistable"]),
                bistable_nodes=np.flatnonzero(r["bistable"]).tolist())
     point_data = {"bistable": r["bistable"].astype(float), "angular_deficit": r["angular_deficit"],
@@ -1011,16 +1056,104 @@ def _run_bistability(s, callback, out_dir):
     return out, lat, model, x, point_data
 
 
-def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique"):
-    files = {}
+def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique",
+                   series=None, meta=None):
+    """Write the ``[output]`` files; return (files, errors).
+
+    ``files``: output name -> path written (every file: ``vtu`` the surface, ``vtu_springs``
+    and ``vtm`` beside it, ``pvd`` and its pieces ``pvd_files``); ``errors``: output name ->
+    why it could not be written (an OSError: a full disk, say). Each file is written under a
+    temporary name and renamed when complete, so a failed write leaves the old file.
+    """
+    files, errors = {}, {}
+
+    def attempt(name, write):
+        try:
+            write()
+        except OSError as err:
+            errors[name] = f"{type(err).__name__}: {err}"
+
+    if series is not None:
+        def write_pvd():
+            path = io.write_series(series["path"], lattice, iter(series["frames"]),
+                                   times=series.get("times"), reference=series.get("reference"))
+            pieces = io.series_files(path)
+            files.update(pvd=str(path), pvd_files=[str(q) for q in pieces[1:]])
+        attempt("pvd", write_pvd)
     if output["vtu"] is not None:
-        path = out_dir / output["vtu"]
-        io.write_vtu(path, lattice, x, gradient=model.gradient(x), point_data=point_data)
-        files["vtu"] = str(path)
+        def write_vtu():
+            path = io.write_vtu(out_dir / output["vtu"], lattice, x, gradient=model.gradient(x),
+                                point_data=point_data, field_data=meta)
+            surface, springs, vtm = io.vtu_files(path)
+            files.update(vtu=str(surface), vtu_springs=str(springs), vtm=str(vtm))
+        attempt("vtu", write_vtu)
     if output["png"] is not None:
-        path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view)
-        files["png"] = None if path is None else str(path)
-    return files
+        def write_png():
+            path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view)
+            files["png"] = None if path is None else str(path)
+        attempt("png", write_png)
+    return files, errors
+
+
+def _metadata(s, result):
+    """Run metadata for the VTU field data: what ran, how it ended, the scene."""
+    from springfem import __version__
+
+    keys = ("protocol", "energy", "grad_norm", "grad_norm_rel", "gtol_abs", "converged", "nit",
+            "eta")
+    meta = {k: result[k] for k in keys if result.get(k) is not None}
+    meta.update(springfem_version=__version__, scene=dumps_toml(s))
+    return meta
+
+
+def output_paths(scene, out_dir):
+    """Every file the ``[output]`` table of a resolved scene names, by output name.
+
+    The VTU output is three files (:func:`springfem.io.vtu_files`); a PVD series writes its
+    pieces beside the ``.pvd``.
+    """
+    out_dir = Path(out_dir)
+    paths = {}
+    for name, rel in scene["output"].items():
+        if rel is not None:
+            paths[name] = io.vtu_files(out_dir / rel) if name == "vtu" else [out_dir / rel]
+    return paths
+
+
+def check_outputs(scene, out_dir):
+    """Check, before a run, that every ``[output]`` file can be written inside ``out_dir``.
+
+    Raises
+    ------
+    SceneError
+        Naming the ``[output]`` key, for a path outside ``out_dir`` (also through a
+        symbolic link), an existing directory in the way, or a folder that is not writable.
+    """
+    from springfem.store import StoreError, writable_dir
+
+    root = Path(out_dir).resolve()
+    for name, paths in output_paths(scene, out_dir).items():
+        key = f"[output] {name}"
+        for path in paths:
+            where = path.resolve()
+            if not where.is_relative_to(root):
+                raise SceneError(key, f"{scene['output'][name]!r} is outside the output folder "
+                                      f"{root}: give a path inside it")
+            if where.is_dir():
+                raise SceneError(key, f"{where} is a directory, not a file")
+        try:
+            writable_dir(paths[0].parent, "its folder")
+        except StoreError as err:
+            raise SceneError(key, str(err)) from None
+
+
+def _tolerance_info(solver, model, grad_norm):
+    """What ``converged`` was judged against, each with its unit named."""
+    unit = force_unit(model)
+    return {"gtol": solver["gtol"], "gtol_unit": "k a" if solver.get("gtol_abs") is None
+            else "absolute (energy / length)",
+            "gtol_abs": absolute_gtol(model, solver["gtol"], solver.get("gtol_abs")),
+            "force_unit": unit, "grad_norm_rel": float(grad_norm) / unit}
 
 
 def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
@@ -1066,23 +1199,49 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         result.update(time_s=time.perf_counter() - t0, files={})
         return result
     out_dir = Path.cwd() if out_dir is None else Path(out_dir)
+    if any(s["output"].values()):
+        check_outputs(s, out_dir)  # before the run, not after it
     typ = s["protocol"]["type"]
+    counter = _Counter(callback)
     if typ in ("hysteresis", "bistability", "springback", "continuation"):
         ck = {} if typ == "bistability" else {"checkpoint": checkpoint}
         run = {"hysteresis": _run_hysteresis, "bistability": _run_bistability,
                "springback": _run_springback, "continuation": _run_continuation}[typ]
-        out, lat, model, x, *extra = run(s, callback, out_dir, **ck)
+        out, lat, model, x, *extra = run(s, counter, out_dir, **ck)
     else:
         run = {"shape": _run_shape, "modes": _run_modes,
                "flip": _run_flip}.get(typ, _run_relax)
-        out, lat, model, x, *extra = run(s, callback)  # extra: point data for the VTU
+        out, lat, model, x, *extra = run(s, counter)  # extra: point data for the VTU
+    if typ in ("bistability", "flip"):
+        # every relaxation of the protocol: the iterations its relaxations reported through
+        # the callback (the survey's relaxations return no count of their own)
+        out["nit"] = counter.calls
+    series = out.pop("_series", None)
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
+              **_tolerance_info(s["solver"], model, out["grad_norm"]),
               "time_s": time.perf_counter() - t0}
     # A shaped cylinder is seen end-on, along its generator (the x axis).
     view = "x" if s["protocol"]["type"] in ("shape", "springback") else "oblique"
-    result["files"] = _write_outputs(s["output"], out_dir, lat, model, x, *extra, view=view)
+    files, errors = _write_outputs(s["output"], out_dir, lat, model, x, *extra, view=view,
+                                   series=series, meta=_metadata(s, result))
+    result["files"] = files
+    if series is not None and "pvd" in files:
+        result["series"] = files["pvd"]
+    if errors:
+        result["write_errors"] = errors
     return result
+
+
+class _Counter:
+    """A relax callback that counts the iterations it sees, passing each call on."""
+
+    def __init__(self, callback):
+        self.callback, self.calls = callback, 0
+
+    def __call__(self, res):
+        self.calls += 1
+        return None if self.callback is None else self.callback(res)
 
 
 # --------------------------------------------------------------------------------------
@@ -1117,7 +1276,8 @@ def _toml_value(v):
 #: Comments that :func:`dumps_scene` writes for keys without a value.
 UNSET_NOTES = {"radius": "automatic: 0.1 a sqrt(n / 3), n the number of unknowns",
                "node": "automatic: the interior apex nearest the middle of the sheet",
-               "radial": "none", "wall": "none", "vtu": "not written", "png": "not written"}
+               "radial": "none", "wall": "none", "vtu": "not written", "png": "not written",
+               "gtol_abs": "none: gtol (units of k a) applies"}
 
 
 def dumps_scene(scene):

@@ -65,6 +65,41 @@ def _other_scene(tmp, command):
     return ["sweep", second, "--scheduler", "none", "--param", "start.seed=0:2", "--out", out]
 
 
+def _damaged_record(tmp):
+    out = str(tmp / "r")
+    assert main(["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--param",
+                 "start.seed=0:2", "--out", out, "-q"]) == 0
+    os.truncate(sorted((tmp / "r" / "records").glob("*.parquet"))[0], 100)
+    return ["results", out]
+
+
+_HOLD = """
+import sys, time
+from springfem.store import Store
+Store.open(sys.argv[1], {"lattice": {"type": "equilateral", "size": 3}})
+print("locked", flush=True)
+time.sleep(30)
+"""
+
+
+def _locked(tmp):
+    """A results directory held by another process (which ends by itself after 30 s)."""
+    import subprocess
+    import sys
+
+    out = tmp / "r"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
+                              text=True, env=env)
+    assert holder.stdout.readline().strip() == "locked"
+    return ["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--out", str(out)]
+
+
+def _mkdir(path):
+    path.mkdir(parents=True)
+    return path
+
+
 def _plain_folder(tmp):
     (tmp / "mine").mkdir()
     (tmp / "mine" / "notes.txt").write_text("not springfem's")
@@ -139,6 +174,23 @@ CASES = {
                                "made by a different scene"),
     "results-not-a-results-dir": (lambda t: ["results", str(t)], 2,
                                   "not a springfem results directory"),
+    "results-damaged-record": (_damaged_record, 1, "damaged record"),
+    "results-dir-in-use": (_locked, 2, "in use by another springfem process (PID"),
+    "output-outside-out": (lambda t: ["run", _scene(t, {**SMALL, "output": {
+        "vtu": "../escaped.vtu"}}), "--out", str(t / "out")], 2,
+        "[output] vtu: '../escaped.vtu' leaves the output folder (--out)"),
+    "output-is-a-directory": (lambda t: ["run", _scene(t, {**SMALL, "output": {
+        "vtu": "d.vtu"}}), "--out", str(_mkdir(t / "out" / "d.vtu").parent)], 2,
+        "is a directory, not a file"),
+    "empty-scene": (lambda t: ["run", _scene(t, "# nothing here\n")], 2,
+                    "the scene file is empty (no tables)"),
+    "scene-too-large": (lambda t: ["run", _scene(t, {"lattice": {"rows": 10_000_000,
+                                                                 "cols": 4}})], 2,
+                        "[lattice] rows, cols: a 10000000 x 4 sheet (4e+07 nodes) needs about"),
+    "scene-too-large-sweep": (lambda t: ["sweep", _scene(t, SMALL), "--scheduler", "none",
+                                         "--param", "lattice.size=3,100000", "--out",
+                                         str(t / "r")], 2,
+                              "[lattice] rows, cols: a 100000 x 100000 sheet"),
     "not-converged-required": (lambda t: ["run", _scene(t, {
         "lattice": {"type": "random", "size": 5}, "energy": {"bending": "paper"},
         "solver": {"maxiter": 1, "require_converged": True}})], 1,
@@ -197,7 +249,9 @@ def test_docs_table_lists_every_case_with_its_message():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) >= 4 and re.fullmatch(r"`[a-z0-9-]+`", cells[-1]):
             rows[cells[-1].strip("`")] = (cells[-2], line)
-    cases = {**CASES, "disk-full": (None, 1, "No space left on device")}
+    cases = {**CASES, "disk-full": (None, 1, "No space left on device"),
+             # tests/test_outputs.py::test_a_failed_write_keeps_the_numbers_...
+             "output-write-failed": (None, 1, "[output] vtu could not be written")}
     assert set(rows) == set(cases)
     for case, (status, line) in rows.items():
         assert status == str(cases[case][1]), case

@@ -111,14 +111,16 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         mean radius), ``max_strain`` (largest relative length change of any spring, squeezed
         against shaped), ``residual_strain`` (rms relative spring-length change, released
         against shaped), ``max_residual_strain`` (its largest spring), ``returned``,
-        ``self_intersecting_squeezed``, ``self_intersecting_released``, ``converged``),
+        ``self_intersecting_squeezed``, ``self_intersecting_released``, ``converged``,
+        ``nit``: iterations of its two relaxations),
         ``self_intersecting`` (any step's surface passed through itself), ``contact``
         (None, or the range and stiffness used), ``max_recovered`` (largest deformation
         after which the sheet returned, before the first irreversible step; 0 if none),
         ``ipr`` (IPR of the dihedral change at the first irreversible step, None if every
         step returned),
         ``moved_most`` (nodes that moved most there, after rigid alignment), ``radius`` (of
-        the shaped cylinder), ``x_released`` (the first irreversible end state or None) and
+        the shaped cylinder), ``x_released`` (the first irreversible end state or None),
+        ``states`` (the squeezed and released positions of every step, in turn) and
         ``series`` (the PVD path or None).
     """
     lat = model.lattice
@@ -145,7 +147,7 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         # series: redo
         if (k < len(saved) and saved[k]["strength"] == s
                 and all(f in saved[k] for f in (*_STEP_FIELDS, "x_squeezed"))):
-            step = {f: saved[k][f].item() for f in _STEP_FIELDS}
+            step = {f: saved[k][f].item() for f in (*_STEP_FIELDS, "nit") if f in saved[k]}
             squeezed_x, released_x = saved[k]["x_squeezed"], saved[k]["x_released"]
         else:
             squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
@@ -164,7 +166,8 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
                     "returned": strain < return_tol,
                     "self_intersecting_squeezed": self_intersects(squeezed_x, lat.triangles),
                     "self_intersecting_released": self_intersects(released_x, lat.triangles),
-                    "converged": bool(squeezed.converged and released.converged)}
+                    "converged": bool(squeezed.converged and released.converged),
+                    "nit": int(squeezed.nit + released.nit)}
             if checkpoint is not None:
                 saved = saved[:k]  # a step of other strengths: redo from here
                 checkpoint.save(k, x_squeezed=squeezed_x, x_released=released_x, **step)
@@ -182,7 +185,7 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
                   for st in steps)
     out = {"steps": steps, "max_recovered": max_recovered, "radius": radius, "ipr": None,
            "self_intersecting": bool(crossed), "contact": used,
-           "moved_most": [], "x_released": first, "series": series}
+           "moved_most": [], "x_released": first, "series": series, "states": states}
     if first is not None:
         hinges = lat.hinges()
         if len(hinges):
