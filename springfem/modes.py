@@ -328,8 +328,18 @@ class FloppyResult:
     method: str
 
     def reading(self, rigid="remove"):
-        """The floppiness of one reading: ``"remove"`` (floppy subspace) or ``"include"``
-        (whole null space); shape (N, 3)."""
+        """The floppiness of one reading.
+
+        Parameters
+        ----------
+        rigid : {"remove", "include"}
+            ``"remove"``: onto the floppy subspace (``floppiness``); ``"include"``: onto the
+            whole null space (``floppiness_null``).
+
+        Returns
+        -------
+        ndarray, shape (N, 3)
+        """
         if rigid not in RIGID_READINGS:
             raise ValueError(f"rigid must be one of {RIGID_READINGS}, got {rigid!r}")
         return self.floppiness if rigid == "remove" else self.floppiness_null

@@ -26,9 +26,10 @@ sites as :mod:`springfem.lattices` (``q = i - floor(j / 2)``, ``r = j``), and us
 colouring. :func:`bulk_modulus` measures K = A d^2E/dA^2 both by uniform in-plane strains and
 by the pressure response (MODEL.md section 4), starting a supercell from its primitive
 cell's ground state, tiled; :func:`elastic_constants` gives the same moduli in linear response
-from the Hessian. Measured (k = a = 1, both routes, relative error <= 3e-5): equilateral
-sqrt(3)/2, symmetric puckered sqrt(3)/6, unrotated puckered 0.26112; the rotated puckered
-cell is orthotropic, so the routes differ: 0.12854 (isotropic strain) and 0.05935 (pressure).
+from the Hessian. Measured (k = a = 1, 2 x 2 cells stretched by 0 to 0.3 %, both routes,
+relative error <= 3e-5): equilateral sqrt(3)/2, symmetric puckered sqrt(3)/6, unrotated
+puckered 0.26112; the rotated puckered cell is orthotropic, so the routes differ: 0.12853
+(isotropic strain) and 0.05935 (pressure).
 
 Examples
 --------
