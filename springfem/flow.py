@@ -13,8 +13,19 @@ is inside the minimum's basin and trust-region Newton finishes the job.
 
 Measured on a random 8 x 8 sheet with edge springs and paper bending from flat plus 1e-3
 noise: first-order steps (``extrapolate=False``) ended in a different minimum from a fine
-explicit (RK45) integration at every tolerance tried (1e-2 ... 1e-4), the extrapolated
-steps in the same one from ``tol = 1e-3`` down.
+explicit (RK45) integration at every tolerance tried (1e-2 ... 1e-4).
+
+The default ``tol = 1e-5`` comes from ``springfem bench fidelity`` (benchmarks/FIDELITY.md):
+ensembles of 30 relaxations, each also integrated by scipy's BDF at rtol 1e-8. With paper
+bending, random 8 x 8 sheets started flat end in the reference's minimum in 28 / 30 runs at
+``tol = 1e-3``, 29 / 30 at 1e-4 and 30 / 30 at 1e-5 (the others in other minima, 0.1 to
+0.2 a away); the puckered 7 x 7 sheet in 29 / 30 at 1e-3 and 30 / 30 at 1e-4; shaped starts
+(cylinder placement, edge springs) in 30 / 30 from 1e-3. 1e-5 is the loosest tolerance at
+which every realisation of those ensembles ends in the reference's minimum; it costs about
+7 times the factorisations of 1e-3 there. A sheet with a continuum of zero-energy states
+(random, no bending and no edge springs) has no isolated minimum: its end point moves along
+the valley with the integration error, up to about 7 ``tol`` (0.058 a at 1e-3, 7e-5 a at
+1e-5); pass a smaller ``tol`` when that end point itself matters.
 """
 
 from __future__ import annotations
@@ -52,7 +63,8 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
     maxiter : int
         Maximum number of flow steps plus Newton iterations.
     tol, rtol : float
-        Local error allowed per step: ``tol`` lattice spacings plus ``rtol`` times the step's
+        Local error allowed per step (default ``tol = 1e-5``, see the module docstring):
+        ``tol`` lattice spacings plus ``rtol`` times the step's
         max-norm. The error estimate is the max-norm difference between one step of dt and
         two of dt/2; the state taken is their Richardson extrapolation (second order).
     extrapolate : bool

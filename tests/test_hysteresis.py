@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from springfem import lattices
+from springfem.constraints import Constraints, Problem
 from springfem.progress import Progress
 from springfem.protocols.hysteresis import (
     corner_frame,
@@ -26,7 +27,8 @@ def equilateral_run(tmp_path_factory):
     """5 x 5 equilateral sheet with paper bending: its flat ground state is unique."""
     lat, model, flat = relaxed_flat(lattices.equilateral(5, 5), bending="paper", noise=0.0)
     path = tmp_path_factory.mktemp("hyst") / "loop.pvd"
-    return hysteresis(model, flat.x, amplitude=1.0, step=0.5, cycles=1, series=path)
+    out = hysteresis(model, flat.x, amplitude=1.0, step=0.5, cycles=1, series=path)
+    return {**out, "_model": model}
 
 
 @pytest.fixture(scope="module")
@@ -81,8 +83,15 @@ def test_equilateral_sheet_has_no_hysteresis(equilateral_run):
     assert len(r["z_mid"]) == 9 and np.ptp(r["z_mid"]) == pytest.approx(2.0)
     # the held states do leave the plane: the test probes a real deformation ...
     assert np.max(np.abs(r["z_held"])) > 0.2
-    # ... and every release falls back to the flat state
-    np.testing.assert_allclose(r["z_avg"], 0.0, atol=1e-6)
+    # ... and every release falls back to the flat state, to within what the stopping test
+    # allows along the softest mode: |dx| <= |g|_2 / lambda_min <= sqrt(n) gtol / lambda_min
+    # with lambda_min the lowest eigenvalue of the corner-held Hessian at the flat state
+    model, x = equilateral_run["_model"], r["x_start"]
+    c0, c1, c2 = r["corners"]
+    prob = Problem(model, x, Constraints([c0], {c1: [1.0, 0, 0]}, {c2: [0, 0, 1.0]}))
+    lam = np.linalg.eigvalsh(prob.evaluate(np.zeros(prob.n))[2].toarray())[0]
+    assert lam > 0
+    np.testing.assert_allclose(r["z_avg"], 0.0, atol=np.sqrt(prob.n) * 1e-10 / lam)
     assert r["loop_area"] < 1e-3 * 1.0**2
     assert r["n_jumps"] == 0
 

@@ -160,7 +160,8 @@ def add_arguments(parser):
     parser.add_argument("--jobs", type=int, default=1, metavar="J",
                         help="worker processes (default 1)")
     parser.add_argument("--only", metavar="TEXT", default=None,
-                        help="run only the ensembles whose name contains TEXT")
+                        help="run only the ensemble named TEXT, or those whose name contains "
+                             "it")
     parser.add_argument("--tols", metavar="T,T,...", default=None,
                         help="step-error tolerances, loose to tight (default "
                              + ",".join(f"{t:g}" for t in TOLERANCES) + ")")
@@ -236,7 +237,8 @@ def run(args):
             + ([f"--only {args.only!r}"] if args.only else [])
             + ([f"--tols {args.tols}"] if args.tols else []))
     tols = TOLERANCES if not args.tols else tuple(float(t) for t in args.tols.split(","))
-    names = [n for n in ENSEMBLES if args.only is None or args.only in n]
+    names = ([args.only] if args.only in ENSEMBLES else
+             [n for n in ENSEMBLES if args.only is None or args.only in n])
     seeds = range(4 if args.quick else 30)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
