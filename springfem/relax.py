@@ -14,8 +14,9 @@ __all__ = ["relax", "METHODS", "MAXITER"]
 
 METHODS = ("newton", "flow", "lbfgs", "fire")
 
-#: Default iteration limits per method.
-MAXITER = {"newton": 1000, "flow": 2000, "lbfgs": 100_000, "fire": 1_000_000}
+#: Default iteration limits per method. The flow's steps grow as tol^(-1/2): at its default
+#: tol = 1e-5 the 7 x 7 puckered sheet placed on a 1.9 pi cylinder takes about 2000.
+MAXITER = {"newton": 1000, "flow": 20_000, "lbfgs": 100_000, "fire": 1_000_000}
 
 
 def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=1e-10,

@@ -15,6 +15,7 @@ import springfem
 from springfem import lattices, linalg
 from springfem.progress import Progress
 from springfem.protocols.shape import flat_start
+from springfem.relax import MAXITER
 from springfem.scene import (
     TABLES,
     SceneError,
@@ -100,8 +101,9 @@ def test_variant_defaults():
     assert dih["energy"]["k_theta"] == pytest.approx(1e-3 * 2.0 * 0.25)
     shape = load_scene({"protocol": {"type": "shape"}})
     assert shape["protocol"] == {"type": "shape", "surface": "cylinder", "angle": 1.5 * math.pi}
-    assert shape["solver"]["method"] == "flow" and shape["solver"]["maxiter"] == 2000
-    assert "tol" in shape["solver"] and "radius" not in shape["solver"]
+    assert shape["solver"]["method"] == "flow"
+    assert shape["solver"]["maxiter"] == MAXITER["flow"] == 20_000
+    assert shape["solver"]["tol"] == 1e-5 and "radius" not in shape["solver"]
     explicit = load_scene({"protocol": {"type": "shape"}, "solver": {"method": "newton"}})
     assert explicit["solver"]["method"] == "newton"
     mesh = load_scene({"lattice": {"type": "mesh", "file": str(DISK)}})
