@@ -25,7 +25,8 @@ which every realisation of those ensembles ends in the reference's minimum; it c
 7 times the factorisations of 1e-3 there. A sheet with a continuum of zero-energy states
 (random, no bending and no edge springs) has no isolated minimum: its end point moves along
 the valley with the integration error, up to about 7 ``tol`` (0.058 a at 1e-3, 7e-5 a at
-1e-5); pass a smaller ``tol`` when that end point itself matters.
+1e-5), and all 30 realisations of that ensemble end within 1e-6 a of the reference only at
+``tol = 1e-7`` (ten times the cost of 1e-5): pass it when that end point itself matters.
 """
 
 from __future__ import annotations
