@@ -87,13 +87,19 @@ def test_every_apex_bistable_no_saddle(surveyed):
     apex, saddle = _kinds(lat, out)
     assert out["n_surveyed"] == 25 and apex.sum() == 8 and saddle.sum() == 17
     assert out["bistable"][apex].all()
-    assert not out["bistable"][saddle].any()
-    assert out["n_bistable"] == 8
+    # True saddles (negative angular deficit) have no mirror state. The two rim nodes with a
+    # small positive deficit (+0.14 rad, shallow cones) may flip on the springs-only sheet,
+    # whose relaxed state is one of a continuum of zero-energy states: whether they do
+    # depends on where along that valley the flat relaxation ended.
+    neg = saddle & (out["angular_deficit"] < 0)
+    assert (saddle & ~neg).sum() <= 2
+    assert not out["bistable"][neg].any()
+    assert 8 <= out["n_bistable"] <= 8 + (saddle & ~neg).sum()
     # apexes: the plain mirror start already lands on the other state; saddles: all retries
     # fall back onto the original position
     assert np.all(out["trials_used"][apex] == 0)
-    assert not out["local_found"][saddle].any()
-    assert np.all(out["trials_used"][saddle] == 30)
+    assert not out["local_found"][neg].any()
+    assert np.all(out["trials_used"][neg] == 30)
     assert np.all(out["local_minimum"][apex])
     assert not out["bistable"][~out["surveyed"]].any()
     assert np.isnan(out["other_energy"][~out["bistable"]]).all()
@@ -172,9 +178,12 @@ def test_flip_apex_changes_mean_curvature_not_deficit():
     assert abs(out["total_deficit_change"]) < 1e-2
     assert np.sign(out["mean_curvature_after"][25]) == -np.sign(out["mean_curvature_before"][25])
     assert out["mean_curvature_change_total"] > 1.0
-    # a saddle node does not flip: the sheet relaxes back
+    # a saddle node does not flip: the sheet relaxes back, to within what the stopping tests
+    # (gtol = 1e-10 at both ends) allow along the softest non-rigid mode:
+    # |dx| <= 2 sqrt(3N) gtol / lambda_7
     back = bi.flip(model, res.x, 15)
-    assert not back["flipped"] and back["rmsd"] < 1e-6
+    lam = np.linalg.eigvalsh(model.hessian(res.x).toarray())[6]
+    assert not back["flipped"] and back["rmsd"] < 2 * np.sqrt(3 * lat.n_nodes) * 1e-10 / lam
 
 
 @pytest.mark.parametrize("kw", [{"tol": -0.1}, {"kick": np.nan}, {"trials": -1},
