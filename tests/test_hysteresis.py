@@ -77,6 +77,16 @@ def test_corner_frame_is_rigid_and_puts_corners_in_place():
     assert np.linalg.det(np.linalg.lstsq(x - x.mean(0), y - y.mean(0), rcond=None)[0]) > 0
 
 
+def _stopping_slack(model, r, gtol=1e-10):
+    """How far from the flat state a release may stop: |dx| <= |g|_2 / lambda_min <=
+    sqrt(n) gtol / lambda_min, lambda_min the lowest eigenvalue of the corner-held Hessian."""
+    c0, c1, c2 = r["corners"]
+    prob = Problem(model, r["x_start"], Constraints([c0], {c1: [1.0, 0, 0]}, {c2: [0, 0, 1.0]}))
+    lam = np.linalg.eigvalsh(prob.evaluate(np.zeros(prob.n))[2].toarray())[0]
+    assert lam > 0
+    return np.sqrt(prob.n) * gtol / lam
+
+
 def test_equilateral_sheet_has_no_hysteresis(equilateral_run):
     r = equilateral_run
     assert r["converged"]
@@ -84,14 +94,8 @@ def test_equilateral_sheet_has_no_hysteresis(equilateral_run):
     # the held states do leave the plane: the test probes a real deformation ...
     assert np.max(np.abs(r["z_held"])) > 0.2
     # ... and every release falls back to the flat state, to within what the stopping test
-    # allows along the softest mode: |dx| <= |g|_2 / lambda_min <= sqrt(n) gtol / lambda_min
-    # with lambda_min the lowest eigenvalue of the corner-held Hessian at the flat state
-    model, x = equilateral_run["_model"], r["x_start"]
-    c0, c1, c2 = r["corners"]
-    prob = Problem(model, x, Constraints([c0], {c1: [1.0, 0, 0]}, {c2: [0, 0, 1.0]}))
-    lam = np.linalg.eigvalsh(prob.evaluate(np.zeros(prob.n))[2].toarray())[0]
-    assert lam > 0
-    np.testing.assert_allclose(r["z_avg"], 0.0, atol=np.sqrt(prob.n) * 1e-10 / lam)
+    # allows along the softest mode
+    np.testing.assert_allclose(r["z_avg"], 0.0, atol=_stopping_slack(r["_model"], r))
     assert r["loop_area"] < 1e-3 * 1.0**2
     assert r["n_jumps"] == 0
 
@@ -152,5 +156,5 @@ def test_height_hold_and_released_carry_with_progress():
                        carry="released", callback=progress)
     assert progress.calls == r["nit"] > 0 and progress.stage > 1
     np.testing.assert_array_equal(r["x_held"][:, r["mid"], 2], r["z_mid"])
-    np.testing.assert_allclose(r["z_avg"], 0.0, atol=1e-6)
+    np.testing.assert_allclose(r["z_avg"], 0.0, atol=_stopping_slack(model, r))
     _assert_constraints_hold(r)
