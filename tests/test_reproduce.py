@@ -56,7 +56,9 @@ def test_csv_summary_and_printed_table_agree_with_the_rows(variants):
 def test_equilateral_sheet_has_no_hysteresis_loop(tmp_path):
     report = run_experiment("hysteresis", tmp_path, quick=True)
     control = next(r for r in report.rows if r["sheet"] == "equilateral")
-    assert control["loop_area"] < 1e-6 and control["z_range"] < 1e-6
+    # flat to within the stopping test's slack along the softest bending mode, sqrt(n) gtol /
+    # lambda_min (a few 1e-4 a on these sheets, tests/test_hysteresis.py), not exactly
+    assert control["loop_area"] < 1e-4 and control["z_range"] < 1e-4
     assert control["n_jumps"] == 0
     # The loop CSV reproduces the reported areas (one cycle each in --quick).
     loops = read_csv(tmp_path / "hysteresis" / "hysteresis-loops.csv")
