@@ -97,9 +97,9 @@ def one(side, run, cap, gtol=1e-8):
 
     res = springfem.relax(model, x0, method=method, gtol=gtol, callback=stop, **kw)
     total = time.perf_counter() - t0
+    t = dict(meter.time)  # before the minimum check below factorises
     lowest = _lowest_eigenvalue(model, res.x) if lat.n_nodes <= 1100 else float("nan")
     minimum = bool(lowest > -NOISE) if lat.n_nodes <= 1100 else _factorises(model, res.x)
-    t = meter.time
     return {"nodes": lat.n_nodes, "run": run, "time_s": total, "nit": int(res.nit),
             "nfactor": int(res.get("nfactor", 0)), "nsolve": int(res.get("nsolve", 0)),
             "nfev": meter.calls["evaluate"], "nhess": meter.calls["hessian"],
