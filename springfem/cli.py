@@ -4,7 +4,8 @@
   runs the scene's protocol (see ``docs/scenes.md``) and prints a short summary, or with
   ``--json`` exactly one JSON object on stdout; ``--print-scene`` prints the fully resolved
   scene as TOML instead; ``--results DIR`` also keeps the result in a results directory
-  (:mod:`springfem.store`).
+  (:mod:`springfem.store`); ``--max-memory GB`` overrides the memory check (a scene
+  estimated to need more than the available memory is refused before it starts).
 - ``springfem demo [--out DIR] [--quiet]`` shapes a 7 x 7 puckered sheet onto a cylinder and
   writes ``demo.vtu`` and ``demo.png``.
 - ``springfem --version``.

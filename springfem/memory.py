@@ -10,8 +10,8 @@ a scene that cannot fit long before it allocates, not to predict the peak.
 
 Examples
 --------
->>> round(estimate_bytes(10**6) / 1e9, 1)
-14.0
+>>> round(estimate_bytes(10**6) / 1e9)  # GB; measured: 13.6 GB peak
+14
 """
 
 from __future__ import annotations

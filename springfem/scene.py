@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import glob
 import importlib.util
 import inspect
 import json
@@ -1110,6 +1111,11 @@ def check_outputs(scene, out_dir):
             writable_dir(paths[0].parent, "its folder")
         except StoreError as err:
             raise SceneError(key, str(err)) from None
+        for path in paths:  # what a crash in the middle of an earlier write left behind
+            for tmp in path.parent.glob(f".tmp-{glob.escape(path.stem)}.*{path.suffix}"):
+                if re.fullmatch(rf"\.tmp-{re.escape(path.stem)}\.[0-9a-f]{{8}}"
+                                rf"{re.escape(path.suffix)}", tmp.name):
+                    tmp.unlink(missing_ok=True)
 
 
 def _tolerance_info(solver, model, grad_norm):

@@ -173,3 +173,17 @@ def test_protocol_iteration_counts_cover_every_relaxation(tmp_path, capsys, monk
     path = _scene(tmp_path, scene)
     assert main(["run", path, "-q"]) == 0
     assert f"converged after {result['nit']} iterations" in capsys.readouterr().out
+
+
+def test_temporaries_left_by_a_crash_are_removed_by_the_next_run(tmp_path, capsys):
+    out = tmp_path / "out"
+    out.mkdir()
+    crash = out / ".tmp-x.0123abcd.vtu"  # what a kill during io.write_vtu leaves
+    crash.write_bytes(b"<VTKFile half")
+    mine = out / ".tmp-x.notours.vtu"  # not a name springfem writes: left alone
+    mine.write_bytes(b"user's")
+    path = _scene(tmp_path, {**SMALL, "output": {"vtu": "x.vtu"}})
+    assert main(["run", path, "--out", str(out), "-q"]) == 0
+    assert not crash.exists() and mine.exists()
+    assert sorted(p.name for p in out.iterdir()) == [".tmp-x.notours.vtu", "x.vtm", "x.vtu",
+                                                      "x_springs.vtu"]

@@ -50,7 +50,7 @@ def test_csv_summary_and_printed_table_agree_with_the_rows(variants):
     assert "wall time" in text
     assert (folder / "puckered-variants.md").read_text().strip() == text.strip()
     assert (folder / "puckered-variants.png").stat().st_size > 0
-    assert len(list((folder / "vtu").glob("*.vtu"))) == 3
+    assert len(list((folder / "vtu").glob("*.vtm"))) == 3  # surface + springs each
 
 
 def test_equilateral_sheet_has_no_hysteresis_loop(tmp_path):
@@ -65,7 +65,7 @@ def test_equilateral_sheet_has_no_hysteresis_loop(tmp_path):
         area = loop_area([c["z_mid"] for c in curve], [c["z_avg"] for c in curve])
         assert area == pytest.approx(r["loop_area"], rel=1e-9, abs=1e-12)
     pvd = Path(tmp_path / "hysteresis" / "hysteresis.pvd")
-    assert pvd.exists() and len(list(pvd.parent.glob("hysteresis_*.vtu"))) == len(curve)
+    assert pvd.exists() and len(list(pvd.parent.glob("hysteresis_*[0-9].vtu"))) == len(curve)
 
 
 def test_every_apex_of_a_flat_puckered_sheet_is_bistable_and_no_saddle(tmp_path):
