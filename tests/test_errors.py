@@ -82,6 +82,9 @@ time.sleep(30)
 """
 
 
+_HOLDERS = []  # processes started by a case, stopped when the case is done
+
+
 def _locked(tmp):
     """A results directory held by another process (which ends by itself after 30 s)."""
     import subprocess
@@ -91,6 +94,7 @@ def _locked(tmp):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     holder = subprocess.Popen([sys.executable, "-c", _HOLD, str(out)], stdout=subprocess.PIPE,
                               text=True, env=env)
+    _HOLDERS.append(holder)
     assert holder.stdout.readline().strip() == "locked"
     return ["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--out", str(out)]
 
@@ -199,7 +203,14 @@ def test_failure_message_and_exit_status(tmp_path, capsys, case):
     argv = build(tmp_path)
     capsys.readouterr()
     t0 = time.monotonic()
-    assert main(argv) == status
+    try:
+        assert main(argv) == status
+    finally:
+        while _HOLDERS:
+            holder = _HOLDERS.pop()
+            holder.kill()
+            holder.wait(timeout=30)
+            holder.stdout.close()
     # a hang guard for the scheduler case (1 s timeout), not a timing claim
     assert time.monotonic() - t0 < 60
     out, err = capsys.readouterr()

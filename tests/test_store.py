@@ -293,6 +293,7 @@ def test_a_second_writer_is_refused_naming_the_holder_and_kill_9_frees_it(tmp_pa
     finally:
         holder.send_signal(signal.SIGKILL)
         holder.wait(timeout=30)
+        holder.stdout.close()
     assert (out / ".lock").read_text().strip() == str(holder.pid)  # the stale lock file
     assert main(argv) == 0
     assert "2 tasks: 0 already done, 2 run" in capsys.readouterr().out
