@@ -44,12 +44,18 @@ from springfem.result import History, RelaxResult
 #: seeded noise of a flat start).
 KICK = 1e-3
 
-__all__ = ["flow"]
+#: Below this many unknowns ``steps="auto"`` factorises every step system: a factorisation
+#: of so small a matrix costs less than the PCG iterations that would replace it (random
+#: sheets with edge springs and paper bending from flat: direct/PCG time 0.42 at 192
+#: unknowns, 0.89 at 432, 1.16 at 1200).
+PCG_MIN_UNKNOWNS = 1000
+
+__all__ = ["flow", "PCG_MIN_UNKNOWNS"]
 
 
 def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5, rtol=0.0,
          basin=1e-2, dt=None, extrapolate=True, callback=None, backend="", radius=None,
-         max_radius=None, steps="pcg"):
+         max_radius=None, steps="auto"):
     """Follow the gradient flow from ``u0`` to a minimum.
 
     Parameters
@@ -78,11 +84,12 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
         Trust radii of the final Newton phase (see :func:`springfem.newton.newton`).
     dt : float, optional
         First time step (units of 1/k with unit mobility). Default ``0.1 / max|diag H|``.
-    steps : {"pcg", "direct"}
-        How the steps' systems ``(H + I/dt) dx = -g`` are solved: ``pcg`` (default on direct
-        backends): preconditioned CG to relative residual 1e-10 with the lagged factor of an
-        earlier ``H + I/dt`` (:class:`springfem.lagged.ShiftedPCG`, refactorised when dt
-        moved by more than 4x or CG needed more than 20 iterations), and a rough PCG Newton
+    steps : {"auto", "pcg", "direct"}
+        How the steps' systems ``(H + I/dt) dx = -g`` are solved: ``auto`` (default):
+        ``direct`` below :data:`PCG_MIN_UNKNOWNS` unknowns, ``pcg`` above; ``pcg``:
+        preconditioned CG to relative residual 1e-10 with the lagged factor of an earlier
+        ``H + I/dt`` (:class:`springfem.lagged.ShiftedPCG`, refactorised when dt moved by
+        more than 4x or CG needed more than 20 iterations), and a rough PCG Newton
         step gating the basin test's factorisation; ``direct``: a factorisation per system.
         The Krylov backend always takes its own AMG-preconditioned solves.
 
@@ -92,8 +99,10 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
         With ``nflow`` (accepted flow steps) and ``flow_time`` (physical time followed).
     """
     t0 = time.perf_counter()
-    if steps not in ("pcg", "direct"):
-        raise ValueError(f"steps must be 'pcg' or 'direct', got {steps!r}")
+    if steps not in ("auto", "pcg", "direct"):
+        raise ValueError(f"steps must be 'auto', 'pcg' or 'direct', got {steps!r}")
+    if steps == "auto":
+        steps = "direct" if problem.n < PCG_MIN_UNKNOWNS else "pcg"
     lagged = None
     if steps == "pcg" and getattr(factor, "name", "") != "krylov":
         from springfem.lagged import ShiftedPCG

@@ -268,9 +268,13 @@ def test_flow_pcg_steps_land_where_direct_steps_do(seed):
     model = springfem.Model(lat, bending="paper")
     x0 = flat_start(lat, 1e-3, seed=seed)
     direct = springfem.relax(model, x0, method="flow", gtol=1e-9, steps="direct")
-    pcg = springfem.relax(model, x0, method="flow", gtol=1e-9)
+    pcg = springfem.relax(model, x0, method="flow", gtol=1e-9, steps="pcg")
     assert direct.converged and pcg.converged
     assert kabsch(pcg.x, direct.x)[2] < 1e-6
     assert pcg.nfactor < direct.nfactor / 3 and pcg.nflow == direct.nflow
+    # the default on a sheet this small (108 unknowns) factorises every step, as direct does
+    auto = springfem.relax(model, x0, method="flow", gtol=1e-9)
+    assert 3 * lat.n_nodes < springfem.flow.PCG_MIN_UNKNOWNS
+    assert (auto.nfactor, auto.nflow) == (direct.nfactor, direct.nflow)
     with pytest.raises(ValueError, match="steps"):
         springfem.relax(model, x0, method="flow", steps="exact")

@@ -55,8 +55,8 @@ def add_parser(subparsers):
                     "write CSV, PNG and VTU files, print its table and wall time.",
         epilog=f"experiments:\n{lines}\n  {'all':<18} every experiment above, in this order",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("experiment", metavar="EXPERIMENT", choices=names,
-                   help="one of: " + ", ".join(names))
+    p.add_argument("experiment", metavar="EXPERIMENT", choices=names, nargs="+",
+                   help="one or more of: " + ", ".join(names))
     p.add_argument("--out", metavar="DIR", default="reproduce-output",
                    help="output folder (default: reproduce-output); each experiment writes "
                         "into DIR/EXPERIMENT")
@@ -141,7 +141,8 @@ def main(args):
         return 2
     from springfem.sweep import DaskExecutor, SchedulerError
 
-    names = list(EXPERIMENTS) if args.experiment == "all" else [args.experiment]
+    names = list(dict.fromkeys(n for e in args.experiment
+                               for n in (EXPERIMENTS if e == "all" else [e])))
     started = datetime.datetime.now(datetime.UTC)
     scheduler = args.scheduler or ("local" if args.workers > 1 else "none")
     executor = None
@@ -156,6 +157,8 @@ def main(args):
     try:
         for name in names:
             reports.append(_run_one(name, args, executor))
+            if args.doc is not None:  # after each experiment: an interrupted run keeps its part
+                _document(args.doc, reports, args, started)
     except KeyboardInterrupt:
         error("interrupted")
         return 130
@@ -168,6 +171,4 @@ def main(args):
     if len(reports) > 1:
         print("## wall times" + (" (--quick)" if args.quick else "") + "\n")
         print(_times(reports, args.out))
-    if args.doc is not None:
-        _document(args.doc, reports, args, started)
     return 0
