@@ -421,7 +421,10 @@ def test_flow_krylov_and_cholmod_reach_the_same_minimum(sheet):
 @needs_cholmod
 def test_newton_krylov_and_cholmod_reach_the_same_minimum_from_its_basin(sheet):
     model, x0 = sheet
+    # the flow's end, polished: a flow stopped at a loose gtol can sit gtol / lambda_soft
+    # (1e-4 a here) from the minimum along the softest mode
     xmin = springfem.relax(model, x0, method="flow", backend="cholmod", gtol=1e-8).x
+    xmin = springfem.relax(model, xmin, method="newton", backend="cholmod", gtol=1e-12).x
     start = xmin + 1e-3 * np.random.default_rng(1).standard_normal(xmin.shape)
     res = _relax_both(model, start, "newton")
     X, Y = res["cholmod"].x, res["krylov"].x
