@@ -14,7 +14,7 @@ import numpy as np
 from springfem import ensemble, io, lattices
 from springfem.protocols.hysteresis import hysteresis
 from springfem.protocols.shape import relaxed_flat, shape
-from springfem.protocols.springback import springback
+from springfem.protocols.springback import CONTACT_RANGE, CONTACT_STIFFNESS, springback
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
     Report,
@@ -224,7 +224,8 @@ def springback_experiment(out_dir, *, quick=False, executor=None, progress=None)
              f"{len(first['_lattice'].hinges())} hinges); residual strain = rms relative "
              "spring-length change between the shaped state and the released one at that "
              "step; max spring strain = the largest relative length change of any spring while "
-             "squeezed; contact repulsion on (range 0.9 a, stiffness 10 k): "
+             f"squeezed; contact repulsion on (range {CONTACT_RANGE:g} a, stiffness "
+             f"{CONTACT_STIFFNESS:g} k): "
              f"{sum(r['self_intersecting'] for r in rows)} of {len(rows)} runs passed through "
              "themselves"]
     notes += convergence_notes(rows)
