@@ -9,7 +9,7 @@ Shapes used throughout:
 - ``hinges`` : (H, 4) int, rows ``(a, b, c, d)`` with shared edge ``b-c``, triangle 1 =
   ``(a, b, c)`` and triangle 2 = ``(d, c, b)``, both consistently oriented.
 
-The shaping protocol (MODEL.md section 4) uses :func:`fit_midplane`, :func:`area_per_node`,
+The shaping protocol (docs/model.md) uses :func:`fit_midplane`, :func:`area_per_node`,
 :func:`wrap_on_cylinder`, :func:`row_profile`, :func:`align_to_arc` and :func:`eta`. All of
 them share one placement of the goal cylinder: its axis is the x axis and the arc of the
 (y, z) profile is ``R (sin phi, -cos phi)`` for ``|phi| <= angle / 2``, i.e. symmetric about
@@ -738,7 +738,7 @@ def align_to_arc(points2d, R, angle, *, distance="nearest", fit="least-squares",
 
 
 def eta(x_shaped, x_flat, rows, R, angle, *, distance="nearest", fit="least-squares"):
-    """Shaping error eta of MODEL.md section 4.
+    """Shaping error eta of a cylinder (docs/model.md).
 
     Both relaxed sheets are reduced to a (y, z) profile by :func:`row_profile` (the mean (y, z)
     of the nodes of each row: "averaging along x", the rows being the lines of constant y of

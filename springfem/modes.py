@@ -1,6 +1,6 @@
 """Floppy modes: the lowest Hessian eigenpairs, rigid motions, floppiness and self-stress.
 
-MODEL.md section 4: at a minimum x, the floppy modes are the zero modes of the Hessian H
+As in docs/model.md: at a minimum x, the floppy modes are the zero modes of the Hessian H
 other than the six rigid motions. This module computes
 
 - :func:`rigid_modes`: the six rigid motions, orthonormal, built analytically;

@@ -24,7 +24,7 @@ The builders (:func:`equilateral_cell`, :func:`puckered_cell`, :func:`puckered_s
 take lattice sites in axial coordinates (q, r), at ``(q + r / 2, r sqrt(3) / 2) a``, the same
 sites as :mod:`springfem.lattices` (``q = i - floor(j / 2)``, ``r = j``), and use its
 colouring. :func:`bulk_modulus` measures K = A d^2E/dA^2 both by uniform in-plane strains and
-by the pressure response (MODEL.md section 4), starting a supercell from its primitive
+by the pressure response (docs/model.md), starting a supercell from its primitive
 cell's ground state, tiled; :func:`elastic_constants` gives the same moduli in linear response
 from the Hessian. Measured (k = a = 1, 2 x 2 cells stretched by 0 to 0.3 %, both routes,
 relative error <= 3e-5): equilateral sqrt(3)/2, symmetric puckered sqrt(3)/6, unrotated
@@ -430,7 +430,7 @@ def equilateral_cell(cells=(1, 1), a=1.0, *, k=1.0):
 
 
 def puckered_cell(cells=(1, 1), a_m=1.05, a_l=1.15, rotate=True, a=1.0, *, k=1.0):
-    """Periodic puckered lattice (MODEL.md section 1) with the colouring of lattices.puckered.
+    """Periodic puckered lattice (docs/model.md) with the colouring of lattices.puckered.
 
     Colour ``(q - r) mod 3`` (:func:`springfem.lattices._colour`); every colour-0 node is a
     hexagon centre (apex) in a periodic lattice. Centre-to-colour-1 springs have rest length
@@ -767,7 +767,7 @@ def relax_cell(cell, box="fixed", *, x0=None, box0=None, pressure=0.0, pin=0, ba
         problem.box_base = _as_box(cell.box if box0 is None else box0)
         problem.pressure = float(pressure)
     sub = DirectSubproblem(linalg.make_factor(backend))
-    # The bulk modulus is the response of the flat cell (MODEL.md section 4): under
+    # The bulk modulus is the response of the flat cell (docs/model.md): under
     # compression that branch is a saddle against buckling, and it is the one wanted.
     res = newton(problem, np.zeros(problem.n), sub, gtol=gtol, maxiter=maxiter,
                  method="newton", backend=backend, escape_saddles=False)
@@ -951,7 +951,7 @@ def _pressure_route(cell, ground, d, degree, K_est, opts):
 def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_only=True,
                  halvings=MAX_HALVINGS, noise=1e-3, pop=0.02, seed=0, backend=None, gtol=1e-10,
                  maxiter=1000, ground=None, **problem_options):
-    """Bulk modulus K of a periodic cell by uniform strains and/or by pressure (MODEL.md 4).
+    """Bulk modulus K of a periodic cell by uniform strains and/or by pressure.
 
     1. Ground state (:func:`find_ground_state`): relax positions and box (``box="free"``,
        node 0 pinned) from the cell's nodes with the apexes (point data ``apex``; every node

@@ -351,7 +351,7 @@ def _resolve_eta(where, t, surface):
 
 
 def _resolve_bulk_modulus(where, t):
-    """Keys of the bulk-modulus protocol (periodic cells, MODEL.md section 4)."""
+    """Keys of the bulk-modulus protocol (periodic cells)."""
     tension_only = _boolean(f"{where} tension_only", t.get("tension_only", True))
     return {"route": _choice(f"{where} route", t.get("route", "both"), ROUTES),
             "max_strain": _number(f"{where} max_strain", t.get("max_strain", 3e-3),
@@ -362,7 +362,7 @@ def _resolve_bulk_modulus(where, t):
 
 
 def _resolve_modes(where, t):
-    """Keys of the modes protocol (floppy modes at the relaxed sheet, MODEL.md section 4)."""
+    """Keys of the modes protocol (floppy modes at the relaxed sheet)."""
     return {"relax": _boolean(f"{where} relax", t.get("relax", True)),
             "rel_tol": _number(f"{where} rel_tol", t.get("rel_tol", 1e-8),
                                lambda x: 0 < x < 1, "a number in (0, 1)"),
@@ -787,7 +787,7 @@ def _build(s, callback=None):
     bending, C, k_theta = _bending(e)
     reference = None
     if e["edge_springs"] > 0:
-        # MODEL.md 2: rest lengths of the edge springs from the sheet relaxed without them
+        # rest lengths of the edge springs from the sheet relaxed without them
         # (free: no constraints, no loads), which is then the start of the scene's run.
         lat, _, reference = relaxed_flat(
             lat, bending=bending, C=C, k_theta=k_theta, edge_springs=e["edge_springs"],
@@ -851,7 +851,7 @@ def _run_relax(s, callback):
 
 
 def _shaped(s, opts):
-    """The shape protocol of MODEL.md on the scene's lattice onto the ``[protocol]`` goal
+    """The shape protocol on the scene's lattice onto the ``[protocol]`` goal
     (springback: the cylinder of ``[protocol] angle``)."""
     from springfem.protocols.shape import GoalError, shape
 
@@ -905,7 +905,7 @@ def _flip_node(lat, x, node):
 
 
 def _run_flip(s, callback):
-    """Relax the sheet, flip one apex (MODEL.md section 4), relax, report what changed."""
+    """Relax the sheet, flip one apex (docs/model.md), relax, report what changed."""
     from springfem import geometry
     from springfem.protocols.bistability import flip
 

@@ -1,4 +1,4 @@
-"""Hysteresis protocol (MODEL.md section 4): step the middle node up and down, release, record.
+"""Hysteresis protocol (docs/model.md): step the middle node up and down, release, record.
 
 Three corners remove the rigid motions and define the horizontal plane: corner ``c0`` is
 fixed, ``c1`` slides on the line from ``c0`` towards it and ``c2`` slides in the plane
@@ -204,7 +204,7 @@ class _Step:
 def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", mid=None,
                corners=None, hold="point", carry="held", jump_factor=3.0, jump_tol=1e-3,
                plateau_tol=1e-3, series=None, callback=None, checkpoint=None, **relax_options):
-    """Run MODEL.md's hysteresis protocol: step the middle node, release, record Z_avg.
+    """Run the hysteresis protocol: step the middle node, release, record Z_avg.
 
     Parameters
     ----------

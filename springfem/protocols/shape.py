@@ -1,6 +1,6 @@
 """Shaping: relax flat, place on a goal surface, relax, and measure the error eta.
 
-MODEL.md section 4: relax a sheet from flat plus a tiny seeded out-of-plane noise; fit its
+As in docs/model.md: relax a sheet from flat plus a tiny seeded out-of-plane noise; fit its
 mid-plane and measure its projected area per node A_r; place the nodes of the regular
 lattice, scaled to the same area per node, on the goal surface; relax; compare the shaped and
 the flat relaxed sheet with the goal.
@@ -8,8 +8,8 @@ the flat relaxed sheet with the goal.
 Goal surfaces (``surface``), all opening towards +z with the middle of the sheet's bounding
 box at the goal's symmetry point:
 
-- ``"cylinder"`` (MODEL.md's goal), subtending ``angle``: the lattice is wrapped isometrically
-  around the x axis (:func:`springfem.geometry.wrap_on_cylinder`). eta exactly as MODEL.md
+- ``"cylinder"`` (the study's goal), subtending ``angle``: the lattice is wrapped isometrically
+  around the x axis (:func:`springfem.geometry.wrap_on_cylinder`). eta exactly as docs/model.md
   defines it (:func:`springfem.geometry.eta`): each row of nodes is averaged into one (y, z)
   point (the cylinder is invariant along x), each profile is aligned to the goal arc by the
   best 2D rotation + translation, and ``eta = sum Z_i^2 / sum Z0_i^2`` with ``Z_i`` the
@@ -39,7 +39,7 @@ box at the goal's symmetry point:
   nearest point of the goal. 0: the sheet kept the goal; 1: it is the relaxed flat sheet.
 
 When edge springs are asked for, their rest lengths are the lengths in the sheet relaxed
-without them (MODEL.md section 2): that relaxed sheet is then also the relaxed flat sheet
+without them (docs/model.md): that relaxed sheet is then also the relaxed flat sheet
 of the full model, since the edge springs add no force there.
 """
 

@@ -1,6 +1,6 @@
 """Springback: squeeze a shaped cylinder inwards, release, and see whether it returns.
 
-MODEL.md section 4. The shaped sheet's cylinder axis is found by a least-squares circle fit
+See docs/model.md. The shaped sheet's cylinder axis is found by a least-squares circle fit
 of its (y, z) positions (the axis is along x, as the shaping protocol builds it). For each
 strength ``s`` of a radial potential ``1/2 s r^2`` towards that axis, the sheet is squeezed
 from the shaped state and relaxed, then released (potential removed) and relaxed again.

@@ -1,6 +1,6 @@
 """``hysteresis`` and ``springback``: memory under displacement control and under a squeeze.
 
-``hysteresis``: MODEL.md's protocol (:func:`springfem.protocols.hysteresis.hysteresis`) on
+``hysteresis``: the protocol (:func:`springfem.protocols.hysteresis.hysteresis`) on
 random 8 x 8 sheets with edge springs and paper bending, an ensemble over lattice seeds,
 next to an equilateral control sheet whose flat ground state is unique (no loop).
 ``springback``: the nearly closed (1.9 pi) 7 x 7 puckered cylinder squeezed and released
@@ -109,7 +109,7 @@ def hysteresis_experiment(out_dir, *, quick=False, executor=None, progress=None)
         ("Z_avg range mean", "z_range_mean")])
     p = _hysteresis_params(quick)[0]
     notes = [f"amplitude {p['amplitude']} a, step {p['step']} a, {p['cycles']} cycle(s) for the "
-             "random sheets (MODEL.md's study: step 0.25 a, 4 cycles; reduced to fit the time "
+             "random sheets (the study's: step 0.25 a, 4 cycles; reduced to fit the time "
              "budget); loop area in a^2; the PVD series holds the released states of the "
              "first random sheet"]
     notes += convergence_notes(rows)
