@@ -155,6 +155,10 @@ class LaggedNewtonCG:
         on ``krylov``.
     eta_max : float
         Largest relative residual of the interior stop.
+    force_unit : float
+        The unit ``k a`` the gradient is measured in for the forcing term
+        ``min(eta_max, sqrt(|g| / force_unit))``, so that the same sheet at any scale takes the
+        same steps.
 
     Attributes
     ----------
@@ -168,8 +172,9 @@ class LaggedNewtonCG:
         ``|p|_M`` of the last step returned (from the recurrences).
     """
 
-    def __init__(self, factor, refresh=None, maxiter=None, eta_max=0.1):
+    def __init__(self, factor, refresh=None, maxiter=None, eta_max=0.1, force_unit=1.0):
         self.precond = LaggedPreconditioner(factor)
+        self.force_unit = float(force_unit)
         self.factor = factor
         self.direct = direct = self.precond.direct
         self.refresh = (20 if direct else None) if refresh is None else int(refresh)
@@ -206,7 +211,8 @@ class LaggedNewtonCG:
             if bump or not self.precond.valid():
                 self.precond.refresh(H, bump=bump)
                 self._ref_iterations = None
-            out = steihaug(H, g, radius, self.precond.apply, self.maxiter, self.eta_max)
+            out = steihaug(H, g, radius, self.precond.apply, self.maxiter, self.eta_max,
+                           self.force_unit)
             if out is not None:
                 break
             bump = True  # M^{-1} not positive definite: a larger shift
@@ -228,7 +234,7 @@ class LaggedNewtonCG:
         return p, hits, float(self.precond.sigma)
 
 
-def steihaug(H, g, radius, Minv, maxiter, eta_max=0.1):
+def steihaug(H, g, radius, Minv, maxiter, eta_max=0.1, force_unit=1.0):
     """Steihaug-Toint PCG for ``min g.p + 1/2 p.H.p``, ``|p|_M <= radius``.
 
     Parameters
@@ -241,7 +247,9 @@ def steihaug(H, g, radius, Minv, maxiter, eta_max=0.1):
         ``r -> M^{-1} r`` for a symmetric positive definite ``M``.
     maxiter : int
     eta_max : float
-        Interior stop at ``|g + H p| <= min(eta_max, sqrt|g|) |g|``.
+        Interior stop at ``|g + H p| <= min(eta_max, sqrt(|g| / force_unit)) |g|``.
+    force_unit : float
+        Unit of the gradient (``k a``) in the forcing term.
 
     Returns
     -------
@@ -253,7 +261,7 @@ def steihaug(H, g, radius, Minv, maxiter, eta_max=0.1):
     p = np.zeros_like(g)
     if gn == 0:
         return p, False, 0, 0.0, True
-    tol = min(eta_max, np.sqrt(gn)) * gn
+    tol = min(eta_max, np.sqrt(gn / force_unit)) * gn
     r = g.copy()  # model gradient g + H p
     z = Minv(r)
     rz = float(r @ z)

@@ -209,6 +209,7 @@ def _linear_algebra(backend, options, problem):
     lagged = {k: options.pop(k) for k in ("refresh", "cg_iterations") if k in options}
     if "cg_iterations" in lagged:
         lagged["maxiter"] = lagged.pop("cg_iterations")
+    lagged["force_unit"] = force_unit(problem.model)
     factor = _factor(backend, options, problem)
     if backend == "krylov":
         from springfem import krylov

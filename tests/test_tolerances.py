@@ -25,14 +25,17 @@ def _sheet(a, k):
     return model, x0
 
 
-def _reference(method):
+def _reference(method, gtol=1e-13):
     model, x0 = _sheet(1.0, 1.0)
-    return springfem.relax(model, x0, method=method, gtol=1e-13)
+    return springfem.relax(model, x0, method=method, gtol=gtol)
 
 
 @pytest.mark.parametrize("method", ["newton", "flow"])
 def test_default_gtol_means_the_same_at_every_scale(method):
     ref = _reference(method)
+    # the same run at a = k = 1: a scale-free stop takes the same steps at every scale, so
+    # the end points agree to round-off, closer than a stop at gtol can place them
+    same = _reference(method, gtol=1e-10)
     for a, k in SCALES:
         model, x0 = _sheet(a, k)
         with warnings.catch_warnings():
@@ -43,7 +46,7 @@ def test_default_gtol_means_the_same_at_every_scale(method):
         e_rel = res.energy / (k * a**2)
         assert abs(e_rel - ref.energy) <= 1e-8 * ref.energy, (a, k)
         # positions up to a rigid motion (the free sheet's zero modes): all distances
-        assert np.max(np.abs(pdist(res.x / a) - pdist(ref.x))) <= 1e-6, (a, k)
+        assert np.max(np.abs(pdist(res.x / a) - pdist(same.x))) <= 1e-6, (a, k)
 
 
 def test_absolute_gtol_is_used_as_given():
