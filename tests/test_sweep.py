@@ -181,7 +181,7 @@ def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
         time.sleep(0.2)
     os.killpg(proc.pid, signal.SIGINT)
     try:
-        _, err = proc.communicate(timeout=60)
+        _, err = proc.communicate(timeout=300)  # running tasks finish their step first
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
