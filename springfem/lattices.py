@@ -1019,10 +1019,7 @@ def with_edge_springs(lattice, ratio=0.1, reference=None, k=None, *, max_distanc
     max_distance = _positive(max_distance, "max_distance")
     n = lattice.n_nodes
     key = _second_shell_keys(lattice, max_distance * lattice.a)
-    existing = np.sort(_edge_keys(lattice.springs, n))
-    pos = np.minimum(np.searchsorted(existing, key), max(len(existing) - 1, 0))
-    if len(existing):
-        key = key[existing[pos] != key]
+    key = key[~np.isin(key, _edge_keys(lattice.springs, n))]  # not joined already
     new = np.column_stack(np.divmod(key, np.int64(n)))
     rest = np.linalg.norm(ref[new[:, 0]] - ref[new[:, 1]], axis=1)
     out = lattice._derive(
@@ -1048,6 +1045,4 @@ def _second_shell_keys(lattice, max_length):
     x = lattice.points
     pairs = pairs[np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) < max_length]
     key = np.unique(_edge_keys(pairs, n))
-    direct = np.sort(_edge_keys(e, n))
-    pos = np.minimum(np.searchsorted(direct, key), max(len(direct) - 1, 0))
-    return key[direct[pos] != key] if len(direct) else key
+    return key[~np.isin(key, _edge_keys(e, n))]
