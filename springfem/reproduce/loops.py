@@ -109,8 +109,8 @@ def hysteresis_experiment(out_dir, *, quick=False, executor=None, progress=None)
         ("Z_avg range mean", "z_range_mean")])
     p = _hysteresis_params(quick)[0]
     notes = [f"amplitude {p['amplitude']} a, step {p['step']} a, {p['cycles']} cycle(s) for the "
-             "random sheets (the study's: step 0.25 a, 4 cycles; reduced to fit the time "
-             "budget); loop area in a^2; the PVD series holds the released states of the "
+             "random sheets (the study steps by 0.25 a over 4 cycles, which costs four times "
+             "as much); loop area in a^2; the PVD series holds the released states of the "
              "first random sheet"]
     notes += convergence_notes(rows)
     return Report("hysteresis", "middle node stepped up and down, released after each step, "
