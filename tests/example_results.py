@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-SKIP = ("time", "seconds", "elapsed", "path", "file", "host", "load", "rss", "memory", "wall")
+SKIP = ("scene", "time", "seconds", "elapsed", "path", "file", "host", "load", "rss", "memory", "wall")
 
 
 def flatten(obj, prefix=""):
