@@ -29,7 +29,7 @@ import warnings
 from springfem import __version__
 from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, warning
 from springfem.progress import Progress
-from springfem.scene import SceneError, dumps_scene, load_scene, run_scene
+from springfem.scene import SceneError, dumps_scene, load_scene, protocol, run_scene
 from springfem.store import writable_dir
 from springfem.sweep import stored_run
 
@@ -120,84 +120,9 @@ def _run(scene, out_dir, quiet, to_stderr, runner=run_scene):
         return None, EXIT_FAILED
 
 
-def _describe_lattice(scene, result):
-    spec = scene["lattice"]
-    size = "" if spec["type"] == "mesh" else f" {spec['rows']} x {spec['cols']}"
-    text = (f"{spec['type']}{size}: {result['n_nodes']} nodes, {result['n_springs']} springs, "
-            f"{result['n_hinges']} hinges")
-    return text + (f" ({spec['file']})" if spec["type"] == "mesh" else "")
-
-
 def _summary(scene, result):
-    if result["protocol"] == "bulk-modulus":
-        return _bulk_summary(scene, result)
-    how = f"{result['method']}" + (f" ({result['backend']})" if result["backend"] not in
-                                   (None, "none") else "")
-    state = ("converged" if result["converged"] else f"not converged ({result['message']})")
-    lines = [
-        f"lattice   {_describe_lattice(scene, result)}",
-        f"{result['protocol']:<9} {how}: {state} after {result['nit']} iterations, "
-        f"{result['time_s']:.2f} s",
-        f"energy    {result['energy']:.10e} (units of k a^2), gradient max-norm "
-        f"{result['grad_norm']:.2e}",
-    ]
-    if result["protocol"] == "shape" and result["surface"] == "cylinder":
-        lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
-                     f"{result['angle']:.6g} rad, R = {result['R']:.6g}")
-    elif result["protocol"] == "shape":
-        lines.append(f"eta       {result['eta']:.6g} on a {result['surface']} of curvature "
-                     f"{result['curvature']:.6g}; fitted principal curvatures "
-                     f"{result['fit_curvatures'][0]:.4g}, {result['fit_curvatures'][1]:.4g}")
-    if result["protocol"] == "flip":
-        state = "flipped" if result["flipped"] else "did not flip (relaxed back)"
-        lines.append(f"flip      node {result['node']} {state}: energy "
-                     f"{result['energy_before']:.6e} -> {result['energy_after']:.6e}, fitted "
-                     f"curvatures {_pair(result['fit_curvatures_before'])} -> "
-                     f"{_pair(result['fit_curvatures_after'])}; moved most: "
-                     f"{result['moved_most'][:5]}")
-    if result["protocol"] == "springback":
-        steps = ", ".join(f"{st['deformation']:.3f}{'' if st['returned'] else ' (kept)'}"
-                          for st in result["steps"])
-        lines.append(f"eta       {result['eta']:.6g}; squeezed by {steps}")
-        lines.append(f"recovered up to deformation {result['max_recovered']:.4g}; IPR of the "
-                     f"first irreversible change {result['ipr']}")
-    if result["protocol"] == "continuation":
-        limits = ", ".join(f"{v:.6g}" for v in result["limit_loads"]) or "none"
-        lines.append(f"path      {len(result['load'])} points, load from "
-                     f"{min(result['load']):.4g} to {max(result['load']):.4g}; limit loads: "
-                     f"{limits}")
-    if result["protocol"] == "bistability":
-        lines.append(f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "
-                     f"{result['bistable_nodes']}")
-    if result["protocol"] == "hysteresis":
-        lines.append(f"loop      area {result['loop_area']:.4g} a^2 (last cycle), "
-                     f"{result['n_jumps']} jumps, {result['n_plateaus']} plateaus over "
-                     f"{len(result['z_mid'])} steps")
-    if result["protocol"] == "modes":
-        lines.append(f"modes     {result['n_zero']} zero ({result['n_rigid']} rigid, "
-                     f"{result['n_floppy']} floppy), {result['n_negative']} negative, "
-                     f"{result['n_self_stress']} states of self-stress, gap {result['gap']}")
-    lines += _files(result)
-    return "\n".join(lines)
-
-
-def _pair(v):
-    return f"({v[0]:.4g}, {v[1]:.4g})"
-
-
-def _bulk_summary(scene, result):
-    lat = scene["lattice"]
-    cells = " x ".join(str(c) for c in lat["cells"])
-    lines = [f"lattice   periodic {lat['type']} cell, {cells} primitive cells: "
-             f"{result['n_nodes']} nodes, {result['n_springs']} springs",
-             f"ground    energy {result['ground_energy']:.3e}, area per cell "
-             f"{result['area_per_cell']:.6g} a^2, {result['time_s']:.2f} s"]
-    for route in ("strain", "pressure"):
-        K = result[f"K_{route}"]
-        if K is not None:
-            linear = result[f"K_{route}_linear"]
-            lines.append(f"K_{route:<8} {K:.6g} k   (linear response {linear:.6g})")
-    return "\n".join(lines)
+    """The text summary of a run: its protocol's lines, then the files written."""
+    return "\n".join(protocol(result["protocol"]).summary(scene, result) + _files(result))
 
 
 def _files(result):

@@ -183,9 +183,9 @@ def _read_scene(scene):
     """(raw dict, base folder, file name or None) of a scene path or dict."""
     if isinstance(scene, Mapping):
         return dict(scene), Path.cwd(), None
-    from springfem.scene import _read_toml
+    from springfem.scene import read_toml
 
-    raw, path = _read_toml(scene)
+    raw, path = read_toml(scene)
     return raw, path.parent, str(path.resolve())
 
 

@@ -186,7 +186,7 @@ def test_flip_apex_changes_mean_curvature_not_deficit():
     assert not back["flipped"] and back["rmsd"] < 2 * np.sqrt(3 * lat.n_nodes) * 1e-10 / lam
 
 
-@pytest.mark.parametrize("kw", [{"tol": -0.1}, {"kick": np.nan}, {"trials": -1},
+@pytest.mark.parametrize("kw", [{"flip_tol": -0.1}, {"kick": np.nan}, {"trials": -1},
                                 {"trials": 2.5}])
 def test_survey_rejects_bad_parameters(springs_sheet, kw):
     _, model, x = springs_sheet

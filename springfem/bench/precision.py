@@ -236,7 +236,13 @@ def prepare(scene):
     shaped relaxation step: the sheet relaxed flat (with the scene's solver), wrapped on the
     goal cylinder, is the start.
     """
-    from springfem.scene import _relax_options, build, load_scene
+    from springfem.scene import (
+        bending_options,
+        build,
+        build_lattice,
+        load_scene,
+        relax_options,
+    )
 
     s = load_scene(scene)
     kind = s["protocol"]["type"]
@@ -246,13 +252,10 @@ def prepare(scene):
     if kind != "shape":
         raise ValueError(f"scene protocol must be 'relax' or 'shape', got {kind!r}")
     from springfem.protocols.shape import goal_start, relaxed_flat
-    from springfem.scene import _bending, _lattice
 
-    bending, C, k_theta = _bending(s["energy"])
     lat, model, flat = relaxed_flat(
-        _lattice(s), bending=bending, C=C, k_theta=k_theta,
-        edge_springs=s["energy"]["edge_springs"], noise=s["start"]["noise"],
-        seed=s["start"]["seed"], relax_options=_relax_options(s["solver"]))
+        build_lattice(s), **bending_options(s), edge_springs=s["energy"]["edge_springs"],
+        noise=s["start"]["noise"], seed=s["start"]["seed"], relax_options=relax_options(s))
     p = s["protocol"]
     x0, goal = goal_start(lat, flat.x, p["surface"], angle=p.get("angle"),
                           curvature=p.get("curvature"))

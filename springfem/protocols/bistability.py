@@ -3,10 +3,10 @@
 See docs/model.md. For every interior node (six neighbours): fit a plane to its six
 neighbours and mirror the node through it; holding all other nodes fixed, find the nearby
 stationary point of the energy in that node's three coordinates by Newton's method. If it
-lands within ``tol * a`` of the original position, retry from the mirror point plus a seeded
-random displacement of up to ``kick * a``, up to ``trials`` times. If a distinct point is
+lands within ``flip_tol * a`` of the original position, retry from the mirror point plus a
+seeded random displacement of up to ``kick * a``, up to ``trials`` times. If a distinct point is
 found, relax the whole sheet from there; the node is bistable if it still ends more than
-``tol * a`` from where it started.
+``flip_tol * a`` from where it started.
 
 Choices made here (the survey's definition leaves them open):
 
@@ -343,7 +343,7 @@ def _relax_trials(model, x, rings, nodes, starts, opts):
     return out
 
 
-def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, method="flow",
+def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, method="flow",
            progress=None, executor=None, **relax_options):
     """Survey interior nodes for a second stable state (docs/model.md).
 
@@ -355,7 +355,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
         it should be a minimum: an unrelaxed start would move in every relaxation.
     nodes : array_like of int, optional
         Interior nodes (six neighbours) to survey; default all interior nodes.
-    tol : float
+    flip_tol : float
         Distinctness threshold, units of the lattice spacing ``a`` (the study's: 0.05).
     kick : float
         Radius of the random retry displacements, units of ``a`` (the study's: 0.3).
@@ -373,7 +373,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
         e.g. a :class:`springfem.sweep.DaskExecutor`; its ``map`` must return results in
         input order. Default: serially here. The results are the same either way.
     **relax_options
-        Passed to :func:`springfem.relax` (backend, gtol, maxiter, ...).
+        Passed to :func:`springfem.relax` (backend, gtol, maxiter, the flow's ``tol``, ...).
 
     Returns
     -------
@@ -406,7 +406,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
     >>> bool(out["bistable"][apex].all()), out["n_surveyed"]
     (True, 9)
     """
-    for name, v in (("tol", tol), ("kick", kick)):
+    for name, v in (("flip_tol", flip_tol), ("kick", kick)):
         if not (np.isfinite(v) and v >= 0):
             raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
     if int(trials) != trials or trials < 0:
@@ -426,7 +426,8 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
     }
     out["surveyed"][nodes] = True
     for group in _independent_sets(model, nodes):
-        found, point, is_min, used = _find_other(model, x, group, rings, tol, kick, trials, seed)
+        found, point, is_min, used = _find_other(model, x, group, rings, flip_tol, kick, trials,
+                                                 seed)
         out["local_found"][group] = found
         out["local_position"][group] = point
         out["local_minimum"][group] = is_min
@@ -447,7 +448,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
         d = float(np.linalg.norm(end - x[i]))
         out["displacement"][i] = d
         out["relax_converged"][i] = converged
-        if d > tol * a:
+        if d > flip_tol * a:
             out["bistable"][i] = True
             out["other_energy"][i] = energy
             out["other_position"][i] = end
@@ -457,7 +458,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
     return out
 
 
-def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, progress=None, **relax_options):
+def flip(model, x, node, *, flip_tol=0.05, method="flow", n_top=5, progress=None, **relax_options):
     """Flip one node (mirror it through its rim plane), relax the sheet, report what changed.
 
     Parameters
@@ -467,8 +468,8 @@ def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, progress=None, **r
         A relaxed state (units of length).
     node : int
         Interior node to flip, usually an apex.
-    tol : float
-        The node counts as flipped if it ends more than ``tol * a`` from its start
+    flip_tol : float
+        The node counts as flipped if it ends more than ``flip_tol * a`` from its start
         (ring-aligned, as in :func:`survey`).
     method : str
         Minimiser of the relaxation (default the gradient flow).
@@ -510,7 +511,7 @@ def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, progress=None, **r
     h0, h1 = (geometry.mean_curvature(p, tri) for p in (x, y))
     dh = h1 - h0
     return {
-        "x": y, "flipped": d_node > tol * model.lattice.a, "node_displacement": d_node,
+        "x": y, "flipped": d_node > flip_tol * model.lattice.a, "node_displacement": d_node,
         "energy_before": float(model.energy(x)), "energy_after": float(res.energy),
         "converged": bool(res.converged), "displacement": disp, "rmsd": float(rmsd),
         "moved_most": np.argsort(-disp, kind="stable")[:n_top],
@@ -521,3 +522,64 @@ def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, progress=None, **r
         "mean_curvature_change_total": float(np.nansum(np.abs(dh))),
         "mean_curvature_change_rms": float(np.sqrt(np.nanmean(dh**2))),
     }
+
+
+# --------------------------------------------------------------------------------------
+# the scene's [protocol] type = "bistability"
+# --------------------------------------------------------------------------------------
+
+NAME = "bistability"
+KEYS = {"flip_tol": 0.05, "kick": 0.3, "trials": 30, "seed": 0}
+METHOD = "flow"  # which minimum is found matters: the flow unless [solver] method says
+RENAMED = {"tol": "renamed: the flip threshold is [protocol] flip_tol ([solver] tol is the "
+                  "flow's step-error tolerance)"}
+
+
+def resolve(t):
+    """``flip_tol``, ``kick``, ``trials`` and ``seed`` of :func:`survey`."""
+    from springfem.scene.checks import integer, positive
+
+    where = "[protocol]"
+    return {"flip_tol": positive(f"{where} flip_tol", t.get("flip_tol", KEYS["flip_tol"])),
+            "kick": positive(f"{where} kick", t.get("kick", KEYS["kick"])),
+            "trials": integer(f"{where} trials", t.get("trials", KEYS["trials"]), 1),
+            "seed": integer(f"{where} seed", t.get("seed", KEYS["seed"]), 0)}
+
+
+def check(scene, n_nodes):
+    """The protocol sets its own constraints."""
+    from springfem.scene.checks import SceneError
+
+    if any(scene["constraints"].values()):
+        raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
+
+
+def run(scene, callback=None, out_dir=None, checkpoint=None):
+    """Relax, then survey every interior node: ``n_surveyed``, ``n_bistable``,
+    ``bistable_nodes`` (``nit``: the iterations of every relaxation); the VTU carries
+    ``bistable``, ``angular_deficit`` and ``other_energy``. Every relaxation takes the
+    scene's ``[solver]`` table."""
+    from springfem.scene.build import Counter, Outcome, relax_options, run_relax
+
+    counter = Counter(callback)
+    out, lat, model, x = run_relax(scene, counter)
+    p = scene["protocol"]
+    opts = relax_options(scene)
+    r = survey(model, x, flip_tol=p["flip_tol"], kick=p["kick"], trials=p["trials"],
+               seed=p["seed"], progress=counter, **opts)
+    # the survey's relaxations return no count of their own: those the callback saw
+    out.update(nit=counter.calls, n_surveyed=int(r["n_surveyed"]),
+               n_bistable=int(r["n_bistable"]),
+               bistable_nodes=np.flatnonzero(r["bistable"]).tolist())
+    point_data = {"bistable": r["bistable"].astype(float), "angular_deficit": r["angular_deficit"],
+                  "other_energy": r["other_energy"]}
+    return Outcome(out, lat, model, x, point_data)
+
+
+def summary(scene, result):
+    """The shared lines, then the bistable nodes."""
+    from springfem.scene.run import summary_head
+
+    return [*summary_head(scene, result),
+            f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "
+            f"{result['bistable_nodes']}"]

@@ -193,3 +193,80 @@ def _correct(problem, F, u, lam, u0, lam0, t, h, tol, max_newton):
 def _lowest(H):
     """Lowest eigenvalue of the reduced Hessian."""
     return float(lowest_modes(H, k=1)[0][0])
+
+
+# --------------------------------------------------------------------------------------
+# the scene's [protocol] type = "continuation"
+# --------------------------------------------------------------------------------------
+
+NAME = "continuation"
+KEYS = {"nodes": None, "direction": [0.0, 0.0, -1.0], "ds": 0.05, "steps": 200,
+        "max_load": None, "max_displacement": None}
+SERIES = True
+
+
+def resolve(t):
+    """``nodes`` (required; checked against the lattice in :func:`check`), ``direction``,
+    ``ds``, ``steps``, ``max_load``, ``max_displacement``."""
+    from springfem.scene.checks import SceneError, integer, positive, vector
+
+    where = "[protocol]"
+    if "nodes" not in t:
+        raise SceneError(f"{where} nodes", "missing: the loaded nodes")
+    out = {"nodes": t["nodes"],
+           "direction": vector(f"{where} direction", t.get("direction", KEYS["direction"]),
+                               nonzero=True),
+           "ds": positive(f"{where} ds", t.get("ds", KEYS["ds"])),
+           "steps": integer(f"{where} steps", t.get("steps", KEYS["steps"]), 1)}
+    for key in ("max_load", "max_displacement"):
+        out[key] = None if t.get(key) is None else positive(f"{where} {key}", t[key])
+    return out
+
+
+def check(scene, n_nodes):
+    """The loaded nodes are nodes of the lattice."""
+    from springfem.scene.checks import node_list
+
+    p = scene["protocol"]
+    p["nodes"] = node_list("[protocol] nodes", p["nodes"], n_nodes)
+
+
+def run(scene, callback=None, out_dir=None, checkpoint=None):
+    """Relax, then trace the path: ``load``, ``displacement``, ``lowest_eigenvalue``,
+    ``limit_points``, ``limit_loads``, ``n_steps``. The corrector stops at the scene's
+    gradient tolerance (``[solver] gtol`` in units of k a, or ``gtol_abs``)."""
+    from springfem.relax import absolute_gtol
+    from springfem.scene.build import Outcome, constraints, run_relax
+
+    out, lat, model, x = run_relax(scene, callback)
+    p, pvd, solver = scene["protocol"], scene["output"]["pvd"], scene["solver"]
+    r = continuation(model, x, p["nodes"], p["direction"], constraints=constraints(scene),
+                     ds=p["ds"], steps=p["steps"], max_load=p["max_load"],
+                     max_displacement=p["max_displacement"],
+                     tol=absolute_gtol(model, solver["gtol"], solver.get("gtol_abs")),
+                     callback=callback, checkpoint=checkpoint)
+    out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
+               lowest_eigenvalue=r["lowest_eigenvalue"].tolist(),
+               limit_points=r["limit_points"].tolist(), limit_loads=r["limit_loads"].tolist(),
+               converged=bool(out["converged"] and r["converged"]), n_steps=len(r["load"]))
+    series = None
+    if pvd is not None:
+        f = np.zeros((lat.n_nodes, 3))
+        f[p["nodes"]] = p["direction"]
+        frames = [{"x": xk, "point_data": {"applied_force": lam * f},
+                   "field_data": {"load": float(lam), "arc_length": float(sk)}}
+                  for lam, sk, xk in zip(r["load"], r["arc_length"], r["x"])]
+        # PVD time: the arc length of the path (monotonic, unlike the load)
+        series = {"path": out_dir / pvd, "frames": frames, "reference": r["x"][0],
+                  "times": [float(v) for v in r["arc_length"]]}
+    return Outcome(out, lat, model, r["x"][-1], series=series)
+
+
+def summary(scene, result):
+    """The shared lines, then the path and its limit loads."""
+    from springfem.scene.run import summary_head
+
+    limits = ", ".join(f"{v:.6g}" for v in result["limit_loads"]) or "none"
+    return [*summary_head(scene, result),
+            f"path      {len(result['load'])} points, load from "
+            f"{min(result['load']):.4g} to {max(result['load']):.4g}; limit loads: {limits}"]

@@ -350,3 +350,66 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         corners=corners, series=series, time_s=time.perf_counter() - t0,
     )
     return out
+
+
+# --------------------------------------------------------------------------------------
+# the scene's [protocol] type = "hysteresis"
+# --------------------------------------------------------------------------------------
+
+NAME = "hysteresis"
+KEYS = {"amplitude": 3.0, "step": 0.25, "cycles": 4}
+METHOD = "flow"  # which minimum is found matters: the flow unless [solver] method says
+SERIES = True
+
+
+def resolve(t):
+    """``amplitude`` and ``step`` of the imposed height, the number of ``cycles``."""
+    from springfem.scene.checks import integer, positive
+
+    return {"amplitude": positive("[protocol] amplitude", t.get("amplitude", KEYS["amplitude"])),
+            "step": positive("[protocol] step", t.get("step", KEYS["step"])),
+            "cycles": integer("[protocol] cycles", t.get("cycles", KEYS["cycles"]), 1)}
+
+
+def check(scene, n_nodes):
+    """The protocol sets its own constraints."""
+    from springfem.scene.checks import SceneError
+
+    if any(scene["constraints"].values()):
+        raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
+
+
+def run(scene, callback=None, out_dir=None, checkpoint=None):
+    """Relax, then cycle the imposed height: ``z_mid``, ``z_avg``, ``loop_area``,
+    ``loop_areas``, ``n_jumps``, ``n_plateaus``, ``self_intersecting`` (``nit``: every
+    relaxation, resumed ones too). Every relaxation takes the scene's ``[solver]`` table."""
+    from springfem.scene.build import Outcome, relax_options, run_relax
+
+    out, lat, model, x = run_relax(scene, callback)
+    p, pvd = scene["protocol"], scene["output"]["pvd"]
+    r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
+                   checkpoint=checkpoint, **relax_options(scene, callback))
+    out.update(z_mid=r["z_mid"].tolist(), z_avg=r["z_avg"].tolist(),
+               loop_area=float(r["loop_area"]), loop_areas=np.asarray(r["loop_areas"]).tolist(),
+               n_jumps=int(r["n_jumps"]), n_plateaus=int(r["n_plateaus"]),
+               self_intersecting=bool(r["self_intersecting"]),
+               converged=bool(out["converged"] and r["converged"]),
+               nit=int(out["nit"] + r["nit"]))
+    series = None
+    if pvd is not None:
+        # the imposed height Z_mid goes up and down again: the PVD time is the record index,
+        # each frame names its Z_mid and Z_avg in field data
+        frames = [{"x": xk, "field_data": {"z_mid": float(zm), "z_avg": float(za)}}
+                  for zm, za, xk in zip(r["z_mid"], r["z_avg"], r["x_released"])]
+        series = {"path": out_dir / pvd, "frames": frames}
+    return Outcome(out, lat, model, r["x_released"][-1], series=series)
+
+
+def summary(scene, result):
+    """The shared lines, then the loop."""
+    from springfem.scene.run import summary_head
+
+    return [*summary_head(scene, result),
+            f"loop      area {result['loop_area']:.4g} a^2 (last cycle), "
+            f"{result['n_jumps']} jumps, {result['n_plateaus']} plateaus over "
+            f"{len(result['z_mid'])} steps"]

@@ -345,3 +345,126 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
                            (("flat", flat.x), ("goal", x_start), ("shaped", shaped.x))},
         "time_s": time.perf_counter() - t0,
     }
+
+
+# --------------------------------------------------------------------------------------
+# the scene's [protocol] type = "shape"
+# --------------------------------------------------------------------------------------
+
+NAME = "shape"
+KEYS = {"surface": "cylinder", "angle": 1.5 * np.pi, "curvature": None, "eta": "nearest",
+        "fit": "least-squares"}
+METHOD = "flow"  # which minimum is found matters: the flow unless [solver] method says
+VIEW = "x"  # a shaped cylinder is seen end-on, along its generator (the x axis)
+
+
+def resolve(t, keys=KEYS):
+    """``surface``, ``angle`` (cylinder) or ``curvature`` (sphere, saddle), ``eta``, ``fit``."""
+    from springfem.scene.checks import SceneError, number, positive, show
+
+    where = "[protocol]"
+    surface = t.get("surface", keys["surface"])
+    if not isinstance(surface, str) or not surface:
+        raise SceneError(f"{where} surface", f"expected a string, got {show(surface)}")
+    if surface not in SURFACES:
+        exists = ", ".join(map(repr, SURFACES))
+        raise SceneError(f"{where} surface", f"goal surface {surface!r} is not implemented "
+                                             f"yet: the goal surfaces are {exists}")
+    out = {"surface": surface}
+    if surface == "cylinder":
+        if "curvature" in t:
+            raise SceneError(f"{where} curvature", "the cylinder is set by angle (its radius "
+                                                   "follows from the sheet's width)")
+        out["angle"] = number(f"{where} angle", t.get("angle", keys["angle"]),
+                              lambda x: 0 < x <= 2 * np.pi, "an angle in (0, 2 pi] (radians)")
+    else:
+        if "angle" in t:
+            raise SceneError(f"{where} angle", f"applies only to surface 'cylinder', not "
+                                               f"{surface!r} (give curvature)")
+        if "curvature" not in t:
+            raise SceneError(f"{where} curvature", f"missing: surface {surface!r} needs a "
+                                                   "curvature (sphere: 1 / R; saddle: c in "
+                                                   "z = c (x^2 - y^2))")
+        out["curvature"] = positive(f"{where} curvature", t["curvature"])
+    out.update(_resolve_eta(where, t, surface))
+    return out
+
+
+def _resolve_eta(where, t, surface):
+    """``eta`` and ``fit`` (the non-defaults for the cylinder only)."""
+    from springfem.scene.checks import SceneError, choice
+
+    out = {"eta": choice(f"{where} eta", t.get("eta", KEYS["eta"]), geometry.ETA_DISTANCES),
+           "fit": choice(f"{where} fit", t.get("fit", KEYS["fit"]), geometry.ETA_FITS)}
+    for key in ("eta", "fit"):
+        if surface != "cylinder" and out[key] != KEYS[key]:
+            raise SceneError(f"{where} {key}", f"{out[key]!r} is implemented for the cylinder "
+                                               f"only; surface {surface!r} takes {KEYS[key]!r}")
+    return out
+
+
+def check(scene, n_nodes):
+    """A builder lattice, free: no constraints and no loads (also for springback)."""
+    from springfem.scene.checks import SceneError
+
+    if scene["lattice"]["type"] == "mesh":
+        raise SceneError("[lattice] type", "protocol 'shape' needs a builder lattice "
+                                           "(equilateral, random or puckered), not 'mesh'")
+    for name in ("constraints", "loads"):
+        if any(v for v in scene[name].values()):
+            raise SceneError(f"[{name}]", f"protocol 'shape' takes no {name}: remove them "
+                                          "or use [protocol] type = 'relax'")
+
+
+def shaped(scene, opts):
+    """:func:`shape` of a scene's lattice onto its ``[protocol]`` goal (springback: the
+    cylinder of ``[protocol] angle``), every relaxation with the relax options ``opts``."""
+    from springfem.scene.build import bending_options, build_lattice
+    from springfem.scene.checks import SceneError
+
+    p = scene["protocol"]
+    try:
+        return shape(build_lattice(scene), angle=p.get("angle"),
+                     surface=p.get("surface", "cylinder"), curvature=p.get("curvature"),
+                     eta_distance=p.get("eta", "nearest"), eta_fit=p.get("fit", "least-squares"),
+                     **bending_options(scene), edge_springs=scene["energy"]["edge_springs"],
+                     noise=scene["start"]["noise"], seed=scene["start"]["seed"], **opts)
+    except GoalError as err:  # e.g. a sphere cap beyond a hemisphere for this sheet
+        raise SceneError(f"[protocol] {err.parameter}", str(err).split(": ", 1)[1]) from None
+
+
+def run(scene, callback=None, out_dir=None, checkpoint=None):
+    """Shape the sheet: ``eta``, ``eta_distance``, ``eta_fit``, ``R``, ``angle``, ``surface``,
+    ``curvature``, ``energy_flat``, the fitted curvatures (``nit`` and ``nfactor`` count both
+    relaxations)."""
+    from springfem.scene.build import Outcome, relax_options, relax_summary
+
+    r = shaped(scene, relax_options(scene, callback))
+    flat, shaped_ = r["flat"], r["shaped"]
+    out = relax_summary(shaped_ if flat.converged else flat)
+    fit = {k: [float(c) for c in v] for k, v in r["fit_curvatures"].items()}
+    out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
+               nfactor=int(flat.get("nfactor", 0) + shaped_.get("nfactor", 0)),
+               converged=bool(r["converged"]), eta=float(r["eta"]),
+               eta_distance=r["eta_distance"], eta_fit=r["eta_fit"],
+               R=None if r["R"] is None else float(r["R"]),
+               angle=None if r["angle"] is None else float(r["angle"]),
+               surface=scene["protocol"]["surface"], curvature=float(r["curvature"]),
+               energy_flat=float(r["energy_flat"]), fit_curvatures=fit["shaped"],
+               fit_curvatures_flat=fit["flat"], fit_curvatures_goal=fit["goal"],
+               self_intersecting=bool(r["self_intersecting"]))
+    return Outcome(out, r["lattice"], r["model"], r["x"])
+
+
+def summary(scene, result):
+    """The shared lines, then eta and the goal."""
+    from springfem.scene.run import summary_head
+
+    if result["surface"] == "cylinder":
+        line = (f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
+                f"{result['angle']:.6g} rad, R = {result['R']:.6g}")
+    else:
+        line = (f"eta       {result['eta']:.6g} on a {result['surface']} of curvature "
+                f"{result['curvature']:.6g}; fitted principal curvatures "
+                f"{result['fit_curvatures'][0]:.4g}, {result['fit_curvatures'][1]:.4g}")
+    return [*summary_head(scene, result), line]

@@ -193,3 +193,87 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         moved = np.linalg.norm(geometry.align(first, x_shaped) - x_shaped, axis=1)
         out["moved_most"] = np.argsort(moved)[::-1][:5].tolist()
     return out
+
+
+# --------------------------------------------------------------------------------------
+# the scene's [protocol] type = "springback"
+# --------------------------------------------------------------------------------------
+
+NAME = "springback"
+KEYS = {"angle": 1.9 * np.pi, "strengths": [1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1],
+        "return_tol": 1e-3, "contact": True, "contact_range": CONTACT_RANGE}
+METHOD = "flow"  # which minimum is found matters: the flow unless [solver] method says
+SERIES = True
+VIEW = "x"
+
+
+def resolve(t):
+    """``angle`` of the cylinder, ``strengths``, ``return_tol``, ``contact``, ``contact_range``."""
+    from springfem.scene.checks import SceneError, boolean, is_real, number, positive, show
+
+    where = "[protocol]"
+    out = {"angle": number(f"{where} angle", t.get("angle", KEYS["angle"]),
+                           lambda x: 0 < x <= 2 * np.pi, "an angle in (0, 2 pi] (radians)")}
+    strengths = t.get("strengths", KEYS["strengths"])
+    if (not isinstance(strengths, list | tuple) or not strengths
+            or not all(is_real(v) and np.isfinite(v) and v > 0 for v in strengths)
+            or any(b <= a for a, b in zip(strengths, strengths[1:]))):
+        raise SceneError(f"{where} strengths", "expected a non-empty increasing list of "
+                                               f"positive numbers, got {show(strengths)}")
+    out["strengths"] = [float(v) for v in strengths]
+    out["return_tol"] = positive(f"{where} return_tol", t.get("return_tol", KEYS["return_tol"]))
+    out["contact"] = boolean(f"{where} contact", t.get("contact", KEYS["contact"]))
+    out["contact_range"] = positive(f"{where} contact_range",
+                                    t.get("contact_range", KEYS["contact_range"]))
+    return out
+
+
+def check(scene, n_nodes):
+    """As the shape protocol: a builder lattice, no constraints, no loads."""
+    from springfem.protocols import shape
+
+    shape.check(scene, n_nodes)
+
+
+def run(scene, callback=None, out_dir=None, checkpoint=None):
+    """Shape onto the cylinder, then squeeze and release: ``eta``, ``R``, ``max_recovered``,
+    ``ipr``, ``steps``, ``moved_most``, ``self_intersecting``, ``contact`` (``nit``: every
+    relaxation, the flat and shaped ones, then two per squeeze step)."""
+    from springfem.protocols.shape import shaped
+    from springfem.scene.build import Outcome, relax_options, relax_summary
+
+    p, pvd = scene["protocol"], scene["output"]["pvd"]
+    opts = relax_options(scene, callback)
+    r = shaped(scene, opts)
+    sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
+                    contact=p["contact"], contact_range=p["contact_range"],
+                    checkpoint=checkpoint, **opts)
+    out = relax_summary(r["shaped"])
+    nit = r["flat"].nit + r["shaped"].nit + sum(st.get("nit", 0) for st in sb["steps"])
+    out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
+               nit=int(nit),
+               ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
+               moved_most=[int(i) for i in sb["moved_most"]],
+               self_intersecting=bool(sb["self_intersecting"]), contact=sb["contact"],
+               converged=bool(r["converged"] and all(st["converged"] for st in sb["steps"])))
+    series = None
+    if pvd is not None:
+        # squeezed and released states alternate: the strength repeats, so the PVD time is
+        # the state's index and each frame names its strength and state in field data
+        frames = [{"x": xk, "field_data": {"strength": st["strength"], "released": state}}
+                  for st, pair in zip(sb["steps"], zip(sb["states"][::2], sb["states"][1::2]))
+                  for state, xk in zip((False, True), pair)]
+        series = {"path": out_dir / pvd, "frames": frames, "reference": r["x"]}
+    x = r["x"] if sb["x_released"] is None else sb["x_released"]
+    return Outcome(out, r["lattice"], r["model"], x, series=series)
+
+
+def summary(scene, result):
+    """The shared lines, then eta, the squeezes and what was recovered."""
+    from springfem.scene.run import summary_head
+
+    steps = ", ".join(f"{st['deformation']:.3f}{'' if st['returned'] else ' (kept)'}"
+                      for st in result["steps"])
+    return [*summary_head(scene, result), f"eta       {result['eta']:.6g}; squeezed by {steps}",
+            f"recovered up to deformation {result['max_recovered']:.4g}; IPR of the "
+            f"first irreversible change {result['ipr']}"]

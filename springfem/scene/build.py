@@ -1,0 +1,208 @@
+"""The build step: a resolved scene's lattice, model, constraints, start and relax options.
+
+The protocol modules (:mod:`springfem.protocols`) run a scene from these pieces; most start
+with :func:`run_relax`, the scene's own relaxation. Every function takes a resolved
+:class:`~springfem.scene.schema.Scene` (a path or a plain dict is resolved first).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from springfem import lattices
+from springfem.constraints import Constraints
+from springfem.model import Model
+from springfem.relax import relax
+from springfem.scene.schema import load_scene, mesh_lattice
+
+__all__ = ["build", "build_lattice", "relax_options", "bending_options", "constraints",
+           "build_parts", "run_relax", "relax_summary", "Outcome", "Counter"]
+
+
+def build_lattice(scene):
+    """The lattice a scene declares, stiffnesses scaled by ``[energy] k``.
+
+    Edge springs are not included: their rest lengths need the relaxed sheet, so
+    :func:`build` adds them. A mesh lattice is the one :func:`load_scene` read.
+    """
+    s = load_scene(scene)
+    spec, k = s["lattice"], s["energy"]["k"]
+    typ = spec["type"]
+    if typ == "mesh":
+        lat = s.mesh if s.mesh is not None else mesh_lattice(spec)
+        if k != 1.0:
+            lat = lattices.Lattice(lat.points, lat.triangles, lat.springs, lat.rest_length,
+                                   lat.stiffness * k, lat.spring_kind, lat.point_data, a=lat.a)
+        return lat
+    rows, cols, a = spec["rows"], spec["cols"], spec["a"]
+    if typ == "equilateral":
+        return lattices.equilateral(rows, cols, a=a, k=k)
+    if typ == "random":
+        return lattices.random(rows, cols, spread=spec["spread"], seed=spec["seed"], a=a, k=k)
+    return lattices.puckered(rows, cols, a_m=spec["a_m"], a_l=spec["a_l"],
+                             rotate=spec["rotate"], a=a, k=k)
+
+
+def relax_options(scene, callback=None):
+    """Keyword arguments of :func:`springfem.relax` for a scene's ``[solver]`` table.
+
+    Every relaxation a scene causes takes these: ``method``, ``gtol``, ``maxiter``, and
+    where set ``gtol_abs``, ``backend``, ``radius`` (newton) and ``tol`` (flow).
+
+    Examples
+    --------
+    >>> relax_options({"solver": {"method": "flow", "maxiter": 50}})["maxiter"]
+    50
+    """
+    solver = load_scene(scene)["solver"]
+    opts = {"method": solver["method"], "gtol": solver["gtol"], "maxiter": solver["maxiter"]}
+    if solver.get("gtol_abs") is not None:
+        opts["gtol_abs"] = solver["gtol_abs"]
+    if "backend" in solver:
+        opts["backend"] = solver["backend"]
+    if solver.get("radius") is not None:
+        opts["radius"] = solver["radius"]
+    if "tol" in solver:
+        opts["tol"] = solver["tol"]
+    if callback is not None:
+        opts["callback"] = callback
+    return opts
+
+
+def bending_options(scene):
+    """``bending``, ``C`` and ``k_theta`` of :class:`~springfem.model.Model` for a scene."""
+    energy = load_scene(scene)["energy"]
+    bending = None if energy["bending"] == "none" else energy["bending"]
+    return {"bending": bending, "C": energy.get("C"), "k_theta": energy.get("k_theta")}
+
+
+def _load_terms(loads, n):
+    from springfem import potentials
+
+    terms = []
+    if loads["forces"]:
+        terms.append(potentials.point_forces([f["node"] for f in loads["forces"]],
+                                             [f["force"] for f in loads["forces"]]))
+    for name in ("radial", "wall"):
+        spec = loads[name]
+        if spec is None:
+            continue
+        nodes = np.arange(n) if spec["nodes"] == "all" else spec["nodes"]
+        kw = {key: v for key, v in spec.items() if key not in ("strength", "nodes")}
+        terms.append(getattr(potentials, name)(nodes, spec["strength"], **kw))
+    return terms
+
+
+def constraints(scene):
+    """The :class:`~springfem.constraints.Constraints` of ``[constraints]``, or None."""
+    spec = load_scene(scene)["constraints"]
+    if not any(spec.values()):
+        return None
+    return Constraints(
+        fixed=spec["fixed"],
+        lines={r["node"]: r["direction"] for r in spec["lines"]},
+        planes={r["node"]: r["normal"] for r in spec["planes"]},
+        prescribed={r["node"]: r["position"] for r in spec["prescribed"]},
+    )
+
+
+def build_parts(scene, callback=None):
+    """(lattice, model, constraints, x0, reference RelaxResult or None) of a scene."""
+    from springfem.protocols.shape import flat_start, relaxed_flat
+
+    s = load_scene(scene)
+    lat = build_lattice(s)
+    e, start = s["energy"], s["start"]
+    bend = bending_options(s)
+    reference = None
+    if e["edge_springs"] > 0:
+        # rest lengths of the edge springs from the sheet relaxed without them
+        # (free: no constraints, no loads), which is then the start of the scene's run.
+        lat, _, reference = relaxed_flat(
+            lat, **bend, edge_springs=e["edge_springs"], noise=start["noise"],
+            seed=start["seed"], relax_options=relax_options(s, callback))
+        x0 = reference.x
+    else:
+        x0 = flat_start(lat, start["noise"], start["seed"])
+    model = Model(lat, bend["bending"], C=bend["C"], k_theta=bend["k_theta"],
+                  terms=_load_terms(s["loads"], lat.n_nodes))
+    return lat, model, constraints(s), x0, reference
+
+
+def build(scene):
+    """Everything :func:`springfem.relax` needs to run a scene's relaxation.
+
+    Parameters
+    ----------
+    scene : path, mapping or resolved scene
+
+    Returns
+    -------
+    lattice : Lattice
+        With edge springs when ``[energy] edge_springs > 0``.
+    model : Model
+        Springs, the declared bending and the declared loads.
+    constraints : Constraints or None
+    x0 : ndarray, shape (N, 3)
+        The start: the flat sheet plus ``[start]`` noise, or, with edge springs, that sheet
+        relaxed without them (this relaxation runs here, with the scene's solver).
+
+    Examples
+    --------
+    >>> import springfem
+    >>> lat, model, cons, x0 = build({"lattice": {"type": "random", "rows": 4, "cols": 4}})
+    >>> springfem.relax(model, x0, constraints=cons).converged
+    True
+    """
+    return build_parts(scene)[:4]
+
+
+def relax_summary(res):
+    """The JSON-able numbers of a :class:`~springfem.result.RelaxResult`."""
+    return {"energy": float(res.energy), "grad_norm": float(res.grad_norm), "nit": int(res.nit),
+            "nfactor": int(res.get("nfactor", 0)), "converged": bool(res.converged),
+            "status": int(res.status), "message": str(res.message), "method": str(res.method),
+            "backend": None if res.get("backend") is None else str(res.backend)}
+
+
+@dataclass
+class Outcome:
+    """What a protocol's ``run`` hands back to :func:`~springfem.scene.run.run_scene`.
+
+    ``result`` holds the protocol's JSON-able numbers; ``lattice``, ``model`` and ``x`` the
+    final state that ``[output]`` files show (None: the protocol writes no files),
+    ``point_data`` extra VTU point arrays, ``series`` a PVD series (``path``, ``frames``,
+    optional ``times`` and ``reference``).
+    """
+
+    result: dict
+    lattice: object = None
+    model: object = None
+    x: np.ndarray = None
+    point_data: dict = field(default=None)
+    series: dict = field(default=None)
+
+
+def run_relax(scene, callback=None):
+    """Relax a scene from its start: (the relax summary, lattice, model, final x)."""
+    s = load_scene(scene)
+    lat, model, cons, x0, reference = build_parts(s, callback)
+    res = relax(model, x0, constraints=cons, **relax_options(s, callback))
+    out = relax_summary(res)
+    if reference is not None:
+        out.update(reference_energy=float(reference.energy),
+                   reference_converged=bool(reference.converged))
+    return out, lat, model, res.x
+
+
+class Counter:
+    """A relax callback that counts the iterations it sees, passing each call on."""
+
+    def __init__(self, callback):
+        self.callback, self.calls = callback, 0
+
+    def __call__(self, res):
+        self.calls += 1
+        return None if self.callback is None else self.callback(res)

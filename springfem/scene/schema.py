@@ -1,0 +1,445 @@
+"""The scene schema: every table resolved to its checked keys and defaults, once, by load_scene.
+
+The ``[protocol]`` table is resolved by the protocol module it names: each module of
+:mod:`springfem.protocols` with a ``NAME`` declares its keys (``KEYS``, key -> default),
+checks them (``resolve``) and its cross-table rules (``check``); :func:`protocol` finds them.
+Every key and its default is documented in ``docs/scenes.md``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import difflib
+import functools
+import importlib
+import importlib.util
+import inspect
+import os
+import pkgutil
+import sys
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+
+from springfem import lattices, linalg
+from springfem.relax import GTOL, MAXITER, METHODS
+from springfem.scene.checks import (
+    SceneError,
+    boolean,
+    check_keys,
+    choice,
+    integer,
+    is_int,
+    node,
+    node_list,
+    nonnegative,
+    number,
+    positive,
+    show,
+    string,
+    table,
+    vector,
+)
+
+__all__ = ["Scene", "load_scene", "read_toml", "protocol", "protocol_names", "mesh_lattice",
+           "TABLES", "LATTICE_TYPES", "BENDINGS", "K_THETA_DEFAULT", "C_DEFAULT"]
+
+#: The tables of a scene, in the order they are resolved and printed.
+TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "protocol", "output")
+#: Values of ``[lattice] type``.
+LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
+BENDINGS = ("none", "paper", "dihedral")
+
+_GRID = ("equilateral", "random", "puckered")
+# key -> the variants it applies to (None: all). A key of another variant is an error.
+_LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "size": _GRID, "a": None,
+                 "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
+                 "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
+                 "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
+_ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",),
+                "k_theta": ("dihedral",)}
+_START_KEYS = {"noise": None, "seed": None}
+_CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": None}
+_LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
+_SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "gtol_abs": None,
+                "maxiter": None,
+                "radius": ("newton",), "tol": ("flow",), "require_converged": None}
+_OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
+
+K_THETA_DEFAULT = 1e-3
+"""Default dihedral-hinge stiffness, in units of k a^2 (the default of :class:`Model`)."""
+C_DEFAULT = 1.0 / 3000.0
+"""Default paper-hinge constant, in units of k a^2."""
+
+
+class Scene(dict):
+    """A resolved scene: one dict per table of :data:`TABLES` (a plain, TOML-able dict).
+
+    :func:`load_scene` returns it, and the functions that take a scene use it as it is
+    (a plain dict is resolved first). ``mesh`` holds the lattice read from a
+    ``[lattice] file`` (unit stiffness), so that the file is read once.
+    """
+
+    mesh = None
+
+
+# --------------------------------------------------------------------------------------
+# protocols: the modules of springfem.protocols that declare a NAME
+# --------------------------------------------------------------------------------------
+
+
+@functools.cache
+def _registry():
+    package = importlib.import_module("springfem.protocols")
+    found = {}
+    for info in pkgutil.iter_modules(package.__path__):
+        module = importlib.import_module(f"{package.__name__}.{info.name}")
+        if hasattr(module, "NAME"):
+            found[module.NAME] = module
+    return dict(sorted(found.items()))
+
+
+def protocol_names():
+    """The values of ``[protocol] type``, sorted."""
+    return tuple(_registry())
+
+
+def protocol(name):
+    """The module of protocol ``name`` (``NAME``, ``KEYS``, ``resolve``, ``run``, ``summary``)."""
+    return _registry()[name]
+
+
+def _protocol_keys():
+    """Key of any protocol -> the protocols it applies to (``type``: all)."""
+    keys = {"type": None}
+    for name, module in _registry().items():
+        for key in module.KEYS:
+            keys[key] = (*keys.get(key, ()), name)
+    return keys
+
+
+def _resolve_protocol(t):
+    where = "[protocol]"
+    typ = choice(f"{where} type", t.get("type", "relax"), protocol_names())
+    module = protocol(typ)
+    retired = getattr(module, "RENAMED", {})
+    for key in t:
+        if key in retired:
+            raise SceneError(f"{where} {key}", retired[key])
+    check_keys(where, t, _protocol_keys(), typ, "protocol type")
+    return {"type": typ, **module.resolve(t)}
+
+
+# --------------------------------------------------------------------------------------
+# the other tables
+# --------------------------------------------------------------------------------------
+
+
+def _resolve_lattice(t, base_dir):
+    where = "[lattice]"
+    typ = choice(f"{where} type", t.get("type", "random"), LATTICE_TYPES)
+    check_keys(where, t, _LATTICE_KEYS, typ)
+    out = {"type": typ}
+    periodic = boolean(f"{where} periodic", t.get("periodic", False))
+    if periodic:
+        out["periodic"] = True
+        for key in ("rows", "cols", "size"):
+            if key in t:
+                raise SceneError(f"{where} {key}", "a periodic lattice has no rows or cols: "
+                                                  "give cells = [n1, n2] (cells per side)")
+        cells = t.get("cells", [1, 1])
+        if (not isinstance(cells, list | tuple) or len(cells) != 2
+                or not all(is_int(c) and c >= 1 for c in cells)):
+            raise SceneError(f"{where} cells", f"expected two integers >= 1, got {show(cells)}")
+        out["cells"] = [int(c) for c in cells]
+    elif "cells" in t:
+        raise SceneError(f"{where} cells", "applies only to a periodic lattice (periodic = true)")
+    elif typ != "mesh":
+        if "size" in t:  # shorthand: rows = cols = size
+            both = [key for key in ("rows", "cols") if key in t]
+            if both:
+                raise SceneError(f"{where} size", f"give either size or {' and '.join(both)}, "
+                                                  "not both (size = n means rows = cols = n)")
+            size = integer(f"{where} size", t["size"], 2)
+            t = {**t, "rows": size, "cols": size}
+        out["rows"] = integer(f"{where} rows", t.get("rows", 8), 2)
+        out["cols"] = integer(f"{where} cols", t.get("cols", 8), 2)
+    out["a"] = None if typ == "mesh" and "a" not in t else positive(f"{where} a", t.get("a", 1.0))
+    if typ == "random":
+        out["spread"] = number(f"{where} spread", t.get("spread", 0.1),
+                               lambda x: 0 <= x < 2, "a number in [0, 2)")
+        out["seed"] = integer(f"{where} seed", t.get("seed", 0), 0)
+    elif typ == "puckered":
+        out["a_m"] = positive(f"{where} a_m", t.get("a_m", 1.05))
+        out["a_l"] = positive(f"{where} a_l", t.get("a_l", 1.15))
+        out["rotate"] = boolean(f"{where} rotate", t.get("rotate", True))
+    elif typ == "mesh":
+        if "file" not in t:
+            raise SceneError(f"{where} file", "missing: type 'mesh' needs a mesh file")
+        path = Path(string(f"{where} file", t["file"])).expanduser()
+        path = (path if path.is_absolute() else Path(base_dir) / path).resolve()
+        if not path.is_file():
+            raise SceneError(f"{where} file", f"mesh file not found: {path}")
+        out["file"] = str(path)
+    return out
+
+
+def _resolve_energy(t, a):
+    where = "[energy]"
+    bending = choice(f"{where} bending", t.get("bending", "none"), BENDINGS)
+    check_keys(where, t, _ENERGY_KEYS, bending, "bending")
+    k = positive(f"{where} k", t.get("k", 1.0))
+    ratio = nonnegative(f"{where} edge_springs", t.get("edge_springs", 0.0))
+    out = {"k": k, "edge_springs": ratio, "bending": bending}
+    if bending == "paper":
+        out["C"] = positive(f"{where} C", t.get("C", C_DEFAULT * k * a**2))
+    elif bending == "dihedral":
+        out["k_theta"] = positive(f"{where} k_theta", t.get("k_theta", K_THETA_DEFAULT * k * a**2))
+    return out
+
+
+def _resolve_start(t):
+    check_keys("[start]", t, _START_KEYS)
+    return {"noise": nonnegative("[start] noise", t.get("noise", 1e-3)),
+            "seed": integer("[start] seed", t.get("seed", 0), 0)}
+
+
+def _resolve_solver(t, typ, n_nodes):
+    where = "[solver]"
+    method = choice(f"{where} method",
+                    t.get("method", getattr(protocol(typ), "METHOD", "newton")), METHODS)
+    check_keys(where, t, _SOLVER_KEYS, method, "method")
+    out = {"method": method}
+    if method in ("newton", "flow"):
+        backend = t.get("backend")
+        if backend is None:
+            backend = linalg.default_backend(3 * n_nodes)
+        out["backend"] = _check_backend(f"{where} backend", backend)
+    out["gtol"] = positive(f"{where} gtol", t.get("gtol", GTOL))
+    # an absolute tolerance (energy / length) instead of gtol (units of k a)
+    out["gtol_abs"] = (None if t.get("gtol_abs") is None
+                       else positive(f"{where} gtol_abs", t["gtol_abs"]))
+    out["maxiter"] = integer(f"{where} maxiter", t.get("maxiter", MAXITER[method]), 0)
+    if method == "newton":
+        r = t.get("radius")
+        out["radius"] = None if r is None else positive(f"{where} radius", r)
+    elif method == "flow":
+        # tol: the step-doubling error per step (relative)
+        out["tol"] = nonnegative(f"{where} tol", t.get("tol", _flow_default("tol")))
+    out["require_converged"] = boolean(f"{where} require_converged",
+                                       t.get("require_converged", False))
+    return out
+
+
+def _flow_default(name):
+    """A default of :func:`springfem.flow.flow` (the scene keeps the flow's own)."""
+    from springfem.flow import flow
+
+    return inspect.signature(flow).parameters[name].default
+
+
+def _check_backend(key, backend):
+    backend = choice(key, backend, linalg.BACKENDS)
+    if backend == "cholmod" and not linalg.have_cholmod():
+        raise SceneError(key, "'cholmod' needs scikit-sparse, which is not installed "
+                              "(use 'scipy' or 'krylov')")
+    if backend == "krylov" and importlib.util.find_spec("springfem.krylov") is None:
+        raise SceneError(key, "'krylov' is not available in this installation")
+    return backend
+
+
+def _records(where, v, n, vec_key, nonzero):
+    """A list of tables ``{node = i, <vec_key> = [x, y, z]}``."""
+    if not isinstance(v, list | tuple):
+        raise SceneError(where, f"expected a list of tables {{node = i, {vec_key} = [x, y, z]}}, "
+                                f"got {show(v)}")
+    out = []
+    for j, rec in enumerate(v):
+        key = f"{where}[{j}]"
+        rec = table(key, rec)
+        check_keys(key, rec, {"node": None, vec_key: None})
+        for field in ("node", vec_key):
+            if field not in rec:
+                raise SceneError(f"{key}.{field}", "missing (required)")
+        out.append({"node": node(f"{key}.node", rec["node"], n),
+                    vec_key: vector(f"{key}.{vec_key}", rec[vec_key], nonzero)})
+    return out
+
+
+def _resolve_constraints(t, n):
+    where = "[constraints]"
+    check_keys(where, t, _CONSTRAINT_KEYS)
+    out = {"fixed": node_list(f"{where} fixed", t.get("fixed", []), n)}
+    for name, vec_key, nonzero in (("lines", "direction", True), ("planes", "normal", True),
+                                   ("prescribed", "position", False)):
+        out[name] = _records(f"{where} {name}", t.get(name, []), n, vec_key, nonzero)
+    owner = {}
+    for name in _CONSTRAINT_KEYS:
+        for item in out[name]:
+            i = item if name == "fixed" else item["node"]
+            if i in owner:
+                how = "twice" if owner[i] == name else f"in both {owner[i]} and {name}"
+                raise SceneError(f"{where} {name}", f"node {i} is constrained {how}: a node "
+                                                    "takes at most one constraint")
+            owner[i] = name
+    return out
+
+
+def _potential(where, t, n, radial):
+    """A ``radial`` or ``wall`` table: strength (required), geometry vectors, nodes."""
+    t = table(where, t)
+    vectors = ({"point": [0.0, 0.0, 0.0], "axis": [1.0, 0.0, 0.0]} if radial
+               else {"point": [0.0, 0.0, 0.0], "normal": [0.0, 0.0, 1.0]})
+    known = {"strength": None, **({"radius": None} if radial else {}), **dict.fromkeys(vectors),
+             "nodes": None}
+    check_keys(where, t, known)
+    if "strength" not in t:
+        raise SceneError(f"{where}.strength", "missing (required)")
+    # a radial pull of strength 0 is a valid first step of a ramp; a wall needs s > 0
+    out = {"strength": (nonnegative if radial else positive)(f"{where}.strength", t["strength"])}
+    if radial:
+        out["radius"] = nonnegative(f"{where}.radius", t.get("radius", 0.0))
+    for name, default in vectors.items():
+        out[name] = vector(f"{where}.{name}", t.get(name, default), nonzero=name != "point")
+    out["nodes"] = node_list(f"{where}.nodes", t.get("nodes", "all"), n, allow_all=True)
+    return out
+
+
+def _resolve_loads(t, n):
+    where = "[loads]"
+    check_keys(where, t, _LOAD_KEYS)
+    out = {"forces": _records(f"{where} forces", t.get("forces", []), n, "force", False),
+           "radial": None, "wall": None}
+    if t.get("radial") is not None:
+        out["radial"] = _potential(f"{where} radial", t["radial"], n, radial=True)
+    if t.get("wall") is not None:
+        out["wall"] = _potential(f"{where} wall", t["wall"], n, radial=False)
+    return out
+
+
+def _resolve_output(t):
+    check_keys("[output]", t, _OUTPUT_KEYS)
+    out = {name: None if t.get(name) is None else string(f"[output] {name}", t[name], f".{name}")
+           for name in _OUTPUT_KEYS}
+    for name, v in out.items():
+        if v is not None and (Path(v).is_absolute() or ".." in Path(v).parts):
+            raise SceneError(f"[output] {name}", f"{v!r} leaves the output folder (--out): "
+                                                 "give a relative path without '..'")
+    return out
+
+
+def _check_combination(s, n_nodes):
+    """Cross-table rules every protocol shares, then the protocol's own (its ``check``)."""
+    typ = s["protocol"]["type"]
+    module = protocol(typ)
+    periodic = s["lattice"].get("periodic", False)
+    if periodic != getattr(module, "PERIODIC", False):
+        cells = [n for n, m in _registry().items() if getattr(m, "PERIODIC", False)]
+        which = " or ".join(map(repr, cells))
+        raise SceneError("[lattice] periodic" if periodic else "[protocol] type",
+                         f"a periodic lattice runs only the {which} protocol, and that "
+                         "protocol needs [lattice] periodic = true")
+    if s["output"]["pvd"] is not None and not getattr(module, "SERIES", False):
+        series = [n for n, m in _registry().items() if getattr(m, "SERIES", False)]
+        raise SceneError("[output] pvd", "a PVD series is written only by the protocols "
+                                         + ", ".join(map(repr, series)))
+    if hasattr(module, "check"):
+        module.check(s, n_nodes)
+
+
+def load_scene(scene, *, base_dir=None):
+    """Validate a scene and fill in every default.
+
+    Parameters
+    ----------
+    scene : str, path-like or mapping
+        A TOML file, or the same structure as a dict (a resolved scene is returned as it
+        is; a plain dict holding a resolved scene is resolved again, which is idempotent).
+    base_dir : path-like, optional
+        Folder that relative mesh paths are relative to. Default: the scene file's folder,
+        or the current directory for a dict.
+
+    Returns
+    -------
+    Scene
+        One dict per table of :data:`TABLES`, each with every key that applies to the
+        declared variants; keys without a value (no output asked for, automatic trust
+        radius, no radial potential) hold None. Mesh paths are made absolute.
+
+    Raises
+    ------
+    SceneError
+        For a missing or unreadable file, a TOML syntax error, an unknown table or key, a
+        key of another variant, a wrong type or an out-of-range value, a node index outside
+        the lattice, or a missing mesh file; the message starts with the key.
+    """
+    if isinstance(scene, Scene):
+        return scene
+    if isinstance(scene, Mapping):
+        raw, base = scene, Path.cwd() if base_dir is None else Path(base_dir)
+    else:
+        raw, path = read_toml(scene)
+        base = path.parent if base_dir is None else Path(base_dir)
+    raw = table("scene", raw)
+    for name in raw:
+        if name not in TABLES:
+            close = difflib.get_close_matches(str(name), TABLES, n=1, cutoff=0.6)
+            hint = f"did you mean [{close[0]}]?" if close else f"tables: {', '.join(TABLES)}"
+            raise SceneError(f"[{name}]", f"unknown table ({hint})")
+    t = {name: table(f"[{name}]", raw.get(name, {})) for name in TABLES}
+    s = {"protocol": _resolve_protocol(t["protocol"])}
+    s["lattice"] = _resolve_lattice(t["lattice"], base)
+    mesh = None
+    if s["lattice"]["type"] == "mesh":
+        mesh = mesh_lattice(s["lattice"])
+        s["lattice"]["a"] = float(mesh.a)
+        n_nodes = mesh.n_nodes
+    elif s["lattice"].get("periodic"):
+        lat = s["lattice"]
+        per_cell = 1 if lat["type"] == "equilateral" else 6 if lat["rotate"] else 3
+        n_nodes = per_cell * lat["cells"][0] * lat["cells"][1]
+    else:
+        n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
+    s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"])
+    s["start"] = _resolve_start(t["start"])
+    s["constraints"] = _resolve_constraints(t["constraints"], n_nodes)
+    s["loads"] = _resolve_loads(t["loads"], n_nodes)
+    s["solver"] = _resolve_solver(t["solver"], s["protocol"]["type"], n_nodes)
+    s["output"] = _resolve_output(t["output"])
+    _check_combination(s, n_nodes)
+    out = Scene((name, s[name]) for name in TABLES)
+    out.mesh = mesh
+    return out
+
+
+def read_toml(path):
+    """(the parsed tables, the path) of a scene file; SceneError naming the file."""
+    path = Path(os.fspath(path))
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise SceneError(str(path), "scene file not found") from None
+    except (OSError, UnicodeDecodeError) as err:
+        raise SceneError(str(path), f"cannot read the scene file ({err})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(str(path), f"TOML syntax error: {err}") from None
+    if not data:
+        raise SceneError(str(path), "the scene file is empty (no tables): give at least a "
+                                    "[lattice] table (docs/scenes.md)")
+    return data, path
+
+
+def mesh_lattice(spec):
+    """The lattice of a ``[lattice] file`` (its own stiffnesses); SceneError if unreadable."""
+    path = spec["file"]
+    try:
+        # meshio prints failed format guesses to stdout (keep stdout clean for --json) and
+        # calls sys.exit(1) when no reader works
+        with contextlib.redirect_stdout(sys.stderr):
+            return lattices.from_mesh(path, a=spec.get("a"))
+    except (Exception, SystemExit) as err:  # meshio's ReadError, lattices' ValueError
+        why = "meshio cannot read it" if isinstance(err, SystemExit) else (
+            f"{type(err).__name__}: {err}")
+        raise SceneError("[lattice] file", f"cannot use mesh {path}: {why}") from None
