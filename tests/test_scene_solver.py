@@ -1,0 +1,168 @@
+"""Every relaxation a scene causes takes the scene's [solver] table; a scene is resolved once.
+
+Each protocol runs a tiny scene with a non-default ``[solver]`` table while every ``relax``
+call (and the ``newton`` calls of the periodic cells, the corrector tolerance of the
+continuation) is recorded: each must carry the scene's gtol, maxiter, backend and method.
+"""
+
+import sys
+from pathlib import Path
+
+import pytest
+
+import springfem
+import springfem.newton
+import springfem.protocols.continuation
+from springfem import cli, lattices
+from springfem.relax import force_unit
+from springfem.scene import SceneError, load_scene, run_scene
+
+ROOT = Path(__file__).resolve().parents[1]
+TRUSS = ROOT / "meshes" / "truss.vtu"
+DISK_SCENE = ROOT / "examples" / "relax-mesh-disk.toml"
+
+NEWTON = {"method": "newton", "gtol": 3e-9, "maxiter": 321, "backend": "scipy", "radius": 0.7}
+FLOW = {"method": "flow", "gtol": 2e-9, "maxiter": 4321, "backend": "scipy", "tol": 2e-5}
+SHEET = {"type": "puckered", "rows": 5, "cols": 5}
+PAPER = {"bending": "paper"}
+
+SCENES = {
+    "relax": {"lattice": {"type": "random", "rows": 4, "cols": 4},
+              "energy": {"edge_springs": 0.1}, "solver": NEWTON},
+    "modes": {"lattice": {"type": "random", "rows": 4, "cols": 4}, "solver": NEWTON,
+              "protocol": {"type": "modes"}},
+    "shape": {"lattice": SHEET, "energy": PAPER, "solver": FLOW,
+              "protocol": {"type": "shape", "angle": 1.0}},
+    "springback": {"lattice": SHEET, "energy": PAPER, "solver": FLOW,
+                   "protocol": {"type": "springback", "angle": 1.0, "strengths": [1e-3]}},
+    "hysteresis": {"lattice": {"type": "random", "rows": 4, "cols": 4}, "energy": PAPER,
+                   "solver": FLOW, "protocol": {"type": "hysteresis", "amplitude": 0.5,
+                                                "step": 0.5, "cycles": 1}},
+    "bistability": {"lattice": SHEET, "energy": PAPER, "solver": FLOW,
+                    "protocol": {"type": "bistability", "trials": 1}},
+    "flip": {"lattice": SHEET, "energy": PAPER, "solver": FLOW, "protocol": {"type": "flip"}},
+    "continuation": {"lattice": {"type": "mesh", "file": str(TRUSS)}, "start": {"noise": 0.0},
+                     "constraints": {"fixed": [0, 1], "lines": [{"node": 2,
+                                                                  "direction": [0, 0, 1]}]},
+                     "solver": NEWTON,
+                     "protocol": {"type": "continuation", "nodes": [2], "steps": 3}},
+}
+
+
+def _recorder(calls):
+    real = springfem.relax
+
+    def relax(model, x0=None, method="newton", **kw):
+        calls.append({"method": method, **kw})
+        return real(model, x0, method, **kw)
+
+    return relax
+
+
+@pytest.fixture
+def relax_calls(monkeypatch):
+    """Every springfem.relax call, wherever a module imported the function by name."""
+    calls, real = [], springfem.relax
+    fake = _recorder(calls)
+    for name, module in list(sys.modules.items()):
+        if name.startswith("springfem") and getattr(module, "relax", None) is real:
+            monkeypatch.setattr(module, "relax", fake)
+    return calls
+
+
+def test_every_protocol_has_a_scene_under_test():
+    from springfem.scene import protocol_names
+
+    assert set(protocol_names()) == set(SCENES) | {"bulk-modulus"}
+
+
+@pytest.mark.parametrize("name", sorted(SCENES))
+def test_every_relaxation_takes_the_scene_solver_table(name, relax_calls):
+    scene = SCENES[name]
+    result = run_scene(scene)
+    assert result["protocol"] == name
+    # one relaxation at least; the protocols that relax again must do so with the same table
+    least = {"relax": 2, "shape": 2, "springback": 4, "hysteresis": 4, "flip": 2,
+             "bistability": 2}.get(name, 1)
+    assert len(relax_calls) >= least, relax_calls
+    for call in relax_calls:
+        for key, value in scene["solver"].items():
+            assert call.get(key) == value, (name, key, call)
+    summary = cli._summary(load_scene(scene), {"scene": "s.toml", **result})
+    assert summary.splitlines()[1].startswith(name[:9])
+
+
+def test_continuation_corrector_stops_at_the_scene_gtol(monkeypatch):
+    seen = []
+    real = springfem.protocols.continuation.continuation
+
+    def recording(model, *args, tol, **kw):
+        seen.append((tol, force_unit(model)))
+        return real(model, *args, tol=tol, **kw)
+
+    monkeypatch.setattr(springfem.protocols.continuation, "continuation", recording)
+    run_scene(SCENES["continuation"])
+    (tol, unit), = seen
+    assert tol == pytest.approx(NEWTON["gtol"] * unit, rel=1e-12)
+    absolute = {**SCENES["continuation"], "solver": {"gtol_abs": 1e-13}}
+    run_scene(absolute)
+    assert seen[1][0] == 1e-13
+
+
+def test_bulk_modulus_cells_relax_with_the_scene_solver(monkeypatch):
+    calls, real = [], springfem.newton.newton
+
+    def newton(problem, u0, sub, **kw):
+        calls.append(kw)
+        return real(problem, u0, sub, **kw)
+
+    monkeypatch.setattr(springfem.newton, "newton", newton)
+    solver = {"gtol": 3e-10, "maxiter": 77, "backend": "scipy"}
+    scene = {"lattice": {"type": "equilateral", "periodic": True},
+             "protocol": {"type": "bulk-modulus", "route": "strain", "n_points": 4},
+             "solver": solver}
+    run_scene(scene)
+    assert len(calls) >= 4
+    for kw in calls:
+        assert (kw["gtol"], kw["maxiter"], kw["backend"]) == (3e-10, 77, "scipy")
+
+
+@pytest.mark.parametrize(("solver", "key"), [({"method": "flow"}, "[solver] method"),
+                                             ({"gtol_abs": 1e-9}, "[solver] gtol_abs"),
+                                             ({"radius": 0.5}, "[solver] radius")])
+def test_bulk_modulus_refuses_solver_keys_it_cannot_honour(solver, key):
+    scene = {"lattice": {"type": "equilateral", "periodic": True},
+             "protocol": {"type": "bulk-modulus"}, "solver": solver}
+    with pytest.raises(SceneError) as info:
+        load_scene(scene)
+    assert info.value.key == key
+
+
+@pytest.mark.parametrize("typ", ["flip", "bistability"])
+def test_the_old_flip_threshold_key_names_the_new_one(typ, tmp_path, capsys):
+    with pytest.raises(SceneError) as info:
+        load_scene({"protocol": {"type": typ, "tol": 0.05}})
+    assert str(info.value).startswith("[protocol] tol: renamed")
+    assert "[protocol] flip_tol" in str(info.value)
+    path = tmp_path / "old.toml"
+    path.write_text(f'[protocol]\ntype = "{typ}"\ntol = 0.05\n')
+    assert cli.main(["run", str(path)]) == 2
+    assert "[protocol] flip_tol" in capsys.readouterr().err
+    assert load_scene({"protocol": {"type": typ, "flip_tol": 0.1}})["protocol"]["flip_tol"] == 0.1
+
+
+def test_a_mesh_file_is_read_once_per_run(monkeypatch, tmp_path, capsys):
+    reads, real = [], lattices.from_mesh
+
+    def from_mesh(path, *args, **kw):
+        reads.append(path)
+        return real(path, *args, **kw)
+
+    monkeypatch.setattr(lattices, "from_mesh", from_mesh)
+    assert cli.main(["run", str(DISK_SCENE), "--json", "--quiet", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    assert len(reads) == 1
+    scene = load_scene(DISK_SCENE)
+    result = run_scene(scene)
+    assert len(reads) == 2 and result["converged"]
+    assert load_scene(scene) is scene  # a resolved scene is not resolved again
