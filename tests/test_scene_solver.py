@@ -163,6 +163,6 @@ def test_a_mesh_file_is_read_once_per_run(monkeypatch, tmp_path, capsys):
     capsys.readouterr()
     assert len(reads) == 1
     scene = load_scene(DISK_SCENE)
-    result = run_scene(scene)
+    result = run_scene(scene, out_dir=tmp_path)
     assert len(reads) == 2 and result["converged"]
     assert load_scene(scene) is scene  # a resolved scene is not resolved again

@@ -109,7 +109,21 @@ def constraints(scene):
 
 
 def build_parts(scene, callback=None):
-    """(lattice, model, constraints, x0, reference RelaxResult or None) of a scene."""
+    """:func:`build`, plus the reference relaxation of a sheet with edge springs.
+
+    Parameters
+    ----------
+    scene : Scene, path or mapping
+    callback : callable, optional
+        Passed to the reference relaxation (with ``[energy] edge_springs > 0``).
+
+    Returns
+    -------
+    tuple
+        ``(lattice, model, constraints, x0, reference)``: as :func:`build`, and the
+        :class:`~springfem.result.RelaxResult` of the sheet relaxed without its edge
+        springs (None without edge springs).
+    """
     from springfem.protocols.shape import flat_start, relaxed_flat
 
     s = load_scene(scene)
@@ -186,7 +200,21 @@ class Outcome:
 
 
 def run_relax(scene, callback=None):
-    """Relax a scene from its start: (the relax summary, lattice, model, final x)."""
+    """Relax a scene from its start with its ``[solver]`` table.
+
+    Parameters
+    ----------
+    scene : Scene, path or mapping
+    callback : callable, optional
+        Passed to every relaxation.
+
+    Returns
+    -------
+    tuple
+        ``(summary, lattice, model, x)``: :func:`relax_summary` of the result (with edge
+        springs also ``reference_energy`` and ``reference_converged``), the lattice and
+        model of :func:`build`, the relaxed positions (N, 3).
+    """
     s = load_scene(scene)
     lat, model, cons, x0, reference = build_parts(s, callback)
     res = relax(model, x0, constraints=cons, **relax_options(s, callback))
