@@ -162,7 +162,7 @@ def test_protocol_iteration_counts_cover_every_relaxation(tmp_path, capsys, monk
         seen.append(res.nit)
         return res
 
-    for module in ("springfem.scene", f"springfem.protocols.{protocol}",
+    for module in ("springfem.scene.build", f"springfem.protocols.{protocol}",
                    "springfem.protocols.shape"):
         monkeypatch.setattr(importlib.import_module(module), "relax", recording)
     scene = _series_scene(protocol)
