@@ -166,3 +166,20 @@ def test_a_mesh_file_is_read_once_per_run(monkeypatch, tmp_path, capsys):
     result = run_scene(scene, out_dir=tmp_path)
     assert len(reads) == 2 and result["converged"]
     assert load_scene(scene) is scene  # a resolved scene is not resolved again
+
+
+def test_every_protocol_module_describes_itself():
+    from springfem.scene import protocol, protocol_names
+
+    docs = (ROOT / "docs" / "scenes.md").read_text()
+    for name in protocol_names():
+        module = protocol(name)
+        for attr in ("KEYS", "resolve", "run", "summary"):
+            assert hasattr(module, attr), (name, attr)
+        assert f'`"{name}"`' in docs, name
+        resolved = load_scene({**SCENES.get(name, {}), "protocol": {"type": name, **(
+            {"nodes": [2]} if name == "continuation" else {})}, **(
+            {"lattice": {"type": "equilateral", "periodic": True}} if name == "bulk-modulus"
+            else {})})
+        # every key it resolves is declared (shape: angle or curvature, by the surface)
+        assert set(resolved["protocol"]) <= {"type", *module.KEYS}, name
