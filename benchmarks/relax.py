@@ -83,7 +83,7 @@ def one(side, run, cap, gtol=1e-8):
     """Relax one sheet with one solver; returns a dict of measurements."""
     import springfem
     from springfem.bench.precision import run_options
-    from springfem.protocols.shape import flat_start
+    from springfem.starts import flat_start
 
     meter = _install_meter()
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=0))

@@ -18,7 +18,7 @@ __all__ = ["lattices", "Model", "relax", "Constraints", "METHODS", "__version__"
 # ``import springfem`` stays light and ``springfem.io.write_vtu(...)`` works without an
 # explicit ``import springfem.io``.
 _LAZY = ("constraints", "elements", "ensemble", "geometry", "io", "linalg", "modes",
-         "periodic", "potentials", "protocols", "scene")
+         "periodic", "potentials", "protocols", "scene", "starts")
 
 
 def __getattr__(name):

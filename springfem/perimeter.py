@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem.geometry import _corner_geometry
+from springfem.geometry import corner_geometry
 
 __all__ = ["NODE_CLASSES", "CORNER_TURN", "boundary_turning", "corner_nodes", "node_classes"]
 
@@ -82,7 +82,7 @@ def boundary_turning(lattice, x=None):
     x = lattice.points if x is None else np.asarray(x, dtype=float).reshape(-1, 3)
     n = lattice.n_nodes
     t = np.asarray(lattice.triangles)
-    _, angles = _corner_geometry(x, t)
+    _, angles = corner_geometry(x, t)
     theta = np.bincount(t.ravel(), angles.ravel(), minlength=n)
     nxt, prv = _boundary_links(t, n)
     on = nxt >= 0

@@ -339,7 +339,7 @@ def _resolve_protocol(t):
 
 def _resolve_eta(where, t, surface):
     """``eta`` and ``fit`` of the shape protocol (the non-defaults for the cylinder only)."""
-    from springfem.geometry import ETA_DISTANCES, ETA_FITS
+    from springfem.protocols.eta import ETA_DISTANCES, ETA_FITS
 
     out = {"eta": _choice(f"{where} eta", t.get("eta", "nearest"), ETA_DISTANCES),
            "fit": _choice(f"{where} fit", t.get("fit", "least-squares"), ETA_FITS)}
@@ -780,7 +780,7 @@ def _constraints(spec):
 
 def _build(s, callback=None):
     """(lattice, model, constraints, x0, reference RelaxResult or None) of a resolved scene."""
-    from springfem.protocols.shape import flat_start, relaxed_flat
+    from springfem.starts import flat_start, relaxed_flat
 
     lat = _lattice(s)
     e, start = s["energy"], s["start"]
@@ -906,8 +906,8 @@ def _flip_node(lat, x, node):
 
 def _run_flip(s, callback):
     """Relax the sheet, flip one apex (docs/model.md), relax, report what changed."""
-    from springfem import geometry
     from springfem.protocols.bistability import flip
+    from springfem.protocols.eta import quadric_curvatures
 
     out, lat, model, x = _run_relax(s, callback)
     p = s["protocol"]
@@ -916,7 +916,7 @@ def _run_flip(s, callback):
     opts.pop("tol", None)  # the flow's step tolerance: flip's own tol is the flip threshold
     r = flip(model, x, node, tol=p["tol"], method=opts.pop("method"), n_top=10,
              progress=opts.pop("callback", None), **opts)
-    k0, k1 = (geometry.quadric_curvatures(y)[0] for y in (x, r["x"]))
+    k0, k1 = (quadric_curvatures(y)[0] for y in (x, r["x"]))
     out.update(node=node, flipped=bool(r["flipped"]), node_displacement=r["node_displacement"],
                energy_before=r["energy_before"], energy_after=r["energy_after"],
                rmsd=r["rmsd"], moved_most=[int(i) for i in r["moved_most"]],

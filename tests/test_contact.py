@@ -9,6 +9,7 @@ import springfem
 from springfem.contact import Contact, contact_kernel, pair_energy
 from springfem.elements import DegenerateElementError
 from springfem.intersection import intersecting_pairs, self_intersects
+from springfem.protocols import goals
 from springfem.protocols.springback import CONTACT_RANGE
 from springfem.relax import relax
 
@@ -203,6 +204,6 @@ def test_default_range_keeps_flat_and_shaped_sheets_free_of_contact():
     lat = springfem.lattices.with_edge_springs(springfem.lattices.puckered(7, 7), 0.1)
     c = Contact(lat, range=CONTACT_RANGE)
     assert len(c.pairs(lat.points)) == 0
-    x, _ = springfem.geometry.wrap_on_cylinder(lat.points[:, :2], 1.5 * np.pi)
+    x, _ = goals.wrap_on_cylinder(lat.points[:, :2], 1.5 * np.pi)
     assert len(c.pairs(x)) == 0
     assert len(Contact(lat, range=1.6).pairs(x)) > 0  # and the check can fail

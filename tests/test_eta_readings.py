@@ -4,9 +4,11 @@ sum fit; closed forms, orderings between them, and the scene keys."""
 import numpy as np
 import pytest
 
-from springfem import geometry, lattices
-from springfem.geometry import ETA_DISTANCES, ETA_FITS, align_to_arc, goal_profile
+from springfem import lattices
+from springfem.protocols import eta as eta_mod
 from springfem.protocols import shape as shape_mod
+from springfem.protocols.eta import ETA_DISTANCES, ETA_FITS, align_to_arc
+from springfem.protocols.goals import goal_profile
 from springfem.scene import SceneError, load_scene, run_scene
 
 READINGS = [(d, f) for d in ETA_DISTANCES for f in ETA_FITS]
@@ -104,12 +106,12 @@ def test_rows_are_wrapped_onto_their_corresponding_goal_points():
     x_flat = lat.points + [0.0, 0.0, 0.01]
     x, R = shape_mod.wrapped_start(lat, x_flat, 1.5 * np.pi)
     rows = lat.point_data["row"]
-    np.testing.assert_allclose(geometry.row_profile(x, rows), goal_profile(7, R, 1.5 * np.pi),
+    np.testing.assert_allclose(eta_mod.row_profile(x, rows), goal_profile(7, R, 1.5 * np.pi),
                                atol=1e-12)
-    out = geometry.eta(x, x_flat, rows, R, 1.5 * np.pi, distance="corresponding", fit="sum")
+    out = eta_mod.eta(x, x_flat, rows, R, 1.5 * np.pi, distance="corresponding", fit="sum")
     assert out["eta"] < 1e-12 and (out["distance"], out["fit"]) == ("corresponding", "sum")
     with pytest.raises(ValueError, match="distance"):
-        geometry.eta(x, x_flat, rows, R, 1.0, distance="closest")
+        eta_mod.eta(x, x_flat, rows, R, 1.0, distance="closest")
     with pytest.raises(ValueError, match="fit"):
         align_to_arc(x[:3, 1:], R, 1.0, fit="l1")
 
@@ -120,8 +122,8 @@ SHAPE = {"lattice": {"type": "random", "rows": 4, "cols": 4, "seed": 1},
 
 def test_scene_keys_reach_the_eta_computation(monkeypatch):
     seen = []
-    real = geometry.eta
-    monkeypatch.setattr(geometry, "eta", lambda *a, **kw: seen.append(kw) or real(*a, **kw))
+    real = eta_mod.eta
+    monkeypatch.setattr(eta_mod, "eta", lambda *a, **kw: seen.append(kw) or real(*a, **kw))
     results = {}
     for d, f in (("nearest", "least-squares"), ("corresponding", "sum")):
         scene = {**SHAPE, "protocol": {"type": "shape", "eta": d, "fit": f}}

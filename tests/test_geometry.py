@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from springfem import geometry as g
+from springfem.protocols import eta, goals
 
 # --------------------------------------------------------------------------- builders
 
@@ -192,7 +193,7 @@ def test_mean_curvature_flat_sheet_zero_boundary_nan():
 
 def test_mean_curvature_cylinder_is_half_inverse_radius():
     x, tris, _ = tri_grid(12, 12, a=0.2)
-    x3, R = g.wrap_on_cylinder(x, np.pi)
+    x3, R = goals.wrap_on_cylinder(x, np.pi)
     H = g.mean_curvature(x3, tris)
     interior = ~g.boundary_nodes(tris, len(x))
     # Triangles are counter-clockwise seen from +z: normals point at the axis, the sheet
@@ -342,7 +343,7 @@ def test_projected_area_counts_a_fold_over_once():
 @pytest.mark.parametrize("angle", [np.pi / 3, np.pi, 3 * np.pi / 2])
 def test_wrap_on_cylinder_is_isometric_along_y_and_on_radius(angle):
     x, _, rows = tri_grid(7, 5, a=1.3)
-    x3, R = g.wrap_on_cylinder(x, angle)
+    x3, R = goals.wrap_on_cylinder(x, angle)
     W = np.ptp(x[:, 1])
     assert R == pytest.approx(W / angle)
     np.testing.assert_allclose(x3[:, 0], x[:, 0])
@@ -358,14 +359,15 @@ def test_wrap_on_cylinder_is_isometric_along_y_and_on_radius(angle):
     same = rows[:, None] == rows[None]
     np.testing.assert_allclose(d_3d[same], d_flat[same], atol=1e-12)
     # The rows land on the goal profile.
-    np.testing.assert_allclose(g.row_profile(x3, rows), g.goal_profile(7, R, angle), atol=1e-12)
+    np.testing.assert_allclose(eta.row_profile(x3, rows), goals.goal_profile(7, R, angle),
+                               atol=1e-12)
 
 
 def test_row_profile_orders_by_row_and_averages():
     rng = np.random.default_rng(7)
     rows = rng.permutation(np.repeat([5, 2, 9], 4))
     x = rng.standard_normal((12, 3))
-    prof = g.row_profile(x, rows)
+    prof = eta.row_profile(x, rows)
     expected = [x[rows == r][:, 1:].mean(0) for r in (2, 5, 9)]
     np.testing.assert_allclose(prof, expected)
 
@@ -384,18 +386,18 @@ def test_arc_distance_matches_brute_force(angle):
     rng = np.random.default_rng(8)
     R = 1.7
     p = rng.uniform(-3, 3, size=(60, 2))
-    np.testing.assert_allclose(g.arc_distance(p, R, angle), brute_arc_distance(p, R, angle),
+    np.testing.assert_allclose(eta.arc_distance(p, R, angle), brute_arc_distance(p, R, angle),
                                atol=1e-4)
 
 
 def test_arc_distance_zero_on_arc_and_end_points():
     R, angle = 2.0, np.pi
-    np.testing.assert_allclose(g.arc_distance(g.goal_profile(9, R, angle), R, angle), 0,
+    np.testing.assert_allclose(eta.arc_distance(goals.goal_profile(9, R, angle), R, angle), 0,
                                atol=1e-15)
     # Beyond the ends (on the full circle, outside the arc) the nearest point is an end.
     p = R * np.array([[np.sin(2.0), -np.cos(2.0)]])
     end = R * np.array([np.sin(np.pi / 2), -np.cos(np.pi / 2)])
-    assert g.arc_distance(p, R, angle)[0] == pytest.approx(np.linalg.norm(p[0] - end))
+    assert eta.arc_distance(p, R, angle)[0] == pytest.approx(np.linalg.norm(p[0] - end))
 
 
 # --------------------------------------------------------------------------- align to arc, eta
@@ -409,10 +411,10 @@ def rigid2d(p, theta, t):
 @pytest.mark.parametrize("theta", [0.4, np.pi - 0.2, -2.5])
 def test_align_to_arc_recovers_a_moved_goal(theta):
     R, angle = 1.5, 3 * np.pi / 2
-    moved = rigid2d(g.goal_profile(10, R, angle), theta, [3.0, -1.0])
-    aligned, Z = g.align_to_arc(moved, R, angle)
+    moved = rigid2d(goals.goal_profile(10, R, angle), theta, [3.0, -1.0])
+    aligned, Z = eta.align_to_arc(moved, R, angle)
     np.testing.assert_allclose(Z, 0.0, atol=1e-8)
-    aligned_rev, Z_rev = g.align_to_arc(moved[::-1], R, angle)  # reversed orientation
+    aligned_rev, Z_rev = eta.align_to_arc(moved[::-1], R, angle)  # reversed orientation
     np.testing.assert_allclose(Z_rev, 0.0, atol=1e-8)
     # Distances within the profile are preserved (rigid motion).
     np.testing.assert_allclose(np.linalg.norm(np.diff(aligned, axis=0), axis=1),
@@ -422,8 +424,8 @@ def test_align_to_arc_recovers_a_moved_goal(theta):
 def test_align_to_arc_beats_a_grid_of_rigid_motions():
     rng = np.random.default_rng(9)
     R, angle = 1.0, np.pi
-    profile = g.goal_profile(8, R, angle) * [1.3, 0.6] + 0.05 * rng.standard_normal((8, 2))
-    aligned, Z = g.align_to_arc(profile, R, angle)
+    profile = goals.goal_profile(8, R, angle) * [1.3, 0.6] + 0.05 * rng.standard_normal((8, 2))
+    aligned, Z = eta.align_to_arc(profile, R, angle)
     assert np.all(np.isclose(np.linalg.det(np.cov((aligned - aligned.mean(0)).T)),
                              np.linalg.det(np.cov((profile - profile.mean(0)).T))))
     cost = np.sum(Z**2)
@@ -433,20 +435,20 @@ def test_align_to_arc_beats_a_grid_of_rigid_motions():
     th, t = th.ravel(), np.stack([ty.ravel(), tz.ravel()], 1)
     rot = np.stack([np.cos(th), -np.sin(th), np.sin(th), np.cos(th)], 1).reshape(-1, 2, 2)
     q = np.einsum("gij,nj->gni", rot, profile - c) + t[:, None, :]
-    z = g.arc_distance(q.reshape(-1, 2), R, angle).reshape(len(th), -1)
+    z = eta.arc_distance(q.reshape(-1, 2), R, angle).reshape(len(th), -1)
     assert cost <= np.min(np.sum(z**2, axis=1)) + 1e-12
 
 
 def test_eta_zero_for_goal_shape_after_rigid_motion():
     x, _, rows = tri_grid(8, 8)
     angle = 3 * np.pi / 2
-    shaped, R = g.wrap_on_cylinder(x, angle)
+    shaped, R = goals.wrap_on_cylinder(x, angle)
     c, s = np.cos(0.8), np.sin(0.8)
     rot_x = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
     shaped = shaped @ rot_x.T + [2.0, -1.0, 4.0]
     rng = np.random.default_rng(11)
     flat = x + [0, 0, 0] + 0.05 * rng.standard_normal(x.shape) * [0, 0, 1]
-    out = g.eta(shaped, flat, rows, R, angle)
+    out = eta.eta(shaped, flat, rows, R, angle)
     assert out["eta"] < 1e-12
     assert set(out) >= {"eta", "Z", "Z0", "profile", "profile0"}
     assert out["Z"].shape == out["Z0"].shape == (8,)
@@ -459,14 +461,14 @@ def test_eta_exactly_one_when_shaped_equals_flat():
     rng = np.random.default_rng(12)
     flat = x.copy()
     flat[:, 2] = 0.1 * rng.standard_normal(len(x))
-    out = g.eta(flat.copy(), flat, rows, 1.2, np.pi)
+    out = eta.eta(flat.copy(), flat, rows, 1.2, np.pi)
     assert out["eta"] == 1.0
 
 
 def test_eta_between_for_partially_shaped_sheet():
     x, _, rows = tri_grid(8, 8)
     angle = np.pi
-    goal, R = g.wrap_on_cylinder(x, angle)
-    half, _ = g.wrap_on_cylinder(x, angle / 3)  # sprang half-way back
-    out = g.eta(half, x, rows, R, angle)
+    goal, R = goals.wrap_on_cylinder(x, angle)
+    half, _ = goals.wrap_on_cylinder(x, angle / 3)  # sprang half-way back
+    out = eta.eta(half, x, rows, R, angle)
     assert 0.05 < out["eta"] < 0.95

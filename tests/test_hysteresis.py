@@ -19,7 +19,7 @@ from springfem.protocols.hysteresis import (
     loop_area,
     schedule,
 )
-from springfem.protocols.shape import relaxed_flat
+from springfem.starts import relaxed_flat
 
 
 @pytest.fixture(scope="module")

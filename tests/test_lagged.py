@@ -7,7 +7,7 @@ import scipy.sparse as sp
 import springfem
 from springfem import linalg
 from springfem.lagged import LADDER, SHIFT_START, LaggedNewtonCG, LaggedPreconditioner, steihaug
-from springfem.protocols.shape import flat_start
+from springfem.starts import flat_start
 
 DIRECT = "cholmod" if linalg.have_cholmod() else "scipy"
 

@@ -21,8 +21,8 @@ from springfem.modes import (
     rigid_modes,
     self_stress_count,
 )
-from springfem.protocols.shape import flat_start
 from springfem.scene import SceneError, load_scene, run_scene
+from springfem.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])

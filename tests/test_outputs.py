@@ -163,7 +163,7 @@ def test_protocol_iteration_counts_cover_every_relaxation(tmp_path, capsys, monk
         return res
 
     for module in ("springfem.scene", f"springfem.protocols.{protocol}",
-                   "springfem.protocols.shape"):
+                   "springfem.protocols.shape", "springfem.starts"):
         monkeypatch.setattr(importlib.import_module(module), "relax", recording)
     scene = _series_scene(protocol)
     scene["output"] = {}

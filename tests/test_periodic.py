@@ -12,7 +12,7 @@ import springfem
 from springfem import geometry, lattices, linalg
 from springfem import periodic as P
 from springfem.newton import DirectSubproblem, newton
-from springfem.protocols.shape import flat_start
+from springfem.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])

@@ -62,7 +62,7 @@ def test_point_force_obeys_hooke():
 
 def test_radial_squeeze_shrinks_a_cylinder():
     lat = springfem.lattices.equilateral(6, 6)
-    from springfem.geometry import wrap_on_cylinder
+    from springfem.protocols.goals import wrap_on_cylinder
 
     x0, R = wrap_on_cylinder(lat.points, 1.5 * np.pi)
     centre = (0.0, 0.0, 0.0)

@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 import springfem
 from springfem import linalg
 from springfem.geometry import kabsch
-from springfem.protocols.shape import flat_start, relaxed_flat
+from springfem.starts import flat_start, relaxed_flat
 
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])
 

@@ -14,7 +14,6 @@ import pytest
 import springfem
 from springfem import lattices, linalg
 from springfem.progress import Progress
-from springfem.protocols.shape import flat_start
 from springfem.relax import MAXITER
 from springfem.scene import (
     TABLES,
@@ -26,6 +25,7 @@ from springfem.scene import (
     load_scene,
     run_scene,
 )
+from springfem.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))

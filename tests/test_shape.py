@@ -6,7 +6,9 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem import geometry, lattices
+from springfem import lattices
+from springfem.protocols import eta as eta_mod
+from springfem.protocols import goals
 from springfem.protocols.shape import GoalError, goal_eta, goal_start, shape
 
 
@@ -25,7 +27,7 @@ def random_rotation(rng):
 def test_sphere_placement_keeps_great_circle_distance_from_the_middle():
     lat = lattices.equilateral(7, 7)
     R = 3.0
-    x, theta_max = geometry.wrap_on_sphere(lat.points, R)
+    x, theta_max = goals.wrap_on_sphere(lat.points, R)
     d = lat.points[:, :2] - 0.5 * (lat.points[:, :2].max(0) + lat.points[:, :2].min(0))
     r = np.linalg.norm(d, axis=1)
     np.testing.assert_allclose(np.linalg.norm(x, axis=1), R, rtol=1e-14)
@@ -36,7 +38,7 @@ def test_sphere_placement_keeps_great_circle_distance_from_the_middle():
     np.testing.assert_allclose(np.arctan2(x[:, 1], x[:, 0])[r > 0],
                                np.arctan2(d[:, 1], d[:, 0])[r > 0], atol=1e-12)
     with pytest.raises(ValueError, match="hemisphere"):
-        geometry.wrap_on_sphere(lat.points, 0.99 * 2 * r.max() / np.pi)
+        goals.wrap_on_sphere(lat.points, 0.99 * 2 * r.max() / np.pi)
 
 
 def test_saddle_placement_is_a_geodesic_polar_map():
@@ -45,7 +47,7 @@ def test_saddle_placement_is_a_geodesic_polar_map():
     t = np.linspace(0.0, 4.0, 801)
     for direction in ([1.0, 0.0], [0.6, 0.8], [0.0, 1.0]):
         pts = np.vstack([t[:, None] * direction, -t[-1] * np.asarray(direction)[None]])
-        x, _ = geometry.wrap_on_saddle(pts, c)
+        x, _ = goals.wrap_on_saddle(pts, c)
         ray = x[:-1]
         assert np.allclose(ray[:, 2], c * (ray[:, 0] ** 2 - ray[:, 1] ** 2), atol=1e-13)
         chords = np.linalg.norm(np.diff(ray, axis=0), axis=1)
@@ -53,7 +55,7 @@ def test_saddle_placement_is_a_geodesic_polar_map():
         # a geodesic leaves the saddle point in the prescribed direction
         assert np.allclose(ray[1, :2] / np.linalg.norm(ray[1, :2]), direction, atol=1e-4)
     # x axis: the parabola z = c x^2, landing where its arc length is the distance
-    x, _ = geometry.wrap_on_saddle(np.array([[-4.0, 0.0], [4.0, 0.0]]), c)
+    x, _ = goals.wrap_on_saddle(np.array([[-4.0, 0.0], [4.0, 0.0]]), c)
     u = x[1, 0]
     arc = (2 * c * u * np.hypot(1, 2 * c * u) + np.arcsinh(2 * c * u)) / (4 * c)
     assert abs(x[1, 1]) < 1e-14 and arc == pytest.approx(4.0, rel=1e-10)
@@ -67,23 +69,23 @@ def test_feet_are_the_nearest_points():
     cap = R * np.stack([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), -np.cos(th)],
                        axis=-1).reshape(-1, 3)
     brute = np.sqrt(((p[:, None] - cap[None]) ** 2).sum(-1).min(1))
-    exact = np.linalg.norm(p - geometry.sphere_cap_foot(p, R, tm), axis=1)
+    exact = np.linalg.norm(p - goals.sphere_cap_foot(p, R, tm), axis=1)
     assert np.all(exact <= brute + 1e-12) and np.allclose(exact, brute, atol=1e-2)
     c, hw = 0.2, (3.0, 2.5)
     u, v = np.meshgrid(np.linspace(-hw[0], hw[0], 400), np.linspace(-hw[1], hw[1], 350))
     patch = np.column_stack([u.ravel(), v.ravel(), c * (u.ravel() ** 2 - v.ravel() ** 2)])
     brute = np.sqrt(((p[:, None] - patch[None]) ** 2).sum(-1).min(1))
-    exact = np.linalg.norm(p - geometry.saddle_foot(p, c, hw), axis=1)
+    exact = np.linalg.norm(p - goals.saddle_foot(p, c, hw), axis=1)
     assert np.all(exact <= brute + 1e-12) and np.allclose(exact, brute, atol=1e-2)
 
 
 def test_quadric_curvatures_of_goals():
     lat = lattices.equilateral(7, 7)
-    x, _ = geometry.wrap_on_saddle(lat.points, 0.05)
-    k, res = geometry.quadric_curvatures(x)
+    x, _ = goals.wrap_on_saddle(lat.points, 0.05)
+    k, res = eta_mod.quadric_curvatures(x)
     np.testing.assert_allclose(k, [-0.1, 0.1], atol=2e-3)
-    x, _ = geometry.wrap_on_sphere(lat.points, 20.0)
-    k, _ = geometry.quadric_curvatures(x)
+    x, _ = goals.wrap_on_sphere(lat.points, 20.0)
+    k, _ = eta_mod.quadric_curvatures(x)
     np.testing.assert_allclose(k, [0.05, 0.05], rtol=2e-2)  # biased up by the r^4 term
 
 
@@ -124,8 +126,8 @@ def test_alignment_is_not_fooled_by_a_flat_saddle_far_out():
     # flat sheet towards the flatter outskirts must not help (it would, on an unbounded saddle)
     lat = lattices.equilateral(7, 7)
     x_goal, goal = goal_start(lat, lat.points, "saddle", curvature=0.2)
-    foot = functools.partial(geometry.saddle_foot, c=0.2, half_widths=goal["half_widths"])
-    aligned, Z0 = geometry.align_to_surface(lat.points, foot, x_goal)
+    foot = functools.partial(goals.saddle_foot, c=0.2, half_widths=goal["half_widths"])
+    aligned, Z0 = eta_mod.align_to_surface(lat.points, foot, x_goal)
     def cost(p):
         return np.sum(np.linalg.norm(p - foot(p), axis=1) ** 2)
 
@@ -145,7 +147,7 @@ def test_cylinder_path_gives_the_eta_of_the_existing_function():
     new = shape(lat, surface="cylinder", angle=angle, bending="paper", edge_springs=0.1)
     old = shape(lat, bending="paper", edge_springs=0.1)  # the old signature and default angle
     rows = new["lattice"].point_data["row"]
-    direct = geometry.eta(new["x"], new["x_flat"], rows, new["R"], angle)["eta"]
+    direct = eta_mod.eta(new["x"], new["x_flat"], rows, new["R"], angle)["eta"]
     assert new["eta"] == old["eta"] == direct
     assert new["curvature"] == pytest.approx(1 / new["R"]) and new["angle"] == angle
     assert new["surface"] == "cylinder" and 0 < new["eta"] < 1

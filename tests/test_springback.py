@@ -5,6 +5,7 @@ import pytest
 
 import springfem
 from springfem.lattices import spring_lengths
+from springfem.protocols import goals
 from springfem.protocols import springback as sb_module
 from springfem.protocols.shape import shape
 from springfem.protocols.springback import fit_axis, springback
@@ -43,7 +44,7 @@ def _frames(path):
 
 def test_fit_axis_recovers_a_cylinder():
     lat = springfem.lattices.equilateral(5, 6)
-    x, R = springfem.geometry.wrap_on_cylinder(lat.points, 1.5 * np.pi)
+    x, R = goals.wrap_on_cylinder(lat.points, 1.5 * np.pi)
     x = x + np.array([0.0, 0.3, -0.7])
     point, radius = fit_axis(x)
     np.testing.assert_allclose(point[1:], [0.3, -0.7], atol=1e-12)

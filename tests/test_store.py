@@ -17,8 +17,8 @@ import springfem.protocols.hysteresis as hyst
 from springfem.cli import main
 from springfem.protocols.continuation import continuation
 from springfem.protocols.hysteresis import hysteresis
-from springfem.protocols.shape import relaxed_flat
 from springfem.scene import dumps_toml
+from springfem.starts import relaxed_flat
 from springfem.store import TIMING_FIELDS, Checkpoint, Store, task_id, write_atomic
 
 SCENE = {"lattice": {"type": "random", "size": 5}, "energy": {"bending": "paper"}}

@@ -8,8 +8,8 @@ import pytest
 import springfem
 from springfem.cli import main
 from springfem.protocols.bistability import survey
-from springfem.protocols.shape import relaxed_flat
 from springfem.scene import SceneError, dumps_toml, load_scene
+from springfem.starts import relaxed_flat
 from springfem.store import TIMING_FIELDS, Store
 from springfem.sweep import DaskExecutor, apply_params, expand, parse_param
 

@@ -46,8 +46,9 @@ import scipy.linalg as la
 from springfem import ensemble, lattices
 from springfem.geometry import kabsch
 from springfem.model import Model
-from springfem.protocols.shape import flat_start, wrapped_start
+from springfem.protocols.shape import wrapped_start
 from springfem.relax import relax
+from springfem.starts import flat_start
 
 __all__ = ["ENSEMBLES", "TOLERANCES", "reference", "flow_run", "realisation", "setup",
            "add_arguments", "run"]

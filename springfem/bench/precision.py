@@ -245,8 +245,9 @@ def prepare(scene):
         return model, cons, np.asarray(x0, dtype=float), {"protocol": "relax"}
     if kind != "shape":
         raise ValueError(f"scene protocol must be 'relax' or 'shape', got {kind!r}")
-    from springfem.protocols.shape import goal_start, relaxed_flat
+    from springfem.protocols.shape import goal_start
     from springfem.scene import _bending, _lattice
+    from springfem.starts import relaxed_flat
 
     bending, C, k_theta = _bending(s["energy"])
     lat, model, flat = relaxed_flat(

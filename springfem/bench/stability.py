@@ -46,7 +46,7 @@ import springfem
 from springfem import host
 from springfem import lattices as L
 from springfem.geometry import kabsch
-from springfem.protocols.shape import flat_start
+from springfem.starts import flat_start
 
 __all__ = ["Case", "Setup", "CASES", "RUNS", "run_case", "add_arguments", "run"]
 

@@ -399,7 +399,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
     Examples
     --------
     >>> import springfem
-    >>> from springfem.protocols.shape import relaxed_flat
+    >>> from springfem.starts import relaxed_flat
     >>> lat, model, res = relaxed_flat(springfem.lattices.puckered(5, 5), bending=None)
     >>> out = survey(model, res.x)
     >>> apex = lat.point_data["apex"]

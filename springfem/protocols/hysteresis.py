@@ -211,7 +211,7 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
     model : springfem.Model
     x : array_like, shape (N, 3)
         Start state (units of length), e.g. the relaxed flat sheet
-        (:func:`springfem.protocols.shape.relaxed_flat`). It is first moved rigidly into the
+        (:func:`springfem.starts.relaxed_flat`). It is first moved rigidly into the
         corner frame (:func:`corner_frame`).
     amplitude : float
         Largest imposed offset of the middle node, in lattice spacings ``a``.

@@ -9,18 +9,19 @@ Goal surfaces (``surface``), all opening towards +z with the middle of the sheet
 box at the goal's symmetry point:
 
 - ``"cylinder"`` (the study's goal), subtending ``angle``: the lattice is wrapped isometrically
-  around the x axis (:func:`springfem.geometry.wrap_on_cylinder`). eta exactly as docs/model.md
-  defines it (:func:`springfem.geometry.eta`): each row of nodes is averaged into one (y, z)
-  point (the cylinder is invariant along x), each profile is aligned to the goal arc by the
-  best 2D rotation + translation, and ``eta = sum Z_i^2 / sum Z0_i^2`` with ``Z_i`` the
-  distance of row point i to the nearest point of the arc (its ends included). The
+  around the x axis (:func:`springfem.protocols.goals.wrap_on_cylinder`). eta exactly as
+  docs/model.md defines it (:func:`springfem.protocols.eta.eta`): each row of nodes is
+  averaged into one (y, z) point (the cylinder is invariant along x), each profile is aligned
+  to the goal arc by the best 2D rotation + translation, and ``eta = sum Z_i^2 / sum Z0_i^2``
+  with ``Z_i`` the distance of row point i to the nearest point of the arc (its ends included). The
   reference study's wording is offered too (``eta_distance="corresponding"``: the distance to
   the point where the row was placed when wrapped; ``eta_fit="sum"``: the alignment minimises
   ``sum Z_i``), for the cylinder only.
 - ``"sphere"`` of ``curvature`` 1 / R and ``"saddle"`` z = c (x^2 - y^2) of ``curvature`` c
   (principal curvatures +-2c, Gaussian curvature -4c^2 at the saddle point). No isometric
   placement exists; both use the *geodesic polar map* about the middle of the sheet
-  (:func:`springfem.geometry.wrap_on_sphere`, :func:`springfem.geometry.wrap_on_saddle`):
+  (:func:`springfem.protocols.goals.wrap_on_sphere`,
+  :func:`springfem.protocols.goals.wrap_on_saddle`):
   every node keeps its distance from the middle, measured along the geodesic that leaves the
   symmetry point in the node's direction (on the sphere: the azimuthal equidistant map).
   Lengths across those rays shrink on the sphere by ``sin(r/R) / (r/R)`` and grow on the
@@ -31,7 +32,7 @@ box at the goal's symmetry point:
   saddle is almost flat far from the saddle point, and a flat sheet slid out there would fit
   it nearly perfectly: eta would lose its meaning.) A sphere cap beyond a hemisphere is
   rejected (the map would fold the sheet over itself); any saddle coefficient c > 0 fits.
-  eta generalises the cylinder's (:func:`springfem.geometry.surface_eta`): with no
+  eta generalises the cylinder's (:func:`springfem.protocols.eta.surface_eta`): with no
   translation symmetry to average over, every node is a point; each sheet is aligned to the
   goal by the best 3D rigid motion (least squares of the nearest-point distances, starts from
   the Kabsch fit onto the placed nodes and that fit turned over), and
@@ -52,12 +53,12 @@ import numpy as np
 
 from springfem import geometry
 from springfem.intersection import self_intersects
-from springfem.lattices import with_edge_springs
-from springfem.model import Model
+from springfem.protocols import eta, goals
 from springfem.relax import relax
+from springfem.starts import relaxed_flat
 
-__all__ = ["SURFACES", "GoalError", "flat_start", "relaxed_flat", "wrapped_start", "goal_start",
-           "check_eta_options", "goal_eta", "shape"]
+__all__ = ["SURFACES", "GoalError", "wrapped_start", "goal_start", "check_eta_options", "goal_eta",
+           "shape"]
 
 #: Goal surfaces of :func:`shape`.
 SURFACES = ("cylinder", "sphere", "saddle")
@@ -69,42 +70,6 @@ class GoalError(ValueError):
     def __init__(self, parameter, message):
         self.parameter = parameter
         super().__init__(f"{parameter}: {message}")
-
-
-def flat_start(lattice, noise=1e-3, seed=0):
-    """The lattice's points plus seeded out-of-plane noise of rms ``noise * a``, shape (N, 3)."""
-    if not np.isfinite(noise) or noise < 0:
-        raise ValueError(f"noise must be finite and >= 0, got {noise!r}")
-    rng = np.random.default_rng(seed)
-    x = np.array(lattice.points, dtype=float)
-    x[:, 2] += noise * lattice.a * rng.standard_normal(lattice.n_nodes)
-    return x
-
-
-def relaxed_flat(lattice, *, bending="paper", C=None, k_theta=None, edge_springs=0.0,
-                 noise=1e-3, seed=0, relax_options=None):
-    """Relax the sheet from flat plus noise, adding edge springs relaxed in that state.
-
-    Returns
-    -------
-    lattice : Lattice
-        The input lattice, with edge springs when ``edge_springs > 0``.
-    model : Model
-    result : RelaxResult
-        The relaxation of the flat sheet (its ``x`` is the relaxed flat state). With edge
-        springs, ``result.reference`` is the relaxation without them (whose end they are
-        relaxed in) and ``result.nit`` counts both.
-    """
-    opts = dict(relax_options or {})
-    model = Model(lattice, bending=bending, C=C, k_theta=k_theta)
-    res = relax(model, flat_start(lattice, noise, seed), **opts)
-    if edge_springs and edge_springs > 0:
-        lattice = with_edge_springs(lattice, ratio=edge_springs, reference=res.x)
-        model = Model(lattice, bending=bending, C=C, k_theta=k_theta)
-        ref = res
-        res = relax(model, ref.x, **opts)
-        res.update(reference=ref, nit=ref.nit + res.nit, nfactor=ref.nfactor + res.nfactor)
-    return lattice, model, res
 
 
 def _scaled_flat(lattice, x_flat):
@@ -134,7 +99,7 @@ def wrapped_start(lattice, x_flat, angle):
     """
     if not 0 < angle <= 2 * np.pi:
         raise ValueError(f"angle must lie in (0, 2 pi], got {angle!r}")
-    return geometry.wrap_on_cylinder(_scaled_flat(lattice, x_flat), angle)
+    return goals.wrap_on_cylinder(_scaled_flat(lattice, x_flat), angle)
 
 
 def _check_goal(surface, angle, curvature):
@@ -164,8 +129,8 @@ def check_eta_options(surface, distance, fit):
     """GoalError (naming ``eta`` or ``fit``) for an unknown reading of eta, or one that the
     surface does not offer: only the cylinder's row profile has the ``"corresponding"``
     distance and the ``"sum"`` fit."""
-    for key, value, choices, default in (("eta", distance, geometry.ETA_DISTANCES, "nearest"),
-                                         ("fit", fit, geometry.ETA_FITS, "least-squares")):
+    for key, value, choices, default in (("eta", distance, eta.ETA_DISTANCES, "nearest"),
+                                         ("fit", fit, eta.ETA_FITS, "least-squares")):
         if value not in choices:
             raise GoalError(key, f"expected one of {', '.join(map(repr, choices))}, "
                                  f"got {value!r}")
@@ -210,11 +175,11 @@ def goal_start(lattice, x_flat, surface="cylinder", *, angle=None, curvature=Non
     goal = {"surface": surface, "angle": None, "curvature": curvature}
     if surface == "sphere":
         try:
-            x, theta_max = geometry.wrap_on_sphere(flat, 1.0 / curvature)
+            x, theta_max = goals.wrap_on_sphere(flat, 1.0 / curvature)
         except ValueError as err:
             raise GoalError("curvature", f"{curvature!r} does not fit: {err}") from None
         return x, {**goal, "R": 1.0 / curvature, "theta_max": theta_max}
-    x, half_widths = geometry.wrap_on_saddle(flat, curvature)
+    x, half_widths = goals.wrap_on_saddle(flat, curvature)
     return x, {**goal, "R": None, "half_widths": half_widths}
 
 
@@ -233,15 +198,15 @@ def goal_eta(x_shaped, x_flat, rows, goal, x_goal, *, distance="nearest", fit="l
         The placed start (starts of the 3D alignments; not used for the cylinder).
     distance : {"nearest", "corresponding"}
         Cylinder only (the sphere and saddle take ``"nearest"``): see
-        :func:`springfem.geometry.eta`.
+        :func:`springfem.protocols.eta.eta`.
     fit : {"least-squares", "sum"}
         Cylinder only (the sphere and saddle take ``"least-squares"``).
 
     Returns
     -------
     dict
-        ``eta``, ``Z``, ``Z0``: per row for the cylinder (:func:`springfem.geometry.eta`), per
-        node for the sphere and the saddle (:func:`springfem.geometry.surface_eta`).
+        ``eta``, ``Z``, ``Z0``: per row for the cylinder (:func:`springfem.protocols.eta.eta`),
+        per node for the sphere and the saddle (:func:`springfem.protocols.eta.surface_eta`).
 
     Raises
     ------
@@ -250,15 +215,15 @@ def goal_eta(x_shaped, x_flat, rows, goal, x_goal, *, distance="nearest", fit="l
     """
     check_eta_options(goal["surface"], distance, fit)
     if goal["surface"] == "cylinder":
-        return geometry.eta(x_shaped, x_flat, rows, goal["R"], goal["angle"], distance=distance,
+        return eta.eta(x_shaped, x_flat, rows, goal["R"], goal["angle"], distance=distance,
                             fit=fit)
     if goal["surface"] == "sphere":
-        foot = functools.partial(geometry.sphere_cap_foot, R=goal["R"],
+        foot = functools.partial(goals.sphere_cap_foot, R=goal["R"],
                                  theta_max=goal["theta_max"])
     else:
-        foot = functools.partial(geometry.saddle_foot, c=goal["curvature"],
+        foot = functools.partial(goals.saddle_foot, c=goal["curvature"],
                                  half_widths=goal["half_widths"])
-    return geometry.surface_eta(x_shaped, x_flat, foot, x_goal)
+    return eta.surface_eta(x_shaped, x_flat, foot, x_goal)
 
 
 def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="paper", C=None,
@@ -289,7 +254,7 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
     method : str
         Minimiser for both relaxations (default the physical gradient flow).
     eta_distance, eta_fit : str
-        The reading of eta (:func:`springfem.geometry.eta`): ``"nearest"`` or
+        The reading of eta (:func:`springfem.protocols.eta.eta`): ``"nearest"`` or
         ``"corresponding"``, ``"least-squares"`` or ``"sum"``; the non-defaults for the
         cylinder only.
     **relax_options
@@ -306,7 +271,7 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
         ``x_start``, ``x`` (shaped relaxed), ``flat`` and ``shaped`` (RelaxResults), ``Z``,
         ``Z0`` (per row for the cylinder, per node otherwise), ``fit_curvatures`` (dict
         ``flat``, ``goal``, ``shaped`` -> the principal curvatures (2,) of
-        :func:`springfem.geometry.quadric_curvatures` of the relaxed flat sheet, the placed
+        :func:`springfem.protocols.eta.quadric_curvatures` of the relaxed flat sheet, the placed
         start and the relaxed shaped sheet: where eta says how far, these say which way),
         ``self_intersecting`` (the shaped sheet passes through itself,
         :func:`springfem.intersection.self_intersects`), ``time_s``.
@@ -341,7 +306,7 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
         "shaped": shaped, "Z": m["Z"], "Z0": m["Z0"],
         "profile": m.get("profile"), "profile0": m.get("profile0"),
         "self_intersecting": self_intersects(shaped.x, lattice.triangles),
-        "fit_curvatures": {name: geometry.quadric_curvatures(x)[0] for name, x in
+        "fit_curvatures": {name: eta.quadric_curvatures(x)[0] for name, x in
                            (("flat", flat.x), ("goal", x_start), ("shaped", shaped.x))},
         "time_s": time.perf_counter() - t0,
     }

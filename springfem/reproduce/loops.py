@@ -13,7 +13,7 @@ import numpy as np
 
 from springfem import ensemble, io, lattices
 from springfem.protocols.hysteresis import hysteresis
-from springfem.protocols.shape import relaxed_flat, shape
+from springfem.protocols.shape import shape
 from springfem.protocols.springback import CONTACT_RANGE, CONTACT_STIFFNESS, springback
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
@@ -24,6 +24,7 @@ from springfem.reproduce._report import (
     timed,
     write_outputs,
 )
+from springfem.starts import relaxed_flat
 
 __all__ = ["hysteresis_task", "springback_task", "hysteresis_experiment",
            "springback_experiment"]

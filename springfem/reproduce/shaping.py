@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import ensemble, geometry, io, lattices
+from springfem import ensemble, io, lattices
+from springfem.protocols import eta
 from springfem.protocols.shape import shape
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
@@ -52,14 +53,14 @@ EDGE = 0.1
 #: The four readings of eta (``eta_<distance>_<fit>``): nearest or corresponding distance,
 #: least-squares (``lsq``) or sum fit; ``eta`` itself is the first, nearest + least-squares.
 ETA_READINGS = {f"eta_{d}_{'lsq' if f == 'least-squares' else f}": (d, f)
-                for d in geometry.ETA_DISTANCES for f in geometry.ETA_FITS}
+                for d in eta.ETA_DISTANCES for f in eta.ETA_FITS}
 
 
 def eta_readings(r):
     """eta of one shaped sheet (a :func:`shape` result, cylinder) in all four readings."""
     rows = np.asarray(r["lattice"].point_data["row"])
-    return {key: float(geometry.eta(r["x"], r["x_flat"], rows, r["R"], r["angle"],
-                                    distance=d, fit=f)["eta"])
+    return {key: float(eta.eta(r["x"], r["x_flat"], rows, r["R"], r["angle"],
+                               distance=d, fit=f)["eta"])
             for key, (d, f) in ETA_READINGS.items()}
 
 

@@ -16,10 +16,10 @@ from springfem import ensemble, io, lattices, periodic
 from springfem.model import Model
 from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
 from springfem.perimeter import NODE_CLASSES, node_classes
-from springfem.protocols.shape import flat_start
 from springfem.relax import relax
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import Report, Timer, markdown_table, timed, write_outputs
+from springfem.starts import flat_start
 
 __all__ = ["floppy_experiment", "bulk_task", "bulk_modulus_experiment", "CELLS"]
 
