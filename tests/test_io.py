@@ -38,7 +38,7 @@ def state(sheet):
 
 
 def reference_spring_values(lat, x):
-    """Strain and energy by a plain loop, independent of io.py's vectorised code."""
+    """Strain and energy by a plain loop, independent of springfem.io's vectorised code."""
     strain, energy = [], []
     for (i, j), l0, k in zip(lat.springs, lat.rest_length, lat.stiffness):
         L = math.dist(x[i], x[j])
@@ -164,7 +164,7 @@ def test_a_failed_write_leaves_the_previous_files(tmp_path, sheet, state, monkey
         Path(filename).write_bytes(b"<VTKFile half")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(io.meshio, "write", full_disk)
+    monkeypatch.setattr(meshio, "write", full_disk)
     with pytest.raises(OSError, match="No space"):
         io.write_vtu(path, sheet, x)
     assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before

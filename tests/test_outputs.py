@@ -5,6 +5,7 @@ import json
 import os
 import stat
 
+import meshio
 import numpy as np
 import pytest
 
@@ -87,7 +88,7 @@ def test_a_failed_write_keeps_the_numbers_and_the_old_file_and_exits_1(tmp_path,
             f.write(b"<VTKFile")
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(springfem.io.meshio, "write", full_disk)
+    monkeypatch.setattr(meshio, "write", full_disk)
     assert main(["run", path, "--out", str(out), "--json", "-q"]) == 1
     stdout, err = capsys.readouterr()
     result = json.loads(stdout)  # the numbers are printed all the same
