@@ -16,7 +16,7 @@ that leaves it in direction u. Distances from the middle are kept exactly; lengt
 rays shrink on the sphere (by sin(r / R) / (r / R)) and grow on the saddle (negative Gaussian
 curvature -4 c^2 at the saddle point). Each goal is bounded by the placed sheet, and
 :func:`sphere_cap_foot` and :func:`saddle_foot` give the nearest points of the bounded goal
-(the cylinder's arc is in :func:`springfem.protocols.eta.arc_distance`).
+(the distance to the cylinder's arc is :func:`springfem.protocols.eta.arc_distance`).
 
 Shapes: ``points2d`` (N, 2) or (N, 3) flat positions (a third column is ignored); ``x``
 (N, 3) positions, units of length.
