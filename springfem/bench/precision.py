@@ -251,7 +251,8 @@ def prepare(scene):
         return model, cons, np.asarray(x0, dtype=float), {"protocol": "relax"}
     if kind != "shape":
         raise ValueError(f"scene protocol must be 'relax' or 'shape', got {kind!r}")
-    from springfem.protocols.shape import goal_start, relaxed_flat
+    from springfem.protocols.shape import goal_start
+    from springfem.starts import relaxed_flat
 
     lat, model, flat = relaxed_flat(
         build_lattice(s), **bending_options(s), edge_springs=s["energy"]["edge_springs"],

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from springfem import geometry
+from springfem.protocols import eta
 from springfem.protocols.bistability import flip, interior_rings
 from springfem.scene.build import Counter, Outcome, relax_options, run_relax
 from springfem.scene.checks import SceneError, node, positive
@@ -59,7 +59,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     i = flip_node(lat, lat.points, p["node"])
     r = flip(model, x, i, flip_tol=p["flip_tol"], n_top=10, progress=counter,
              **relax_options(scene))
-    k0, k1 = (geometry.quadric_curvatures(y)[0] for y in (x, r["x"]))
+    k0, k1 = (eta.quadric_curvatures(y)[0] for y in (x, r["x"]))
     out.update(nit=counter.calls, node=i, flipped=bool(r["flipped"]),
                node_displacement=r["node_displacement"],
                energy_before=r["energy_before"], energy_after=r["energy_after"],

@@ -124,7 +124,7 @@ def build_parts(scene, callback=None):
         :class:`~springfem.result.RelaxResult` of the sheet relaxed without its edge
         springs (None without edge springs).
     """
-    from springfem.protocols.shape import flat_start, relaxed_flat
+    from springfem.starts import flat_start, relaxed_flat
 
     s = load_scene(scene)
     lat = build_lattice(s)
