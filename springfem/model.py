@@ -8,7 +8,7 @@ import numpy as np
 
 from springfem.assembly import Assembler, Term
 from springfem.contact import contact_kernel
-from springfem.elements import bars, hinges
+from springfem.terms import sheet_terms
 
 __all__ = ["Model", "BENDING"]
 
@@ -28,8 +28,9 @@ class Model:
         ``C / (offset + n1 . n2)`` (the reference study's form); ``"dihedral"``:
         ``1/2 k_theta (theta - theta0)^2``. None or ``"none"``: no hinges are built.
     C : float, optional
-        Paper-hinge constant in units of k a^2. Default ``k a^2 / 3000`` with ``k`` the
-        mean stiffness of the mesh-edge springs and ``a`` the lattice spacing.
+        Paper-hinge constant in units of k a^2. Default ``k a^2 / 3000``
+        (:mod:`springfem.terms`) with ``k`` the mean stiffness of the mesh-edge springs and
+        ``a`` the lattice spacing.
     k_theta : float or array_like of shape (H,), optional
         Dihedral-hinge stiffness (units of k a^2 per rad^2). Default 1e-3 k a^2.
     theta0 : float or array_like of shape (H,), optional
@@ -62,25 +63,12 @@ class Model:
         self.n_nodes = lattice.n_nodes
         mesh_k = lattice.stiffness[lattice.spring_kind == 0]
         k_ref = float(np.mean(mesh_k)) if len(mesh_k) else 1.0
-        self.C = None
-        self.k_theta = None
-        self.theta0 = None
-        built = [Term("bars", lattice.springs, bars.evaluate,
-                      (lattice.stiffness, lattice.rest_length))]
-        if self.bending is not None:
-            nodes = lattice.hinges()
-            if self.bending == "paper":
-                self.C = _positive("C", k_ref * lattice.a**2 / 3000 if C is None else C)
-                built.append(Term("paper hinges", nodes, hinges.paper_evaluate, (self.C,),
-                                  {"offset": float(offset)}))
-            else:
-                self.k_theta = _positive("k_theta", 1e-3 * k_ref * lattice.a**2
-                                         if k_theta is None else k_theta)
-                if theta0 is None:
-                    theta0 = hinges.dihedral_angle(lattice.points[nodes]) if len(nodes) else 0.0
-                self.theta0 = np.broadcast_to(np.asarray(theta0, dtype=float), (len(nodes),))
-                built.append(Term("dihedral hinges", nodes, hinges.dihedral_evaluate,
-                                  (self.k_theta, self.theta0)))
+        built, hinge = sheet_terms(
+            lattice.springs, lattice.stiffness, lattice.rest_length, bending=self.bending,
+            hinge_nodes=lattice.hinges() if self.bending is not None else None,
+            points=lattice.points, k_ref=k_ref, a=lattice.a, C=C, k_theta=k_theta,
+            theta0=theta0, offset=offset)
+        self.C, self.k_theta, self.theta0 = hinge["C"], hinge["k_theta"], hinge["theta0"]
         self.extra_terms = list(terms)
         self.terms = built + self.extra_terms
         self.contact = contact
@@ -156,9 +144,3 @@ class Model:
         names = ", ".join(f"{t.name} ({t.n_elem})" for t in self.terms)
         return f"Model({self.n_nodes} nodes: {names})"
 
-
-def _positive(name, value):
-    value = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(value)) or np.any(value <= 0):
-        raise ValueError(f"{name} must be positive and finite")
-    return float(value) if value.ndim == 0 else value

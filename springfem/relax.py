@@ -10,7 +10,7 @@ from springfem import linalg
 from springfem.constraints import Constraints, Problem
 from springfem.threads import blas_threads, threads_for
 
-__all__ = ["relax", "force_unit", "absolute_gtol", "METHODS", "MAXITER", "GTOL"]
+__all__ = ["relax", "is_problem", "force_unit", "absolute_gtol", "METHODS", "MAXITER", "GTOL"]
 
 METHODS = ("newton", "flow", "lbfgs", "fire", "plbfgs")
 
@@ -58,21 +58,48 @@ def absolute_gtol(model, gtol=GTOL, gtol_abs=None):
     -------
     float
     """
+    return _absolute(force_unit(model), gtol, gtol_abs)
+
+
+def _absolute(unit, gtol, gtol_abs):
+    """``gtol_abs`` when given, else ``gtol`` times the force unit; both checked positive."""
     for name, v in (("gtol", gtol), ("gtol_abs", gtol_abs)):
         if v is not None and not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be positive, got {v!r}")
     if gtol_abs is not None:
         return float(gtol_abs)
-    return float(gtol) * force_unit(model)
+    return float(gtol) * unit
+
+
+def _unit(problem):
+    """The force unit of a problem: its own, or that of the model it restricts."""
+    unit = getattr(problem, "force_unit", None)
+    return force_unit(problem.model) if unit is None else unit
+
+
+def is_problem(obj):
+    """True for a prebuilt problem (``n``, ``scale``, ``evaluate``, ``full``, ``force_unit``).
+
+    :func:`relax` relaxes such an object as it is instead of building a
+    :class:`springfem.constraints.Problem` from a model.
+    """
+    return all(hasattr(obj, name) for name in ("n", "scale", "evaluate", "full", "force_unit"))
 
 
 def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=GTOL,
           gtol_abs=None, maxiter=None, callback=None, **options):
-    """Relax a model to a nearby local minimum of its energy.
+    """Relax a model (or a prebuilt problem) to a nearby local minimum of its energy.
 
     Parameters
     ----------
-    model : springfem.Model
+    model : springfem.Model or problem
+        The energy. A *prebuilt problem* is any object with the interface of
+        :class:`springfem.constraints.Problem` (see :func:`is_problem`): ``n`` (number of
+        unknowns), ``scale`` (typical length), ``evaluate(u, order) -> (E, g, H)`` over the
+        unknowns ``u`` (shape (n,)), ``full(u)`` (node positions) and ``force_unit`` (the
+        unit ``gtol`` is measured in), e.g. :class:`springfem.periodic.PeriodicProblem`.
+        It is relaxed from ``u = 0`` (its own base state); ``x0`` and ``constraints`` must
+        then be None, and ``gtol`` is not checked against round-off.
     x0 : array_like, shape (N, 3) or (3N,), optional
         Start positions (default: the lattice's points).
     method : {"newton", "flow", "lbfgs", "fire", "plbfgs"}
@@ -111,7 +138,8 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         ``rtol``, ``basin``, ``dt``, ``extrapolate`` and ``steps`` (``"pcg"`` or
         ``"direct"``) (flow); ``ordering`` (cholmod);
         ``maxcor`` (lbfgs, plbfgs); ``refactor_every``, ``maxstep`` (plbfgs); ``dt``, ``dt_max``
-        (fire).
+        (fire); ``escape_saddles`` (newton, default True: step off saddles; False accepts
+        any stationary point, see :func:`springfem.newton.newton`).
 
     Returns
     -------
@@ -121,6 +149,13 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if is_problem(model):
+        if x0 is not None or constraints is not None:
+            raise ValueError("a prebuilt problem carries its start and constraints: pass "
+                             "x0=None and constraints=None")
+        gtol = _absolute(model.force_unit, gtol, gtol_abs)
+        with blas_threads(threads_for(model.n)):
+            return _solve(model, method, backend, gtol, maxiter, callback, options)
     gtol = absolute_gtol(model, gtol, gtol_abs)  # what the solvers receive: absolute
     if x0 is None:
         x0 = model.lattice.points
@@ -157,6 +192,8 @@ def _solve(problem, method, backend, gtol, maxiter, callback, options):
     factor, subproblem = _linear_algebra(backend, options, problem)
     kw = {k: options.pop(k) for k in ("radius", "max_radius") if k in options}
     if method == "newton":
+        if "escape_saddles" in options:
+            kw["escape_saddles"] = bool(options.pop("escape_saddles"))
         if options:
             raise TypeError(f"unknown options for newton: {sorted(options)}")
         from springfem.newton import newton
@@ -209,7 +246,7 @@ def _linear_algebra(backend, options, problem):
     lagged = {k: options.pop(k) for k in ("refresh", "cg_iterations") if k in options}
     if "cg_iterations" in lagged:
         lagged["maxiter"] = lagged.pop("cg_iterations")
-    lagged["force_unit"] = force_unit(problem.model)
+    lagged["force_unit"] = _unit(problem)
     factor = _factor(backend, options, problem)
     if backend == "krylov":
         from springfem import krylov
@@ -226,7 +263,8 @@ def _factor(backend, options, problem):
         from springfem import krylov
 
         kopts = {k: options.pop(k) for k in ("cg_tol", "cg_maxiter") if k in options}
-        if problem.constraints.selection_only:
+        if getattr(problem, "constraints", None) is not None and \
+                problem.constraints.selection_only:
             # Rigid-body modes of the start as AMG near-null space: 2-3x fewer CG iterations
             # than translations alone on thin sheets (benchmarks/krylov.py).
             kopts["near_null"] = krylov.rigid_body_modes(problem.x_base, dofs=problem.free_dofs)
