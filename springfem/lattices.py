@@ -1046,3 +1046,6 @@ def _second_shell_keys(lattice, max_length):
     pairs = pairs[np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) < max_length]
     key = np.unique(_edge_keys(pairs, n))
     return key[~np.isin(key, _edge_keys(e, n))]
+
+colour = _colour  # public name
+puckered_rest = _puckered_rest  # public name

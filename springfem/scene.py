@@ -52,6 +52,7 @@ from springfem import io, lattices, linalg
 from springfem.constraints import Constraints
 from springfem.model import Model
 from springfem.relax import GTOL, MAXITER, METHODS, absolute_gtol, force_unit, relax
+from springfem.terms import C_DEFAULT, K_THETA_DEFAULT
 
 __all__ = ["SceneError", "load_scene", "build_lattice", "build", "run_scene", "dumps_scene",
            "dumps_toml",
@@ -105,11 +106,6 @@ _PROTOCOL_KEYS = {"type": None, "surface": ("shape",), "eta": ("shape",), "fit":
                   "tol": ("bistability", "flip"), "kick": ("bistability",),
                   "trials": ("bistability",), "seed": ("bistability",)}
 _OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
-
-K_THETA_DEFAULT = 1e-3
-"""Default dihedral-hinge stiffness, in units of k a^2 (the default of :class:`Model`)."""
-C_DEFAULT = 1.0 / 3000.0
-"""Default paper-hinge constant, in units of k a^2."""
 
 
 def _flow_default(name):
@@ -1199,7 +1195,7 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     t0 = time.perf_counter()
     s = load_scene(scene)
     if s["protocol"]["type"] == "bulk-modulus":
-        from springfem.periodic import run_bulk_modulus_scene
+        from springfem.protocols.bulk_modulus import run_bulk_modulus_scene
 
         result = {"protocol": "bulk-modulus", **run_bulk_modulus_scene(s)}
         result.update(time_s=time.perf_counter() - t0, files={})

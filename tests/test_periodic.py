@@ -12,6 +12,7 @@ import springfem
 from springfem import geometry, lattices, linalg
 from springfem import periodic as P
 from springfem.newton import DirectSubproblem, newton
+from springfem.protocols import bulk_modulus as B
 from springfem.protocols.shape import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -36,7 +37,7 @@ def moduli():
     def get(name, cells=(1, 1), max_strain=3e-3, tension_only=True):
         key = (name, cells, max_strain, tension_only)
         if key not in cache:
-            cache[key] = P.bulk_modulus(builders[name](cells), max_strain=max_strain,
+            cache[key] = B.bulk_modulus(builders[name](cells), max_strain=max_strain,
                                         tension_only=tension_only)
         return cache[key]
 
@@ -279,11 +280,11 @@ def test_supercell_buckling_under_compression_halves_the_range():
     value, an independent route), and says so."""
     cell = P.puckered_cell((2, 2), rotate=False)
     with pytest.warns(P.PeriodicWarning, match="not quadratic"):
-        kept = P.bulk_modulus(cell, route="strain", tension_only=False, halvings=0)
+        kept = B.bulk_modulus(cell, route="strain", tension_only=False, halvings=0)
     assert kept["fit_residual"] > 1e-2 and kept["max_strain_used"] == 3e-3
     assert kept["K_strain"] < 0.8 * kept["K_strain_linear"]
     with pytest.warns(P.PeriodicWarning, match="halving the range to 0.0015"):
-        halved = P.bulk_modulus(cell, route="strain", tension_only=False)
+        halved = B.bulk_modulus(cell, route="strain", tension_only=False)
     assert halved["max_strain_used"] == 1.5e-3 and len(halved["strain_ranges"]) == 2
     assert halved["strain_ranges"][0] == [3e-3, kept["fit_residual"]]
     assert halved["fit_residual"] < 1e-3
@@ -291,7 +292,7 @@ def test_supercell_buckling_under_compression_halves_the_range():
     # the default, stretching only as the study does: no buckling, no halving
     with warnings.catch_warnings():
         warnings.simplefilter("error", P.PeriodicWarning)
-        stretched = P.bulk_modulus(cell, route="strain")
+        stretched = B.bulk_modulus(cell, route="strain")
     assert stretched["max_strain_used"] == 3e-3 and len(stretched["strain_ranges"]) == 1
     assert rel(stretched["K_strain"], kept["K_strain_linear"]) < 1e-5
     assert min(stretched["strain_areas"]) == pytest.approx(stretched["area"], rel=1e-12)
@@ -299,10 +300,10 @@ def test_supercell_buckling_under_compression_halves_the_range():
 
 def test_halving_is_bounded(monkeypatch):
     # a fit that is never smooth: the range is halved `halvings` times, then a warning
-    fit = P._fit
-    monkeypatch.setattr(P, "_fit", lambda t, y, degree=2: (fit(t, y, degree)[0], 0.5))
+    fit = B._fit
+    monkeypatch.setattr(B, "_fit", lambda t, y, degree=2: (fit(t, y, degree)[0], 0.5))
     with pytest.warns(P.PeriodicWarning) as record:
-        out = P.bulk_modulus(P.equilateral_cell(), route="both", halvings=2)
+        out = B.bulk_modulus(P.equilateral_cell(), route="both", halvings=2)
     assert [r[0] for r in out["strain_ranges"]] == [3e-3, 1.5e-3, 7.5e-4]
     assert out["max_strain_used"] == 7.5e-4 and out["fit_residual"] == 0.5
     assert sum("halving" in str(w.message) for w in record) == 2
@@ -310,7 +311,7 @@ def test_halving_is_bounded(monkeypatch):
     # the strain range sampled at the last try: stretches up to 0.075 %
     assert max(out["strain_areas"]) / out["area"] == pytest.approx(1.00075**2, rel=1e-12)
     with pytest.raises(ValueError, match="halvings"):
-        P.bulk_modulus(P.equilateral_cell(), halvings=-1)
+        B.bulk_modulus(P.equilateral_cell(), halvings=-1)
 
 
 def test_supercell_ground_state_is_the_tiled_primitive_state():
@@ -357,7 +358,7 @@ def test_apex_height_of_periodic_and_large_finite_sheets_agree(rotate):
 
 
 def test_run_bulk_modulus_scene_returns_json():
-    out = P.run_bulk_modulus_scene({
+    out = B.run_bulk_modulus_scene({
         "lattice": {"type": "puckered", "periodic": True, "cells": [2, 2], "rotate": False,
                     "a_m": 1.1, "a_l": 1.1},
         "energy": {"k": 2.0},
@@ -369,26 +370,26 @@ def test_run_bulk_modulus_scene_returns_json():
     assert out["area_per_cell"] == pytest.approx(3 * SQRT3 / 2, rel=1e-9)
     assert out["ground_energy"] < 1e-18
     assert (out["max_strain_used"], out["tension_only"]) == (3e-3, True)
-    only = P.run_bulk_modulus_scene({"lattice": {"type": "equilateral", "periodic": True},
+    only = B.run_bulk_modulus_scene({"lattice": {"type": "equilateral", "periodic": True},
                                      "protocol": {"route": "pressure"}})
     assert only["K_strain"] is None and rel(only["K_pressure"], K_EQUILATERAL) < 1e-3
     with pytest.raises(ValueError, match="periodic"):
-        P.run_bulk_modulus_scene({"lattice": {"type": "equilateral"}})
+        B.run_bulk_modulus_scene({"lattice": {"type": "equilateral"}})
     with pytest.raises(ValueError, match="type"):
-        P.run_bulk_modulus_scene({"lattice": {"type": "random", "periodic": True}})
+        B.run_bulk_modulus_scene({"lattice": {"type": "random", "periodic": True}})
 
 
 def test_scene_strain_keys_reach_bulk_modulus(monkeypatch):
     seen = []
-    real = P.bulk_modulus
-    monkeypatch.setattr(P, "bulk_modulus", lambda *a, **kw: seen.append(kw) or real(*a, **kw))
+    real = B.bulk_modulus
+    monkeypatch.setattr(B, "bulk_modulus", lambda *a, **kw: seen.append(kw) or real(*a, **kw))
     base = {"lattice": {"type": "equilateral", "periodic": True}}
-    out = P.run_bulk_modulus_scene({**base, "protocol": {"tension_only": False,
+    out = B.run_bulk_modulus_scene({**base, "protocol": {"tension_only": False,
                                                          "max_strain": 2e-3, "n_points": 3}})
     assert seen[-1]["tension_only"] is False and seen[-1]["max_strain"] == 2e-3
     assert seen[-1]["n_points"] == 3 and out["tension_only"] is False
     assert out["strain_ranges"][0][0] == 2e-3
-    P.run_bulk_modulus_scene(base)
+    B.run_bulk_modulus_scene(base)
     assert seen[-1]["tension_only"] is True and seen[-1]["max_strain"] == 3e-3
 
 
@@ -399,7 +400,7 @@ EXAMPLES = sorted((ROOT / "examples").glob("bulk-modulus-*.toml"))
 def test_bulk_modulus_examples_run(path):
     scene = tomllib.loads(path.read_text())
     assert scene["protocol"]["type"] == "bulk-modulus" and scene["lattice"]["periodic"]
-    out = P.run_bulk_modulus_scene(scene)
+    out = B.run_bulk_modulus_scene(scene)
     assert out["converged"] and out["fit_residual"] < 1e-2
     assert out["K_strain"] > 0 and out["K_pressure"] > 0
 

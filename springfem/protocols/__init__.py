@@ -3,7 +3,7 @@
 Each protocol is a module (``springfem.protocols.shape``, ...), imported on first use.
 """
 
-_MODULES = ("bistability", "continuation", "hysteresis", "shape", "springback")
+_MODULES = ("bistability", "bulk_modulus", "continuation", "hysteresis", "shape", "springback")
 
 
 def __getattr__(name):

@@ -5,7 +5,7 @@ Newton to round-off): every coordinate's projection onto the floppy subspace and
 whole null space (:func:`springfem.modes.floppy_modes`), summarised per node class and per
 corner (:func:`springfem.modes.floppiness_by_class`), drawn as one box per node, and the
 Maxwell-Calladine count. ``bulk-modulus``: the periodic cells of :mod:`springfem.periodic`,
-both routes (:func:`springfem.periodic.bulk_modulus`).
+both routes (:func:`springfem.protocols.bulk_modulus.bulk_modulus`).
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from springfem import ensemble, io, lattices, periodic
 from springfem.model import Model
 from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
 from springfem.perimeter import NODE_CLASSES, node_classes
+from springfem.protocols.bulk_modulus import bulk_modulus
 from springfem.protocols.shape import flat_start
 from springfem.relax import relax
 from springfem.reproduce._plot import figure, label_axes
@@ -148,7 +149,7 @@ def bulk_task(params):
     cells = (int(params["cells"]), int(params["cells"]))
     cell = (periodic.equilateral_cell(cells) if spec is None
             else periodic.puckered_cell(cells, **spec))
-    r = periodic.bulk_modulus(cell, route="both", max_strain=max_strain, seed=int(params["seed"]))
+    r = bulk_modulus(cell, route="both", max_strain=max_strain, seed=int(params["seed"]))
     return {"K_strain": r["K_strain"], "K_pressure": r["K_pressure"],
             "K_strain_linear": float(r["K_strain_linear"]),
             "K_pressure_linear": float(r["K_pressure_linear"]),
