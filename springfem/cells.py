@@ -38,11 +38,11 @@ _DIRECTIONS = np.array([[1, 0], [0, 1], [-1, 1]])
 
 
 def _positive(value, name):
-    """Check a finite positive real number and return it as float."""
-    if isinstance(value, bool) or not isinstance(value, Real) or not np.isfinite(value):
-        raise ValueError(f"{name} must be a finite positive number, got {value!r}")
-    if value <= 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
+    """A finite positive real number as float; ValueError naming ``name`` otherwise."""
+    real = isinstance(value, Real) and not isinstance(value, bool) and np.isfinite(value)
+    if not (real and value > 0):
+        wanted = "positive" if real else "a finite positive number"
+        raise ValueError(f"{name} must be {wanted}, got {value!r}")
     return float(value)
 
 

@@ -420,3 +420,29 @@ def test_scene_n_points_minimum_follows_tension_only():
     assert (p["n_points"], p["tension_only"]) == (3, False)
     assert load_scene({"lattice": lattice,
                        "protocol": {"type": "bulk-modulus"}})["protocol"]["tension_only"]
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_relax_takes_a_prebuilt_periodic_problem(backend):
+    """relax on a PeriodicProblem runs the same Newton as the explicit wiring and relax_cell."""
+    cell = P.puckered_cell((2, 1))
+    x0 = P.ground_start(cell)
+    by_cell = P.relax_cell(cell, "free", x0=x0, backend=backend)
+    pr = P.PeriodicProblem(cell, x0, box="free")
+    by_relax = springfem.relax(pr, backend=backend, subproblem="exact", gtol_abs=1e-10,
+                               escape_saddles=False)
+    pr2 = P.PeriodicProblem(cell, x0, box="free")
+    wired = newton(pr2, np.zeros(pr2.n), DirectSubproblem(linalg.make_factor(backend)),
+                   gtol=1e-10, maxiter=1000, escape_saddles=False)
+    assert by_cell.converged and by_cell.nit > 2
+    for res in (by_relax, wired):
+        assert res.nit == by_cell.nit and res.nfactor == by_cell.nfactor
+        assert np.array_equal(res.x, by_cell.x) and np.array_equal(res.u, by_cell.u)
+    # a relative gtol is in units of the problem's k a
+    small = P.puckered_cell(k=4.0, a=0.5)
+    stiff = P.PeriodicProblem(small, P.ground_start(small), box="free")
+    assert stiff.force_unit == pytest.approx(2.0, rel=1e-15)
+    res = springfem.relax(stiff, backend=backend, gtol=1e-9)
+    assert res.converged and res.grad_norm <= 1e-9 * 2.0
+    with pytest.raises(ValueError, match="prebuilt problem"):
+        springfem.relax(pr, x0=x0)
