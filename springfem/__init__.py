@@ -17,8 +17,8 @@ __all__ = ["lattices", "Model", "relax", "Constraints", "METHODS", "__version__"
 # Subpackages and modules that ``springfem.NAME`` imports on first use, so that
 # ``import springfem`` stays light and ``springfem.io.write_vtu(...)`` works without an
 # explicit ``import springfem.io``.
-_LAZY = ("constraints", "elements", "ensemble", "geometry", "io", "linalg", "modes",
-         "periodic", "potentials", "protocols", "scene")
+_LAZY = ("cells", "constraints", "elements", "ensemble", "geometry", "io", "linalg", "modes",
+         "periodic", "potentials", "protocols", "scene", "terms")
 
 
 def __getattr__(name):

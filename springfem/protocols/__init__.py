@@ -1,4 +1,4 @@
-"""Experimental protocols built on relax: shaping, bistability survey, continuation, hysteresis.
+"""Protocols built on relax: shaping, bistability, continuation, hysteresis, bulk modulus.
 
 Each protocol is a module (``springfem.protocols.shape``, ...), imported on first use.
 """
