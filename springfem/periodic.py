@@ -92,8 +92,9 @@ class PeriodicProblem:
     """A periodic cell's energy over its unknowns: what :func:`springfem.newton.newton` minimises.
 
     Same protocol as :class:`springfem.constraints.Problem`: ``n``, ``scale``,
-    ``evaluate(u, order) -> (E, g, H)`` and ``full(u)`` (node positions); also
-    :meth:`box` and :meth:`area`.
+    ``evaluate(u, order) -> (E, g, H)`` and ``full(u)`` (node positions), plus
+    ``force_unit``: :func:`springfem.relax` takes it as a prebuilt problem
+    (:func:`springfem.relax.is_problem`). Also :meth:`box` and :meth:`area`.
 
     Parameters
     ----------
