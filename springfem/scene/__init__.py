@@ -50,8 +50,9 @@ from springfem.scene.schema import (
     read_toml,
 )
 from springfem.scene.toml import dumps_scene, dumps_toml
+from springfem.terms import C_DEFAULT, K_THETA_DEFAULT
 
 __all__ = ["SceneError", "Scene", "load_scene", "build_lattice", "build", "run_scene",
            "relax_options", "bending_options", "dumps_scene", "dumps_toml", "read_toml",
            "protocol", "protocol_names", "summary_head", "check_outputs", "output_paths",
-           "TABLES", "LATTICE_TYPES"]
+           "TABLES", "LATTICE_TYPES", "C_DEFAULT", "K_THETA_DEFAULT"]

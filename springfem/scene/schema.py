@@ -40,6 +40,7 @@ from springfem.scene.checks import (
     table,
     vector,
 )
+from springfem.terms import C_DEFAULT, K_THETA_DEFAULT
 
 __all__ = ["Scene", "load_scene", "read_toml", "protocol", "protocol_names", "mesh_lattice",
            "TABLES", "LATTICE_TYPES", "BENDINGS", "K_THETA_DEFAULT", "C_DEFAULT"]
@@ -66,10 +67,6 @@ _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "gt
                 "radius": ("newton",), "tol": ("flow",), "require_converged": None}
 _OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
 
-K_THETA_DEFAULT = 1e-3
-"""Default dihedral-hinge stiffness, in units of k a^2 (the default of :class:`Model`)."""
-C_DEFAULT = 1.0 / 3000.0
-"""Default paper-hinge constant, in units of k a^2."""
 
 
 class Scene(dict):
