@@ -19,6 +19,8 @@ the z axis, lowest point at ``(0, -R)``, opening towards +z.
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
+from springfem.lattices import boundary_nodes
+
 __all__ = [
     "angular_deficit",
     "boundary_nodes",
@@ -85,39 +87,6 @@ def _scatter(index, values, n):
     """Sum rows of ``values`` (m, d) into an (n, d) array at rows ``index`` (m,)."""
     return np.stack([np.bincount(index, values[:, i], minlength=n)
                      for i in range(values.shape[1])], axis=1)
-
-
-def boundary_nodes(triangles, n_nodes):
-    """Flag the nodes that lie on a boundary edge.
-
-    Parameters
-    ----------
-    triangles : ndarray of int, shape (T, 3)
-        Triangle node indices.
-    n_nodes : int
-        Number of nodes N.
-
-    Returns
-    -------
-    boundary : ndarray of bool, shape (N,)
-        True for nodes on an edge that belongs to a single triangle, and for nodes that
-        belong to no triangle at all.
-
-    Examples
-    --------
-    >>> boundary_nodes(np.array([[0, 1, 2], [0, 2, 3]]), 4).tolist()
-    [True, True, True, True]
-    """
-    t = _as_triangles(triangles)
-    edges = np.sort(np.concatenate([t[:, [0, 1]], t[:, [1, 2]], t[:, [2, 0]]]), axis=1)
-    key = edges[:, 0].astype(np.int64) * n_nodes + edges[:, 1]  # 1-D keys: fast unique
-    uniq, counts = np.unique(key, return_counts=True)
-    once = uniq[counts == 1]
-    boundary = np.zeros(n_nodes, dtype=bool)
-    boundary[once // n_nodes] = True
-    boundary[once % n_nodes] = True
-    boundary[np.bincount(t.ravel(), minlength=n_nodes) == 0] = True
-    return boundary
 
 
 # --------------------------------------------------------------------------- curvature

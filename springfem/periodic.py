@@ -53,7 +53,9 @@ import scipy.sparse as sp
 from springfem import linalg
 from springfem.assembly import Assembler, Term
 from springfem.elements import bars, hinges
-from springfem.lattices import SQRT3, _colour, _positive, _puckered_rest
+from springfem.lattices import SQRT3, _positive
+from springfem.lattices import colour as _colour
+from springfem.lattices import puckered_rest as _puckered_rest
 
 __all__ = [
     "PeriodicCell",
