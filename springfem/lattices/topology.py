@@ -84,7 +84,6 @@ class _Topology:
         d = np.where(fwd, self.opposite[h2], self.opposite[h1])
         return np.column_stack([a, self.edges[e, 0], self.edges[e, 1], d])
 
-
     def boundary(self, n_nodes):
         """Boundary mask (N,) bool of :func:`boundary_nodes` from this table."""
         mask = np.zeros(n_nodes, dtype=bool)
