@@ -38,13 +38,7 @@ from .grids import (
 from .lattice import EDGE_SPRING, MESH_EDGE, Lattice, spring_lengths
 from .mesh import from_mesh
 from .topology import boundary_nodes
-from .validation import LatticeWarning, _positive  # noqa: F401 (_positive: see below)
-
-# Transitional private aliases of the names before the package split, for modules that
-# still import them (springfem.periodic imports _positive): no API, they go once nothing
-# imports them.
-_colour = colour
-_puckered_rest = puckered_rest
+from .validation import LatticeWarning
 
 __all__ = [
     "Lattice",
