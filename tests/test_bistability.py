@@ -1,4 +1,4 @@
-"""Bistability survey and apex flips on relaxed flat puckered sheets (MODEL.md section 4)."""
+"""Bistability survey and apex flips on relaxed flat puckered sheets."""
 
 import numpy as np
 import pytest

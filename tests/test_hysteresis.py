@@ -1,4 +1,4 @@
-"""The hysteresis protocol (MODEL.md section 4): no loop without memory, a loop with it."""
+"""The hysteresis protocol: no loop without memory, a loop with it."""
 
 import io
 import xml.etree.ElementTree as ET

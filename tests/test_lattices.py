@@ -1,7 +1,7 @@
-"""Tests of springfem.lattices: builders (MODEL.md section 1), topology, validation, I/O."""
+"""Tests of springfem.lattices: builders (docs/model.md), topology, validation, I/O."""
 
 import re
-import time
+import sys
 import warnings
 from pathlib import Path
 
@@ -456,11 +456,28 @@ def test_triangle_inequality_warning_names_triangles():
         L.random(10, 10, spread=1.0, seed=0)  # lengths in [0.5, 1.5]: not always
 
 
+def _python_calls(fn):
+    """Number of Python-level function calls made while running ``fn()``."""
+    calls = 0
+
+    def count(frame, event, arg):
+        nonlocal calls
+        calls += event == "call"
+
+    sys.setprofile(count)
+    try:
+        fn()
+    finally:
+        sys.setprofile(None)
+    return calls
+
+
 def test_validation_is_vectorised():
-    t = time.perf_counter()
-    lat = L.with_edge_springs(L.random(300, 300, seed=0))
-    assert time.perf_counter() - t < 5.0
-    assert lat.n_nodes == 90_000
+    # building, validating and adding edge springs makes as many Python calls for 90 000
+    # nodes as for 100: no per-node or per-element Python loop
+    small = _python_calls(lambda: L.with_edge_springs(L.random(10, 10, seed=0)))
+    large = _python_calls(lambda: L.with_edge_springs(L.random(300, 300, seed=0)))
+    assert large < 1.2 * small + 50, (small, large)
 
 
 # --------------------------------------------------------------------------------------

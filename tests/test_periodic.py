@@ -18,7 +18,7 @@ from springfem.starts import flat_start
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])
 SQRT3 = np.sqrt(3.0)
-K_EQUILATERAL = SQRT3 / 2  # MODEL.md section 4, units of k
+K_EQUILATERAL = SQRT3 / 2  # docs/model.md, units of k
 K_HONEYCOMB = SQRT3 / 6
 
 
