@@ -10,10 +10,9 @@
   writes ``demo.vtu`` and ``demo.png``.
 - ``springfem --version``.
 
-Exit status: 0 success; 1 the run failed (a solver error, or no convergence when
-``[solver] require_converged = true``); 2 bad input (invalid scene, missing file, TOML syntax
-error, bad command line), with the message on stderr and no traceback. Warnings and the
-progress line go to stderr.
+Exit status: 0 success, 1 the run failed, 2 bad input (:mod:`springfem.errors`, listed in
+``docs/errors.md``), with the message on stderr and no traceback. Warnings and the progress
+line go to stderr.
 """
 
 from __future__ import annotations
@@ -27,10 +26,12 @@ import sys
 import warnings
 
 from springfem import __version__
-from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, warning
+from springfem.checkpoint import writable_dir
+from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail, warning
+from springfem.errors import InputError
+from springfem.memory import check_scene
 from springfem.progress import Progress
-from springfem.scene import SceneError, dumps_scene, load_scene, run_scene
-from springfem.store import writable_dir
+from springfem.scene import dumps_scene, load_scene, run_scene
 from springfem.sweep import stored_run
 
 __all__ = ["main", "DEMO_SCENE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
@@ -64,7 +65,8 @@ def _parser():
     parser = argparse.ArgumentParser(
         prog="springfem",
         description="Sparse mechanics of spring lattices: run scenes, or the demo.",
-        epilog="Exit status: 0 success, 1 run failed, 2 bad input. Scene keys: docs/scenes.md.",
+        epilog="Exit status: 0 success, 1 run failed, 2 bad input (docs/errors.md). Scene "
+               "keys: docs/scenes.md.",
     )
     parser.add_argument("--version", action="version", version=f"springfem {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -109,15 +111,8 @@ def _run(scene, out_dir, quiet, to_stderr, runner=run_scene):
             if out_dir is not None and any(scene["output"].values()):
                 writable_dir(out_dir)  # fail before the run, not after it
             return runner(scene, out_dir=out_dir, callback=progress), None
-    except SceneError as err:
-        error(err)
-        return None, EXIT_USAGE
-    except KeyboardInterrupt:
-        error("interrupted")
-        return None, 130
-    except Exception as err:  # a failed run: report it, no traceback
-        error(f"run failed: {type(err).__name__}: {err}")
-        return None, EXIT_FAILED
+    except (Exception, KeyboardInterrupt) as err:  # bad input or a failed run: no traceback
+        return None, fail(err)
 
 
 def _describe_lattice(scene, result):
@@ -224,15 +219,12 @@ def _check_converged(scene, result):
 
 
 def _cmd_run(args):
-    from springfem.memory import check_scene
-
     try:
         scene = load_scene(args.scene)
         if not args.print_scene:
             check_scene(scene, None if args.max_memory is None else args.max_memory * 1e9)
-    except SceneError as err:
-        error(err)
-        return EXIT_USAGE
+    except InputError as err:
+        return fail(err)
     if args.print_scene:
         if args.json:
             print(json.dumps(scene, indent=2))
@@ -287,7 +279,7 @@ def main(argv=None):
     Returns
     -------
     int
-        0 success, 1 run failed, 2 bad input.
+        The exit status (:mod:`springfem.errors`): 0 success, 1 run failed, 2 bad input.
     """
     parser = _parser()
     try:

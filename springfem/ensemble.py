@@ -66,7 +66,7 @@ def _resolve(item):
     return result() if callable(result) and not isinstance(item, Mapping) else item
 
 
-def run(task, params, *, executor=None, progress=None, merge=True):
+def run(task, params, *, executor=None, callback=None, merge=True):
     """Run ``task`` on every parameter dict; return the results in input order.
 
     Parameters
@@ -81,8 +81,8 @@ def run(task, params, *, executor=None, progress=None, merge=True):
         Anything with ``map(fn, iterable)`` returning results (``concurrent.futures``
         executors) or futures with ``.result()`` (a Dask client), in input order. Default:
         serial, in this process, in order.
-    progress : callable, optional
-        Called as ``progress(done, total)`` after each result is collected.
+    callback : callable, optional
+        Called as ``callback(done, total)`` after each result is collected.
     merge : bool
         Return ``{**params, **result}`` per realisation (the result's keys win), so that each
         row carries its parameters; otherwise the bare results.
@@ -109,8 +109,8 @@ def run(task, params, *, executor=None, progress=None, merge=True):
             raise ValueError(f"task {getattr(task, '__name__', task)!r} returned "
                              f"{type(result).__name__} for params[{k}], expected a dict")
         rows.append({**p, **result} if merge else dict(result))
-        if progress is not None:
-            progress(k + 1, len(params))
+        if callback is not None:
+            callback(k + 1, len(params))
     if len(rows) != len(params):
         raise ValueError(f"the executor returned {len(rows)} results for {len(params)} tasks")
     return rows

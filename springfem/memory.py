@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from springfem.scene import SceneError
+from springfem.errors import SceneError
 
 __all__ = ["estimate_bytes", "available_bytes", "check_scene", "scene_nodes",
            "BYTES_PER_NODE_LOG2N", "BASE_BYTES"]

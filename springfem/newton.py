@@ -27,6 +27,7 @@ import numpy as np
 
 from springfem.linalg import NotPositiveDefinite
 from springfem.result import History, RelaxResult
+from springfem.spectrum import lowest_modes
 
 __all__ = ["newton", "DirectSubproblem"]
 
@@ -148,7 +149,7 @@ def negative_curvature(H, subproblem, noise=0.0):
     (e.g. an exactly flat frustrated sheet, whose gradient has no out-of-plane part) is not
     reported as a minimum. With a direct factorisation: H + floor I is factorised (one
     factorisation), and only if that fails is the lowest eigenvector computed
-    (:func:`springfem.modes.lowest_modes`). With the Krylov backend: a seeded LOBPCG estimate
+    (:func:`springfem.spectrum.lowest_modes`). With the Krylov backend: a seeded LOBPCG estimate
     of the lowest eigenpair.
 
     Parameters
@@ -176,8 +177,6 @@ def negative_curvature(H, subproblem, noise=0.0):
             return None
         except NotPositiveDefinite:
             pass
-        from springfem.modes import lowest_modes
-
         w, V = lowest_modes(H, k=1, backend=factor.name)
     else:
         if n < 8:

@@ -49,7 +49,9 @@ from pathlib import Path
 import numpy as np
 
 from springfem import io, lattices, linalg
+from springfem.checkpoint import writable_dir
 from springfem.constraints import Constraints
+from springfem.errors import SceneError, StoreError
 from springfem.model import Model
 from springfem.relax import GTOL, MAXITER, METHODS, absolute_gtol, force_unit, relax
 
@@ -123,15 +125,6 @@ def _springback_default(name):
     from springfem.protocols import springback
 
     return {"range": springback.CONTACT_RANGE, "stiffness": springback.CONTACT_STIFFNESS}[name]
-
-
-class SceneError(ValueError):
-    """An invalid scene. ``key`` names the offending key, e.g. ``"[lattice] rows"``."""
-
-    def __init__(self, key, message):
-        self.key = key
-        self.message = message  # without the key
-        super().__init__(f"{key}: {message}" if key else message)
 
 
 # --------------------------------------------------------------------------------------
@@ -915,7 +908,7 @@ def _run_flip(s, callback):
     opts = _relax_options(s["solver"], callback)
     opts.pop("tol", None)  # the flow's step tolerance: flip's own tol is the flip threshold
     r = flip(model, x, node, tol=p["tol"], method=opts.pop("method"), n_top=10,
-             progress=opts.pop("callback", None), **opts)
+             callback=opts.pop("callback", None), **opts)
     k0, k1 = (geometry.quadric_curvatures(y)[0] for y in (x, r["x"]))
     out.update(node=node, flipped=bool(r["flipped"]), node_displacement=r["node_displacement"],
                energy_before=r["energy_before"], energy_after=r["energy_after"],
@@ -1049,7 +1042,7 @@ def _run_bistability(s, callback, out_dir):
     out, lat, model, x = _run_relax(s, callback)
     p = s["protocol"]
     r = survey(model, x, tol=p["tol"], kick=p["kick"], trials=p["trials"], seed=p["seed"],
-               method=s["solver"]["method"], progress=callback, **_tolerances(s["solver"]))
+               method=s["solver"]["method"], callback=callback, **_tolerances(s["solver"]))
     out.update(n_surveyed=int(r["n_surveyed"]), n_bistable=int(r["n_bistable"]),
                bistable_nodes=np.flatnonzero(r["bistable"]).tolist())
     point_data = {"bistable": r["bistable"].astype(float), "angular_deficit": r["angular_deficit"],
@@ -1130,8 +1123,6 @@ def check_outputs(scene, out_dir):
         Naming the ``[output]`` key, for a path outside ``out_dir`` (also through a
         symbolic link), an existing directory in the way, or a folder that is not writable.
     """
-    from springfem.store import StoreError, writable_dir
-
     root = Path(out_dir).resolve()
     for name, paths in output_paths(scene, out_dir).items():
         key = f"[output] {name}"
@@ -1174,7 +1165,7 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     callback : callable, optional
         Passed to every :func:`springfem.relax` call (e.g. a
         :class:`springfem.progress.Progress`); returning True stops that relaxation.
-    checkpoint : path-like or springfem.store.Checkpoint, optional
+    checkpoint : path-like or springfem.checkpoint.Checkpoint, optional
         Per-step checkpoints of the hysteresis, springback and continuation protocols: a
         re-run continues from the steps saved there (ignored by the other protocols).
 

@@ -13,9 +13,9 @@ A results directory holds everything a run or a sweep produced::
 ``<task>`` is :func:`task_id` of the task's parameter values, so the same parameters always
 map to the same record, whatever order or subset of a sweep runs.
 
-Why one Parquet file per record: a finished task is committed by a single
-``os.replace`` of a complete file (:func:`write_atomic`: write a temporary file, fsync,
-rename), which is atomic on POSIX file systems. A crash or a SIGKILL at any moment leaves
+Why one Parquet file per record: a finished task is committed by a single ``os.replace``
+of a complete file (:func:`springfem.checkpoint.write_atomic`: write a temporary file,
+fsync, rename), which is atomic on POSIX file systems. A crash or a SIGKILL at any moment leaves
 either the complete record or no record (plus a temporary file whose name never matches
 ``*.parquet`` and which is removed on the next open), never a half-written record read as
 good; resuming is "run every task without a good record", with no journal or writer
@@ -54,26 +54,22 @@ from __future__ import annotations
 import datetime
 import fcntl
 import hashlib
-import io
 import json
 import os
 import platform
-import shutil
 import socket
 import subprocess
 import sys
-import uuid
 from numbers import Integral, Real
 from pathlib import Path
 
 import numpy as np
 
-from springfem.scene import SceneError
+from springfem.checkpoint import TMP_PREFIX, Checkpoint, writable_dir, write_atomic
+from springfem.errors import StoreError
 
-__all__ = ["Store", "StoreError", "BadRecord", "Checkpoint", "task_id", "scene_digest",
-           "write_atomic", "writable_dir", "read_records", "scalars", "fingerprint", "resume",
-           "timestamp",
-           "TIMING_FIELDS", "MANIFEST", "FORMAT"]
+__all__ = ["Store", "StoreError", "BadRecord", "task_id", "scene_digest", "read_records",
+           "scalars", "timestamp", "TIMING_FIELDS", "MANIFEST", "FORMAT"]
 
 MANIFEST = "manifest.json"
 #: The lock file of a results directory (holds the PID of the process writing into it).
@@ -86,14 +82,7 @@ FORMAT = "springfem-results/1"
 TIMING_FIELDS = ("time_s", "finished", "host")
 _PARAMS_META = b"springfem.params"
 _SCENE_META = b"springfem.scene_sha256"
-_TMP = ".tmp-"  # prefix of temporary files; never matches the record pattern *.parquet
-
-
-class StoreError(SceneError):
-    """A results directory that cannot be used (bad input: exit status 2).
-
-    ``key`` is the directory, e.g. ``"out: made by a different scene ..."``.
-    """
+_TMP = TMP_PREFIX
 
 
 class BadRecord(ValueError):
@@ -101,7 +90,7 @@ class BadRecord(ValueError):
 
 
 # --------------------------------------------------------------------------------------
-# small pieces: ids, digests, atomic writes
+# small pieces: ids, digests
 # --------------------------------------------------------------------------------------
 
 
@@ -134,80 +123,6 @@ def task_id(params):
 def scene_digest(scene):
     """SHA-256 of a scene's tables as parsed (comments and formatting do not count)."""
     return hashlib.sha256(_canonical(scene).encode()).hexdigest()
-
-
-def fingerprint(*parts):
-    """SHA-256 of arrays (their dtype, shape and bytes) and of other values (their repr).
-
-    Used by the protocols to tell whether a checkpoint was written for the same inputs.
-    """
-    h = hashlib.sha256()
-    for part in parts:
-        if isinstance(part, np.ndarray):
-            a = np.ascontiguousarray(part)
-            h.update(f"{a.dtype.str}{a.shape}".encode())
-            h.update(a.tobytes())
-        else:
-            h.update(repr(part).encode())
-        h.update(b"\0")
-    return h.hexdigest()
-
-
-def _write_fd(fd, data):
-    """Write all of ``data`` to file descriptor ``fd`` (the one place bytes hit the disk)."""
-    view = memoryview(data)
-    while view:
-        view = view[os.write(fd, view):]
-
-
-def write_atomic(path, data):
-    """Write ``data`` to ``path`` so that readers see the old file or the whole new one.
-
-    The bytes go to a temporary file in the same folder, which is flushed to disk and then
-    renamed over ``path`` (``os.replace``). On any error (a full disk, say) the temporary
-    file is removed and the error propagates; ``path`` is untouched.
-
-    Parameters
-    ----------
-    path : path-like
-    data : bytes
-    """
-    path = Path(path)
-    tmp = path.with_name(f"{_TMP}{path.name}.{uuid.uuid4().hex[:8]}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-    try:
-        try:
-            _write_fd(fd, data)
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def writable_dir(path, what="output directory"):
-    """Create ``path`` if needed and check that files can be written there.
-
-    Raises
-    ------
-    StoreError
-        Naming the path, if it is not a directory or a probe file cannot be created (the
-        check works for root too, for whom permission bits say little).
-    """
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f"{_TMP}probe.{uuid.uuid4().hex[:8]}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as err:
-        why = err.strerror or type(err).__name__
-        if isinstance(err, FileExistsError | NotADirectoryError):
-            why = "a file is in the way (not a directory)"
-        raise StoreError(str(path), f"{what} is not writable: {why}") from None
-    return path
 
 
 # --------------------------------------------------------------------------------------
@@ -304,108 +219,6 @@ def read_records(path):
         The swept parameters (dotted paths) that occur, in manifest order.
     """
     return Store.read(path).records(with_params=True)
-
-
-# --------------------------------------------------------------------------------------
-# checkpoints of long protocols
-# --------------------------------------------------------------------------------------
-
-
-class Checkpoint:
-    """Per-step state of a long protocol, so that a re-run continues where it stopped.
-
-    Step ``k`` is one ``step-<k>.npz`` file (arrays and scalars, no pickles), written
-    atomically; ``meta.json`` holds the fingerprint of the protocol's inputs. A protocol
-    calls :meth:`resume` once with that fingerprint and gets the saved steps back (only
-    when the fingerprint matches: otherwise the stale steps are discarded), then
-    :meth:`save` after every new step.
-
-    Parameters
-    ----------
-    path : path-like
-        Folder of the checkpoint (created when needed).
-
-    Examples
-    --------
-    >>> import tempfile
-    >>> with tempfile.TemporaryDirectory() as d:
-    ...     ck = Checkpoint(d)
-    ...     ck.resume("abc"), ck.save(0, x=np.zeros(2), ok=True)
-    ...     [float(s["x"].sum()) for s in Checkpoint(d).resume("abc")], Checkpoint(d).resume("x")
-    ([], None)
-    ([0.0], [])
-    """
-
-    def __init__(self, path):
-        self.path = Path(path)
-
-    @classmethod
-    def of(cls, checkpoint):
-        """None, a Checkpoint, or a path (made into a Checkpoint)."""
-        if checkpoint is None or isinstance(checkpoint, Checkpoint):
-            return checkpoint
-        return cls(checkpoint)
-
-    def _step(self, k):
-        return self.path / f"step-{k:06d}.npz"
-
-    def resume(self, key):
-        """The saved steps (list of dicts, step 0 first) if written for inputs ``key``."""
-        meta = self.path / "meta.json"
-        try:
-            same = json.loads(meta.read_text())["fingerprint"] == key
-        except (OSError, ValueError, KeyError):
-            same = False
-        if not same:
-            self.clear()
-            self.path.mkdir(parents=True, exist_ok=True)
-            write_atomic(meta, json.dumps({"fingerprint": key}).encode())
-            return []
-        steps = []
-        while self._step(len(steps)).is_file():
-            with np.load(self._step(len(steps)), allow_pickle=False) as data:
-                steps.append({k: data[k][()] if data[k].ndim == 0 else data[k] for k in data})
-        return steps
-
-    def save(self, k, **values):
-        """Save step ``k`` (arrays or scalars)."""
-        buf = io.BytesIO()
-        np.savez(buf, **{name: np.asarray(v) for name, v in values.items()})
-        write_atomic(self._step(k), buf.getvalue())
-
-    def clear(self):
-        """Remove the checkpoint."""
-        shutil.rmtree(self.path, ignore_errors=True)
-
-
-def resume(checkpoint, model, x, *inputs):
-    """Open a protocol's checkpoint and return the steps saved for these inputs.
-
-    Parameters
-    ----------
-    checkpoint : None, path-like or Checkpoint
-    model : springfem.Model
-    x : ndarray
-        The protocol's start state.
-    *inputs
-        Everything else the steps depend on (arrays, numbers, strings, dicts of relax
-        options: a ``callback`` entry is ignored).
-
-    Returns
-    -------
-    checkpoint : Checkpoint or None
-    saved : list of dict
-        The saved steps, empty when there are none or they were written for other inputs.
-    """
-    checkpoint = Checkpoint.of(checkpoint)
-    if checkpoint is None:
-        return None, []
-    lat = model.lattice
-    parts = [sorted((k, v) for k, v in p.items() if k != "callback") if isinstance(p, dict)
-             else p for p in inputs]
-    key = fingerprint(np.asarray(x, dtype=float), lat.springs, lat.rest_length, lat.stiffness,
-                      float(model.energy(x)), model.n_hinges, *parts)
-    return checkpoint, checkpoint.resume(key)
 
 
 # --------------------------------------------------------------------------------------

@@ -4,8 +4,8 @@ A sweep is a scene plus parameters, each a dotted scene path and a list of value
 (:func:`parse_param`: ``lattice.seed=0:15`` is ``range(0, 15)``, ``lattice.size=4,6,8`` a
 list). Every combination (:func:`expand`, the first parameter varying slowest) is one task,
 validated before anything runs (:func:`plan`) and run by :func:`run_task`, serially or on a
-Dask cluster through :class:`DaskExecutor`; every finished task is one record of a
-:class:`springfem.store.Store`. Re-running a sweep into the same directory runs only the
+Dask cluster through :class:`~springfem.executor.DaskExecutor`; every finished task is one
+record of a :class:`springfem.store.Store`. Re-running a sweep into the same directory runs only the
 tasks without a record.
 
 Parallel results equal serial ones record for record: a task is a pure function of its
@@ -14,46 +14,33 @@ written in a temporary folder and shipped back with the result, so the workers n
 shared file system with the process that writes the store (checkpoints of long protocols
 do use ``DIR/checkpoints``: on a cluster, put DIR on a shared file system to resume them).
 
-:class:`DaskExecutor` is a :class:`concurrent.futures.Executor` on a Dask scheduler: a
-local cluster (``"local"``: one single-threaded worker process per core, on loopback) or
-an existing scheduler's address. Anything that takes a ``concurrent.futures``-style
-executor (``map(fn, iterable)``, results in input order) runs on it, e.g. the bistability
-survey (:func:`springfem.protocols.bistability.survey`) and the ``reproduce`` ensembles.
+:class:`~springfem.executor.DaskExecutor` (:mod:`springfem.executor`, re-exported here with
+:class:`~springfem.errors.SchedulerError` and :data:`CONNECT_TIMEOUT`) runs the tasks on a
+Dask scheduler.
 """
 
 from __future__ import annotations
 
-import concurrent.futures
 import copy
-import importlib.util
 import json
-import logging
 import math
-import os
 import socket
 import sys
 import tempfile
-import threading
 import time
 import tomllib
-import warnings
 from collections.abc import Mapping
 from pathlib import Path
 
+from springfem.checkpoint import write_atomic
 from springfem.ensemble import grid
-from springfem.scene import TABLES, SceneError, load_scene, run_scene
-from springfem.store import Store, task_id, timestamp, write_atomic
+from springfem.errors import SceneError, SchedulerError
+from springfem.executor import CONNECT_TIMEOUT, DaskExecutor
+from springfem.scene import TABLES, load_scene, run_scene
+from springfem.store import Store, task_id, timestamp
 
 __all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
-           "sweep", "DaskExecutor", "SchedulerError", "stored_run"]
-
-CONNECT_TIMEOUT = 5.0
-"""Seconds to wait for a scheduler before giving up (``--timeout``)."""
-
-
-class SchedulerError(SceneError):
-    """A Dask scheduler that cannot be reached or started (bad input: exit status 2)."""
-
+           "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT", "stored_run"]
 
 # --------------------------------------------------------------------------------------
 # parameters
@@ -286,165 +273,6 @@ def _commit(store, out):
         path.parent.mkdir(parents=True, exist_ok=True)
         write_atomic(path, data)
     store.write_record(out["params"], out["result"], time_s=out["time_s"], host=out["host"])
-
-
-# --------------------------------------------------------------------------------------
-# Dask
-# --------------------------------------------------------------------------------------
-
-
-class DaskExecutor(concurrent.futures.Executor):
-    """A ``concurrent.futures`` executor whose tasks run on a Dask scheduler.
-
-    Parameters
-    ----------
-    scheduler : str
-        ``"local"``: start a :class:`distributed.LocalCluster` on 127.0.0.1 with ``workers``
-        single-threaded worker processes (default: one per core); otherwise the address
-        of a running scheduler (``tcp://host:8786``, or ``host:port``).
-    workers : int, optional
-        Worker processes of a local cluster (ignored for an address).
-    timeout : float
-        Seconds to wait for the scheduler (:data:`CONNECT_TIMEOUT`).
-    dashboard : bool
-        Serve the Dask dashboard of a local cluster (on a free loopback port, printed on
-        stderr; needs bokeh). Off by default.
-
-    Raises
-    ------
-    SchedulerError
-        If the scheduler cannot be reached within ``timeout`` or the local cluster does not
-        start.
-
-    Notes
-    -----
-    :meth:`map` submits everything at once and yields the results in input order, like
-    :meth:`concurrent.futures.Executor.map`; a task's exception is raised when its result
-    is reached. Functions and arguments travel by (cloud)pickle, so they must be
-    importable or picklable. Use the executor as a context manager, or call
-    :meth:`shutdown`, to stop a local cluster.
-
-    A local cluster talks TLS with temporary credentials
-    (:meth:`distributed.security.Security.temporary`: a fresh key and certificate held in
-    memory by this process and handed to its workers), so no other local process can
-    connect to its scheduler and run code in the workers. Its worker processes ignore
-    SIGINT: Ctrl-C reaches this process only, which then stops the cluster in order (no
-    tracebacks from the workers, no leaked semaphores).
-    """
-
-    def __init__(self, scheduler="local", *, workers=None, timeout=CONNECT_TIMEOUT,
-                 dashboard=False):
-        from distributed import Client
-
-        self.cluster = None
-        self.scheduler = scheduler
-        if scheduler == "local":
-            n = (os.cpu_count() or 1) if workers is None else int(workers)
-            try:
-                self.cluster = _local_cluster(n, dashboard)
-                self.client = Client(self.cluster, timeout=timeout)
-            except Exception as err:
-                self.shutdown()
-                raise SchedulerError("--scheduler local", f"the local Dask cluster did not "
-                                     f"start: {type(err).__name__}: {err}") from None
-        else:
-            address = scheduler if "://" in scheduler else f"tcp://{scheduler}"
-            try:
-                self.client = Client(address, timeout=timeout)
-            except Exception as err:  # OSError, TimeoutError, ValueError for a bad address
-                why = f"{type(err).__name__}: {err}"
-                raise SchedulerError(f"--scheduler {scheduler}", f"cannot reach the Dask "
-                                     f"scheduler within {timeout:g} s ({why})") from None
-
-    @property
-    def dashboard_link(self):
-        """The dashboard's address, or None when it is not served."""
-        if self.cluster is None or not self.dashboard:
-            return None
-        return self.cluster.dashboard_link
-
-    @property
-    def dashboard(self):
-        """True when a local cluster serves the dashboard."""
-        return bool(getattr(self.cluster, "_springfem_dashboard", False))
-
-    @property
-    def n_workers(self):
-        """Number of workers the scheduler knows now."""
-        return len(self.client.scheduler_info().get("workers", {}))
-
-    def submit(self, fn, /, *args, **kwargs):
-        """Run ``fn(*args, **kwargs)`` on a worker; a future with ``result()``."""
-        return self.client.submit(fn, *args, pure=False, **kwargs)
-
-    def map(self, fn, *iterables, timeout=None, chunksize=1):
-        """``fn`` over the iterables on the workers; an iterator of results in input order."""
-        args = [list(it) for it in iterables]
-        futures = self.client.map(fn, *args, pure=False) if args and args[0] else []
-
-        def results():
-            try:
-                for future in futures:
-                    yield future.result(timeout=timeout)
-            finally:
-                for future in futures:
-                    future.release()
-        return results()
-
-    def as_completed(self, futures):
-        """The futures in the order they finish."""
-        from distributed import as_completed
-
-        return as_completed(futures)
-
-    def shutdown(self, wait=True, *, cancel_futures=False):
-        """Close the client and stop a local cluster (a Ctrl-C meanwhile waits for it)."""
-        import signal
-
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-        try:
-            client = getattr(self, "client", None)
-            if client is not None:
-                client.close()
-                self.client = None
-            if self.cluster is not None:
-                self.cluster.close()
-                self.cluster = None
-        finally:
-            signal.pthread_sigmask(signal.SIG_SETMASK, old)
-
-
-def _local_cluster(n, dashboard):
-    """A TLS LocalCluster of ``n`` single-threaded worker processes on loopback.
-
-    SIGINT is ignored while the cluster starts: the worker processes inherit that (a
-    signal mask would not survive their exec), so a Ctrl-C later reaches this process only,
-    which stops the cluster in order. A Ctrl-C during those few seconds is lost.
-    """
-    import signal
-
-    from distributed import LocalCluster
-    from distributed.security import Security
-
-    have_bokeh = importlib.util.find_spec("bokeh") is not None
-    if dashboard and not have_bokeh:
-        warnings.warn("the Dask dashboard needs bokeh (pip install bokeh): running without it",
-                      RuntimeWarning, stacklevel=3)
-    serve = bool(dashboard and have_bokeh)
-    # without the dashboard the scheduler still serves /health and /metrics: on a free
-    # loopback port, so that it never clashes with another cluster's 8787
-    options = dict(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                   dashboard_address="127.0.0.1:0", security=Security.temporary(),
-                   scheduler_kwargs={"dashboard": serve}, silence_logs=logging.ERROR)
-    main_thread = threading.current_thread() is threading.main_thread()
-    old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
-    try:
-        cluster = LocalCluster(**options)
-    finally:
-        if main_thread:
-            signal.signal(signal.SIGINT, old)
-    cluster._springfem_dashboard = serve
-    return cluster
 
 
 # --------------------------------------------------------------------------------------

@@ -39,7 +39,7 @@ def test_results_come_back_in_input_order(executor):
     params = ensemble.grid(x=[0, 1, 2, 3])
     done = []
     rows = ensemble.run(_slow_square, params, executor=executor,
-                        progress=lambda k, n: done.append((k, n)))
+                        callback=lambda k, n: done.append((k, n)))
     assert [r["x2"] for r in rows] == [0, 1, 4, 9]
     assert [r["x"] for r in rows] == [0, 1, 2, 3]  # parameters merged into each row
     assert done == [(1, 4), (2, 4), (3, 4), (4, 4)]

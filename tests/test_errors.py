@@ -16,7 +16,7 @@ import meshio
 import numpy as np
 import pytest
 
-import springfem.store
+import springfem.checkpoint
 from springfem.cli import main
 from springfem.scene import dumps_toml
 
@@ -233,7 +233,7 @@ def test_disk_full_keeps_finished_records_and_resumes(tmp_path, capsys, monkeypa
     argv = ["sweep", scene, "--scheduler", "none", "--param", "start.seed=0:3", "--out",
             str(out), "-q"]
     calls = []
-    real = springfem.store._write_fd
+    real = springfem.checkpoint._write_fd
 
     def full_disk(fd, data):
         calls.append(len(data))
@@ -241,13 +241,13 @@ def test_disk_full_keeps_finished_records_and_resumes(tmp_path, capsys, monkeypa
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real(fd, data)
 
-    monkeypatch.setattr(springfem.store, "_write_fd", full_disk)
+    monkeypatch.setattr(springfem.checkpoint, "_write_fd", full_disk)
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert "No space left on device" in err and "re-run" in err
     assert len(list((out / "records").glob("*.parquet"))) == 1
     assert not [p for p in out.rglob("*") if p.name.startswith(".tmp-")]
-    monkeypatch.setattr(springfem.store, "_write_fd", real)
+    monkeypatch.setattr(springfem.checkpoint, "_write_fd", real)
     assert main(argv) == 0
     assert "3 tasks: 1 already done, 2 run, 0 failed" in capsys.readouterr().out
 

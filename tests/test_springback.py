@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 
 import springfem
+from springfem.checkpoint import Checkpoint
 from springfem.lattices import spring_lengths
 from springfem.protocols import springback as sb_module
 from springfem.protocols.shape import shape
 from springfem.protocols.springback import fit_axis, springback
-from springfem.store import Checkpoint
 
 pv = pytest.importorskip("pyvista")
 

@@ -14,12 +14,13 @@ import pytest
 
 import springfem
 import springfem.protocols.hysteresis as hyst
+from springfem.checkpoint import Checkpoint, write_atomic
 from springfem.cli import main
 from springfem.protocols.continuation import continuation
 from springfem.protocols.hysteresis import hysteresis
 from springfem.protocols.shape import relaxed_flat
 from springfem.scene import dumps_toml
-from springfem.store import TIMING_FIELDS, Checkpoint, Store, task_id, write_atomic
+from springfem.store import TIMING_FIELDS, Store, task_id
 
 SCENE = {"lattice": {"type": "random", "size": 5}, "energy": {"bending": "paper"}}
 
@@ -48,7 +49,7 @@ def test_write_atomic_leaves_the_old_file_when_the_write_fails(tmp_path, monkeyp
         os.write(fd, data[:2])  # half of it reaches the disk, then the write fails
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(springfem.store, "_write_fd", broken)
+    monkeypatch.setattr(springfem.checkpoint, "_write_fd", broken)
     with pytest.raises(OSError):
         write_atomic(path, b"new!")
     assert path.read_bytes() == b"old"

@@ -144,7 +144,7 @@ class Recorder:
     patience : int
         Stop once the gradient max-norm has not improved for this many calls and is below
         ``floor_below`` (the round-off floor; None: never).
-    progress : callable, optional
+    callback : callable, optional
         Also called with each result (a :class:`springfem.progress.Progress`).
 
     Notes
@@ -154,10 +154,10 @@ class Recorder:
     """
 
     def __init__(self, budget, first=40, ratio=1.05, max_bytes=1.5e9, patience=None,
-                 floor_below=1e-6, progress=None):
+                 floor_below=1e-6, callback=None):
         self.budget, self.first, self.ratio = float(budget), int(first), float(ratio)
         self.max_bytes, self.patience, self.floor_below = max_bytes, patience, floor_below
-        self.progress = progress
+        self.callback = callback
         self.start()
 
     def start(self):
@@ -191,8 +191,8 @@ class Recorder:
         self.at_floor = (self.patience is not None and self._since_best >= self.patience
                          and self._best < self.floor_below)
         self.over_budget = t > self.budget
-        if self.progress is not None:
-            self.progress(res)
+        if self.callback is not None:
+            self.callback(res)
         self.overhead += time.perf_counter() - t_in
         return self.over_budget or self.at_floor
 
@@ -275,7 +275,7 @@ def _relax_run(model, cons, x0, run, recorder, gtol):
     return res, recorder.elapsed()
 
 
-def reference_minimum(model, cons, x0, budget, progress=None, perturb=1e-8, seed=0):
+def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed=0):
     """x* by newton-exact/cholmod to the round-off floor, and the floor of position errors.
 
     Returns
@@ -290,7 +290,7 @@ def reference_minimum(model, cons, x0, budget, progress=None, perturb=1e-8, seed
     """
     from springfem import relax
 
-    rec = Recorder(budget, patience=4, progress=progress)
+    rec = Recorder(budget, patience=4, callback=callback)
     res, t = _relax_run(model, cons, x0, reference_run(), rec, 1e-14)
     x = np.asarray(res.x, dtype=float)
     converged = ((res.status == 0 or (rec.at_floor and res.grad_norm <= 1e-11))
@@ -379,13 +379,13 @@ def _which_minimum(model, cons, res, run, minima, args, dist):
     return label, minima[-1]["x"], minima[-1]["energy"]
 
 
-def _one_run(model, cons, x0, run, ref, args, progress, minima):
+def _one_run(model, cons, x0, run, ref, args, callback, minima):
     """Relax with one run and measure it; returns (summary, measurements or None)."""
     if run == reference_run():  # the reference run is this computation: reuse it
         rec, res, t = ref["recorder"], ref["result"], ref["time_s"]
     else:
         lagged = run_options(run)[0] in ("newton", "flow", "plbfgs")
-        rec = Recorder(args.budget, patience=6 if lagged else None, progress=progress)
+        rec = Recorder(args.budget, patience=6 if lagged else None, callback=callback)
         try:
             res, t = _relax_run(model, cons, x0, run, rec, 1e-14)
         except Exception as err:  # a solver failure is a measured outcome, not a crash
@@ -538,7 +538,7 @@ def _scenes(args):
     return out
 
 
-def bench_scene(name, scene, args, out, progress_factory=None):
+def bench_scene(name, scene, args, out, callback_factory=None):
     """Run every applicable solver on one scene; write its CSV rows and plots.
 
     Returns
@@ -549,9 +549,9 @@ def bench_scene(name, scene, args, out, progress_factory=None):
     """
     model, cons, x0, info = prepare(scene)
     n = model.lattice.n_nodes
-    mk = progress_factory or (lambda label: None)
+    mk = callback_factory or (lambda label: None)
     ref_budget = args.reference_budget or args.budget
-    ref = reference_minimum(model, cons, x0, ref_budget, progress=mk(f"{name} reference"))
+    ref = reference_minimum(model, cons, x0, ref_budget, callback=mk(f"{name} reference"))
     curves, summaries = {}, []
     minima = [{"label": "A (reference)", "x": ref["x"], "energy": ref["energy"],
                "grad_norm": ref["grad_norm"]}]

@@ -434,7 +434,7 @@ def spectrum(model, x):
     if H.shape[0] <= DENSE_MAX:
         w = la.eigvalsh(H.toarray())
     else:  # pragma: no cover - the cases are small
-        from springfem.modes import largest_eigenvalue, lowest_modes
+        from springfem.spectrum import largest_eigenvalue, lowest_modes
 
         w = np.r_[lowest_modes(H, 24)[0], largest_eigenvalue(H)]
     lam_max = float(w[-1])

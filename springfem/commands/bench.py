@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import importlib
 
-from springfem.commands._common import error
+from springfem.commands._common import EXIT_USAGE, error
 
 #: Benchmark name -> (module, one-line help).
 BENCHMARKS = {
@@ -43,5 +43,5 @@ def main(args):
     module = getattr(args, "_missing", None)
     if module is not None:
         error(f"bench {args.benchmark}: {module} is not installed")
-        return 2
+        return EXIT_USAGE
     return importlib.import_module(BENCHMARKS[args.benchmark][0]).run(args)

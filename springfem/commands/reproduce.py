@@ -9,7 +9,7 @@ printed; ``all`` runs every experiment and ends with a table of wall times (also
 ADDRESS`` on a running Dask scheduler (one task per realisation, as ``springfem sweep``).
 ``--doc FILE`` writes every table, note and figure of the run into one Markdown document
 (``docs/reproduce.md`` is made this way), with the command, date, host and load it ran with.
-Exit status: 0 success, 1 a run failed, 2 bad input.
+Exit status (``docs/errors.md``): 0 success, 1 a run failed, 2 bad input.
 """
 
 from __future__ import annotations
@@ -22,7 +22,9 @@ import sys
 from pathlib import Path
 
 from springfem import host
-from springfem.commands._common import error
+from springfem.checkpoint import write_atomic
+from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
+from springfem.errors import SchedulerError
 from springfem.progress import Progress
 
 __all__ = ["add_parser", "main"]
@@ -105,11 +107,10 @@ def _document(path, reports, args, started):
 
 def _run_one(name, args, executor):
     from springfem.reproduce import run_experiment
-    from springfem.store import write_atomic
 
     with _TaskProgress(quiet=args.quiet, label=name) as progress:
         report = run_experiment(name, args.out, quick=args.quick, executor=executor,
-                                progress=progress.update)
+                                callback=progress.update)
     text = report.text()
     md = Path(args.out) / name / f"{name}.md"
     write_atomic(md, (text + "\n").encode())
@@ -138,8 +139,8 @@ def main(args):
 
     if args.workers < 1:
         error(f"--workers must be >= 1, got {args.workers}")
-        return 2
-    from springfem.sweep import DaskExecutor, SchedulerError
+        return EXIT_USAGE
+    from springfem.executor import DaskExecutor
 
     names = list(dict.fromkeys(n for e in args.experiment
                                for n in (EXPERIMENTS if e == "all" else [e])))
@@ -151,24 +152,19 @@ def main(args):
         try:
             executor = DaskExecutor(scheduler, workers=args.workers)
         except SchedulerError as err:
-            error(err)
-            return 2
+            return fail(err)
     reports = []
     try:
         for name in names:
             reports.append(_run_one(name, args, executor))
             if args.doc is not None:  # after each experiment: an interrupted run keeps its part
                 _document(args.doc, reports, args, started)
-    except KeyboardInterrupt:
-        error("interrupted")
-        return 130
-    except Exception as err:  # a failed run: report it, no traceback
-        error(f"reproduce {name} failed: {type(err).__name__}: {err}")
-        return 1
+    except (Exception, KeyboardInterrupt) as err:  # a failed run: report it, no traceback
+        return fail(err, what=f"reproduce {name}")
     finally:
         if executor is not None:
             executor.shutdown(cancel_futures=True)
     if len(reports) > 1:
         print("## wall times" + (" (--quick)" if args.quick else "") + "\n")
         print(_times(reports, args.out))
-    return 0
+    return EXIT_OK

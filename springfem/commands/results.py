@@ -17,7 +17,9 @@ import math
 import os
 import sys
 
-from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error
+from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail
+from springfem.errors import InputError
+from springfem.store import Store
 
 #: Scalar results shown first, when present (then every other numeric or boolean one).
 FIRST = ("energy", "grad_norm", "converged", "eta", "nit", "nfactor")
@@ -75,15 +77,11 @@ def _table(records, cols):
 
 def main(args):
     """Print the records; return the exit status."""
-    from springfem.scene import SceneError
-    from springfem.store import Store
-
     try:
         store = Store.read(args.dir)
         records, params, bad = store.records(with_params=True, with_bad=True)
-    except SceneError as err:
-        error(err)
-        return EXIT_USAGE
+    except InputError as err:
+        return fail(err)
     except OSError as err:
         error(f"{args.dir}: cannot read the records: {err}")
         return EXIT_USAGE

@@ -7,9 +7,9 @@ or serially (``--scheduler none``), and each finished task is one record of the 
 directory ``--out`` (:mod:`springfem.store`; read it with ``springfem results DIR``).
 Re-running the same command skips the finished tasks.
 
-Exit status: 0 every task finished; 1 a task failed, or did not converge with ``[solver]
-require_converged = true``, or a record could not be written; 2 bad input (scene,
-``--param``, results directory of another scene, unreachable scheduler).
+Exit status (``docs/errors.md``): 0 every task finished; 1 a task failed, or did not
+converge with ``[solver] require_converged = true``, or a record could not be written; 2 bad
+input (scene, ``--param``, results directory of another scene, unreachable scheduler).
 """
 
 from __future__ import annotations
@@ -17,8 +17,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, warning
-from springfem.scene import SceneError
+from springfem import sweep as sw
+from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail, warning
+from springfem.errors import InputError, SceneError
 
 
 def add_parser(subparsers):
@@ -29,7 +30,7 @@ def add_parser(subparsers):
                     "Dask, into a resumable results directory (springfem results DIR).",
         epilog="Example: springfem sweep scene.toml --param lattice.seed=0:15 "
                "--param lattice.size=4,6,8 --out sizes. Exit status: 0 success, 1 a task "
-               "failed, 2 bad input.")
+               "failed, 2 bad input (docs/errors.md).")
     p.add_argument("scene", metavar="SCENE.toml", help="the base scene file")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUES",
                    help="a dotted scene key and its values: a:b (integers a to b-1), a:b:step "
@@ -55,11 +56,9 @@ def add_parser(subparsers):
 
 
 def _params(texts):
-    from springfem.sweep import parse_param
-
     params = {}
     for text in texts:
-        key, values = parse_param(text)
+        key, values = sw.parse_param(text)
         if key in params:
             raise SceneError(f"--param {text}", f"{key} is swept twice")
         params[key] = values
@@ -68,8 +67,6 @@ def _params(texts):
 
 def main(args):
     """Run the sweep; return the exit status."""
-    from springfem import sweep as sw
-
     out = Path(args.out) if args.out else Path(f"{Path(args.scene).stem}-results")
     if args.workers is not None and args.workers < 1:
         error(f"--workers: expected an integer >= 1, got {args.workers}")
@@ -93,16 +90,14 @@ def main(args):
                 print(f"springfem: Dask dashboard at {executor.dashboard_link}",
                       file=sys.stderr, flush=True)
         summary = sw.execute(prepared, executor=executor, log=log)
-    except SceneError as err:  # scene, --param, results directory, scheduler
-        error(err)
-        return EXIT_USAGE
+    except InputError as err:  # scene, --param, results directory, scheduler
+        return fail(err)
     except OSError as err:
         error(f"cannot write the results in {out}: {err}; the finished records are kept: "
                "re-run the same command to resume")
         return EXIT_FAILED
-    except KeyboardInterrupt:
-        error("interrupted; re-run the same command to resume")
-        return 130
+    except KeyboardInterrupt as err:
+        return fail(err, interrupted="interrupted; re-run the same command to resume")
     finally:
         if executor is not None:
             executor.shutdown()

@@ -9,7 +9,7 @@ are in k a^2, gradients in k a and Hessians in k.
 
 import numpy as np
 
-from . import _as_batch, _check_order, _per_element, _raise_if_any
+from springfem.elements._batch import _as_batch, _check_order, _per_element, _raise_if_any
 
 __all__ = ["evaluate", "energy", "gradient", "hessian"]
 

@@ -30,7 +30,7 @@ radian^2; gradients in energy / length, Hessians in energy / length^2.
 
 import numpy as np
 
-from . import _as_batch, _check_order, _per_element, _raise_if_any
+from springfem.elements._batch import _as_batch, _check_order, _per_element, _raise_if_any
 
 __all__ = [
     "normals",

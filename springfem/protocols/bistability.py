@@ -344,7 +344,7 @@ def _relax_trials(model, x, rings, nodes, starts, opts):
 
 
 def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, method="flow",
-           progress=None, executor=None, **relax_options):
+           callback=None, executor=None, **relax_options):
     """Survey interior nodes for a second stable state (docs/model.md).
 
     Parameters
@@ -365,12 +365,12 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
         Seed of the retries; node ``i`` uses ``np.random.default_rng([seed, i])``.
     method : str
         Minimiser of the whole-sheet relaxations (default the physical gradient flow).
-    progress : callable, optional
-        Passed as ``callback`` to every whole-sheet relaxation, e.g. a
+    callback : callable, optional
+        Passed to every whole-sheet relaxation, e.g. a
         :class:`springfem.progress.Progress` (serial runs only).
     executor : concurrent.futures.Executor, optional
         Runs the whole-sheet relaxations (the costly part), one task per batch of nodes,
-        e.g. a :class:`springfem.sweep.DaskExecutor`; its ``map`` must return results in
+        e.g. a :class:`springfem.executor.DaskExecutor`; its ``map`` must return results in
         input order. Default: serially here. The results are the same either way.
     **relax_options
         Passed to :func:`springfem.relax` (backend, gtol, maxiter, ...).
@@ -435,7 +435,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
     starts = out["local_position"][found]
     if executor is None:
         ends = _relax_trials(model, x, rings, found, starts,
-                             dict(relax_options, method=method, callback=progress))
+                             dict(relax_options, method=method, callback=callback))
     else:
         n = getattr(executor, "n_workers", None) or 8
         parts = np.array_split(np.arange(len(found)), min(len(found), 4 * n)) if len(found) else []
@@ -457,7 +457,7 @@ def survey(model, x, nodes=None, *, tol=0.05, kick=0.3, trials=30, seed=0, metho
     return out
 
 
-def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, progress=None, **relax_options):
+def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, callback=None, **relax_options):
     """Flip one node (mirror it through its rim plane), relax the sheet, report what changed.
 
     Parameters
@@ -474,8 +474,8 @@ def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, progress=None, **r
         Minimiser of the relaxation (default the gradient flow).
     n_top : int
         How many of the most-moved nodes to list.
-    progress : callable, optional
-        ``callback`` of the relaxation.
+    callback : callable, optional
+        Passed to the relaxation (:func:`springfem.relax`).
     **relax_options
         Passed to :func:`springfem.relax`.
 
@@ -501,7 +501,7 @@ def flip(model, x, node, *, tol=0.05, method="flow", n_top=5, progress=None, **r
     tri = model.lattice.triangles
     start = x.copy()
     start[node] = _mirror(x, np.array([node]), rings[[node]])[0]
-    res = relax(model, start, **dict(relax_options, method=method, callback=progress))
+    res = relax(model, start, **dict(relax_options, method=method, callback=callback))
     R, t, rmsd = geometry.kabsch(res.x, x)
     y = res.x @ R.T + t
     disp = np.linalg.norm(y - x, axis=1)

@@ -22,8 +22,9 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from springfem.checkpoint import resume
 from springfem.constraints import Constraints, Problem
-from springfem.modes import lowest_modes
+from springfem.spectrum import lowest_modes
 
 __all__ = ["continuation"]
 
@@ -65,7 +66,7 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         number of steps done, ``load`` is lambda and ``lowest_eigenvalue`` the lowest
         Hessian eigenvalue there (``energy`` and ``grad_norm`` are NaN), e.g. a
         :class:`springfem.progress.Progress`; returning True ends the path there.
-    checkpoint : str, Path or springfem.store.Checkpoint, optional
+    checkpoint : str, Path or springfem.checkpoint.Checkpoint, optional
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the path is the same as one uninterrupted
         run. Default: no checkpoints.
@@ -94,8 +95,6 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
     path = [(lam, problem.full(u), _lowest(H))]
     dl_ds = [t[-1]]
     ok = True
-    from springfem.store import resume  # the store sits above the protocols
-
     # steps, max_load and max_displacement only say where the path stops: not part of the
     # fingerprint, so that a longer run continues a shorter one
     checkpoint, saved = resume(checkpoint, model, problem.full(u), F, problem.n, ds, tol,

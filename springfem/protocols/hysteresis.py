@@ -22,6 +22,7 @@ import time
 
 import numpy as np
 
+from springfem.checkpoint import resume
 from springfem.constraints import Constraints
 from springfem.intersection import self_intersects
 from springfem.relax import relax
@@ -242,7 +243,7 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         record index, since Z_mid repeats; :func:`springfem.io.write_series`).
     callback : callable, optional
         Passed to every relaxation (e.g. a :class:`springfem.progress.Progress`).
-    checkpoint : str, Path or springfem.store.Checkpoint, optional
+    checkpoint : str, Path or springfem.checkpoint.Checkpoint, optional
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the result is the same as one uninterrupted
         run. Default: no checkpoints.
@@ -296,8 +297,6 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
     cur = x_start
     rec = {k: [] for k in ("z_held", "z_avg", "z_mid_released", "energy_held", "energy")}
     x_held, x_rel, converged, nit = [], [], True, 0
-    from springfem.store import resume  # the store sits above the protocols
-
     checkpoint, saved = resume(checkpoint, model, x_start, offsets, mid, corners, hold, carry,
                                 method, relax_options)
     for k, off in enumerate(offsets):

@@ -26,6 +26,7 @@ from __future__ import annotations
 import numpy as np
 
 from springfem import geometry, potentials
+from springfem.checkpoint import resume
 from springfem.contact import Contact
 from springfem.intersection import self_intersects
 from springfem.lattices import spring_lengths
@@ -138,8 +139,6 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     if callback is not None:  # else keep a callback given among the relax options
         opts["callback"] = callback
     steps, states, max_recovered, first = [], [], 0.0, None
-    from springfem.store import resume  # the store sits above the protocols
-
     checkpoint, saved = resume(checkpoint, model, x_shaped, return_tol, method, relax_options,
                                str(used))
     for k, s in enumerate(strengths):

@@ -1,6 +1,6 @@
 """The experiments of the shape-memory study, as run by ``springfem reproduce``.
 
-Each experiment is a function ``fn(out_dir, *, quick=False, executor=None, progress=None)``
+Each experiment is a function ``fn(out_dir, *, quick=False, executor=None, callback=None)``
 returning a :class:`~springfem.reproduce._report.Report`: it runs its ensemble through
 :func:`springfem.ensemble.run` (``executor``: anything with a ``concurrent.futures``-style
 ``map``), writes CSV (one row per realisation, plus a summary), PNG plots (matplotlib, Agg)
@@ -16,7 +16,7 @@ Examples
 from __future__ import annotations
 
 from springfem.reproduce._report import Report
-from springfem.reproduce.bistable import bistability_experiment
+from springfem.reproduce.bistability import bistability_experiment
 from springfem.reproduce.loops import hysteresis_experiment, springback_experiment
 from springfem.reproduce.shaping import eta_size, minimisers, puckered_variants, random_ensemble
 from springfem.reproduce.static import bulk_modulus_experiment, floppy_experiment
@@ -38,7 +38,7 @@ EXPERIMENTS = {
 }
 
 
-def run_experiment(name, out_dir, *, quick=False, executor=None, progress=None):
+def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None):
     """Run one experiment by name into ``out_dir / name``; return its Report.
 
     OpenBLAS runs on one thread meanwhile (restored afterwards): the sheets are small, and
@@ -58,4 +58,4 @@ def run_experiment(name, out_dir, *, quick=False, executor=None, progress=None):
 
     fn = EXPERIMENTS[name][0]
     with blas_threads(1):
-        return fn(Path(out_dir) / name, quick=quick, executor=executor, progress=progress)
+        return fn(Path(out_dir) / name, quick=quick, executor=executor, callback=callback)

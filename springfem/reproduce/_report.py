@@ -74,13 +74,13 @@ class Timer:
 def timed(experiment):
     """Decorator of an experiment function: its Report's ``time_s`` is the call's wall time.
 
-    ``experiment(out_dir, *, quick, executor, progress)`` returns a :class:`Report`; the
+    ``experiment(out_dir, *, quick, executor, callback)`` returns a :class:`Report`; the
     decorated function has the same signature.
     """
     @functools.wraps(experiment)
-    def run(out_dir, *, quick=False, executor=None, progress=None):
+    def run(out_dir, *, quick=False, executor=None, callback=None):
         timer = Timer()
-        report = experiment(out_dir, quick=quick, executor=executor, progress=progress)
+        report = experiment(out_dir, quick=quick, executor=executor, callback=callback)
         report.time_s = timer()
         return report
 

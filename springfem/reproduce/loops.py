@@ -87,10 +87,10 @@ def _plot_loops(plt, rows):
 
 
 @timed
-def hysteresis_experiment(out_dir, *, quick=False, executor=None, progress=None):
+def hysteresis_experiment(out_dir, *, quick=False, executor=None, callback=None):
     """Z_avg against Z_mid for random sheets and an equilateral control."""
     rows = ensemble.run(hysteresis_task, _hysteresis_params(quick), executor=executor,
-                        progress=progress)
+                        callback=callback)
     values = ["loop_area", "loop_area_mean", "n_jumps", "n_plateaus", "z_range"]
     summary = ensemble.summarise(rows, by=["sheet", "n"], values=values)
     curves = [{"sheet": r["sheet"], "lattice_seed": r["lattice_seed"], "record": k,
@@ -190,10 +190,10 @@ def _plot_springback(plt, rows):
 
 
 @timed
-def springback_experiment(out_dir, *, quick=False, executor=None, progress=None):
+def springback_experiment(out_dir, *, quick=False, executor=None, callback=None):
     """The nearly closed 7 x 7 puckered cylinder squeezed with growing strength."""
     params = _springback_params(quick)
-    rows = ensemble.run(springback_task, params, executor=executor, progress=progress)
+    rows = ensemble.run(springback_task, params, executor=executor, callback=callback)
     for r in rows:
         del r["strengths"]
     summary = ensemble.summarise(rows, by=["n"], values=["eta", "max_recovered",

@@ -98,8 +98,8 @@ def shape_task(params):
             "_x_flat": r["x_flat"], "_profile": prof[0], "_profile0": prof[1]}
 
 
-def _run(params, executor, progress):
-    return ensemble.run(shape_task, params, executor=executor, progress=progress)
+def _run(params, executor, callback):
+    return ensemble.run(shape_task, params, executor=executor, callback=callback)
 
 
 def _summary(rows, by=("sheet", "n"), extra=()):
@@ -195,9 +195,9 @@ def _plot_eta_size(plt, summary, by_method=False):
 
 
 @timed
-def eta_size(out_dir, *, quick=False, executor=None, progress=None):
+def eta_size(out_dir, *, quick=False, executor=None, callback=None):
     """eta against sheet size n for random and puckered sheets (both with edge springs)."""
-    rows = _run(_eta_size_params(quick), executor, progress)
+    rows = _run(_eta_size_params(quick), executor, callback)
     summary = _summary(rows, extra=list(ETA_READINGS))
     report = _eta_report("eta-size", "eta vs n, random (lattice seeds x start seeds) and "
                          "puckered (start seeds) sheets, edge springs 0.1, paper bending, "
@@ -247,9 +247,9 @@ def _plot_variants(plt, rows):
 
 
 @timed
-def puckered_variants(out_dir, *, quick=False, executor=None, progress=None):
+def puckered_variants(out_dir, *, quick=False, executor=None, callback=None):
     """7 x 7 puckered sheets with three, two and one rest length on the 3 pi / 2 cylinder."""
-    rows = _run(_variants_params(quick), executor, progress)
+    rows = _run(_variants_params(quick), executor, callback)
     return _eta_report("puckered-variants", "7 x 7 puckered: three lengths, a_m = a_l = 1.1, "
                        "all equal; edge springs 0.1, paper bending, 3 pi / 2 cylinder, "
                        "gradient flow, start seeds", out_dir, rows, _summary(rows),
@@ -289,9 +289,9 @@ def _plot_profiles(plt, rows):
 
 
 @timed
-def random_ensemble(out_dir, *, quick=False, executor=None, progress=None):
+def random_ensemble(out_dir, *, quick=False, executor=None, callback=None):
     """Random sheets (15 lattice seeds x 2 start seeds, 8 x 8) shaped as a half cylinder."""
-    rows = _run(_ensemble_params(quick), executor, progress)
+    rows = _run(_ensemble_params(quick), executor, callback)
     summary = _summary(rows)
     for s in summary:
         s["eta_var"] = s["eta_std"] ** 2
@@ -355,9 +355,9 @@ def _dependence(rows):
 
 
 @timed
-def minimisers(out_dir, *, quick=False, executor=None, progress=None):
+def minimisers(out_dir, *, quick=False, executor=None, callback=None):
     """The eta-size and puckered-variants ensembles once per minimiser."""
-    rows = _run(_minimiser_params(quick), executor, progress)
+    rows = _run(_minimiser_params(quick), executor, callback)
     for r in rows:
         del r["options"]
     summary = _summary(rows, by=("sheet", "n", "minimiser"))

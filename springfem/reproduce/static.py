@@ -65,7 +65,7 @@ def _reading_summary(lat, r, rigid, head):
 
 
 @timed
-def floppy_experiment(out_dir, *, quick=False, executor=None, progress=None):
+def floppy_experiment(out_dir, *, quick=False, executor=None, callback=None):
     """Floppiness of a free 7 x 7 (quick: 5 x 5) puckered sheet, springs only, by node class
     and corner, onto the floppy subspace and onto the whole null space."""
     n = 5 if quick else 7
@@ -172,10 +172,10 @@ def _plot_bulk(plt, rows):
 
 
 @timed
-def bulk_modulus_experiment(out_dir, *, quick=False, executor=None, progress=None):
+def bulk_modulus_experiment(out_dir, *, quick=False, executor=None, callback=None):
     """K of the four periodic cells, by uniform strain and by pressure."""
     params = ensemble.grid(cell=list(CELLS), cells=[1 if quick else 2], seed=[0])
-    rows = ensemble.run(bulk_task, params, executor=executor, progress=progress)
+    rows = ensemble.run(bulk_task, params, executor=executor, callback=callback)
     for r in rows:
         r["strain_vs_pressure"] = r["K_strain"] / r["K_pressure"] - 1.0
         r["strain_vs_exact"] = r["K_strain"] / r["exact"] - 1.0

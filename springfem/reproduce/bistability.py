@@ -157,18 +157,18 @@ def _plot(plt, randoms, flat, shaped):
 
 
 @timed
-def bistability_experiment(out_dir, *, quick=False, executor=None, progress=None):
+def bistability_experiment(out_dir, *, quick=False, executor=None, callback=None):
     """Bistable nodes of flat random sheets and of a flat and a shaped puckered sheet."""
     rp, pp = _params(quick)
     n = pp[0]["n"]
     total = len(rp) + len(pp)
 
     def prog(offset):
-        return None if progress is None else (lambda done, _n: progress(offset + done, total))
+        return None if callback is None else (lambda done, _n: callback(offset + done, total))
 
-    randoms = ensemble.run(random_survey_task, rp, executor=executor, progress=prog(0))
+    randoms = ensemble.run(random_survey_task, rp, executor=executor, callback=prog(0))
     flat, shaped = ensemble.run(puckered_survey_task, pp, executor=executor,
-                                progress=prog(len(rp)))
+                                callback=prog(len(rp)))
     changed = flat["_surveyed"] & (flat["_bistable"] != shaped["_bistable"])
     shaped["changed_vs_flat"] = int(changed.sum())
     flat["changed_vs_flat"] = 0
