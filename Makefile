@@ -25,8 +25,8 @@ test: setup lint
 	$(PY) -m pytest -q --doctest-modules springfem tests
 
 bench: setup
-	$(PY) benchmarks/assembly.py
-	$(PY) benchmarks/relax.py
+	$(PY) -m springfem bench assembly
+	$(PY) -m springfem bench relax
 
 clean:
 	rm -rf $(VENV) demo-output .pytest_cache

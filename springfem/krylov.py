@@ -12,7 +12,7 @@ Two objects plug into the drivers the way the sparse Cholesky does:
   hierarchy, built on ``H + sigma I`` with ``sigma >= 0`` large enough for a positive
   definite preconditioner.
 
-Choices, measured on clamped paper-bending sheets (``benchmarks/krylov.py``):
+Choices, measured on clamped paper-bending sheets (``springfem bench krylov``):
 
 - Near-null space ``B``: the three translations per 3 x 3 node block (pyamg's default for
   block size 3), or the six rigid-body modes of :func:`rigid_body_modes` when the node

@@ -130,7 +130,7 @@ class DirectSubproblem:
 
 
 #: Fractions of a rejected step tried along its direction before the region shrinks: on
-#: random sheets from flat (``benchmarks/relax.py``) this cut the iterations from 67 to 39
+#: random sheets from flat (``springfem bench relax``) this cut the iterations from 67 to 39
 #: (100 nodes), 93 to 60 (400) and 168 to 100 (1024), and the factorisations by 1.4-1.5x.
 BACKTRACK = (0.5, 0.25)
 #: Steps along negative curvature allowed when the gradient test passes at a saddle.

@@ -228,7 +228,7 @@ def _factor(backend, options, problem):
         kopts = {k: options.pop(k) for k in ("cg_tol", "cg_maxiter") if k in options}
         if problem.constraints.selection_only:
             # Rigid-body modes of the start as AMG near-null space: 2-3x fewer CG iterations
-            # than translations alone on thin sheets (benchmarks/krylov.py).
+            # than translations alone on thin sheets (``springfem bench krylov``).
             kopts["near_null"] = krylov.rigid_body_modes(problem.x_base, dofs=problem.free_dofs)
         return krylov.KrylovFactor(**kopts)
     fopts = {"ordering": options.pop("ordering")} if "ordering" in options else {}

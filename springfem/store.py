@@ -434,7 +434,7 @@ class Store:
             from it unless given.
         time_s : float, optional
         host : str, optional
-            Where the task ran (default this machine).
+            Where the task ran (default: the host name of the running process).
 
         Returns
         -------

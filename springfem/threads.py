@@ -3,10 +3,10 @@
 A process here loads up to three OpenBLAS copies (numpy's, scipy's, and the system one under
 CHOLMOD) and CHOLMOD's OpenMP runtime, each starting one thread per core. On small problems
 those threads only cost, and on a busy machine they cost a great deal. A 32 x 32 random
-sheet relaxed by newton/cholmod on this project's 2-core machine, before Newton's
-backtracking (same 168 iterations and result each time; ``SPRINGFEM_BLAS_THREADS=n python
-benchmarks/relax.py --sizes 32 --runs newton/cholmod``): 7.95 s on one thread and 8.64 s on
-two at load 4.5; 21.8 s and 154.8 s while the test suite ran alongside. :func:`relax
+sheet relaxed by newton/cholmod on a 2-core machine, before Newton's backtracking (same 168
+iterations and result each time; ``SPRINGFEM_BLAS_THREADS=n springfem bench relax --sizes 32
+--runs newton/cholmod``): 7.95 s on one thread and 8.64 s on two at load 4.5; 21.8 s and
+154.8 s with a test suite running alongside. :func:`relax
 <springfem.relax>` therefore runs problems below :data:`THREADED_MIN_UNKNOWNS` unknowns on
 one thread; ``SPRINGFEM_BLAS_THREADS=n`` sets the count for every problem size instead.
 

@@ -7,6 +7,7 @@ table and this file list the same cases with the same messages.
 
 import errno
 import os
+import pickle
 import re
 import socket
 import time
@@ -267,3 +268,35 @@ def test_docs_table_lists_every_case_with_its_message():
     for case, (status, line) in rows.items():
         assert status == str(cases[case][1]), case
         assert cases[case][2].replace("|", "\\|") in line, case
+
+
+def test_exit_statuses_are_listed_once_with_the_values_of_springfem_errors():
+    """docs/errors.md lists every exit status of springfem.errors; other docs point to it."""
+    from springfem import errors
+
+    text = (ROOT / "docs" / "errors.md").read_text()
+    table = text[text.index("## Exit statuses"):text.index("## Messages")]
+    listed = {int(m) for m in re.findall(r"^\| (\d+) \|", table, flags=re.M)}
+    assert listed == {errors.EXIT_OK, errors.EXIT_FAILED, errors.EXIT_USAGE,
+                      errors.EXIT_INTERRUPTED}
+    for doc in [ROOT / "README.md", *(ROOT / "docs").glob("*.md")]:
+        if doc.name != "errors.md":  # no second table of exit statuses
+            assert not re.search(r"^\| *status *\| *meaning *\|", doc.read_text(), re.M), doc
+
+
+def test_every_input_error_exits_2_and_others_1():
+    from springfem import errors
+    from springfem.scene import SceneError
+    from springfem.store import StoreError
+    from springfem.sweep import SchedulerError
+
+    assert SceneError is errors.SceneError
+    for cls in (SceneError, StoreError, SchedulerError):
+        err = cls("key", "what is wrong")
+        assert isinstance(err, errors.InputError | ValueError)
+        assert errors.exit_status(err) == 2 and str(err) == "key: what is wrong"
+        again = pickle.loads(pickle.dumps(err))  # from a Dask worker
+        assert type(again) is cls and (again.key, again.message) == ("key", "what is wrong")
+    assert errors.exit_status(RuntimeError("solver")) == 1
+    assert errors.exit_status(ValueError("a bad model")) == 1  # not an input error
+    assert errors.exit_status(KeyboardInterrupt()) == 130

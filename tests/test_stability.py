@@ -8,6 +8,7 @@ import pytest
 import springfem
 from springfem import cli, linalg
 from springfem.bench import stability as S
+from springfem.bench import stability_cases as C
 
 CASES = {c.name: c for c in S.CASES}
 DIRECT = [("newton", "scipy")] + ([("newton", "cholmod")] if linalg.have_cholmod() else [])
@@ -100,8 +101,8 @@ def test_invalid_input_is_a_clear_value_error(name):
 
 def test_huge_start_energy_converges_back_to_the_sheets_scale():
     # Newton's largest trust radius follows the start's extent, so the defaults suffice.
-    lat = S._sheet(True)
-    own = springfem.relax(springfem.Model(lat, bending="paper"), S._noisy(lat)).energy
+    lat = C.sheet(True)
+    own = springfem.relax(springfem.Model(lat, bending="paper"), C.noisy(lat)).energy
     verdict, rows = _run("start energy 1e12", [("newton", BACKEND)])
     assert rows[0]["outcome"] == "converged"
     assert rows[0]["energy"] < 10 * own  # back to the sheet's own scale, from 1e12

@@ -33,18 +33,21 @@ its ratio to the fastest) and per scene ``<scene>-position.png``, ``<scene>-ener
 from __future__ import annotations
 
 import csv
+import importlib.resources
 import json
 import math
 import os
 import time
+import tomllib
 from pathlib import Path
 
 import numpy as np
 
+from springfem import host
 from springfem.linalg import have_cholmod
 
-__all__ = ["add_arguments", "run", "DEFAULT_SCENES", "RUNS", "TARGETS", "Recorder",
-           "reference_minimum", "measure", "time_to", "prepare"]
+__all__ = ["add_arguments", "run", "DEFAULT_SCENES", "SCENES", "packaged_scene", "RUNS",
+           "TARGETS", "Recorder", "reference_minimum", "measure", "time_to", "prepare"]
 
 def _direct():
     """The reference's factorisation: CHOLMOD, or scipy's where CHOLMOD is missing."""
@@ -78,32 +81,37 @@ TARGETS = (1e-4, 1e-8, 1e-12)
 CSV_COLUMNS = ("scene", "run", "sample", "iteration", "time_s", "energy", "energy_error",
                "position_error", "grad_norm", "measured_against")
 
-_RANDOM = {"type": "random", "seed": 0}
-#: The default scenes (also as TOML files in benchmarks/scenes/).
-DEFAULT_SCENES = {
-    "puckered-7x7-shape": {
-        "lattice": {"type": "puckered", "rows": 7, "cols": 7},
-        "energy": {"edge_springs": 0.1, "bending": "paper"},
-        "protocol": {"type": "shape", "angle": 1.5 * math.pi},
-        "solver": {"method": "flow"},
-    },
-    "random-8x8-relax": {"lattice": {**_RANDOM, "rows": 8, "cols": 8},
-                         "energy": {"bending": "paper"}},
-    "random-100x100-relax": {"lattice": {**_RANDOM, "rows": 100, "cols": 100},
-                             "energy": {"bending": "paper"}},
-    "random-316x316-relax": {"lattice": {**_RANDOM, "rows": 316, "cols": 316},
-                             "energy": {"bending": "paper"}},
-}
-QUICK_SCENES = {"random-5x5-relax": {"lattice": {**_RANDOM, "rows": 5, "cols": 5},
-                                     "energy": {"bending": "paper"}}}
+#: The scenes that come with springfem (``springfem/bench/scenes/<name>.toml``), by name.
+SCENES = importlib.resources.files("springfem.bench") / "scenes"
+#: The scenes measured when none is given.
+DEFAULT_SCENES = ("puckered-7x7-shape", "random-8x8-relax", "random-100x100-relax",
+                  "random-316x316-relax")
+#: The scene of ``--quick``.
+QUICK_SCENES = ("random-5x5-relax",)
+
+
+def packaged_scene(name):
+    """The scene ``name`` of :data:`SCENES` as parsed from its TOML file (a dict).
+
+    Examples
+    --------
+    >>> packaged_scene("random-8x8-relax")["lattice"]["rows"]
+    8
+    """
+    return tomllib.loads((SCENES / f"{name}.toml").read_text(encoding="utf-8"))
+
+
+def packaged_scenes():
+    """Names of the scenes that come with springfem, sorted."""
+    return sorted(p.name[:-len(".toml")] for p in SCENES.iterdir() if p.name.endswith(".toml"))
 
 
 def add_arguments(parser):
     """Add the options of ``springfem bench precision`` to ``parser``."""
     parser.add_argument("scenes", nargs="*", metavar="SCENE",
-                        help="scene TOML files (relax or shape protocol); default: the four "
-                             "default scenes (puckered 7 x 7 shaping, random 8 x 8, 100 x 100 "
-                             "and 316 x 316 relax)")
+                        help="scene TOML files (relax or shape protocol), or names of the "
+                             "scenes that come with springfem (" + ", ".join(DEFAULT_SCENES) +
+                             "); default: those four")
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--runs", nargs="+", default=list(RUNS), choices=RUNS, metavar="RUN",
                         help=f"solver/backend runs (default all: {' '.join(RUNS)})")
@@ -529,12 +537,15 @@ def _scenes(args):
     from springfem.scene import load_scene
 
     if args.quick:
-        return dict(QUICK_SCENES)
+        return {name: packaged_scene(name) for name in QUICK_SCENES}
     if not args.scenes:
-        return dict(DEFAULT_SCENES)
+        return {name: packaged_scene(name) for name in DEFAULT_SCENES}
     out = {}
     for path in args.scenes:
-        out[Path(path).stem] = load_scene(path)
+        if not Path(path).exists() and path in packaged_scenes():
+            out[path] = packaged_scene(path)
+        else:
+            out[Path(path).stem] = load_scene(path)
     return out
 
 
@@ -615,8 +626,7 @@ def run(args):
     meta = {"load_average": load, "budget_s": args.budget, "cpu_count": os.cpu_count()}
     (out / "precision.json").write_text(json.dumps({"meta": meta, "scenes": results},
                                                    indent=1))
-    md = [f"Load average at the end: {load[0]:.2f}, {load[1]:.2f}, {load[2]:.2f} "
-          f"({os.cpu_count()} cores); budget {args.budget:g} s per run.", ""]
+    md = [f"At the end: {host.describe()}; budget {args.budget:g} s per run.", ""]
     md += [r["table"] + "\n" for r in results]
     (out / "precision.md").write_text("\n".join(md))
     return status

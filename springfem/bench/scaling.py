@@ -41,6 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
+from springfem import host
+
 __all__ = ["add_arguments", "run", "CONFIGS", "measure_config", "fit_exponent"]
 
 #: (ordering, mode) pairs; natural and simplicial only up to their size limits.
@@ -351,7 +353,8 @@ def _write(out, rows, final=False):
             w.writerow([format_value(r.get(c)) for c in COLUMNS + ("load_1min",)])
     fits = exponents(rows)
     (out / "scaling.json").write_text(json.dumps({"rows": rows, "exponents": fits}, indent=1))
-    (out / "scaling.md").write_text(summary(rows))
+    (out / "scaling.md").write_text(f"Measured on {host.describe()} (at the time of writing; "
+                                    "`load_1min`: at each measurement).\n\n" + summary(rows))
     if final:
         _plots(out, rows)
 

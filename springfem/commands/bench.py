@@ -1,4 +1,4 @@
-"""``springfem bench precision|scaling|stability|fidelity``: measured cost and accuracy.
+"""``springfem bench BENCHMARK``: measured cost and accuracy (tables in ``benchmarks/*.md``).
 
 Each benchmark is a module of :mod:`springfem.bench` with ``add_arguments(parser)`` and
 ``run(args) -> int``; this command only dispatches to them.
@@ -17,13 +17,20 @@ BENCHMARKS = {
     "stability": ("springfem.bench.stability", "stiff and extreme cases: converge or fail loudly"),
     "fidelity": ("springfem.bench.fidelity",
                  "does the gradient flow end in a tight integration's minimum, per tol"),
+    "assembly": ("springfem.bench.assembly", "one evaluation of E, g and H against one "
+                 "factorisation, 1e3 to 1e6 nodes"),
+    "relax": ("springfem.bench.relax", "every solver and backend on random sheets from flat"),
+    "flow-steps": ("springfem.bench.flow_steps",
+                   "flow steps by lagged-factor PCG against direct factorisations"),
+    "kernels": ("springfem.bench.kernels", "elements per second of the element kernels"),
+    "krylov": ("springfem.bench.krylov", "the Krylov backend against CHOLMOD on sheet Hessians"),
 }
 
 
 def add_parser(subparsers):
     """Add ``bench`` and its sub-commands to the ``springfem`` parser."""
     bench = subparsers.add_parser("bench",
-                                  help="benchmarks: precision, scaling, stability, fidelity",
+                                  help="benchmarks: " + ", ".join(BENCHMARKS),
                                   description="Measure what answers cost and how accurate "
                                               "they are (timings are written, never asserted).")
     sub = bench.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)

@@ -6,7 +6,7 @@ per second, and the ratio of assembly time to one CHOLMOD numerical factorisatio
 same Hessian (shifted to be positive definite). Each size runs in a fresh process so that
 the peak resident memory is its own.
 
-Run: ``python benchmarks/assembly.py [--sizes 32 100 316 1000] [--no-factor]``
+Run: ``springfem bench assembly [--sizes 32 100 316 1000] [--no-factor]``
 """
 
 from __future__ import annotations
@@ -69,13 +69,16 @@ def _timed(fn):
     return time.perf_counter() - t
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(p):
+    """The options of ``springfem bench assembly``."""
     p.add_argument("--sizes", type=int, nargs="+", default=[32, 100, 316, 1000],
                    help="sheet side lengths (nodes = side^2)")
     p.add_argument("--no-factor", action="store_true", help="skip the CHOLMOD comparison")
     p.add_argument("--one", type=int, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
+
+
+def run(args):
+    """Print the table, one fresh process per size; returns 0."""
     if args.one:
         print(json.dumps(one(args.one, factor=not args.no_factor)))
         return 0
@@ -84,11 +87,18 @@ def main(argv=None):
     print("| " + " | ".join(cols) + " |")
     print("|" + "---|" * len(cols))
     for side in args.sizes:
-        cmd = [sys.executable, __file__, "--one", str(side)] + (["--no-factor"] if args.no_factor
-                                                                else [])
+        cmd = [sys.executable, "-m", "springfem.bench.assembly", "--one", str(side)]
+        cmd += ["--no-factor"] if args.no_factor else []
         res = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
         print("| " + " | ".join(format_value(res.get(c)) for c in cols) + " |", flush=True)
     return 0
+
+
+def main(argv=None):
+    """``python -m springfem.bench.assembly``: the same as ``springfem bench assembly``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

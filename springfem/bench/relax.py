@@ -18,7 +18,7 @@ Hessian evaluations), factorisation, solves and the rest, and the ratio of its t
 L-BFGS, FIRE and newton-exact on the same sheet in the same run (``--runs`` order: those
 three should come first for the ratios of the others to be filled in).
 
-Run: ``python benchmarks/relax.py [--sizes 10 32 100 316] [--cap 600] [--runs ...]``
+Run: ``springfem bench relax [--sizes 10 32 100 316] [--cap 600] [--runs ...]``
 """
 
 from __future__ import annotations
@@ -134,8 +134,8 @@ def _lowest_eigenvalue(model, x):
     return float(np.linalg.eigvalsh(model.hessian(x).toarray())[0])
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def add_arguments(p):
+    """The options of ``springfem bench relax``."""
     p.add_argument("--sizes", type=int, nargs="+", default=[10, 32, 100, 316])
     p.add_argument("--runs", nargs="+", default=RUNS)
     p.add_argument("--cap", type=float, default=600.0, help="wall-time cap per run (s)")
@@ -144,7 +144,10 @@ def main(argv=None):
     p.add_argument("--table", nargs="+", metavar="JSONL",
                    help="only print the table (ratios included) of records saved by --jsonl")
     p.add_argument("--one", nargs=2, help=argparse.SUPPRESS)
-    args = p.parse_args(argv)
+
+
+def run(args):
+    """Print the table, one fresh process per (size, run); returns 0."""
     if args.one:
         print(json.dumps(one(int(args.one[0]), args.one[1], args.cap)))
         return 0
@@ -157,7 +160,8 @@ def main(argv=None):
         for run in args.runs:
             if "scipy" in run and side * side > args.scipy_max:
                 continue
-            cmd = [sys.executable, __file__, "--one", str(side), run, "--cap", str(args.cap)]
+            cmd = [sys.executable, "-m", "springfem.bench.relax", "--one", str(side), run, "--cap",
+                   str(args.cap)]
             out = subprocess.run(cmd, capture_output=True, text=True)
             if out.returncode:
                 print(f"| {side * side} | {run} | failed: {out.stderr.strip().splitlines()[-1]} |")
@@ -208,6 +212,13 @@ def _fmt(v):
     if isinstance(v, float):
         return f"{v:.3g}"
     return str(v)
+
+
+def main(argv=None):
+    """``python -m springfem.bench.relax``: the same as ``springfem bench relax``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -7,7 +7,7 @@ the same ``tol``: with every step system ``(H + I/dt) dx = -g`` factorised
 per sheet: the rms distance between the two end points after the best rigid alignment
 (Kabsch), and both runs' factorisations, solves and times.
 
-Run: ``python benchmarks/flow_steps.py [--side 8] [--seeds 30] [--bending paper dihedral]``
+Run: ``springfem bench flow-steps [--side 8] [--seeds 30] [--bending paper dihedral]``
 """
 
 from __future__ import annotations
@@ -37,12 +37,15 @@ def compare(side, seed, bending, gtol=1e-8):
     return kabsch(xs["pcg"], xs["direct"])[2] / lat.a, out
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--side", type=int, default=8)
-    p.add_argument("--seeds", type=int, default=30)
+def add_arguments(p):
+    """The options of ``springfem bench flow-steps``."""
+    p.add_argument("--side", type=int, default=8, help="sheet side (nodes per row)")
+    p.add_argument("--seeds", type=int, default=30, help="sheets per bending (seeds 0, 1, ...)")
     p.add_argument("--bending", nargs="+", default=["paper", "dihedral"])
-    args = p.parse_args(argv)
+
+
+def run(args):
+    """Print one row per sheet and a summary per bending; returns 0."""
     print("| bending | seed | rmsd / a | direct nfactor | pcg nfactor | direct nsolve | pcg nsolve "
           "| direct s | pcg s | converged |")
     print("|" + "---|" * 10)
@@ -59,6 +62,13 @@ def main(argv=None):
         print(f"\n{bending}: {len(v)} sheets, rmsd max {v.max():.2e} a, median "
               f"{np.median(v):.2e} a, {int(np.sum(v < 1e-6))} below 1e-6 a")
     return 0
+
+
+def main(argv=None):
+    """``python -m springfem.bench.flow_steps``: the same as ``springfem bench flow-steps``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

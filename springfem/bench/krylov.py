@@ -7,13 +7,14 @@ reuse (refresh of the coarse levels after a 1% change of the matrix), CG iterati
 times with the translations and with the rigid-body modes as near-null space, and the
 CHOLMOD analyse + factor + solve times.
 
-Usage: ``python benchmarks/krylov.py [--maxiter N] [--no-cholmod] [nodes ...]`` (default
+Usage: ``springfem bench krylov [--maxiter N] [--no-cholmod] [nodes ...]`` (default
 1e4 1e5). ``--maxiter`` caps CG (e.g. to time iterations at 1e6 nodes, where a full solve
 takes tens of minutes); ``--no-cholmod`` skips the direct factorisation (about 9 GB at 1e6
 nodes). Print-only: nothing is written. Linear-algebra timings depend on the BLAS thread
 count: on a loaded machine run with ``OPENBLAS_NUM_THREADS=1``.
 """
 
+import argparse
 import sys
 import time
 
@@ -69,8 +70,19 @@ def cholmod_row(H, b):
           f"nnz(L) {f.nnz_factor():.2e}  residual {res:.1e}")
 
 
-def main(sizes, maxiter=None, cholmod=True):
-    for nodes in sizes:
+def add_arguments(p):
+    """The options of ``springfem bench krylov``."""
+    p.add_argument("nodes", nargs="*", type=lambda s: int(float(s)), default=[10_000, 100_000],
+                   help="sheet sizes in nodes (default 1e4 1e5)")
+    p.add_argument("--maxiter", type=int, default=None, help="cap on the CG iterations")
+    p.add_argument("--no-cholmod", action="store_true",
+                   help="skip the direct factorisation")
+
+
+def run(args):
+    """Print the Krylov and CHOLMOD rows of every size; returns 0."""
+    maxiter, cholmod = args.maxiter, not args.no_cholmod
+    for nodes in args.nodes:
         (H, x, free), t_asm = timed(sheet_hessian, nodes)
         b = np.random.default_rng(1).standard_normal(H.shape[0])
         print(f"{len(x)} nodes, {H.shape[0]} unknowns, nnz {H.nnz:.2e} "
@@ -80,15 +92,15 @@ def main(sizes, maxiter=None, cholmod=True):
         if cholmod:
             cholmod_row(H, b)
         sys.stdout.flush()
+    return 0
+
+
+def main(argv=None):
+    """``python -m springfem.bench.krylov``: the same as ``springfem bench krylov``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":
-    args = sys.argv[1:]
-    cap = None
-    if "--maxiter" in args:
-        i = args.index("--maxiter")
-        cap = int(args[i + 1])
-        del args[i:i + 2]
-    direct = "--no-cholmod" not in args
-    args = [a for a in args if a != "--no-cholmod"]
-    main([int(float(a)) for a in args] or [10_000, 100_000], cap, direct)
+    sys.exit(main())

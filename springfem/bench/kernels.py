@@ -1,11 +1,12 @@
 """Throughput of the element kernels: elements per second of ``evaluate`` at each order.
 
-Run ``python benchmarks/kernels.py [n] [repeats]``. Prints the best of ``repeats`` timings
+Run ``springfem bench kernels [--n N] [--repeats R]``. Prints the best of ``repeats`` timings
 for a batch of ``n`` random elements (default 100000, the assembly's chunk size), with
 fresh output arrays as in real use. Nothing is asserted: timings depend on the machine
 and on what else runs on it.
 """
 
+import argparse
 import sys
 import time
 from functools import partial
@@ -43,14 +44,30 @@ def kernels(n, rng):
     }
 
 
-def main(n=100_000, repeats=5):
+def add_arguments(p):
+    """The options of ``springfem bench kernels``."""
+    p.add_argument("--n", type=int, default=100_000, help="elements per batch")
+    p.add_argument("--repeats", type=int, default=5, help="timings per kernel (the best is kept)")
+
+
+def run(args):
+    """Print elements per second of every kernel at each order; returns 0."""
+    n, repeats = args.n, args.repeats
     rng = np.random.default_rng(0)
     print(f"n = {n} elements, best of {repeats}; elements / second")
     print(f"{'kernel':26s} {'order 0':>12s} {'order 1':>12s} {'order 2':>12s}")
     for name, evaluate in kernels(n, rng).items():
         rates = [n / best_time(partial(evaluate, order), repeats) for order in (0, 1, 2)]
         print(f"{name:26s} " + " ".join(f"{r:12.3g}" for r in rates))
+    return 0
+
+
+def main(argv=None):
+    """``python -m springfem.bench.kernels``: the same as ``springfem bench kernels``."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
 
 
 if __name__ == "__main__":
-    main(*(int(a) for a in sys.argv[1:3]))
+    sys.exit(main())
