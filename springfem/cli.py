@@ -10,9 +10,8 @@
   writes ``demo.vtu`` and ``demo.png``.
 - ``springfem --version``.
 
-Exit status: 0 success, 1 the run failed, 2 bad input (:mod:`springfem.errors`, listed in
-``docs/errors.md``), with the message on stderr and no traceback. Warnings and the progress
-line go to stderr.
+Exit statuses: :mod:`springfem.errors`, listed in ``docs/errors.md``. A failure prints one
+line on stderr, no traceback. Warnings and the progress line go to stderr.
 """
 
 from __future__ import annotations
@@ -65,8 +64,7 @@ def _parser():
     parser = argparse.ArgumentParser(
         prog="springfem",
         description="Sparse mechanics of spring lattices: run scenes, or the demo.",
-        epilog="Exit status: 0 success, 1 run failed, 2 bad input (docs/errors.md). Scene "
-               "keys: docs/scenes.md.",
+        epilog="Exit statuses: docs/errors.md. Scene keys: docs/scenes.md.",
     )
     parser.add_argument("--version", action="version", version=f"springfem {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
@@ -279,7 +277,7 @@ def main(argv=None):
     Returns
     -------
     int
-        The exit status (:mod:`springfem.errors`): 0 success, 1 run failed, 2 bad input.
+        The exit status (:mod:`springfem.errors`, ``docs/errors.md``).
     """
     parser = _parser()
     try:

@@ -25,7 +25,8 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["rigid_modes", "NotPositiveDefinite", "CholmodFactor", "ScipyFactor", "have_cholmod",
+__all__ = ["rigid_modes", "node_blocksize", "block_diagonal", "min_block_eigenvalue",
+           "NotPositiveDefinite", "CholmodFactor", "ScipyFactor", "have_cholmod",
            "default_backend", "direct_backend", "make_factor", "BACKENDS"]
 
 BACKENDS = ("cholmod", "krylov", "scipy")
@@ -221,3 +222,39 @@ def make_factor(backend, **options):
     if backend == "scipy":
         return ScipyFactor(**options)
     raise ValueError(f"no direct factorisation for backend {backend!r}")
+
+
+# --------------------------------------------------------------------------------------
+# 3 x 3 node blocks of a sparse matrix
+# --------------------------------------------------------------------------------------
+
+
+def node_blocksize(n):
+    """3 (node blocks) when n is a multiple of 3, else 1."""
+    return 3 if n % 3 == 0 and n > 0 else 1
+
+
+def block_diagonal(A, bs):
+    """Diagonal blocks (n / bs, bs, bs) of a sparse matrix (zero where not stored).
+
+    Examples
+    --------
+    >>> block_diagonal(sp.diags([1.0, 2.0, 3.0, 4.0]), 2)[1]
+    array([[3., 0.],
+           [0., 4.]])
+    """
+    m = A.shape[0] // bs
+    D = np.empty((m, bs, bs))
+    idx = bs * np.arange(m)
+    diagonals = {k: A.diagonal(k) for k in range(1 - bs, bs)}
+    for a in range(bs):
+        for b in range(bs):  # entry (bs i + a, bs i + b) is on diagonal b - a
+            D[:, a, b] = diagonals[b - a][idx + min(a, b)]
+    return D
+
+
+def min_block_eigenvalue(D):
+    """Smallest eigenvalue over a stack of symmetric diagonal blocks (m, b, b)."""
+    if D.shape[0] == 0:
+        return np.inf
+    return float(np.min(np.linalg.eigvalsh(D)))

@@ -25,7 +25,7 @@ Examples
 >>> load_scene({"lattice": {"colums": 4}})
 Traceback (most recent call last):
 ...
-springfem.scene.SceneError: [lattice] colums: unknown key (did you mean 'cols'?)
+springfem.errors.SceneError: [lattice] colums: unknown key (did you mean 'cols'?)
 """
 
 from __future__ import annotations

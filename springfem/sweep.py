@@ -316,7 +316,7 @@ def prepare(scene, params, out, *, max_memory=None):
     ------
     SceneError
         For an invalid scene or parameter, a results directory that is not usable or holds
-        another sweep (:class:`springfem.store.StoreError`).
+        another sweep (:class:`springfem.errors.StoreError`).
     """
     t0, started = time.perf_counter(), timestamp()
     raw, scene_file, tasks = plan(scene, params)
@@ -462,7 +462,7 @@ def stored_run(results, scene_file):
     -------
     callable
         ``run(scene, out_dir=None, callback=None) -> result``: opens the store (a
-        :class:`springfem.store.StoreError` for a directory of another scene), returns the
+        :class:`springfem.errors.StoreError` for a directory of another scene), returns the
         stored result if the task is done, else runs the scene with checkpoints (files go
         to ``out_dir``, default ``DIR/tasks/<task>``) and writes its record.
     """

@@ -26,7 +26,7 @@ LAYERS = [
     ("elements", ["springfem.elements", "springfem.contact"]),
     ("assembly", ["springfem.assembly", "springfem.potentials"]),
     ("model", ["springfem.model"]),
-    ("solvers", ["springfem.spectrum", "springfem.krylov", "springfem.lagged",
+    ("solvers", ["springfem.spectrum", "springfem.steihaug", "springfem.krylov", "springfem.lagged",
                  "springfem.baselines", "springfem.plbfgs", "springfem.newton",
                  "springfem.flow"]),
     ("relax", ["springfem.relax"]),

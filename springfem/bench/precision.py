@@ -37,13 +37,13 @@ import importlib.resources
 import json
 import math
 import os
-import time
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
 from springfem import host
+from springfem.bench.recorder import Recorder, aligned_rms, measure, rms, time_to
 from springfem.linalg import have_cholmod
 
 __all__ = ["add_arguments", "run", "DEFAULT_SCENES", "SCENES", "packaged_scene", "RUNS",
@@ -131,109 +131,6 @@ def add_arguments(parser):
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
 
-# ------------------------------------------------------------------------------ recording
-
-
-class Recorder:
-    """``relax`` callback that samples (time, iteration, E, |g|, x) without skewing the clock.
-
-    Parameters
-    ----------
-    budget : float
-        Wall-time budget (s): the callback asks the run to stop once it is exceeded.
-    first : int
-        Calls recorded unconditionally at the start.
-    ratio : float
-        Afterwards a sample is kept when the clock has grown by this factor since the last
-        kept one (and the last call is always kept as well, see :meth:`samples`).
-    max_bytes : float
-        Memory for stored positions; when full, every other sample is dropped and ``ratio``
-        squared.
-    patience : int
-        Stop once the gradient max-norm has not improved for this many calls and is below
-        ``floor_below`` (the round-off floor; None: never).
-    callback : callable, optional
-        Also called with each result (a :class:`springfem.progress.Progress`).
-
-    Notes
-    -----
-    ``time_s`` of a sample is the wall time since :meth:`start` minus the time spent inside
-    this callback, so copying positions does not count against the solver.
-    """
-
-    def __init__(self, budget, first=40, ratio=1.05, max_bytes=1.5e9, patience=None,
-                 floor_below=1e-6, callback=None):
-        self.budget, self.first, self.ratio = float(budget), int(first), float(ratio)
-        self.max_bytes, self.patience, self.floor_below = max_bytes, patience, floor_below
-        self.callback = callback
-        self.start()
-
-    def start(self):
-        """Reset and start the clock."""
-        self.rows, self.xs = [], []
-        self.calls, self.overhead, self._next = 0, 0.0, 0.0
-        self._last, self._best, self._since_best = None, np.inf, 0
-        self.over_budget = self.at_floor = False
-        self.t0 = time.perf_counter()
-
-    def elapsed(self):
-        """Solver wall time so far (s), callback time excluded."""
-        return time.perf_counter() - self.t0 - self.overhead
-
-    def __call__(self, res):
-        t_in = time.perf_counter()
-        t = t_in - self.t0 - self.overhead
-        self.calls += 1
-        gn = float(res.grad_norm)
-        row = (t, int(self.calls), float(res.energy), gn)
-        if self.calls <= self.first or t >= self._next:
-            self._keep(row, res.x)
-            self._next = t * self.ratio
-            self._last = None
-        else:
-            self._last = (row, res.x)  # a fresh array per call: keeping a reference is free
-        if gn < self._best * (1 - 1e-3):
-            self._best, self._since_best = gn, 0
-        else:
-            self._since_best += 1
-        self.at_floor = (self.patience is not None and self._since_best >= self.patience
-                         and self._best < self.floor_below)
-        self.over_budget = t > self.budget
-        if self.callback is not None:
-            self.callback(res)
-        self.overhead += time.perf_counter() - t_in
-        return self.over_budget or self.at_floor
-
-    def _keep(self, row, x):
-        self.rows.append(row)
-        self.xs.append(np.array(x, dtype=float, copy=True))
-        if len(self.xs) * self.xs[-1].nbytes > self.max_bytes and len(self.xs) > 8:
-            self.rows, self.xs = self.rows[::2], self.xs[::2]
-            self.ratio *= self.ratio
-
-    def samples(self, final=None):
-        """Recorded rows and positions, with the last call (or ``final``) appended.
-
-        Parameters
-        ----------
-        final : (row, x), optional
-            The run's end state, appended if it differs from the last sample.
-
-        Returns
-        -------
-        rows : list of (time_s, iteration, energy, grad_norm)
-        xs : list of ndarray, shape (N, 3)
-        """
-        rows, xs = list(self.rows), list(self.xs)
-        if self._last is not None:
-            rows.append(self._last[0])
-            xs.append(self._last[1])
-        if final is not None and (not xs or not np.array_equal(xs[-1], final[1])):
-            rows.append(final[0])
-            xs.append(final[1])
-        return rows, xs
-
-
 # ------------------------------------------------------------------------------ scenes
 
 
@@ -311,7 +208,7 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
             x_pert = np.where(_free_mask(model, cons, x), x_pert, x)
         polished = relax(model, x_pert, method="newton", backend=_direct(), constraints=cons,
                          gtol=1e-14, callback=Recorder(budget, patience=4), subproblem="exact")
-        floor = _aligned_rms(polished.x, x) if cons is None else _rms(polished.x, x)
+        floor = aligned_rms(polished.x, x) if cons is None else rms(polished.x, x)
         floor_energy = abs(float(polished.energy) - float(res.energy))
     return {"x": x, "energy": float(res.energy), "grad_norm": float(res.grad_norm),
             "converged": bool(converged), "time_s": t, "status": int(res.status),
@@ -325,51 +222,6 @@ def _free_mask(model, cons, x):
     free = np.zeros(x.size, dtype=bool)
     free[Problem(model, x, cons).free_dofs] = True
     return free.reshape(x.shape)
-
-
-def _aligned_rms(x, y):
-    from springfem.geometry import kabsch
-
-    return float(kabsch(np.asarray(x, dtype=float), np.asarray(y, dtype=float))[2])
-
-
-def _rms(x, y):
-    return float(np.sqrt(np.mean(np.sum((np.asarray(x) - np.asarray(y)) ** 2, axis=1))))
-
-
-def measure(rows, xs, x_ref, E_ref, align=True):
-    """Errors of recorded samples against a minimum.
-
-    Parameters
-    ----------
-    rows : list of (time_s, iteration, energy, grad_norm)
-    xs : list of ndarray, shape (N, 3)
-    x_ref : ndarray, shape (N, 3), or None
-        None: no minimum to measure against (the errors are NaN).
-    E_ref : float
-    align : bool
-        Rigidly align each sample onto ``x_ref`` first (free sheets); without it the plain
-        rms distance.
-
-    Returns
-    -------
-    dict of 1-D arrays
-        ``time_s``, ``iteration``, ``energy``, ``energy_error`` (E - E_ref),
-        ``position_error`` (rms over nodes, units of length), ``grad_norm``.
-    """
-    r = np.array(rows, dtype=float).reshape(-1, 4)
-    if x_ref is None:
-        pos, E_ref = np.full(len(r), np.nan), np.nan
-    else:
-        pos = np.array([_aligned_rms(x, x_ref) if align else _rms(x, x_ref) for x in xs])
-    return {"time_s": r[:, 0], "iteration": r[:, 1].astype(int), "energy": r[:, 2],
-            "energy_error": r[:, 2] - E_ref, "position_error": pos, "grad_norm": r[:, 3]}
-
-
-def time_to(times, errors, target):
-    """First time at which ``errors <= target``, or None if never."""
-    hit = np.flatnonzero(np.asarray(errors) <= target)
-    return float(np.asarray(times)[hit[0]]) if len(hit) else None
 
 
 def _which_minimum(model, cons, res, run, minima, args, dist):
@@ -401,7 +253,7 @@ def _one_run(model, cons, x0, run, ref, args, callback, minima):
     final = ((t, rec.calls + 1, float(res.energy), float(res.grad_norm)), np.asarray(res.x))
     rows, xs = rec.samples(final)
     align = cons is None
-    dist = _aligned_rms if align else _rms
+    dist = aligned_rms if align else rms
     end_err = dist(res.x, ref["x"]) if ref["converged"] else np.nan
     if not ref["converged"]:
         against, x_against, E_against = "none (no reference)", None, np.nan
@@ -580,8 +432,8 @@ def bench_scene(name, scene, args, out, callback_factory=None):
     ref_out = {k: v for k, v in ref.items() if k not in ("x", "result", "recorder")}
     ref_out["minima"] = [{"label": mm["label"], "energy": mm["energy"],
                           "grad_norm": mm["grad_norm"],
-                          "distance_to_reference": _aligned_rms(mm["x"], ref["x"])
-                          if cons is None else _rms(mm["x"], ref["x"])} for mm in minima]
+                          "distance_to_reference": aligned_rms(mm["x"], ref["x"])
+                          if cons is None else rms(mm["x"], ref["x"])} for mm in minima]
     return {"scene": name, "n_nodes": n, "info": info, "reference": ref_out,
             "runs": summaries, "budget_s": args.budget,
             "table": table(name, n, summaries, ref, args.budget, ref_out["minima"]),

@@ -9,7 +9,7 @@ printed; ``all`` runs every experiment and ends with a table of wall times (also
 ADDRESS`` on a running Dask scheduler (one task per realisation, as ``springfem sweep``).
 ``--doc FILE`` writes every table, note and figure of the run into one Markdown document
 (``docs/reproduce.md`` is made this way), with the command, date, host and load it ran with.
-Exit status (``docs/errors.md``): 0 success, 1 a run failed, 2 bad input.
+Exit statuses: ``docs/errors.md``.
 """
 
 from __future__ import annotations

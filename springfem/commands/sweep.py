@@ -7,9 +7,9 @@ or serially (``--scheduler none``), and each finished task is one record of the 
 directory ``--out`` (:mod:`springfem.store`; read it with ``springfem results DIR``).
 Re-running the same command skips the finished tasks.
 
-Exit status (``docs/errors.md``): 0 every task finished; 1 a task failed, or did not
-converge with ``[solver] require_converged = true``, or a record could not be written; 2 bad
-input (scene, ``--param``, results directory of another scene, unreachable scheduler).
+A task that fails, or does not converge with ``[solver] require_converged = true``, or whose
+record cannot be written makes the sweep fail; a bad scene, ``--param``, results directory of
+another scene or unreachable scheduler is bad input (exit statuses: ``docs/errors.md``).
 """
 
 from __future__ import annotations
@@ -29,8 +29,7 @@ def add_parser(subparsers):
         description="Run a scene for every combination of --param values, in parallel on "
                     "Dask, into a resumable results directory (springfem results DIR).",
         epilog="Example: springfem sweep scene.toml --param lattice.seed=0:15 "
-               "--param lattice.size=4,6,8 --out sizes. Exit status: 0 success, 1 a task "
-               "failed, 2 bad input (docs/errors.md).")
+               "--param lattice.size=4,6,8 --out sizes. Exit statuses: docs/errors.md.")
     p.add_argument("scene", metavar="SCENE.toml", help="the base scene file")
     p.add_argument("--param", action="append", default=[], metavar="KEY=VALUES",
                    help="a dotted scene key and its values: a:b (integers a to b-1), a:b:step "
