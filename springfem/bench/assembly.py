@@ -19,6 +19,7 @@ import sys
 import time
 import tracemalloc
 
+from springfem.bench import script
 from springfem.bench.scaling import format_value
 
 
@@ -94,12 +95,5 @@ def run(args):
     return 0
 
 
-def main(argv=None):
-    """``python -m springfem.bench.assembly``: the same as ``springfem bench assembly``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # the fresh process that run() starts for each measurement
+    sys.exit(script(sys.modules[__name__]))

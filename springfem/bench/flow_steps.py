@@ -12,8 +12,6 @@ Run: ``springfem bench flow-steps [--side 8] [--seeds 30] [--bending paper dihed
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 
 import numpy as np
@@ -62,14 +60,3 @@ def run(args):
         print(f"\n{bending}: {len(v)} sheets, rmsd max {v.max():.2e} a, median "
               f"{np.median(v):.2e} a, {int(np.sum(v < 1e-6))} below 1e-6 a")
     return 0
-
-
-def main(argv=None):
-    """``python -m springfem.bench.flow_steps``: the same as ``springfem bench flow-steps``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -6,8 +6,6 @@ fresh output arrays as in real use. Nothing is asserted: timings depend on the m
 and on what else runs on it.
 """
 
-import argparse
-import sys
 import time
 from functools import partial
 
@@ -60,14 +58,3 @@ def run(args):
         rates = [n / best_time(partial(evaluate, order), repeats) for order in (0, 1, 2)]
         print(f"{name:26s} " + " ".join(f"{r:12.3g}" for r in rates))
     return 0
-
-
-def main(argv=None):
-    """``python -m springfem.bench.kernels``: the same as ``springfem bench kernels``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

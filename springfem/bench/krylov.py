@@ -14,7 +14,6 @@ nodes). Print-only: nothing is written. Linear-algebra timings depend on the BLA
 count: on a loaded machine run with ``OPENBLAS_NUM_THREADS=1``.
 """
 
-import argparse
 import sys
 import time
 
@@ -93,14 +92,3 @@ def run(args):
             cholmod_row(H, b)
         sys.stdout.flush()
     return 0
-
-
-def main(argv=None):
-    """``python -m springfem.bench.krylov``: the same as ``springfem bench krylov``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

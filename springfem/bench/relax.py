@@ -31,6 +31,8 @@ import subprocess
 import sys
 import time
 
+from springfem.bench import script
+
 RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton/krylov",
         "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "newton/scipy"]
 #: Runs whose times are the denominators of the ratio columns.
@@ -214,12 +216,5 @@ def _fmt(v):
     return str(v)
 
 
-def main(argv=None):
-    """``python -m springfem.bench.relax``: the same as ``springfem bench relax``."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    add_arguments(parser)
-    return run(parser.parse_args(argv))
-
-
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # the fresh process that run() starts for each measurement
+    sys.exit(script(sys.modules[__name__]))
