@@ -88,7 +88,7 @@ def test_float32_start_is_upcast_with_a_warning():
     _assert_converged_and_agreeing(verdict, rows)
     assert all(any("float32 are upcast" in w for w in r["warnings"]) for r in rows)
     with pytest.warns(springfem.lattices.LatticeWarning, match="float32"):
-        S.float32_lattice(True)
+        C.float32_lattice(True)
 
 
 @pytest.mark.parametrize("name", ["node in no triangle", "two coincident nodes",
