@@ -27,6 +27,7 @@ import numpy as np
 
 from springfem.linalg import NotPositiveDefinite
 from springfem.result import History, RelaxResult
+from springfem.spectrum import lowest_modes
 
 __all__ = ["newton", "DirectSubproblem"]
 
@@ -129,7 +130,7 @@ class DirectSubproblem:
 
 
 #: Fractions of a rejected step tried along its direction before the region shrinks: on
-#: random sheets from flat (``benchmarks/relax.py``) this cut the iterations from 67 to 39
+#: random sheets from flat (``springfem bench relax``) this cut the iterations from 67 to 39
 #: (100 nodes), 93 to 60 (400) and 168 to 100 (1024), and the factorisations by 1.4-1.5x.
 BACKTRACK = (0.5, 0.25)
 #: Steps along negative curvature allowed when the gradient test passes at a saddle.
@@ -148,7 +149,7 @@ def negative_curvature(H, subproblem, noise=0.0):
     (e.g. an exactly flat frustrated sheet, whose gradient has no out-of-plane part) is not
     reported as a minimum. With a direct factorisation: H + floor I is factorised (one
     factorisation), and only if that fails is the lowest eigenvector computed
-    (:func:`springfem.modes.lowest_modes`). With the Krylov backend: a seeded LOBPCG estimate
+    (:func:`springfem.spectrum.lowest_modes`). With the Krylov backend: a seeded LOBPCG estimate
     of the lowest eigenpair.
 
     Parameters
@@ -176,8 +177,6 @@ def negative_curvature(H, subproblem, noise=0.0):
             return None
         except NotPositiveDefinite:
             pass
-        from springfem.modes import lowest_modes
-
         w, V = lowest_modes(H, k=1, backend=factor.name)
     else:
         if n < 8:

@@ -344,7 +344,7 @@ def _relax_trials(model, x, rings, nodes, starts, opts):
 
 
 def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, method="flow",
-           progress=None, executor=None, **relax_options):
+           callback=None, executor=None, **relax_options):
     """Survey interior nodes for a second stable state (docs/model.md).
 
     Parameters
@@ -365,12 +365,12 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
         Seed of the retries; node ``i`` uses ``np.random.default_rng([seed, i])``.
     method : str
         Minimiser of the whole-sheet relaxations (default the physical gradient flow).
-    progress : callable, optional
-        Passed as ``callback`` to every whole-sheet relaxation, e.g. a
+    callback : callable, optional
+        Passed to every whole-sheet relaxation, e.g. a
         :class:`springfem.progress.Progress` (serial runs only).
     executor : concurrent.futures.Executor, optional
         Runs the whole-sheet relaxations (the costly part), one task per batch of nodes,
-        e.g. a :class:`springfem.sweep.DaskExecutor`; its ``map`` must return results in
+        e.g. a :class:`springfem.executor.DaskExecutor`; its ``map`` must return results in
         input order. Default: serially here. The results are the same either way.
     **relax_options
         Passed to :func:`springfem.relax` (backend, gtol, maxiter, the flow's ``tol``, ...).
@@ -436,7 +436,7 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
     starts = out["local_position"][found]
     if executor is None:
         ends = _relax_trials(model, x, rings, found, starts,
-                             dict(relax_options, method=method, callback=progress))
+                             dict(relax_options, method=method, callback=callback))
     else:
         n = getattr(executor, "n_workers", None) or 8
         parts = np.array_split(np.arange(len(found)), min(len(found), 4 * n)) if len(found) else []
@@ -458,7 +458,8 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
     return out
 
 
-def flip(model, x, node, *, flip_tol=0.05, method="flow", n_top=5, progress=None, **relax_options):
+def flip(model, x, node, *, flip_tol=0.05, method="flow", n_top=5, callback=None,
+         **relax_options):
     """Flip one node (mirror it through its rim plane), relax the sheet, report what changed.
 
     Parameters
@@ -475,8 +476,8 @@ def flip(model, x, node, *, flip_tol=0.05, method="flow", n_top=5, progress=None
         Minimiser of the relaxation (default the gradient flow).
     n_top : int
         How many of the most-moved nodes to list.
-    progress : callable, optional
-        ``callback`` of the relaxation.
+    callback : callable, optional
+        Passed to the relaxation (:func:`springfem.relax`).
     **relax_options
         Passed to :func:`springfem.relax`.
 
@@ -502,7 +503,7 @@ def flip(model, x, node, *, flip_tol=0.05, method="flow", n_top=5, progress=None
     tri = model.lattice.triangles
     start = x.copy()
     start[node] = _mirror(x, np.array([node]), rings[[node]])[0]
-    res = relax(model, start, **dict(relax_options, method=method, callback=progress))
+    res = relax(model, start, **dict(relax_options, method=method, callback=callback))
     R, t, rmsd = geometry.kabsch(res.x, x)
     y = res.x @ R.T + t
     disp = np.linalg.norm(y - x, axis=1)
@@ -566,7 +567,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     p = scene["protocol"]
     opts = relax_options(scene)
     r = survey(model, x, flip_tol=p["flip_tol"], kick=p["kick"], trials=p["trials"],
-               seed=p["seed"], progress=counter, **opts)
+               seed=p["seed"], callback=counter, **opts)
     # the survey's relaxations return no count of their own: those the callback saw
     out.update(nit=counter.calls, n_surveyed=int(r["n_surveyed"]),
                n_bistable=int(r["n_bistable"]),
@@ -578,7 +579,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then the bistable nodes."""
-    from springfem.scene.run import summary_head
+    from springfem.scene.build import summary_head
 
     return [*summary_head(scene, result),
             f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "

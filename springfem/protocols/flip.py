@@ -4,9 +4,8 @@ import numpy as np
 
 from springfem.protocols import eta
 from springfem.protocols.bistability import flip, interior_rings
-from springfem.scene.build import Counter, Outcome, relax_options, run_relax
+from springfem.scene.build import Counter, Outcome, relax_options, run_relax, summary_head
 from springfem.scene.checks import SceneError, node, positive
-from springfem.scene.run import summary_head
 
 NAME = "flip"
 KEYS = {"node": None, "flip_tol": 0.05}
@@ -57,7 +56,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     out, lat, model, x = run_relax(scene, counter)
     p = scene["protocol"]
     i = flip_node(lat, lat.points, p["node"])
-    r = flip(model, x, i, flip_tol=p["flip_tol"], n_top=10, progress=counter,
+    r = flip(model, x, i, flip_tol=p["flip_tol"], n_top=10, callback=counter,
              **relax_options(scene))
     k0, k1 = (eta.quadric_curvatures(y)[0] for y in (x, r["x"]))
     out.update(nit=counter.calls, node=i, flipped=bool(r["flipped"]),

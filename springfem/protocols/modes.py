@@ -4,9 +4,8 @@ import numpy as np
 
 from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
 from springfem.relax import absolute_gtol
-from springfem.scene.build import Outcome, build_parts, run_relax
+from springfem.scene.build import Outcome, build_parts, run_relax, summary_head
 from springfem.scene.checks import SceneError, boolean, choice, integer, number
-from springfem.scene.run import summary_head
 
 NAME = "modes"
 KEYS = {"relax": True, "rel_tol": 1e-8, "write_modes": False, "max_modes": 10,

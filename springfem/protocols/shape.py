@@ -423,7 +423,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then eta and the goal."""
-    from springfem.scene.run import summary_head
+    from springfem.scene.build import summary_head
 
     if result["surface"] == "cylinder":
         line = (f"eta       {result['eta']:.6g} on a {result['surface']} of angle "

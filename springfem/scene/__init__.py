@@ -34,12 +34,12 @@ Examples
 >>> load_scene({"lattice": {"colums": 4}})
 Traceback (most recent call last):
 ...
-springfem.scene.checks.SceneError: [lattice] colums: unknown key (did you mean 'cols'?)
+springfem.errors.SceneError: [lattice] colums: unknown key (did you mean 'cols'?)
 """
 
-from springfem.scene.build import bending_options, build, build_lattice, relax_options
-from springfem.scene.checks import SceneError
-from springfem.scene.run import check_outputs, output_paths, run_scene, summary_head
+from springfem.errors import SceneError
+from springfem.scene.build import bending_options, build, build_lattice, relax_options, summary_head
+from springfem.scene.run import check_outputs, output_paths, run_scene
 from springfem.scene.schema import (
     LATTICE_TYPES,
     TABLES,

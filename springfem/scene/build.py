@@ -18,7 +18,7 @@ from springfem.relax import relax
 from springfem.scene.schema import load_scene, mesh_lattice
 
 __all__ = ["build", "build_lattice", "relax_options", "bending_options", "constraints",
-           "build_parts", "run_relax", "relax_summary", "Outcome", "Counter"]
+           "build_parts", "run_relax", "relax_summary", "Outcome", "Counter", "summary_head"]
 
 
 def build_lattice(scene):
@@ -234,3 +234,25 @@ class Counter:
     def __call__(self, res):
         self.calls += 1
         return None if self.callback is None else self.callback(res)
+
+
+def _describe_lattice(scene, result):
+    spec = scene["lattice"]
+    size = "" if spec["type"] == "mesh" else f" {spec['rows']} x {spec['cols']}"
+    text = (f"{spec['type']}{size}: {result['n_nodes']} nodes, {result['n_springs']} springs, "
+            f"{result['n_hinges']} hinges")
+    return text + (f" ({spec['file']})" if spec["type"] == "mesh" else "")
+
+
+def summary_head(scene, result):
+    """The first lines of the text summary: the lattice, how the run ended, the energy."""
+    how = f"{result['method']}" + (f" ({result['backend']})" if result["backend"] not in
+                                   (None, "none") else "")
+    state = ("converged" if result["converged"] else f"not converged ({result['message']})")
+    return [
+        f"lattice   {_describe_lattice(scene, result)}",
+        f"{result['protocol']:<9} {how}: {state} after {result['nit']} iterations, "
+        f"{result['time_s']:.2f} s",
+        f"energy    {result['energy']:.10e} (units of k a^2), gradient max-norm "
+        f"{result['grad_norm']:.2e}",
+    ]

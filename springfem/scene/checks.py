@@ -11,7 +11,7 @@ Examples
 >>> integer("[lattice] rows", "eight", 2)
 Traceback (most recent call last):
 ...
-springfem.scene.checks.SceneError: [lattice] rows: expected an integer >= 2, got 'eight'
+springfem.errors.SceneError: [lattice] rows: expected an integer >= 2, got 'eight'
 """
 
 from __future__ import annotations
@@ -23,18 +23,11 @@ from numbers import Integral, Real
 
 import numpy as np
 
+from springfem.errors import SceneError
+
 __all__ = ["SceneError", "show", "is_int", "is_real", "integer", "number", "positive",
            "nonnegative", "boolean", "suggest", "choice", "string", "vector", "node",
            "node_list", "table", "check_keys"]
-
-
-class SceneError(ValueError):
-    """An invalid scene. ``key`` names the offending key, e.g. ``"[lattice] rows"``."""
-
-    def __init__(self, key, message):
-        self.key = key
-        self.message = message  # without the key
-        super().__init__(f"{key}: {message}" if key else message)
 
 
 def show(value):

@@ -1,8 +1,8 @@
 """Running a resolved scene: the protocol's run, then the ``[output]`` files and the result dict.
 
 :func:`run_scene` looks the protocol up (:func:`springfem.scene.schema.protocol`), calls
-its ``run`` and writes what ``[output]`` asks for; :func:`summary_head` is the opening of
-the text summary of ``springfem run`` that the relaxing protocols share.
+its ``run`` and writes what ``[output]`` asks for (the opening lines of the text summary
+that the relaxing protocols share are :func:`springfem.scene.build.summary_head`).
 """
 
 from __future__ import annotations
@@ -13,12 +13,13 @@ import time
 from pathlib import Path
 
 from springfem import io
+from springfem.checkpoint import writable_dir
+from springfem.errors import SceneError, StoreError
 from springfem.relax import absolute_gtol, force_unit
-from springfem.scene.checks import SceneError
 from springfem.scene.schema import load_scene, protocol
 from springfem.scene.toml import dumps_toml
 
-__all__ = ["run_scene", "output_paths", "check_outputs", "summary_head"]
+__all__ = ["run_scene", "output_paths", "check_outputs"]
 
 
 def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique",
@@ -94,8 +95,6 @@ def check_outputs(scene, out_dir):
         Naming the ``[output]`` key, for a path outside ``out_dir`` (also through a
         symbolic link), an existing directory in the way, or a folder that is not writable.
     """
-    from springfem.store import StoreError, writable_dir
-
     root = Path(out_dir).resolve()
     for name, paths in output_paths(scene, out_dir).items():
         key = f"[output] {name}"
@@ -142,7 +141,7 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     callback : callable, optional
         Passed to every :func:`springfem.relax` call (e.g. a
         :class:`springfem.progress.Progress`); returning True stops that relaxation.
-    checkpoint : path-like or springfem.store.Checkpoint, optional
+    checkpoint : path-like or springfem.checkpoint.Checkpoint, optional
         Per-step checkpoints of the hysteresis, springback and continuation protocols: a
         re-run continues from the steps saved there (ignored by the other protocols).
 
@@ -178,25 +177,3 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     if errors:
         result["write_errors"] = errors
     return result
-
-
-def _describe_lattice(scene, result):
-    spec = scene["lattice"]
-    size = "" if spec["type"] == "mesh" else f" {spec['rows']} x {spec['cols']}"
-    text = (f"{spec['type']}{size}: {result['n_nodes']} nodes, {result['n_springs']} springs, "
-            f"{result['n_hinges']} hinges")
-    return text + (f" ({spec['file']})" if spec["type"] == "mesh" else "")
-
-
-def summary_head(scene, result):
-    """The first lines of the text summary: the lattice, how the run ended, the energy."""
-    how = f"{result['method']}" + (f" ({result['backend']})" if result["backend"] not in
-                                   (None, "none") else "")
-    state = ("converged" if result["converged"] else f"not converged ({result['message']})")
-    return [
-        f"lattice   {_describe_lattice(scene, result)}",
-        f"{result['protocol']:<9} {how}: {state} after {result['nit']} iterations, "
-        f"{result['time_s']:.2f} s",
-        f"energy    {result['energy']:.10e} (units of k a^2), gradient max-norm "
-        f"{result['grad_norm']:.2e}",
-    ]
