@@ -26,7 +26,8 @@ import numpy as np
 
 from springfem.lattices import SQRT3, colour, puckered_rest
 
-__all__ = ["PeriodicCell", "equilateral_cell", "puckered_cell", "puckered_symmetric_cell"]
+__all__ = ["PeriodicCell", "equilateral_cell", "puckered_cell", "puckered_symmetric_cell", "as_box",
+           "box_area"]
 
 # Axial neighbour directions: three of the six, so that each spring is made once.
 _DIRECTIONS = np.array([[1, 0], [0, 1], [-1, 1]])
@@ -59,8 +60,23 @@ def _index_array(values, shape_tail, name):
     return np.array(arr, dtype=np.int64)
 
 
-def _as_box(box):
-    """The box as a (2, 3) float array with zero z components."""
+def as_box(box):
+    """The box as a (2, 3) float array with zero z components.
+
+    Parameters
+    ----------
+    box : array_like, shape (2, 2) or (2, 3)
+        The two in-plane lattice vectors L1, L2 (units of length).
+
+    Returns
+    -------
+    ndarray, shape (2, 3)
+
+    Raises
+    ------
+    ValueError
+        For another shape or a non-finite entry.
+    """
     L = np.array(box, dtype=float)
     if L.shape == (2, 2):
         L = np.column_stack([L, np.zeros(2)])
@@ -71,8 +87,8 @@ def _as_box(box):
     return L
 
 
-def _area(L):
-    """Signed in-plane area (L1 x L2) . z of a box (2, 3)."""
+def box_area(L):
+    """Signed in-plane area (L1 x L2) . z of a box ``L`` of shape (2, 3), units length^2."""
     return float(L[0, 0] * L[1, 1] - L[0, 1] * L[1, 0])
 
 
@@ -125,8 +141,8 @@ class PeriodicCell:
         if not np.all(np.isfinite(x)):
             raise ValueError("nodes must have finite coordinates")
         self.nodes = x
-        self.box = _as_box(box)
-        if _area(self.box) <= 0:
+        self.box = as_box(box)
+        if box_area(self.box) <= 0:
             raise ValueError("the box must be counter-clockwise with positive area "
                              "((L1 x L2) . z > 0): swap L1 and L2")
         n = len(x)
@@ -204,7 +220,7 @@ class PeriodicCell:
 
     def area(self, box=None):
         """In-plane area ``(L1 x L2) . z`` of ``box`` (default the cell's box)."""
-        return _area(self.box if box is None else _as_box(box))
+        return box_area(self.box if box is None else as_box(box))
 
     def element_nodes(self, kind):
         """``(nodes (M, m), shifts (M, m, 2))`` of ``"springs"``, ``"hinges"``, ``"triangles"``."""
@@ -221,7 +237,7 @@ class PeriodicCell:
     def images(self, x, box, nodes, shifts):
         """Positions ``x[nodes] + shifts @ box`` of node images, shape ``nodes.shape + (3,)``."""
         x = np.asarray(x, dtype=float).reshape(self.n_nodes, 3)
-        return x[nodes] + shifts @ _as_box(box)
+        return x[nodes] + shifts @ as_box(box)
 
     def spring_lengths(self, x=None, box=None):
         """Current length of every spring, shape (S,)."""
@@ -248,7 +264,7 @@ class PeriodicCell:
         """
         if self.primitive is None:
             raise ValueError("this cell has no primitive cell")
-        L = _as_box(box)
+        L = as_box(box)
         x = np.asarray(x, dtype=float).reshape(self.primitive.n_nodes, 3)
         pd = self.point_data
         return x[pd["motif"]] + pd["motif_shift"] @ L, np.array(self.cells)[:, None] * L

@@ -42,8 +42,8 @@ from springfem import linalg
 from springfem.assembly import Assembler
 from springfem.cells import (
     PeriodicCell,
-    _area,
-    _as_box,
+    as_box,
+    box_area,
     equilateral_cell,
     puckered_cell,
     puckered_symmetric_cell,
@@ -141,8 +141,8 @@ class PeriodicProblem:
         self.x_base = np.array(cell.nodes if x0 is None else x0, dtype=float).reshape(N, 3)
         if not np.all(np.isfinite(self.x_base)):
             raise ValueError("x0 must be finite")
-        self.box_base = _as_box(cell.box if box0 is None else box0)
-        if _area(self.box_base) <= 0:
+        self.box_base = as_box(cell.box if box0 is None else box0)
+        if box_area(self.box_base) <= 0:
             raise ValueError("box0 must have positive area")
         self.box_mode = box
         self.pressure = float(pressure)
@@ -275,7 +275,7 @@ class PeriodicProblem:
 
     def area(self, u):
         """Cell area ``(L1 x L2) . z`` for unknowns ``u``."""
-        return _area(self.box(u))
+        return box_area(self.box(u))
 
     def area_derivatives(self, u):
         """Gradient (n_box,) and Hessian (n_box, n_box) of the area w.r.t. the box unknowns."""
@@ -292,7 +292,7 @@ class PeriodicProblem:
         x, L = self._split(u)
         E, gv, Hv = self.assembler.evaluate(self._virtual_positions(x, L), order)
         P = self.pressure
-        E += P * _area(L)
+        E += P * box_area(L)
         g = H = None
         if order >= 1:
             g = self._JT @ gv
@@ -354,14 +354,14 @@ def relax_cell(cell, box="fixed", *, x0=None, box0=None, pressure=0.0, pin=0, ba
                                   **problem_options)
     else:
         problem.x_base = np.array(cell.nodes if x0 is None else x0, dtype=float).reshape(-1, 3)
-        problem.box_base = _as_box(cell.box if box0 is None else box0)
+        problem.box_base = as_box(cell.box if box0 is None else box0)
         problem.pressure = float(pressure)
     # The bulk modulus is the response of the flat cell (docs/model.md): under
     # compression that branch is a saddle against buckling, and it is the one wanted.
     res = relax(problem, method="newton", backend=backend, subproblem="exact", gtol_abs=gtol,
                 maxiter=maxiter, escape_saddles=False)
     L = problem.box(res.u)
-    A = _area(L)
+    A = box_area(L)
     res.update(box=L, area=A, pressure=problem.pressure,
                spring_energy=float(res.energy - problem.pressure * A), problem=problem)
     return res
@@ -473,7 +473,7 @@ def elastic_constants(cell, x=None, box=None, *, backend=None, **problem_options
         D = (Linv @ pr.B[:, :2, j]).T  # dL_i = D L_i
         T[:, j] = D[0, 0], D[1, 1], D[0, 1] + D[1, 0]
     Ti = np.linalg.inv(T)
-    A0 = _area(L)
+    A0 = box_area(L)
     C = Ti.T @ S @ Ti / A0
     compliance = np.linalg.inv(C)
     return {"C": C, "K_strain": float((C[0, 0] + C[1, 1] + 2 * C[0, 1]) / 4),

@@ -27,7 +27,7 @@ import warnings
 import numpy as np
 
 from springfem import linalg
-from springfem.cells import _area, equilateral_cell, puckered_cell
+from springfem.cells import box_area, equilateral_cell, puckered_cell
 from springfem.periodic import PeriodicWarning, elastic_constants, find_ground_state, relax_cell
 from springfem.scene.build import Outcome
 from springfem.scene.checks import SceneError, boolean, choice, integer, number
@@ -77,7 +77,7 @@ def _sampled_changes(max_strain, n_points, tension_only):
 def _strain_route(cell, ground, d, degree, opts):
     """E(A) at areas A0 (1 + d_i), inside relaxed with the box fixed; K = A0 d^2E/dA^2."""
     xg, Lg = ground.x, ground.box
-    A0 = _area(Lg)
+    A0 = box_area(Lg)
     fixed, E, runs = None, [], []
     for di in d:
         x0, L0 = _scaled(xg, Lg, np.sqrt(1 + di), 0)
@@ -103,7 +103,7 @@ def _pressure_route(cell, ground, d, degree, K_est, opts):
         runs.append(r)
         A.append(r.area)
     c, residual = _fit(P, np.array(A), degree)
-    return {"K_pressure": float(-_area(ground.box) / c[1]), "fit_residual_pressure": residual,
+    return {"K_pressure": float(-box_area(ground.box) / c[1]), "fit_residual_pressure": residual,
             "pressures": P.tolist(), "pressure_areas": [float(v) for v in A]}, runs
 
 
@@ -240,8 +240,8 @@ def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_onl
                       PeriodicWarning, stacklevel=2)
     n_cells = cell.cells[0] * cell.cells[1]
     out.update(K_strain_linear=lin["K_strain"], K_pressure_linear=lin["K_pressure"],
-               elastic_constants=lin["C"].tolist(), area=_area(ground.box),
-               area_per_cell=_area(ground.box) / n_cells,
+               elastic_constants=lin["C"].tolist(), area=box_area(ground.box),
+               area_per_cell=box_area(ground.box) / n_cells,
                ground_energy=float(ground.spring_energy), fit_residual=residual,
                max_strain_used=strain, strain_ranges=tried,
                converged=all(r.converged for r in runs), n_relax=len(runs),
