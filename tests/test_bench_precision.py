@@ -18,7 +18,9 @@ RUNS = (["newton/cholmod"] if springfem.linalg.have_cholmod() else []) + ["newto
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("precision")
-    status = main(["bench", "precision", "--quick", "--out", str(out), "--budget", "10",
+    # the budget only caps a run that does not converge: a 5 x 5 sheet converges in well
+    # under a second, and a cap a slow or busy machine can reach would stop the flow early
+    status = main(["bench", "precision", "--quick", "--out", str(out), "--budget", "300",
                    "--runs", *RUNS, "--quiet"])
     summary = json.loads((out / "precision.json").read_text())
     return status, out, summary["scenes"][0]
