@@ -61,4 +61,7 @@ def test_json_into_a_closed_pipe_exits_quietly(tmp_path):
     proc.stdout.close()  # the reader is gone before anything is written
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0
-    assert err.decode() == "", err.decode()
+    # nothing about the pipe; the one line that says CHOLMOD is missing may be there
+    lines = [line for line in err.decode().splitlines()
+             if not line.startswith("springfem: warning: scikit-sparse (CHOLMOD) is not available")]
+    assert lines == [], err.decode()
