@@ -171,10 +171,13 @@ def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
                                 "protocol": {"type": "hysteresis", "amplitude": 0.5,
                                              "step": 0.25, "cycles": 2}}))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    # As from a terminal: SIGINT at its default disposition even where this test itself runs
+    # with it ignored (a shell's background job), which Python and its children inherit.
     proc = subprocess.Popen([sys.executable, "-m", "springfem", "sweep", str(path), "--param",
                              "start.seed=0:8", "--workers", "2", "--out", str(tmp_path / "r")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     deadline = time.monotonic() + 120
     while not any((tmp_path / "r").glob("checkpoints/*/step-*.npz")):  # tasks are running
         assert proc.poll() is None and time.monotonic() < deadline
