@@ -31,6 +31,7 @@ from springfem.cells import box_area, equilateral_cell, puckered_cell
 from springfem.periodic import PeriodicWarning, elastic_constants, find_ground_state, relax_cell
 from springfem.scene.build import Outcome
 from springfem.scene.checks import SceneError, boolean, choice, integer, number
+from springfem.scene.schema import Scene, load_scene
 
 __all__ = ["bulk_modulus", "run_bulk_modulus_scene", "ROUTES", "FIT_WARNING", "MAX_HALVINGS"]
 
@@ -328,12 +329,14 @@ def _scene_cell(lat, k):
 
 
 def run_bulk_modulus_scene(scene):
-    """Run the ``bulk-modulus`` protocol of a resolved scene; return its JSON dict.
+    """Run the ``bulk-modulus`` protocol of a scene; return its JSON dict.
 
     Parameters
     ----------
     scene : dict
-        Resolved tables (absent keys take the defaults shown):
+        A resolved scene, or its tables as a dict, resolved here by
+        :func:`springfem.scene.load_scene` (``[protocol] type`` defaults to
+        ``"bulk-modulus"``; absent keys take the defaults shown):
 
         - ``lattice``: ``type`` (``"equilateral"`` or ``"puckered"``), ``periodic = true``
           (required), ``cells = [1, 1]`` (primitive cells along L1, L2), ``a = 1.0``; for
@@ -346,7 +349,7 @@ def run_bulk_modulus_scene(scene):
           ``tension_only = true`` (``false``: compressions too; see :func:`bulk_modulus`).
         - ``start`` (optional): ``noise = 1e-3``, ``seed = 0``.
         - ``solver`` (optional): ``backend`` (``"cholmod"`` / ``"scipy"``), ``gtol = 1e-10``,
-          ``maxiter = 1000``; other keys are ignored.
+          ``maxiter = 1000``; the cells relax with Newton only (see :func:`check`).
 
     Returns
     -------
@@ -367,28 +370,22 @@ def run_bulk_modulus_scene(scene):
     >>> round(out["K_strain"], 4), out["K_pressure"], out["n_nodes"], out["max_strain_used"]
     (0.866, None, 1, 0.003)
     """
-    lat = scene.get("lattice", {})
-    if not lat.get("periodic", False):
-        raise ValueError("[lattice] periodic: the bulk-modulus protocol needs periodic = true")
-    energy = scene.get("energy", {})
-    if energy.get("edge_springs", 0.0):
-        raise ValueError("[energy] edge_springs: a periodic cell has no edges")
-    proto = scene.get("protocol", {})
-    start = scene.get("start", {})
-    solver = scene.get("solver", {})
-    bending = energy.get("bending", "none")
+    # one source of defaults: the scene schema and this module's KEYS (a resolved scene
+    # comes back as it is)
+    scene = load_scene(scene if isinstance(scene, Scene) else
+                       {**scene, "protocol": {"type": NAME, **scene.get("protocol", {})}})
+    lat, energy, proto = scene["lattice"], scene["energy"], scene["protocol"]
+    start, solver = scene["start"], scene["solver"]
     opts = {}
-    if bending not in (None, "none"):
-        opts = {"bending": bending, "C": energy.get("C"), "k_theta": energy.get("k_theta")}
-    cell = _scene_cell(lat, energy.get("k", 1.0))
-    route = proto.get("route", KEYS["route"])
-    max_strain = proto.get("max_strain", KEYS["max_strain"])
-    tension_only = proto.get("tension_only", KEYS["tension_only"])
-    r = bulk_modulus(cell, route=route, max_strain=max_strain,
-                     n_points=proto.get("n_points", KEYS["n_points"]),
-                     tension_only=tension_only, noise=start.get("noise", 1e-3),
-                     seed=start.get("seed", 0), backend=solver.get("backend"),
-                     gtol=solver.get("gtol", 1e-10), maxiter=solver.get("maxiter", 1000), **opts)
+    if energy["bending"] != "none":
+        opts = {"bending": energy["bending"], "C": energy.get("C"),
+                "k_theta": energy.get("k_theta")}
+    cell = _scene_cell(lat, energy["k"])
+    route, max_strain, tension_only = proto["route"], proto["max_strain"], proto["tension_only"]
+    r = bulk_modulus(cell, route=route, max_strain=max_strain, n_points=proto["n_points"],
+                     tension_only=tension_only, noise=start["noise"], seed=start["seed"],
+                     backend=solver.get("backend"), gtol=solver["gtol"],
+                     maxiter=solver["maxiter"], **opts)
     keys = ("K_strain", "K_pressure", "area_per_cell", "ground_energy", "fit_residual",
             "converged", "n_nodes", "n_springs", "cells", "area", "K_strain_linear",
             "K_pressure_linear")
