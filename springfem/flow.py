@@ -50,7 +50,10 @@ KICK = 1e-3
 #: unknowns, 0.89 at 432, 1.16 at 1200).
 PCG_MIN_UNKNOWNS = 1000
 
-__all__ = ["flow", "PCG_MIN_UNKNOWNS"]
+#: How the step systems may be solved (option ``steps`` of :func:`flow`).
+STEPS = ("auto", "pcg", "direct")
+
+__all__ = ["flow", "PCG_MIN_UNKNOWNS", "STEPS"]
 
 
 def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5, rtol=0.0,
@@ -99,8 +102,8 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
         With ``nflow`` (accepted flow steps) and ``flow_time`` (physical time followed).
     """
     t0 = time.perf_counter()
-    if steps not in ("auto", "pcg", "direct"):
-        raise ValueError(f"steps must be 'auto', 'pcg' or 'direct', got {steps!r}")
+    if steps not in STEPS:
+        raise ValueError(f"steps must be one of {STEPS}, got {steps!r}")
     if steps == "auto":
         steps = "direct" if problem.n < PCG_MIN_UNKNOWNS else "pcg"
     lagged = None

@@ -10,7 +10,8 @@ from springfem import linalg
 from springfem.constraints import Constraints, Problem
 from springfem.threads import blas_threads, threads_for
 
-__all__ = ["relax", "is_problem", "force_unit", "absolute_gtol", "METHODS", "MAXITER", "GTOL"]
+__all__ = ["relax", "is_problem", "force_unit", "absolute_gtol", "METHODS", "MAXITER", "GTOL",
+           "SUBPROBLEMS"]
 
 METHODS = ("newton", "flow", "lbfgs", "fire", "plbfgs")
 
@@ -231,7 +232,8 @@ def _check_gtol(model, x, gtol, absolute=True):
                       RuntimeWarning, stacklevel=3)
 
 
-#: Trust-region subproblems of ``newton`` (option ``subproblem``).
+#: Trust-region subproblems of ``newton`` and of the flow's final Newton phase (option
+#: ``subproblem``); the first is the default.
 SUBPROBLEMS = ("cg", "exact")
 
 
@@ -240,7 +242,7 @@ def _linear_algebra(backend, options, problem):
     from springfem.lagged import LaggedNewtonCG
     from springfem.newton import DirectSubproblem
 
-    kind = options.pop("subproblem", "cg")
+    kind = options.pop("subproblem", SUBPROBLEMS[0])
     if kind not in SUBPROBLEMS:
         raise ValueError(f"subproblem must be one of {SUBPROBLEMS}, got {kind!r}")
     lagged = {k: options.pop(k) for k in ("refresh", "cg_iterations") if k in options}

@@ -40,8 +40,8 @@ MINIMAL = {
     "start": {"noise": 1e-3, "seed": 0},
     "constraints": {"fixed": [], "lines": [], "planes": [], "prescribed": []},
     "loads": {"forces": [], "radial": None, "wall": None},
-    "solver": {"method": "newton", "backend": BACKEND, "gtol": 1e-10, "gtol_abs": None,
-               "maxiter": 1000, "radius": None, "require_converged": False},
+    "solver": {"method": "newton", "backend": BACKEND, "subproblem": None, "gtol": 1e-10,
+               "gtol_abs": None, "maxiter": 1000, "radius": None, "require_converged": False},
     "protocol": {"type": "relax"},
     "output": {"vtu": None, "png": None, "pvd": None},
 }

@@ -2,7 +2,8 @@
 
 Each protocol runs a tiny scene with a non-default ``[solver]`` table while every ``relax``
 call (and the ``newton`` calls of the periodic cells, the corrector tolerance of the
-continuation) is recorded: each must carry the scene's gtol, maxiter, backend and method.
+continuation) is recorded: each must carry the scene's gtol, maxiter, backend, method, trust
+radius and subproblem (newton), and tol, subproblem and steps (flow).
 """
 
 import sys
@@ -21,8 +22,10 @@ ROOT = Path(__file__).resolve().parents[1]
 TRUSS = ROOT / "meshes" / "truss.vtu"
 DISK_SCENE = ROOT / "examples" / "relax-mesh-disk.toml"
 
-NEWTON = {"method": "newton", "gtol": 3e-9, "maxiter": 321, "backend": "scipy", "radius": 0.7}
-FLOW = {"method": "flow", "gtol": 2e-9, "maxiter": 4321, "backend": "scipy", "tol": 2e-5}
+NEWTON = {"method": "newton", "gtol": 3e-9, "maxiter": 321, "backend": "scipy", "radius": 0.7,
+          "subproblem": "exact"}
+FLOW = {"method": "flow", "gtol": 2e-9, "maxiter": 4321, "backend": "scipy", "tol": 2e-5,
+        "subproblem": "exact", "steps": "direct"}
 SHEET = {"type": "puckered", "rows": 5, "cols": 5}
 PAPER = {"bending": "paper"}
 
@@ -129,13 +132,45 @@ def test_bulk_modulus_cells_relax_with_the_scene_solver(monkeypatch):
 
 @pytest.mark.parametrize(("solver", "key"), [({"method": "flow"}, "[solver] method"),
                                              ({"gtol_abs": 1e-9}, "[solver] gtol_abs"),
-                                             ({"radius": 0.5}, "[solver] radius")])
+                                             ({"radius": 0.5}, "[solver] radius"),
+                                             ({"subproblem": "cg"}, "[solver] subproblem")])
 def test_bulk_modulus_refuses_solver_keys_it_cannot_honour(solver, key):
     scene = {"lattice": {"type": "equilateral", "periodic": True},
              "protocol": {"type": "bulk-modulus"}, "solver": solver}
     with pytest.raises(SceneError) as info:
         load_scene(scene)
     assert info.value.key == key
+
+
+def test_the_subproblem_reaches_the_newton_solver(monkeypatch):
+    # relax turns the option into a subproblem object: the exact one factorises H + lambda I
+    seen, real = [], springfem.newton.newton
+
+    def newton(problem, u0, sub, **kw):
+        seen.append(type(sub).__name__)
+        return real(problem, u0, sub, **kw)
+
+    monkeypatch.setattr(springfem.newton, "newton", newton)
+    for sub in ("exact", "cg", None):
+        solver = {"backend": "scipy", **({"subproblem": sub} if sub else {})}
+        run_scene({"lattice": {"type": "random", "rows": 3, "cols": 3}, "solver": solver})
+    assert seen == ["DirectSubproblem", "LaggedNewtonCG", "LaggedNewtonCG"]
+
+
+@pytest.mark.parametrize(("solver", "message"), [
+    ('method = "newton"\nsubproblem = "exakt"', "[solver] subproblem: expected one of 'cg', "
+                                                "'exact', got 'exakt' (did you mean 'exact'?)"),
+    ('method = "flow"\nsubproblem = 1', "[solver] subproblem: expected one of"),
+    ('method = "flow"\nsteps = "cholesky"', "[solver] steps: expected one of 'auto', 'pcg', "
+                                            "'direct', got 'cholesky'"),
+    ('method = "newton"\nsteps = "direct"', "[solver] steps: applies only to"),
+    ('method = "lbfgs"\nsubproblem = "exact"', "[solver] subproblem: applies only to"),
+])
+def test_a_bad_subproblem_or_steps_exits_2_naming_the_key(solver, message, tmp_path, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text(f"[lattice]\nrows = 3\ncols = 3\n\n[solver]\n{solver}\n")
+    assert cli.main(["run", str(path), "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("typ", ["flip", "bistability"])

@@ -290,6 +290,9 @@ def check(scene, n_nodes):
                      ("radius", "its cells take the automatic trust radius")):
         if solver.get(key) is not None:
             raise SceneError(f"[solver] {key}", f"not used by protocol 'bulk-modulus': {why}")
+    if solver.get("subproblem") not in (None, "exact"):
+        raise SceneError("[solver] subproblem", "protocol 'bulk-modulus' relaxes its cells "
+                                                "with the 'exact' subproblem only")
 
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):

@@ -49,7 +49,8 @@ def relax_options(scene, callback=None):
     """Keyword arguments of :func:`springfem.relax` for a scene's ``[solver]`` table.
 
     Every relaxation a scene causes takes these: ``method``, ``gtol``, ``maxiter``, and
-    where set ``gtol_abs``, ``backend``, ``radius`` (newton) and ``tol`` (flow).
+    where set ``gtol_abs``, ``backend``, ``subproblem`` (newton, flow), ``radius`` (newton),
+    ``tol`` and ``steps`` (flow).
 
     Examples
     --------
@@ -62,10 +63,9 @@ def relax_options(scene, callback=None):
         opts["gtol_abs"] = solver["gtol_abs"]
     if "backend" in solver:
         opts["backend"] = solver["backend"]
-    if solver.get("radius") is not None:
-        opts["radius"] = solver["radius"]
-    if "tol" in solver:
-        opts["tol"] = solver["tol"]
+    for key in ("subproblem", "radius", "tol", "steps"):
+        if solver.get(key) is not None:
+            opts[key] = solver[key]
     if callback is not None:
         opts["callback"] = callback
     return opts

@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from springfem import lattices, linalg
-from springfem.relax import GTOL, MAXITER, METHODS
+from springfem.relax import GTOL, MAXITER, METHODS, SUBPROBLEMS
 from springfem.scene.checks import (
     SceneError,
     boolean,
@@ -63,8 +63,8 @@ _START_KEYS = {"noise": None, "seed": None}
 _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": None}
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
 _SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "gtol_abs": None,
-                "maxiter": None,
-                "radius": ("newton",), "tol": ("flow",), "require_converged": None}
+                "maxiter": None, "radius": ("newton",), "subproblem": ("newton", "flow"),
+                "tol": ("flow",), "steps": ("flow",), "require_converged": None}
 _OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
 
 
@@ -212,6 +212,10 @@ def _resolve_solver(t, typ, n_nodes):
         if backend is None:
             backend = linalg.default_backend(3 * n_nodes)
         out["backend"] = _check_backend(f"{where} backend", backend)
+        # unset: relax's own default (SUBPROBLEMS[0])
+        sub = t.get("subproblem")
+        out["subproblem"] = None if sub is None else choice(f"{where} subproblem", sub,
+                                                            SUBPROBLEMS)
     out["gtol"] = positive(f"{where} gtol", t.get("gtol", GTOL))
     # an absolute tolerance (energy / length) instead of gtol (units of k a)
     out["gtol_abs"] = (None if t.get("gtol_abs") is None
@@ -223,6 +227,8 @@ def _resolve_solver(t, typ, n_nodes):
     elif method == "flow":
         # tol: the step-doubling error per step (relative)
         out["tol"] = nonnegative(f"{where} tol", t.get("tol", _flow_default("tol")))
+        out["steps"] = choice(f"{where} steps", t.get("steps", _flow_default("steps")),
+                              _flow_steps())
     out["require_converged"] = boolean(f"{where} require_converged",
                                        t.get("require_converged", False))
     return out
@@ -233,6 +239,13 @@ def _flow_default(name):
     from springfem.flow import flow
 
     return inspect.signature(flow).parameters[name].default
+
+
+def _flow_steps():
+    """The values of the flow's ``steps`` option."""
+    from springfem.flow import STEPS
+
+    return STEPS
 
 
 def _check_backend(key, backend):

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from springfem.relax import SUBPROBLEMS
 from springfem.scene.checks import is_int, is_real
 
 __all__ = ["dumps_scene", "dumps_toml", "UNSET_NOTES"]
@@ -41,7 +42,8 @@ def _toml_value(v):
 UNSET_NOTES = {"radius": "automatic: 0.1 a sqrt(n / 3), n the number of unknowns",
                "node": "automatic: the interior apex nearest the middle of the sheet",
                "radial": "none", "wall": "none", "vtu": "not written", "png": "not written",
-               "gtol_abs": "none: gtol (units of k a) applies"}
+               "gtol_abs": "none: gtol (units of k a) applies",
+               "subproblem": f"the default of springfem.relax, {json.dumps(SUBPROBLEMS[0])}"}
 
 
 def dumps_scene(scene):
