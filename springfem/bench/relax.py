@@ -15,15 +15,24 @@ the Hessian assemblies among them), whether the end is a minimum (no Hessian eig
 below -1e-6 k: dense eigenvalues up to 1100 nodes, a Cholesky factorisation of H + 1e-6 k I
 above), the wall time split into assembly (energy, gradient and
 Hessian evaluations), factorisation, solves and the rest, and the ratio of its time to
-L-BFGS, FIRE and newton-exact on the same sheet in the same run (``--runs`` order: those
-three should come first for the ratios of the others to be filled in).
+L-BFGS, FIRE and newton-exact on the same sheet in the same run.
 
-Run: ``springfem bench relax [--sizes 10 32 100 316] [--cap 600] [--runs ...]``
+``--workers N`` runs N measurements at once (each in its own process, on one assembly and
+one BLAS thread: ``SPRINGFEM_THREADS=1`` and ``SPRINGFEM_BLAS_THREADS=1`` unless set), in the
+order sizes x runs as processes free up; every record says how many ran at once
+(``workers``). Rows are printed as runs end, with the ratios to the base runs already done;
+the whole table follows at the end, in the order of :data:`RUNS` with every ratio.
+``--only SIZE=RUN,RUN,...`` runs only those runs at side length SIZE, ``--cap-at
+SIZE=SECONDS`` caps them differently; ``--table`` prints the table of saved records.
+
+Run: ``springfem bench relax [--sizes 10 32 100 316] [--cap 600] [--runs ...] [--workers N]
+[--only SIZE=RUN,...] [--cap-at SIZE=SECONDS] [--jsonl FILE] [--table FILE ...]``
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import os
 import resource
@@ -139,8 +148,14 @@ def _lowest_eigenvalue(model, x):
 def add_arguments(p):
     """The options of ``springfem bench relax``."""
     p.add_argument("--sizes", type=int, nargs="+", default=[10, 32, 100, 316])
-    p.add_argument("--runs", nargs="+", default=RUNS)
-    p.add_argument("--cap", type=float, default=600.0, help="wall-time cap per run (s)")
+    p.add_argument("--runs", type=_run_name, nargs="+", default=RUNS)
+    p.add_argument("--cap", type=_seconds, default=600.0, help="wall-time cap per run (s)")
+    p.add_argument("--only", type=_only, action="append", metavar="SIZE=RUN,RUN,...",
+                   help="at side length SIZE (one of --sizes) run only these runs (repeatable)")
+    p.add_argument("--cap-at", type=_cap_at, action="append", metavar="SIZE=SECONDS",
+                   help="wall-time cap of the runs at side length SIZE (repeatable)")
+    p.add_argument("--workers", type=_positive_int, default=1,
+                   help="measurements run at once, each in its own process (default 1)")
     p.add_argument("--scipy-max", type=int, default=10_000, help="largest N for newton/scipy")
     p.add_argument("--jsonl", help="also append every record to this file")
     p.add_argument("--table", nargs="+", metavar="JSONL",
@@ -148,56 +163,186 @@ def add_arguments(p):
     p.add_argument("--one", nargs=2, help=argparse.SUPPRESS)
 
 
+def _run_name(text):
+    """argparse type: a run ``method[-exact|-direct][/backend]`` that :func:`one` can run."""
+    from springfem import linalg
+    from springfem.bench.precision import run_options
+    from springfem.relax import METHODS
+
+    method, kw = run_options(text)
+    backend = kw.get("backend")
+    if method not in METHODS:
+        why = f"unknown method {method!r} (one of {', '.join(METHODS)})"
+    elif backend is not None and (method in ("lbfgs", "fire") or backend not in linalg.BACKENDS):
+        why = (f"{method} takes no backend" if method in ("lbfgs", "fire") else
+               f"unknown backend {backend!r} (one of {', '.join(linalg.BACKENDS)})")
+    elif "subproblem" in kw and method not in ("newton", "flow"):
+        why = "'-exact' applies only to newton and flow"
+    elif "steps" in kw and method != "flow":
+        why = "'-direct' applies only to flow"
+    else:
+        return text
+    raise argparse.ArgumentTypeError(f"run {text!r}: {why}; runs are such as "
+                                     f"{', '.join(RUNS[:4])}")
+
+
+def _positive_int(text):
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}")
+    return n
+
+
+def _seconds(text):
+    try:
+        t = float(text)
+    except ValueError:
+        t = float("nan")
+    if not t > 0 or t == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds > 0, got {text!r}")
+    return t
+
+
+def _size_eq(text, what):
+    """``(side, value text)`` of ``SIZE=value``."""
+    side, eq, value = text.partition("=")
+    try:
+        n = int(side)
+    except ValueError:
+        n = 0
+    if not eq or n < 1 or not value:
+        raise argparse.ArgumentTypeError(f"expected SIZE={what} with SIZE a side length as in "
+                                         f"--sizes, got {text!r}")
+    return n, value
+
+
+def _only(text):
+    """argparse type of ``--only SIZE=RUN,RUN,...``: ``(side, [run, ...])``."""
+    side, value = _size_eq(text, "RUN,RUN,...")
+    return side, [_run_name(run) for run in value.split(",")]
+
+
+def _cap_at(text):
+    """argparse type of ``--cap-at SIZE=SECONDS``: ``(side, seconds)``."""
+    side, value = _size_eq(text, "SECONDS")
+    try:
+        return side, _seconds(value)
+    except argparse.ArgumentTypeError as err:
+        raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
+
+
+def _jobs(args):
+    """``(side, run, cap)`` of every measurement, sizes x runs in the order given."""
+    only, caps = {}, dict(args.cap_at or [])
+    for side, runs in args.only or []:
+        only.setdefault(side, []).extend(runs)
+    for side in (*only, *caps):
+        if side not in args.sizes:
+            flag = "--only" if side in only else "--cap-at"
+            raise ValueError(f"{flag} {side}=...: size {side} is not one of --sizes "
+                             f"({' '.join(map(str, args.sizes))})")
+    return [(side, run, caps.get(side, args.cap)) for side in args.sizes
+            for run in only.get(side, args.runs)
+            if not ("scipy" in run and side * side > args.scipy_max)]
+
+
+def _measure(side, run, cap, workers):
+    """One measurement in a fresh process: its record, or the last line of its error."""
+    cmd = [sys.executable, "-m", "springfem.bench.relax", "--one", str(side), run, "--cap",
+           str(cap)]
+    env = dict(os.environ)
+    if workers > 1:  # one assembly and BLAS thread per process, unless the caller set them
+        env.setdefault("SPRINGFEM_THREADS", "1")
+        env.setdefault("SPRINGFEM_BLAS_THREADS", "1")
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if out.returncode:
+        lines = out.stderr.strip().splitlines() or [f"exit status {out.returncode}"]
+        return f"| {side * side} | {run} | failed: {lines[-1]} |"
+    return {**json.loads(out.stdout), "workers": workers}
+
+
 def run(args):
-    """Print the table, one fresh process per (size, run); returns 0."""
+    """Print the table, one fresh process per (size, run), ``--workers`` at once; returns 0.
+
+    Each row is printed (and appended to ``--jsonl``) as its run ends, with the ratios to
+    the base runs of its size that ended before it; the whole table follows, in the order
+    of :data:`RUNS` with every ratio.
+    """
     if args.one:
         print(json.dumps(one(int(args.one[0]), args.one[1], args.cap)))
         return 0
-    print("| " + " | ".join(COLUMNS) + " |")
-    print("|" + "---|" * len(COLUMNS))
     if args.table:
-        return _table(args.table)
-    for side in args.sizes:
-        base = {}
-        for run in args.runs:
-            if "scipy" in run and side * side > args.scipy_max:
+        _print_table(_read(args.table))
+        return 0
+    try:
+        jobs = _jobs(args)
+    except ValueError as err:
+        print(f"springfem: error: {err}", file=sys.stderr)
+        return 2
+    _print_table([])
+    records, bases = [], {}
+    with concurrent.futures.ThreadPoolExecutor(args.workers) as pool:
+        futures = [pool.submit(_measure, *job, args.workers) for job in jobs]
+        for future in concurrent.futures.as_completed(futures):
+            r = future.result()
+            if isinstance(r, str):
+                print(r, flush=True)
                 continue
-            cmd = [sys.executable, "-m", "springfem.bench.relax", "--one", str(side), run, "--cap",
-                   str(args.cap)]
-            out = subprocess.run(cmd, capture_output=True, text=True)
-            if out.returncode:
-                print(f"| {side * side} | {run} | failed: {out.stderr.strip().splitlines()[-1]} |")
-                continue
-            r = json.loads(out.stdout)
-            if run in BASES:
-                base[run] = r
-            for b, col in BASES.items():
-                r[col] = _ratio(r, base.get(b))
+            base = bases.setdefault(r["nodes"], {})
+            if r["run"] in BASES:
+                base[r["run"]] = r
+            r.update(_ratios(r, base))
+            records.append(r)
             if args.jsonl:
                 with open(args.jsonl, "a") as fh:
                     fh.write(json.dumps(r) + "\n")
-            print("| " + " | ".join(_fmt(r[c]) for c in COLUMNS) + " |", flush=True)
+            print(_row(r), flush=True)
+    print()
+    _print_table(records)
     return 0
 
 
 COLUMNS = ["nodes", "run", "nit", "nfactor", "nsolve", "nfev", "nhess", "time_s", "assembly_s",
            "factor_s", "solve_s", "rest_s", "grad_norm", "converged", "lowest_eig", "minimum",
-           "peak_rss_GB", "load_1min", *BASES.values()]
+           "peak_rss_GB", "load_1min", "workers", *BASES.values()]
 
 
-def _table(paths):
-    """Print the records of JSONL files, by size in the order of RUNS, with the ratios."""
-    recs = [json.loads(line) for path in paths for line in open(path) if line.strip()]
+def _read(paths):
+    """The records of JSONL files written by ``--jsonl``."""
+    return [json.loads(line) for path in paths for line in open(path) if line.strip()]
+
+
+def _print_table(records):
+    """Print the header and the rows of :func:`table_rows`."""
+    print("| " + " | ".join(COLUMNS) + " |")
+    print("|" + "---|" * len(COLUMNS))
+    for line in table_rows(records):
+        print(line)
+
+
+def table_rows(records):
+    """Table rows of records: by size, in the order of RUNS, with the ratios to the base runs
+    of the same size among them (records from before ``--workers`` ran one at a time)."""
     order = {r: i for i, r in enumerate(RUNS)}
-    recs.sort(key=lambda r: (r["nodes"], order.get(r["run"], len(order))))
+    recs = sorted(records, key=lambda r: (r["nodes"], order.get(r["run"], len(order))))
+    rows = []
     for nodes in sorted({r["nodes"] for r in recs}):
         mine = [r for r in recs if r["nodes"] == nodes]
         base = {r["run"]: r for r in mine if r["run"] in BASES}
-        for r in mine:
-            for b, col in BASES.items():
-                r[col] = _ratio(r, base.get(b))
-            print("| " + " | ".join(_fmt(r.get(c, "-")) for c in COLUMNS) + " |")
-    return 0
+        rows += [_row({"workers": 1, **r, **_ratios(r, base)}) for r in mine]
+    return rows
+
+
+def _ratios(r, base):
+    """The ratio columns of record r, from the base runs ``base`` (run -> record) of its size."""
+    return {col: _ratio(r, base.get(b)) for b, col in BASES.items()}
+
+
+def _row(r):
+    return "| " + " | ".join(_fmt(r.get(c, "-")) for c in COLUMNS) + " |"
 
 
 def _ratio(r, b):
