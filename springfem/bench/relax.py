@@ -19,9 +19,10 @@ L-BFGS, FIRE and newton-exact on the same sheet in the same run.
 
 ``--workers N`` runs N measurements at once (each in its own process, on one assembly and
 one BLAS thread: ``SPRINGFEM_THREADS=1`` and ``SPRINGFEM_BLAS_THREADS=1`` unless set), in the
-order sizes x runs as processes free up; every record says how many ran at once
-(``workers``). Rows are printed as runs end, with the ratios to the base runs already done;
-the whole table follows at the end, in the order of :data:`RUNS` with every ratio.
+order sizes x runs as processes free up; each record keeps that N (``workers``), since its
+times were measured alongside up to N - 1 other runs. Rows are printed as runs end, with
+the ratios to the base runs already done; the whole table follows at the end, in the order
+of :data:`RUNS` with every ratio.
 ``--only SIZE=RUN,RUN,...`` runs only those runs at side length SIZE, ``--cap-at
 SIZE=SECONDS`` caps them differently; ``--table`` prints the table of saved records.
 
