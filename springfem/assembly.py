@@ -27,6 +27,12 @@ __all__ = ["Term", "Assembler"]
 
 #: Target number of scattered Hessian entries per chunk (bounds temporary memory).
 CHUNK_ENTRIES = 1 << 22
+#: Element Hessian entries up to which the scatter of every chunk is kept as a sparse matrix
+#: (12 bytes per entry: 1.2 GB at this bound, reached at about 2e5 nodes with edge springs
+#: and hinges); above it the positions are recomputed at every evaluation. The cached
+#: scatter is a sparse product, about 7 times faster than the recomputation with
+#: ``np.bincount`` (``springfem bench assembly``, benchmarks/ASSEMBLY.md).
+SCATTER_CACHE_ENTRIES = 10**8
 
 
 @dataclass
@@ -182,6 +188,9 @@ class Assembler:
                 itype = np.int32 if nblocks < 2**31 else np.int64
                 blocks = np.searchsorted(keys, pair).astype(itype)
             self._maps.append((perm, blocks))
+        entries = sum(9 * t.m * t.m * t.n_elem for t in self.terms if t.hessian)
+        self._cache_scatter = entries <= SCATTER_CACHE_ENTRIES
+        self._scatter = {}  # (term, chunk start, size) -> (lo, CSR scatter), made on first use
 
     def chunk_size(self, term):
         """Elements per chunk for ``term``."""
@@ -239,11 +248,21 @@ class Assembler:
             dofs = (3 * t.nodes[sel][:, :, None] + np.arange(3)).ravel()
             gw = _window(dofs, ge.ravel())
         if order >= 2 and t.hessian:
-            hw = self._hessian_window(blocks[s:s + step], He, t.m)
+            scatter = self._scatter.get((i, s, step))
+            if scatter is None:
+                lo, pos, size = self._positions(blocks[s:s + step], t.m)
+                if self._cache_scatter:
+                    scatter = (lo, _scatter_matrix(pos, size))
+                    self._scatter[(i, s, step)] = scatter
+                else:
+                    hw = lo, np.bincount(pos, weights=He.ravel(), minlength=size)
+            if scatter is not None:
+                hw = scatter[0], scatter[1] @ He.ravel()
         return float(np.sum(e)), gw, hw
 
-    def _hessian_window(self, blocks, He, m):
-        """Sum element Hessians ``He`` (n, 3m, 3m) into ``(lo, values)`` for data[lo:lo + len]."""
+    def _positions(self, blocks, m):
+        """``(lo, pos, size)``: the entries of element Hessians (n, 3m, 3m) of a chunk go to
+        ``data[lo + pos]``, ``pos`` (n * 9 m^2,) in ``[0, size)``."""
         off = self._off[blocks]          # (n, m, m)
         stride = self._stride[blocks]    # (n, m, m)
         # The window of data this chunk touches, found on the small block arrays; positions
@@ -254,8 +273,7 @@ class Assembler:
         r = np.arange(3)
         rows = off[:, :, None, :] + r[:, None] * stride[:, :, None, :]   # (n, m, 3, m)
         pos = rows[..., None] + r                                         # (n, m, 3, m, 3)
-        vals = He.reshape(len(He), m, 3, m, 3)
-        return lo, np.bincount(pos.ravel(), weights=vals.ravel(), minlength=hi - lo)
+        return lo, pos.ravel(), hi - lo
 
 
 #: Below this many elements the assembly runs serially (thread hand-off costs more).
@@ -276,6 +294,16 @@ def threads():
     if env:
         return max(1, int(env))
     return max(1, min(4, os.cpu_count() or 1))
+
+
+def _scatter_matrix(pos, size):
+    """The 0/1 matrix ``S`` (size x len(pos), CSR) with ``S @ v = bincount(pos, v, size)``."""
+    order = np.argsort(pos, kind="stable")
+    indptr = np.zeros(size + 1, dtype=np.int64)
+    np.cumsum(np.bincount(pos, minlength=size), out=indptr[1:])
+    itype = np.int32 if len(pos) < 2**31 else np.int64
+    return sp.csr_matrix((np.ones(len(pos)), order.astype(itype), indptr.astype(itype)),
+                         shape=(size, len(pos)))
 
 
 def _window(pos, vals):

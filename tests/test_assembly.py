@@ -181,3 +181,20 @@ def test_threaded_assembly_is_bitwise_serial(monkeypatch):
     assert E1 == E3
     np.testing.assert_array_equal(g1, g3)
     np.testing.assert_array_equal(H1.data, H3.data)
+
+
+def test_cached_scatter_equals_recomputed_positions(monkeypatch):
+    # Small sheets keep each chunk's scatter as a sparse matrix; large ones recompute the
+    # positions at every evaluation. Both must give the same Hessian, at every evaluation.
+    lat, x = _sheet(6, 7)
+    cached = springfem.Model(lat, bending="paper")
+    monkeypatch.setattr(assembly, "SCATTER_CACHE_ENTRIES", 0)
+    recomputed = springfem.Model(lat, bending="paper")
+    assert cached.assembler._cache_scatter and not recomputed.assembler._cache_scatter
+    rng = np.random.default_rng(3)
+    for _ in range(2):  # the first evaluation builds the cache, the second uses it
+        y = x + 0.05 * rng.standard_normal(x.shape)
+        H1, H2 = cached.hessian(y), recomputed.hessian(y)
+        np.testing.assert_allclose(H1.data, H2.data, rtol=1e-13, atol=1e-14)
+        np.testing.assert_array_equal(H1.indices, H2.indices)
+    assert recomputed.assembler._scatter == {}
