@@ -65,10 +65,11 @@ def test_only_and_cap_at_reach_each_child_and_workers_limit_its_threads(monkeypa
     monkeypatch.delenv("SPRINGFEM_THREADS", raising=False)
     monkeypatch.delenv("SPRINGFEM_BLAS_THREADS", raising=False)
     assert main(["bench", "relax", "--sizes", "3", "4", "--runs", "lbfgs", "fire", "--cap", "7",
-                 "--only", "4=newton/scipy,fire", "--cap-at", "4=9", "--workers", "2"]) == 0
+                 "--only", "4=newton/scipy,fire", "--cap-at", "4=9", "--cap-at", "3/fire=5",
+                 "--workers", "2"]) == 0
     capsys.readouterr()
     seen = sorted((args[0], args[1], float(args[3])) for args, _ in calls)
-    assert seen == [("3", "fire", 7.0), ("3", "lbfgs", 7.0), ("4", "fire", 9.0),
+    assert seen == [("3", "fire", 5.0), ("3", "lbfgs", 7.0), ("4", "fire", 9.0),
                     ("4", "newton/scipy", 9.0)]
     for _, env in calls:
         assert env["SPRINGFEM_THREADS"] == "1" and env["SPRINGFEM_BLAS_THREADS"] == "1"
@@ -101,6 +102,7 @@ def test_the_table_of_records_from_before_workers(tmp_path, capsys):
     (["--only", "5=lbfgs"], "size 5 is not one of --sizes"),
     (["--cap-at", "3=-1"], "expected a number of seconds > 0"),
     (["--cap-at", "3"], "expected SIZE=SECONDS"),
+    (["--cap-at", "3/bogus=5"], "run 'bogus': unknown method"),
     (["--workers", "0"], "--workers: expected an integer >= 1"),
     (["--runs", "fire-direct"], "'-direct' applies only to flow"),
 ])

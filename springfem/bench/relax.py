@@ -24,10 +24,11 @@ times were measured alongside up to N - 1 other runs. Rows are printed as runs e
 the ratios to the base runs already done; the whole table follows at the end, in the order
 of :data:`RUNS` with every ratio.
 ``--only SIZE=RUN,RUN,...`` runs only those runs at side length SIZE, ``--cap-at
-SIZE=SECONDS`` caps them differently; ``--table`` prints the table of saved records.
+SIZE=SECONDS`` caps them differently, ``--cap-at SIZE/RUN=SECONDS`` one run of that size;
+``--table`` prints the table of saved records.
 
 Run: ``springfem bench relax [--sizes 10 32 100 316] [--cap 600] [--runs ...] [--workers N]
-[--only SIZE=RUN,...] [--cap-at SIZE=SECONDS] [--jsonl FILE] [--table FILE ...]``
+[--only SIZE=RUN,...] [--cap-at SIZE[/RUN]=SECONDS] [--jsonl FILE] [--table FILE ...]``
 """
 
 from __future__ import annotations
@@ -153,8 +154,9 @@ def add_arguments(p):
     p.add_argument("--cap", type=_seconds, default=600.0, help="wall-time cap per run (s)")
     p.add_argument("--only", type=_only, action="append", metavar="SIZE=RUN,RUN,...",
                    help="at side length SIZE (one of --sizes) run only these runs (repeatable)")
-    p.add_argument("--cap-at", type=_cap_at, action="append", metavar="SIZE=SECONDS",
-                   help="wall-time cap of the runs at side length SIZE (repeatable)")
+    p.add_argument("--cap-at", type=_cap_at, action="append", metavar="SIZE[/RUN]=SECONDS",
+                   help="wall-time cap of the runs at side length SIZE, or of one run there "
+                        "(repeatable)")
     p.add_argument("--workers", type=_positive_int, default=1,
                    help="measurements run at once, each in its own process (default 1)")
     p.add_argument("--scipy-max", type=int, default=10_000, help="largest N for newton/scipy")
@@ -227,10 +229,13 @@ def _only(text):
 
 
 def _cap_at(text):
-    """argparse type of ``--cap-at SIZE=SECONDS``: ``(side, seconds)``."""
-    side, value = _size_eq(text, "SECONDS")
+    """argparse type of ``--cap-at SIZE=SECONDS`` or ``SIZE/RUN=SECONDS``:
+    ``((side, run or None), seconds)``."""
+    key, eq, value = text.partition("=")
+    size, _, run = key.partition("/")
+    side, value = _size_eq(f"{size}{eq}{value}", "SECONDS or SIZE/RUN=SECONDS")
     try:
-        return side, _seconds(value)
+        return (side, _run_name(run) if run else None), _seconds(value)
     except argparse.ArgumentTypeError as err:
         raise argparse.ArgumentTypeError(f"{text!r}: {err}") from None
 
@@ -240,12 +245,13 @@ def _jobs(args):
     only, caps = {}, dict(args.cap_at or [])
     for side, runs in args.only or []:
         only.setdefault(side, []).extend(runs)
-    for side in (*only, *caps):
+    for side in (*only, *(side for side, _ in caps)):
         if side not in args.sizes:
             flag = "--only" if side in only else "--cap-at"
             raise ValueError(f"{flag} {side}=...: size {side} is not one of --sizes "
                              f"({' '.join(map(str, args.sizes))})")
-    return [(side, run, caps.get(side, args.cap)) for side in args.sizes
+    return [(side, run, caps.get((side, run), caps.get((side, None), args.cap)))
+            for side in args.sizes
             for run in only.get(side, args.runs)
             if not ("scipy" in run and side * side > args.scipy_max)]
 
