@@ -13,7 +13,7 @@ Per run: iterations, factorisations (failed rungs of the shift ladders included)
 solves (applications of a factor, or AMG V-cycles), evaluations (energy and gradient, with
 the Hessian assemblies among them), whether the end is a minimum (no Hessian eigenvalue
 below -1e-6 k: dense eigenvalues up to 1100 nodes, a Cholesky factorisation of H + 1e-6 k I
-above), the wall time split into assembly (energy, gradient and
+up to 2e5 nodes, not checked above), the wall time split into assembly (energy, gradient and
 Hessian evaluations), factorisation, solves and the rest, and the ratio of its time to
 L-BFGS, FIRE and newton-exact on the same sheet in the same run.
 
@@ -112,7 +112,12 @@ def one(side, run, cap, gtol=1e-8):
     total = time.perf_counter() - t0
     t = dict(meter.time)  # before the minimum check below factorises
     lowest = _lowest_eigenvalue(model, res.x) if lat.n_nodes <= 1100 else float("nan")
-    minimum = bool(lowest > -NOISE) if lat.n_nodes <= 1100 else _factorises(model, res.x)
+    if lat.n_nodes <= 1100:
+        minimum = bool(lowest > -NOISE)
+    elif lat.n_nodes <= CHECK_MAX_NODES:
+        minimum = _factorises(model, res.x)
+    else:  # a factorisation of 1e6 nodes takes minutes and 15 GB: not checked
+        minimum = None
     return {"nodes": lat.n_nodes, "run": run, "time_s": total, "nit": int(res.nit),
             "nfactor": int(res.get("nfactor", 0)), "nsolve": int(res.get("nsolve", 0)),
             "nfev": meter.calls["evaluate"], "nhess": meter.calls["hessian"],
@@ -127,6 +132,10 @@ def one(side, run, cap, gtol=1e-8):
 #: Eigenvalues above -NOISE (units of k) count as zero: residual forces of gtol = 1e-8 k a
 #: leave compressed springs with negative geometric stiffness of about that size.
 NOISE = 1e-6
+
+
+#: Largest sheet (nodes) whose end point is checked for a minimum.
+CHECK_MAX_NODES = 200_000
 
 
 def _factorises(model, x):
@@ -363,6 +372,8 @@ def _ratio(r, b):
 
 
 def _fmt(v):
+    if v is None:
+        return "-"
     if isinstance(v, float):
         return f"{v:.3g}"
     return str(v)
