@@ -2,8 +2,10 @@
 
 The sparsity pattern of the 3N x 3N Hessian and the map from every element's node-pair
 blocks into it are computed once per topology (:class:`Assembler`); each evaluation then only
-runs the kernels chunk by chunk and scatters their output with ``np.bincount`` into the
-``data`` array of a CSR matrix on that fixed pattern.
+runs the kernels chunk by chunk and scatters their output into the ``data`` array of a CSR
+matrix on that fixed pattern: by a sparse 0/1 matrix per chunk, made at the first Hessian
+(up to :data:`SCATTER_CACHE_ENTRIES` entries), or with ``np.bincount`` on positions
+recomputed at every evaluation (larger sheets).
 
 Layout: coordinate ``3 * i + c`` is component ``c`` of node ``i``. The Hessian is stored as a
 CSR matrix made of dense 3 x 3 node blocks; within block row ``I`` the blocks are sorted by
