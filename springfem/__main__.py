@@ -4,7 +4,7 @@ import sys
 
 if __name__ == "__main__":
     try:
-        from springfem.cli import main
+        from springfem.commands.cli import main
 
         status = main()
     except KeyboardInterrupt:  # Ctrl-C while the modules load: no traceback

@@ -5,9 +5,10 @@ import pytest
 import scipy.sparse as sp
 
 import springfem
-from springfem import assembly
-from springfem.constraints import Constraints, Problem
 from springfem.elements import bars, hinges
+from springfem.energy import assembly
+from springfem.energy.constraints import Constraints
+from springfem.energy.problem import Problem
 
 
 def _sheet(rows=5, cols=6, seed=0, amp=0.2):

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from springfem.baselines import fire, lbfgs
-from springfem.result import History, RelaxResult
+from springfem.solvers.baselines import fire, lbfgs
+from springfem.solvers.result import History, RelaxResult
 
 METHODS = {"lbfgs": lbfgs, "fire": fire}
 

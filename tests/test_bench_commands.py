@@ -14,8 +14,8 @@ from pathlib import Path
 import pytest
 
 from springfem.bench import precision
-from springfem.cli import _parser
 from springfem.commands.bench import BENCHMARKS
+from springfem.commands.cli import _parser
 from springfem.scene import load_scene
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,10 +8,10 @@ import pytest
 
 import springfem
 from springfem.bench import precision
-from springfem.cli import main
+from springfem.commands.cli import main
 
 # newton/cholmod is measured (and is the reference run) only where CHOLMOD is installed.
-RUNS = (["newton/cholmod"] if springfem.linalg.have_cholmod() else []) + ["newton/scipy",
+RUNS = (["newton/cholmod"] if springfem.solvers.linalg.have_cholmod() else []) + ["newton/scipy",
                                                                         "flow/scipy"]
 
 
@@ -99,7 +99,7 @@ def test_time_to_and_recorder_thinning():
     x = lat.points
     rec = precision.Recorder(budget=1e9, first=5, ratio=1.5, max_bytes=20 * x.nbytes)
     for i in range(2000):
-        stop = rec(springfem.result.RelaxResult(x=x + i, energy=1.0 / (i + 1),
+        stop = rec(springfem.solvers.result.RelaxResult(x=x + i, energy=1.0 / (i + 1),
                                                 grad_norm=1.0 / (i + 1), nit=i))
         assert not stop
     rows, xs = rec.samples()

@@ -7,9 +7,9 @@ import subprocess
 
 import pytest
 
-from springfem import linalg
 from springfem.bench import relax as bench
-from springfem.cli import main
+from springfem.commands.cli import main
+from springfem.solvers import linalg
 
 needs_cholmod = pytest.mark.skipif(not linalg.have_cholmod(), reason="needs CHOLMOD")
 

@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from springfem import linalg
 from springfem.bench import scaling
-from springfem.cli import main
+from springfem.commands.cli import main
+from springfem.solvers import linalg
 
 pytestmark = pytest.mark.skipif(not linalg.have_cholmod(), reason="needs CHOLMOD")
 

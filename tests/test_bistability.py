@@ -5,7 +5,7 @@ import pytest
 
 import springfem
 from springfem.protocols import bistability as bi
-from springfem.starts import relaxed_flat
+from springfem.solvers.starts import relaxed_flat
 
 
 @pytest.fixture(scope="module", params=[None, "paper"], ids=["springs", "paper"])

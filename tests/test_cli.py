@@ -9,9 +9,9 @@ import pytest
 
 import springfem
 from springfem import lattices
-from springfem.cli import main
+from springfem.commands.cli import main
 from springfem.scene import dumps_toml, load_scene
-from springfem.starts import flat_start
+from springfem.solvers.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
 

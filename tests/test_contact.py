@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem.contact import Contact, contact_kernel, pair_energy
+from springfem.analysis.intersection import intersecting_pairs, self_intersects
 from springfem.elements import DegenerateElementError
-from springfem.intersection import intersecting_pairs, self_intersects
+from springfem.energy.contact import Contact, contact_kernel, pair_energy
 from springfem.protocols import goals
 from springfem.protocols.springback import CONTACT_RANGE
-from springfem.relax import relax
+from springfem.solvers.relaxation import relax
 
 
 def _fd(x, k, r_c, h=1e-6):
@@ -138,7 +138,7 @@ def test_contact_equilibrium_closed_form_as_the_pattern_grows(method, backend):
     # s (z - 0.3) = k_c (r_c - z)^2 / r_c, solved here in closed form.
     lat = _stacked()
     s, k_c, r_c = 1.0, 10.0, 0.9
-    wall = springfem.potentials.wall([3, 4, 5], s, point=(0, 0, 0.3), normal=(0, 0, -1.0))
+    wall = springfem.energy.potentials.wall([3, 4, 5], s, point=(0, 0, 0.3), normal=(0, 0, -1.0))
     model = springfem.Model(lat, terms=[wall], contact=Contact(lat, range=r_c, stiffness=k_c))
     cons = springfem.Constraints(fixed=[0, 1, 2], lines={i: [0, 0, 1.0] for i in (3, 4, 5)})
     res = relax(model, lat.points, method=method, backend=backend, constraints=cons)
@@ -157,7 +157,7 @@ def test_reduced_hessian_follows_a_grown_pattern():
     lat = _stacked(h=2.0)
     model = springfem.Model(lat, contact=Contact(lat, range=0.9))
     cons = springfem.Constraints(fixed=[0, 1])
-    prob = springfem.constraints.Problem(model, lat.points, cons)
+    prob = springfem.energy.problem.Problem(model, lat.points, cons)
     u = np.zeros(prob.n)
     prob.evaluate(u)
     x = lat.points.copy()

@@ -7,8 +7,8 @@ import pytest
 
 import springfem
 from springfem.lattices import Lattice
-from springfem.progress import Progress
 from springfem.protocols.continuation import continuation
+from springfem.runs.progress import Progress
 from springfem.scene import SceneError, load_scene, run_scene
 
 pv = pytest.importorskip("pyvista")

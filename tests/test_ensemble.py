@@ -8,8 +8,8 @@ from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 import numpy as np
 import pytest
 
-from springfem import ensemble
 from springfem.reproduce.shaping import shape_task
+from springfem.runs import ensemble
 
 
 def _slow_square(params):

@@ -1,6 +1,6 @@
 """Every user-facing failure of docs/errors.md: its message and exit status, through the CLI.
 
-Each case builds its input in a temporary folder and runs ``springfem.cli.main``; the case
+Each case builds its input in a temporary folder and runs ``springfem.commands.cli.main``; the case
 names are the ``test`` column of the table in docs/errors.md, and a test checks that the
 table and this file list the same cases with the same messages.
 """
@@ -17,8 +17,8 @@ import meshio
 import numpy as np
 import pytest
 
-import springfem.checkpoint
-from springfem.cli import main
+import springfem.io.checkpoint
+from springfem.commands.cli import main
 from springfem.scene import dumps_toml
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,7 +76,7 @@ def _damaged_record(tmp):
 
 _HOLD = """
 import sys, time
-from springfem.store import Store
+from springfem.runs.store import Store
 Store.open(sys.argv[1], {"lattice": {"type": "equilateral", "size": 3}})
 print("locked", flush=True)
 time.sleep(30)
@@ -234,7 +234,7 @@ def test_disk_full_keeps_finished_records_and_resumes(tmp_path, capsys, monkeypa
     argv = ["sweep", scene, "--scheduler", "none", "--param", "start.seed=0:3", "--out",
             str(out), "-q"]
     calls = []
-    real = springfem.checkpoint._write_fd
+    real = springfem.io.atomic._write_fd
 
     def full_disk(fd, data):
         calls.append(len(data))
@@ -242,13 +242,13 @@ def test_disk_full_keeps_finished_records_and_resumes(tmp_path, capsys, monkeypa
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         real(fd, data)
 
-    monkeypatch.setattr(springfem.checkpoint, "_write_fd", full_disk)
+    monkeypatch.setattr(springfem.io.atomic, "_write_fd", full_disk)
     assert main(argv) == 1
     err = capsys.readouterr().err
     assert "No space left on device" in err and "re-run" in err
     assert len(list((out / "records").glob("*.parquet"))) == 1
     assert not [p for p in out.rglob("*") if p.name.startswith(".tmp-")]
-    monkeypatch.setattr(springfem.checkpoint, "_write_fd", real)
+    monkeypatch.setattr(springfem.io.atomic, "_write_fd", real)
     assert main(argv) == 0
     assert "3 tasks: 1 already done, 2 run, 0 failed" in capsys.readouterr().out
 
@@ -286,9 +286,9 @@ def test_exit_statuses_are_listed_once_with_the_values_of_springfem_errors():
 
 def test_every_input_error_exits_2_and_others_1():
     from springfem import errors
+    from springfem.runs.store import StoreError
+    from springfem.runs.sweep import SchedulerError
     from springfem.scene import SceneError
-    from springfem.store import StoreError
-    from springfem.sweep import SchedulerError
 
     assert SceneError is errors.SceneError
     for cls in (SceneError, StoreError, SchedulerError):

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from springfem.bench import fidelity as F
-from springfem.flow import flow
+from springfem.solvers.flow import flow
 
 DEFAULT_TOL = inspect.signature(flow).parameters["tol"].default
 

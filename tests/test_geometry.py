@@ -1,9 +1,9 @@
-"""Tests for springfem.geometry: closed forms, brute-force references, invariances."""
+"""Tests for springfem.analysis.geometry: closed forms, brute-force references, invariances."""
 
 import numpy as np
 import pytest
 
-from springfem import geometry as g
+from springfem.analysis import geometry as g
 from springfem.protocols import eta, goals
 
 # --------------------------------------------------------------------------- builders

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from springfem import memory
-from springfem.cli import main
+from springfem.commands.cli import main
+from springfem.runs import memory
 from springfem.scene import dumps_toml, load_scene
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from springfem import lattices
-from springfem.constraints import Constraints, Problem
-from springfem.progress import Progress
+from springfem.energy.constraints import Constraints
+from springfem.energy.problem import Problem
 from springfem.protocols.hysteresis import (
     corner_frame,
     corner_nodes,
@@ -19,7 +19,8 @@ from springfem.protocols.hysteresis import (
     loop_area,
     schedule,
 )
-from springfem.starts import relaxed_flat
+from springfem.runs.progress import Progress
+from springfem.solvers.starts import relaxed_flat
 
 
 @pytest.fixture(scope="module")

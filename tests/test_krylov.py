@@ -11,8 +11,8 @@ import scipy.sparse.linalg as spla
 from scipy.optimize import brentq
 
 import springfem
-from springfem.krylov import KrylovFactor, SteihaugSubproblem, rigid_body_modes
-from springfem.linalg import NotPositiveDefinite
+from springfem.solvers.krylov import KrylovFactor, SteihaugSubproblem, rigid_body_modes
+from springfem.solvers.linalg import NotPositiveDefinite
 
 # the 13 neighbour offsets of a cubic grid with face and body diagonals (each pair once)
 _OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
@@ -396,7 +396,7 @@ def sheet():
     return model, x0
 
 
-needs_cholmod = pytest.mark.skipif(not springfem.linalg.have_cholmod(),
+needs_cholmod = pytest.mark.skipif(not springfem.solvers.linalg.have_cholmod(),
                                    reason="scikit-sparse (CHOLMOD) not installed")
 
 
@@ -441,7 +441,7 @@ def test_newton_krylov_converges_from_the_flat_saddle(sheet):
 
 
 def test_flow_basin_test_treats_a_cg_curvature_failure_as_indefinite():
-    from springfem.flow import _in_basin
+    from springfem.solvers.flow import _in_basin
 
     A = _matrix("network")
     lo, second, _ = _extremes(_spectrum("network"))

@@ -5,9 +5,15 @@ import pytest
 import scipy.sparse as sp
 
 import springfem
-from springfem import linalg
-from springfem.lagged import LADDER, SHIFT_START, LaggedNewtonCG, LaggedPreconditioner, steihaug
-from springfem.starts import flat_start
+from springfem.solvers import linalg
+from springfem.solvers.lagged import (
+    LADDER,
+    SHIFT_START,
+    LaggedNewtonCG,
+    LaggedPreconditioner,
+    steihaug,
+)
+from springfem.solvers.starts import flat_start
 
 DIRECT = "cholmod" if linalg.have_cholmod() else "scipy"
 
@@ -173,7 +179,7 @@ def test_default_newton_reaches_a_minimum_in_fewer_factorisations(sheet):
 
 
 def test_subproblem_option_reaches_the_driver(sheet, monkeypatch):
-    from springfem import newton as newton_module
+    from springfem.solvers import newton as newton_module
 
     seen = []
     real = newton_module.newton
@@ -194,7 +200,7 @@ def test_subproblem_option_reaches_the_driver(sheet, monkeypatch):
 
 
 def test_refresh_and_cg_iterations_options_reach_the_subproblem(sheet, monkeypatch):
-    from springfem import newton as newton_module
+    from springfem.solvers import newton as newton_module
 
     seen = []
     real = newton_module.newton
@@ -213,7 +219,7 @@ def test_refresh_and_cg_iterations_options_reach_the_subproblem(sheet, monkeypat
 
 
 def test_plbfgs_reaches_newtons_minimum(sheet):
-    from springfem.geometry import kabsch
+    from springfem.analysis.geometry import kabsch
 
     _, model, x0 = sheet
     ref = springfem.relax(model, x0, gtol=1e-11, subproblem="exact")
@@ -240,7 +246,7 @@ def test_plbfgs_options_reach_the_run(sheet):
 
 
 def test_shifted_pcg_solves_to_tolerance_and_lags_its_factor():
-    from springfem.lagged import ShiftedPCG
+    from springfem.solvers.lagged import ShiftedPCG
 
     H = _sym(60, 13, -0.5)
     b = np.random.default_rng(14).standard_normal(60)
@@ -262,7 +268,7 @@ def test_shifted_pcg_solves_to_tolerance_and_lags_its_factor():
 
 @pytest.mark.parametrize("seed", [0, 1])
 def test_flow_pcg_steps_land_where_direct_steps_do(seed):
-    from springfem.geometry import kabsch
+    from springfem.analysis.geometry import kabsch
 
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(6, 6, seed=seed))
     model = springfem.Model(lat, bending="paper")
@@ -274,7 +280,7 @@ def test_flow_pcg_steps_land_where_direct_steps_do(seed):
     assert pcg.nfactor < direct.nfactor / 3 and pcg.nflow == direct.nflow
     # the default on a sheet this small (108 unknowns) factorises every step, as direct does
     auto = springfem.relax(model, x0, method="flow", gtol=1e-9)
-    assert 3 * lat.n_nodes < springfem.flow.PCG_MIN_UNKNOWNS
+    assert 3 * lat.n_nodes < springfem.solvers.flow.PCG_MIN_UNKNOWNS
     assert (auto.nfactor, auto.nflow) == (direct.nfactor, direct.nflow)
     with pytest.raises(ValueError, match="steps"):
         springfem.relax(model, x0, method="flow", steps="exact")

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem import geometry
 from springfem import lattices as L
+from springfem.analysis import geometry
 
 PACKAGE = Path(L.__file__).resolve().parent
 MESHES = Path(__file__).resolve().parent.parent / "meshes"

@@ -1,52 +1,46 @@
-"""The package's imports run one way: no cycle, and every import points down the layers.
+"""The package's folders are its layers: imports run one way, with no cycle and none upward.
 
 The import graph is read from the source with ``ast``: every ``import`` and ``from ...
 import`` of a springfem module, at module level or inside a function (an import moved into a
-function to dodge a cycle is still a cycle). ``from springfem import io`` counts as an
-import of ``springfem.io``; ``from springfem import relax`` (a name, not a module) as an
-import of the package ``springfem`` itself.
-
-The protocol registry is the one upward link, and it is not an import statement:
-``springfem.scene.schema`` finds the protocol modules by name (``pkgutil`` and
-``importlib``), so a protocol can use the scene's checks and build step below it.
+function to dodge a cycle is still a cycle), and every string constant that names a module of
+the package (the tables that ``importlib.import_module`` reads: lazy attributes, commands,
+benchmarks; a dotted name, so that a key ``"springfem"`` is no import). ``from springfem import
+io`` counts as an import of ``springfem.io``; ``from springfem import relax`` (a name, not a
+module) as an import of the package ``springfem`` itself. An ``importlib`` call with a computed
+name is refused unless its module names its targets in such a table.
 """
 
 from __future__ import annotations
 
 import ast
+import importlib
+import pkgutil
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGE = ROOT / "springfem"
 
-#: The layers, lowest first. A module may import modules of its own layer or of lower ones,
-#: never of a higher one. A module belongs to the layer of the longest name listed that is
-#: the module or one of its packages (``springfem.protocols`` covers every protocol).
+#: The layers, lowest first: each a list of folders (packages) or top-level modules. A module
+#: may import modules of its own layer or of lower ones, never of a higher one.
 LAYERS = [
-    ("foundation", ["springfem.errors", "springfem.host", "springfem.threads",
-                    "springfem.progress", "springfem.result", "springfem.linalg",
-                    "springfem.intersection"]),
-    ("lattices", ["springfem.lattices", "springfem.constraints", "springfem.cells"]),
-    ("elements", ["springfem.elements", "springfem.contact"]),
-    ("assembly", ["springfem.assembly", "springfem.potentials", "springfem.terms"]),
-    ("model", ["springfem.model"]),
-    ("solvers", ["springfem.spectrum", "springfem.steihaug", "springfem.krylov", "springfem.lagged",
-                 "springfem.baselines", "springfem.plbfgs", "springfem.newton",
-                 "springfem.flow"]),
-    ("relax", ["springfem.relax"]),
-    ("api", ["springfem"]),  # springfem/__init__.py: Lattice, Model, Constraints, relax
-    ("analysis", ["springfem.geometry", "springfem.perimeter", "springfem.modes",
-                  "springfem.periodic", "springfem.io", "springfem.ensemble",
-                  "springfem.checkpoint", "springfem.starts"]),
-    # what a protocol's scene part uses: value checks, per-table resolution, the build step
-    ("scene schema", ["springfem.scene.checks", "springfem.scene.schema",
-                      "springfem.scene.build"]),
+    ("base", ["springfem.errors", "springfem.version", "springfem.lattices",
+              "springfem.elements"]),
+    ("energy", ["springfem.energy"]),
+    ("io", ["springfem.io"]),
+    ("solvers", ["springfem.solvers"]),
+    ("analysis", ["springfem.analysis"]),
     ("protocols", ["springfem.protocols"]),
-    ("scenes", ["springfem.scene", "springfem.memory", "springfem.store",
-                "springfem.executor", "springfem.sweep"]),
+    ("scene", ["springfem.scene"]),
+    ("runs", ["springfem.runs"]),
+    ("api", ["springfem"]),  # springfem/__init__.py: lattices, Model, Constraints, relax
     ("studies", ["springfem.bench", "springfem.reproduce"]),
-    ("cli", ["springfem.cli", "springfem.commands", "springfem.__main__"]),
+    ("commands", ["springfem.commands", "springfem.__main__"]),
 ]
+
+#: The only modules at the top of the package; everything else lives in a layer's folder.
+TOP_LEVEL = {"springfem", "springfem.__main__", "springfem.errors", "springfem.version"}
 
 
 def _modules():
@@ -67,29 +61,55 @@ def _resolve(name, modules):
     return name or None
 
 
+def _is_dynamic_import(node):
+    """A call of ``importlib.import_module`` or ``__import__`` with a computed name."""
+    if not isinstance(node, ast.Call) or not node.args:
+        return False
+    f = node.func
+    name = f.attr if isinstance(f, ast.Attribute) else f.id if isinstance(f, ast.Name) else ""
+    return name in ("import_module", "__import__") and not isinstance(node.args[0], ast.Constant)
+
+
+def _targets(node, here, modules):
+    """The dotted names a node imports (or names as a module), with a flag for tables."""
+    if isinstance(node, ast.Import):
+        return [alias.name for alias in node.names], False
+    if isinstance(node, ast.ImportFrom):
+        base = node.module or ""
+        if node.level:  # relative: from . import x, from ..y import z
+            base = ".".join(here[:len(here) - node.level + 1] + ([base] if base else []))
+        return [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
+                for a in node.names], False
+    if isinstance(node, ast.Constant) and isinstance(node.value, str) \
+            and node.value.startswith("springfem.") and node.value in modules:
+        return [node.value], True
+    return [], False
+
+
 def import_graph():
-    """``{module: {imported module: line}}`` over the package's own modules."""
+    """``{module: {imported module: line}}`` over the package's own modules.
+
+    Raises AssertionError for an ``importlib`` call with a computed name in a module that
+    names no module of the package in a string constant (an import the graph cannot see).
+    """
     modules = _modules()
     graph = {}
     for module, path in modules.items():
         here = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
-        edges = {}
+        edges, tables, dynamic = {}, False, []
         for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
-            if isinstance(node, ast.Import):
-                targets = [alias.name for alias in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                base = node.module or ""
-                if node.level:  # relative: from . import x, from ..y import z
-                    base = ".".join(here[:len(here) - node.level + 1] + ([base] if base else []))
-                targets = [f"{base}.{a.name}" if f"{base}.{a.name}" in modules else base
-                           for a in node.names]
-            else:
-                continue
+            if _is_dynamic_import(node):
+                dynamic.append(node.lineno)
+            targets, table = _targets(node, here, modules)
             for target in targets:
                 if target == "springfem" or target.startswith("springfem."):
                     found = _resolve(target, modules)
                     if found is not None and found != module:
                         edges.setdefault(found, node.lineno)
+                        tables |= table
+        assert not dynamic or tables, \
+            f"{module} imports a computed module name at line {dynamic[0]}: name its " \
+            "targets in a table of string constants so the import graph sees them"
         graph[module] = edges
     return graph
 
@@ -121,7 +141,7 @@ def find_cycle(graph):
 
 
 def layer_of(module):
-    """(index, name) of the layer of ``module``, or None when no layer lists it."""
+    """(index, name) of the layer of ``module``, or None when no layer holds it."""
     best = None
     for k, (name, prefixes) in enumerate(LAYERS):
         for prefix in prefixes:
@@ -136,15 +156,23 @@ def _describe(cycle, graph):
         f" -> {cycle[-1]}"
 
 
-def test_the_graph_sees_imports_inside_functions():
-    # the reader itself: a function-level import and a relative one are edges too
+def test_the_graph_sees_imports_inside_functions_and_import_tables():
+    # the reader itself: a function-level import, a relative one and a name table are edges
     graph = import_graph()
     assert "springfem.elements.bars" in graph["springfem.elements"]
     assert "springfem.elements._batch" in graph["springfem.elements.bars"]
-    assert "springfem.threads" in graph["springfem.reproduce"]  # imported inside a function
+    assert "springfem.solvers.threads" in graph["springfem.reproduce"]  # inside a function
+    assert "springfem.runs.ensemble" in graph["springfem"]  # the lazy attribute table
+    assert "springfem.commands.sweep" in graph["springfem.commands.cli"]  # COMMANDS
     cycle = find_cycle({"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3}, "d": {"a": 4}})
     assert cycle == ["a", "b", "c", "a"]
     assert find_cycle({"a": {"b": 1}, "b": {}, "c": {"a": 1, "b": 2}}) is None
+
+
+def test_a_computed_import_name_is_told_apart():
+    code = "import importlib\n\ndef load(name):\n    return importlib.import_module(name)\n"
+    assert _is_dynamic_import(ast.parse(code).body[1].body[0].value)
+    assert not _is_dynamic_import(ast.parse("importlib.import_module('x')").body[0].value)
 
 
 def test_no_import_cycle():
@@ -153,10 +181,18 @@ def test_no_import_cycle():
     assert cycle is None, f"import cycle: {_describe(cycle, graph)}"
 
 
-def test_every_module_has_a_layer():
+def test_every_module_lives_in_a_layer_folder():
     missing = [m for m in import_graph() if layer_of(m) is None]
     assert not missing, f"modules in no layer (add them to LAYERS in {Path(__file__).name}): " \
                         f"{missing}"
+    loose = sorted(m for m in _modules() if m.count(".") == 1 and m not in TOP_LEVEL
+                   and not (PACKAGE / m.split(".")[1]).is_dir())
+    assert not loose, f"modules outside the layer folders: {loose}"
+    for _, prefixes in LAYERS:
+        for prefix in prefixes:
+            rel = prefix.split(".")[1:]
+            assert prefix in TOP_LEVEL or (PACKAGE.joinpath(*rel) / "__init__.py").is_file(), \
+                f"layer folder {prefix} does not exist"
 
 
 def test_imports_point_down_the_layers():
@@ -170,3 +206,19 @@ def test_imports_point_down_the_layers():
                 upward.append(f"{module} ({mine[1]}) imports {target} ({theirs[1]}) at "
                               f"line {line}")
     assert not upward, "imports against the layer order:\n" + "\n".join(upward)
+
+
+def _packages():
+    return sorted(m for m, path in _modules().items() if path.name == "__init__.py")
+
+
+@pytest.mark.parametrize("name", _packages())
+def test_no_package_attribute_shadows_its_submodule(name):
+    # ``springfem.relax`` is the function and no module of that name exists; a package that
+    # re-exported a function under a submodule's name would hide the module
+    package = importlib.import_module(name)
+    for info in pkgutil.iter_modules(package.__path__):
+        if info.name in vars(package):
+            value = vars(package)[info.name]
+            assert getattr(value, "__name__", None) == f"{name}.{info.name}", \
+                f"{name}.{info.name} is {value!r}, not the submodule"

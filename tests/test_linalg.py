@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from springfem import linalg
+from springfem.solvers import linalg
 
 DIRECT = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])
 

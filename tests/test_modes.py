@@ -11,9 +11,8 @@ import scipy.linalg as la
 import scipy.sparse as sp
 
 import springfem
-from springfem import lattices, linalg
-from springfem.cli import main
-from springfem.modes import (
+from springfem import lattices
+from springfem.analysis.modes import (
     compatibility_matrix,
     floppiness_by_class,
     floppy_modes,
@@ -21,8 +20,10 @@ from springfem.modes import (
     rigid_modes,
     self_stress_count,
 )
+from springfem.commands.cli import main
 from springfem.scene import SceneError, load_scene, run_scene
-from springfem.starts import flat_start
+from springfem.solvers import linalg
+from springfem.solvers.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import springfem.io
-from springfem.cli import main
+from springfem.commands.cli import main
 from springfem.scene import dumps_toml
 
 pv = pytest.importorskip("pyvista")
@@ -156,15 +156,15 @@ def test_protocol_iteration_counts_cover_every_relaxation(tmp_path, capsys, monk
 
     from springfem.scene import run_scene
 
-    real, seen = importlib.import_module("springfem.relax").relax, []
+    real, seen = importlib.import_module("springfem.solvers.relaxation").relax, []
 
     def recording(*args, **kwargs):
         res = real(*args, **kwargs)
         seen.append(res.nit)
         return res
 
-    for module in ("springfem.scene.build", f"springfem.protocols.{protocol}",
-                   "springfem.protocols.shape", "springfem.starts"):
+    for module in ("springfem.protocols.base", f"springfem.protocols.{protocol}",
+                   "springfem.protocols.shape", "springfem.solvers.starts"):
         monkeypatch.setattr(importlib.import_module(module), "relax", recording)
     scene = _series_scene(protocol)
     scene["output"] = {}

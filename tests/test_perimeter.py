@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from springfem import lattices
-from springfem.perimeter import NODE_CLASSES, corner_nodes, node_classes
+from springfem.analysis.perimeter import NODE_CLASSES, corner_nodes, node_classes
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -9,11 +9,13 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem import geometry, lattices, linalg
-from springfem import periodic as P
-from springfem.newton import DirectSubproblem, newton
+from springfem import lattices
+from springfem.analysis import geometry
+from springfem.analysis import periodic as P
 from springfem.protocols import bulk_modulus as B
-from springfem.starts import flat_start
+from springfem.solvers import linalg
+from springfem.solvers.newton import DirectSubproblem, newton
+from springfem.solvers.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])
@@ -357,8 +359,16 @@ def test_apex_height_of_periodic_and_large_finite_sheets_agree(rotate):
 # -- the scene entry point -------------------------------------------------------------------
 
 
+def _run_scene(scene):
+    """The bulk-modulus protocol of a scene's tables (``[protocol] type`` filled in)."""
+    from springfem.scene import load_scene
+
+    protocol = {"type": "bulk-modulus", **scene.get("protocol", {})}
+    return B.run_bulk_modulus_scene(load_scene({**scene, "protocol": protocol}))
+
+
 def test_run_bulk_modulus_scene_returns_json():
-    out = B.run_bulk_modulus_scene({
+    out = _run_scene({
         "lattice": {"type": "puckered", "periodic": True, "cells": [2, 2], "rotate": False,
                     "a_m": 1.1, "a_l": 1.1},
         "energy": {"k": 2.0},
@@ -370,13 +380,13 @@ def test_run_bulk_modulus_scene_returns_json():
     assert out["area_per_cell"] == pytest.approx(3 * SQRT3 / 2, rel=1e-9)
     assert out["ground_energy"] < 1e-18
     assert (out["max_strain_used"], out["tension_only"]) == (3e-3, True)
-    only = B.run_bulk_modulus_scene({"lattice": {"type": "equilateral", "periodic": True},
-                                     "protocol": {"route": "pressure"}})
+    only = _run_scene({"lattice": {"type": "equilateral", "periodic": True},
+                       "protocol": {"route": "pressure"}})
     assert only["K_strain"] is None and rel(only["K_pressure"], K_EQUILATERAL) < 1e-3
     with pytest.raises(ValueError, match="periodic"):
-        B.run_bulk_modulus_scene({"lattice": {"type": "equilateral"}})
+        _run_scene({"lattice": {"type": "equilateral"}})
     with pytest.raises(ValueError, match="type"):
-        B.run_bulk_modulus_scene({"lattice": {"type": "random", "periodic": True}})
+        _run_scene({"lattice": {"type": "random", "periodic": True}})
 
 
 def test_scene_strain_keys_reach_bulk_modulus(monkeypatch):
@@ -384,12 +394,12 @@ def test_scene_strain_keys_reach_bulk_modulus(monkeypatch):
     real = B.bulk_modulus
     monkeypatch.setattr(B, "bulk_modulus", lambda *a, **kw: seen.append(kw) or real(*a, **kw))
     base = {"lattice": {"type": "equilateral", "periodic": True}}
-    out = B.run_bulk_modulus_scene({**base, "protocol": {"tension_only": False,
-                                                         "max_strain": 2e-3, "n_points": 3}})
+    out = _run_scene({**base, "protocol": {"tension_only": False,
+                                           "max_strain": 2e-3, "n_points": 3}})
     assert seen[-1]["tension_only"] is False and seen[-1]["max_strain"] == 2e-3
     assert seen[-1]["n_points"] == 3 and out["tension_only"] is False
     assert out["strain_ranges"][0][0] == 2e-3
-    B.run_bulk_modulus_scene(base)
+    _run_scene(base)
     assert seen[-1]["tension_only"] is True and seen[-1]["max_strain"] == 3e-3
 
 
@@ -400,7 +410,7 @@ EXAMPLES = sorted((ROOT / "examples").glob("bulk-modulus-*.toml"))
 def test_bulk_modulus_examples_run(path):
     scene = tomllib.loads(path.read_text())
     assert scene["protocol"]["type"] == "bulk-modulus" and scene["lattice"]["periodic"]
-    out = B.run_bulk_modulus_scene(scene)
+    out = _run_scene(scene)
     assert out["converged"] and out["fit_residual"] < 1e-2
     assert out["K_strain"] > 0 and out["K_pressure"] > 0
 

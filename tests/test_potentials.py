@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem import potentials
+from springfem.energy import potentials
 
 
 def _fd_check(term, x, h=1e-6):

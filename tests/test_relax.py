@@ -5,9 +5,9 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import springfem
-from springfem import linalg
-from springfem.geometry import kabsch
-from springfem.starts import flat_start, relaxed_flat
+from springfem.analysis.geometry import kabsch
+from springfem.solvers import linalg
+from springfem.solvers.starts import flat_start, relaxed_flat
 
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])
 

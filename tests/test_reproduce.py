@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from springfem import cli
+from springfem.commands import cli
 from springfem.protocols.hysteresis import loop_area
 from springfem.reproduce import run_experiment
 from springfem.reproduce._report import read_csv

@@ -12,9 +12,8 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem import lattices, linalg
-from springfem.progress import Progress
-from springfem.relax import MAXITER
+from springfem import lattices
+from springfem.runs.progress import Progress
 from springfem.scene import (
     TABLES,
     SceneError,
@@ -25,7 +24,9 @@ from springfem.scene import (
     load_scene,
     run_scene,
 )
-from springfem.starts import flat_start
+from springfem.solvers import linalg
+from springfem.solvers.relaxation import MAXITER
+from springfem.solvers.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
@@ -389,7 +390,7 @@ class FakeTTY(_io.StringIO):
 
 
 def test_progress_only_on_a_tty_and_not_quiet():
-    res = springfem.result.RelaxResult(nit=7, energy=1.5, grad_norm=2e-3)
+    res = springfem.solvers.result.RelaxResult(nit=7, energy=1.5, grad_norm=2e-3)
     tty = FakeTTY()
     with Progress(stream=tty, delay=0, interval=0) as progress:
         progress(res)
@@ -408,7 +409,7 @@ def test_progress_counts_the_relaxations_of_a_protocol():
     tty = FakeTTY()
     progress = Progress(stream=tty, delay=0, interval=0)
     for nit in (1, 2, 3, 1, 2):
-        progress(springfem.result.RelaxResult(nit=nit, energy=1.0, grad_norm=1.0))
+        progress(springfem.solvers.result.RelaxResult(nit=nit, energy=1.0, grad_norm=1.0))
     assert progress.stage == 2 and "run 2, it      2" in tty.getvalue()
 
 
@@ -492,7 +493,7 @@ def test_continuation_scene_snaps_a_truss_through(tmp_path):
 
 
 def test_sphere_scene_equals_the_library_and_rejects_an_unfitting_cap(tmp_path, capsys):
-    from springfem.cli import main
+    from springfem.commands.cli import main
     from springfem.protocols.shape import shape
 
     scene = {"lattice": {"type": "puckered", "rows": 5, "cols": 5},
@@ -514,7 +515,7 @@ def test_sphere_scene_equals_the_library_and_rejects_an_unfitting_cap(tmp_path, 
 
 
 def test_flip_scene_flips_the_middle_apex(tmp_path, capsys):
-    from springfem.cli import main
+    from springfem.commands.cli import main
 
     scene = {"lattice": {"type": "puckered", "rows": 7, "cols": 7},
              "energy": {"bending": "paper"}, "protocol": {"type": "flip"},

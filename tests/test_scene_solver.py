@@ -12,11 +12,12 @@ from pathlib import Path
 import pytest
 
 import springfem
-import springfem.newton
 import springfem.protocols.continuation
-from springfem import cli, lattices
-from springfem.relax import force_unit
+import springfem.solvers.newton
+from springfem import lattices
+from springfem.commands import cli
 from springfem.scene import SceneError, load_scene, run_scene
+from springfem.solvers.relaxation import force_unit
 
 ROOT = Path(__file__).resolve().parents[1]
 TRUSS = ROOT / "meshes" / "truss.vtu"
@@ -113,13 +114,13 @@ def test_continuation_corrector_stops_at_the_scene_gtol(monkeypatch):
 
 
 def test_bulk_modulus_cells_relax_with_the_scene_solver(monkeypatch):
-    calls, real = [], springfem.newton.newton
+    calls, real = [], springfem.solvers.newton.newton
 
     def newton(problem, u0, sub, **kw):
         calls.append(kw)
         return real(problem, u0, sub, **kw)
 
-    monkeypatch.setattr(springfem.newton, "newton", newton)
+    monkeypatch.setattr(springfem.solvers.newton, "newton", newton)
     solver = {"gtol": 3e-10, "maxiter": 77, "backend": "scipy"}
     scene = {"lattice": {"type": "equilateral", "periodic": True},
              "protocol": {"type": "bulk-modulus", "route": "strain", "n_points": 4},
@@ -144,13 +145,13 @@ def test_bulk_modulus_refuses_solver_keys_it_cannot_honour(solver, key):
 
 def test_the_subproblem_reaches_the_newton_solver(monkeypatch):
     # relax turns the option into a subproblem object: the exact one factorises H + lambda I
-    seen, real = [], springfem.newton.newton
+    seen, real = [], springfem.solvers.newton.newton
 
     def newton(problem, u0, sub, **kw):
         seen.append(type(sub).__name__)
         return real(problem, u0, sub, **kw)
 
-    monkeypatch.setattr(springfem.newton, "newton", newton)
+    monkeypatch.setattr(springfem.solvers.newton, "newton", newton)
     for sub in ("exact", "cg", None):
         solver = {"backend": "scipy", **({"subproblem": sub} if sub else {})}
         run_scene({"lattice": {"type": "random", "rows": 3, "cols": 3}, "solver": solver})

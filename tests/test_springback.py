@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem.checkpoint import Checkpoint
+from springfem.io.checkpoint import Checkpoint
 from springfem.lattices import spring_lengths
 from springfem.protocols import goals
 from springfem.protocols import springback as sb_module
@@ -125,7 +125,7 @@ def test_contact_keeps_the_squeezed_cylinder_from_passing_through_itself(shaped)
     # The nearly closed 1.9 pi cylinder squeezed at 0.01 k: without contact its ends slide
     # through each other (triangles of the two ends intersect); with the default contact
     # they cannot. Both start from the same shaped sheet, which does not intersect itself.
-    from springfem.intersection import self_intersects
+    from springfem.analysis.intersection import self_intersects
 
     assert not self_intersects(shaped["x"], shaped["lattice"].triangles)
     free = springback(shaped["model"], shaped["x"], strengths=[1e-2], contact=False)

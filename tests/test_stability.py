@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem import cli, linalg
 from springfem.bench import stability as S
 from springfem.bench import stability_cases as C
+from springfem.commands import cli
+from springfem.solvers import linalg
 
 CASES = {c.name: c for c in S.CASES}
 DIRECT = [("newton", "scipy")] + ([("newton", "cholmod")] if linalg.have_cholmod() else [])

@@ -14,13 +14,14 @@ import pytest
 
 import springfem
 import springfem.protocols.hysteresis as hyst
-from springfem.checkpoint import Checkpoint, write_atomic
-from springfem.cli import main
+from springfem.commands.cli import main
+from springfem.io.atomic import write_atomic
+from springfem.io.checkpoint import Checkpoint
 from springfem.protocols.continuation import continuation
 from springfem.protocols.hysteresis import hysteresis
+from springfem.runs.store import TIMING_FIELDS, Store, task_id
 from springfem.scene import dumps_toml
-from springfem.starts import relaxed_flat
-from springfem.store import TIMING_FIELDS, Store, task_id
+from springfem.solvers.starts import relaxed_flat
 
 SCENE = {"lattice": {"type": "random", "size": 5}, "energy": {"bending": "paper"}}
 
@@ -49,7 +50,7 @@ def test_write_atomic_leaves_the_old_file_when_the_write_fails(tmp_path, monkeyp
         os.write(fd, data[:2])  # half of it reaches the disk, then the write fails
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(springfem.checkpoint, "_write_fd", broken)
+    monkeypatch.setattr(springfem.io.atomic, "_write_fd", broken)
     with pytest.raises(OSError):
         write_atomic(path, b"new!")
     assert path.read_bytes() == b"old"
@@ -270,7 +271,7 @@ def test_damaged_records_are_listed_then_quarantined_and_rerun(tmp_path, capsys,
 
 _HOLD = """
 import sys, time
-from springfem.store import Store
+from springfem.runs.store import Store
 store = Store.open(sys.argv[1], {"lattice": {"type": "random", "size": 5},
                                  "energy": {"bending": "paper"}})
 print("locked", flush=True)

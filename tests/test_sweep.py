@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem.cli import main
+from springfem.commands.cli import main
 from springfem.protocols.bistability import survey
+from springfem.runs.store import TIMING_FIELDS, Store
+from springfem.runs.sweep import DaskExecutor, apply_params, expand, parse_param
 from springfem.scene import SceneError, dumps_toml, load_scene
-from springfem.starts import relaxed_flat
-from springfem.store import TIMING_FIELDS, Store
-from springfem.sweep import DaskExecutor, apply_params, expand, parse_param
+from springfem.solvers.starts import relaxed_flat
 
 SCENE = {"lattice": {"type": "random", "rows": 8, "cols": 8},
          "energy": {"bending": "paper", "edge_springs": 0.1},
@@ -210,8 +210,8 @@ def test_bistability_survey_on_the_cluster_equals_the_serial_survey(cluster):
 
 
 def test_ensemble_run_accepts_the_dask_executor(cluster):
-    """springfem.ensemble.run (the reproduce ensembles) maps through the same executor."""
-    from springfem import ensemble
+    """springfem.runs.ensemble.run (the reproduce ensembles) maps through the same executor."""
+    from springfem.runs import ensemble
     from springfem.scene import run_scene
 
     scenes = [load_scene({"lattice": {"type": "random", "size": 4, "seed": s}})

@@ -4,8 +4,11 @@ import numpy as np
 import pytest
 
 import springfem
-from springfem import cells, model, periodic, scene, terms
+from springfem import scene
+from springfem.analysis import periodic
 from springfem.elements import hinges
+from springfem.energy import model, terms
+from springfem.lattices import cells
 
 
 def _recording(monkeypatch, module):

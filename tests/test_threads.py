@@ -3,7 +3,7 @@ import pytest
 from threadpoolctl import threadpool_info
 
 import springfem
-from springfem import threads
+from springfem.solvers import threads
 
 
 def _blas_threads():

@@ -28,7 +28,7 @@ def one(side, factor=True, repeat=None):
     import numpy as np
 
     import springfem
-    from springfem import linalg
+    from springfem.solvers import linalg
 
     t = time.perf_counter()
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=0))

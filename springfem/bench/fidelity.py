@@ -13,7 +13,7 @@ realisation is integrated twice from the same start:
   the stopping test's slack along soft modes, up to gtol / lambda_soft, is not counted).
 
 A run *ends in the reference's minimum* when the rmsd of the two end points after the best
-rigid alignment (:func:`springfem.geometry.kabsch`) is below ``1e-6`` a. Per ensemble and
+rigid alignment (:func:`springfem.analysis.geometry.kabsch`) is below ``1e-6`` a. Per ensemble and
 tolerance the table gives that fraction, the largest rmsd, and the cost (factorisations,
 flow steps, Newton iterations, seconds). Tolerances are tried from loose to tight; an
 ensemble stops at the first tolerance at which every realisation ends in the reference's
@@ -43,12 +43,13 @@ import numpy as np
 import scipy.integrate as si
 import scipy.linalg as la
 
-from springfem import ensemble, host, lattices
-from springfem.geometry import kabsch
-from springfem.model import Model
+from springfem import lattices
+from springfem.analysis.geometry import kabsch
+from springfem.energy.model import Model
 from springfem.protocols.shape import wrapped_start
-from springfem.relax import relax
-from springfem.starts import flat_start
+from springfem.runs import ensemble, host
+from springfem.solvers.relaxation import relax
+from springfem.solvers.starts import flat_start
 
 __all__ = ["ENSEMBLES", "TOLERANCES", "reference", "flow_run", "realisation", "setup",
            "add_arguments", "run"]

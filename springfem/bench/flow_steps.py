@@ -20,8 +20,8 @@ import numpy as np
 def compare(side, seed, bending, gtol=1e-8):
     """One sheet: (rmsd / a, {steps: (nfactor, nsolve, time_s, converged)})."""
     import springfem
-    from springfem.geometry import kabsch
-    from springfem.starts import flat_start
+    from springfem.analysis.geometry import kabsch
+    from springfem.solvers.starts import flat_start
 
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=seed))
     model = springfem.Model(lat, bending=bending)

@@ -20,8 +20,8 @@ import time
 import numpy as np
 
 import springfem
-from springfem.krylov import KrylovFactor, rigid_body_modes
-from springfem.linalg import CholmodFactor, have_cholmod
+from springfem.solvers.krylov import KrylovFactor, rigid_body_modes
+from springfem.solvers.linalg import CholmodFactor, have_cholmod
 
 
 def sheet_hessian(nodes, seed=0):

@@ -42,9 +42,9 @@ from pathlib import Path
 
 import numpy as np
 
-from springfem import host
 from springfem.bench.recorder import Recorder, aligned_rms, measure, rms, time_to
-from springfem.linalg import have_cholmod
+from springfem.runs import host
+from springfem.solvers.linalg import have_cholmod
 
 __all__ = ["add_arguments", "run", "DEFAULT_SCENES", "SCENES", "packaged_scene", "RUNS",
            "TARGETS", "Recorder", "reference_minimum", "measure", "time_to", "prepare"]
@@ -157,7 +157,7 @@ def prepare(scene):
     if kind != "shape":
         raise ValueError(f"scene protocol must be 'relax' or 'shape', got {kind!r}")
     from springfem.protocols.shape import goal_start
-    from springfem.starts import relaxed_flat
+    from springfem.solvers.starts import relaxed_flat
 
     lat, model, flat = relaxed_flat(
         build_lattice(s), **bending_options(s), edge_springs=s["energy"]["edge_springs"],
@@ -174,7 +174,7 @@ def prepare(scene):
 
 def _relax_run(model, cons, x0, run, recorder, gtol):
     """Relax with one ``method/backend``; returns (RelaxResult, total seconds)."""
-    from springfem import relax
+    from springfem.solvers import relax
 
     method, kw = run_options(run)
     maxiter = {"newton": 100_000, "flow": 100_000}.get(method)
@@ -197,7 +197,7 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
         x* perturbed by ``perturb`` a and polished the same way (what round-off leaves
         undetermined in x*; NaN when x* did not converge).
     """
-    from springfem import relax
+    from springfem.solvers import relax
 
     rec = Recorder(budget, patience=4, callback=callback)
     res, t = _relax_run(model, cons, x0, reference_run(), rec, 1e-14)
@@ -221,7 +221,7 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
 
 
 def _free_mask(model, cons, x):
-    from springfem.constraints import Problem
+    from springfem.energy.problem import Problem
 
     free = np.zeros(x.size, dtype=bool)
     free[Problem(model, x, cons).free_dofs] = True
@@ -233,7 +233,7 @@ def _which_minimum(model, cons, res, run, minima, args, dist):
     for m in minima:
         if dist(res.x, m["x"]) <= args.same_tol:
             return m["label"], m["x"], m["energy"]
-    from springfem import relax
+    from springfem.solvers import relax
 
     polished = relax(model, res.x, method="newton", backend=_direct(), constraints=cons,
                      gtol=1e-14, callback=Recorder(args.budget, patience=4), subproblem="exact")
@@ -448,7 +448,7 @@ def run(args):
     """``springfem bench precision``: returns 0 (ok), 1 (a reference failed) or 2 (input)."""
     import sys
 
-    from springfem.progress import Progress
+    from springfem.runs.progress import Progress
     from springfem.scene import SceneError
 
     if args.budget <= 0 or not math.isfinite(args.budget):

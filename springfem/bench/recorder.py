@@ -34,7 +34,7 @@ class Recorder:
         Stop once the gradient max-norm has not improved for this many calls and is below
         ``floor_below`` (the round-off floor; None: never).
     callback : callable, optional
-        Also called with each result (a :class:`springfem.progress.Progress`).
+        Also called with each result (a :class:`springfem.runs.progress.Progress`).
 
     Notes
     -----
@@ -117,7 +117,7 @@ class Recorder:
 
 def aligned_rms(x, y):
     """Rms distance over nodes (units of length) after the best rigid alignment (Kabsch)."""
-    from springfem.geometry import kabsch
+    from springfem.analysis.geometry import kabsch
 
     return float(kabsch(np.asarray(x, dtype=float), np.asarray(y, dtype=float))[2])
 

@@ -81,10 +81,11 @@ class _Meter:
 
 
 def _install_meter():
-    from springfem import constraints, krylov, linalg
+    from springfem.energy import problem
+    from springfem.solvers import krylov, linalg
 
     m = _Meter()
-    m.wrap(constraints.Problem, "evaluate", "assembly")
+    m.wrap(problem.Problem, "evaluate", "assembly")
     for cls in (linalg.CholmodFactor, linalg.ScipyFactor, krylov.KrylovFactor):
         m.wrap(cls, "factor", "factor")
         m.wrap(cls, "solve", "solve")
@@ -96,7 +97,7 @@ def one(side, run, cap, gtol=1e-8):
     """Relax one sheet with one solver; returns a dict of measurements."""
     import springfem
     from springfem.bench.precision import run_options
-    from springfem.starts import flat_start
+    from springfem.solvers.starts import flat_start
 
     meter = _install_meter()
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=0))
@@ -140,7 +141,7 @@ CHECK_MAX_NODES = 200_000
 
 def _factorises(model, x):
     """Whether H(x) + NOISE I has a Cholesky factor (no eigenvalue below -NOISE)."""
-    from springfem import linalg
+    from springfem.solvers import linalg
 
     try:
         linalg.make_factor(linalg.direct_backend()).factor(model.hessian(x), NOISE)
@@ -177,9 +178,9 @@ def add_arguments(p):
 
 def _run_name(text):
     """argparse type: a run ``method[-exact|-direct][/backend]`` that :func:`one` can run."""
-    from springfem import linalg
     from springfem.bench.precision import run_options
-    from springfem.relax import METHODS
+    from springfem.solvers import linalg
+    from springfem.solvers.relaxation import METHODS
 
     method, kw = run_options(text)
     backend = kw.get("backend")

@@ -17,7 +17,7 @@ supernodal / simplicial) a fresh process, limited to ``--mem-gb`` of address spa
   factorisation work), ``peak_rss_GB``, and a hash of the fill-reducing permutation, which
   tells which ordering CHOLMOD's ``default`` picked.
 
-``springfem.linalg.CholmodFactor`` uses ``ordering="default"`` in supernodal mode. Exponents
+``springfem.solvers.linalg.CholmodFactor`` uses ``ordering="default"`` in supernodal mode. Exponents
 ``p`` of ``cost ~ N^p`` are fitted over the sizes that completed. For 2-D meshes nested
 dissection gives fill O(N log N) and work O(N^1.5) (George 1973).
 
@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from springfem import host
+from springfem.runs import host
 
 __all__ = ["add_arguments", "run", "CONFIGS", "measure_config", "fit_exponent"]
 

@@ -45,9 +45,9 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 import springfem
-from springfem import host
+from springfem.analysis.geometry import kabsch
 from springfem.bench.stability_cases import AGREE_X, CASES, MINIMA_DIFFER, Case, Setup, capture
-from springfem.geometry import kabsch
+from springfem.runs import host
 
 __all__ = ["Case", "Setup", "CASES", "AGREE_X", "RUNS", "run_case", "add_arguments", "run"]
 
@@ -76,7 +76,7 @@ def spectrum(model, x):
     if H.shape[0] <= DENSE_MAX:
         w = la.eigvalsh(H.toarray())
     else:  # pragma: no cover - the cases are small
-        from springfem.spectrum import largest_eigenvalue, lowest_modes
+        from springfem.solvers.spectrum import largest_eigenvalue, lowest_modes
 
         w = np.r_[lowest_modes(H, 24)[0], largest_eigenvalue(H)]
     lam_max = float(w[-1])
@@ -207,7 +207,7 @@ def run_case(case, quick=True, runs=None, cap=60.0):
         One per run, keys :data:`COLUMNS` (without case and group) plus ``warnings``.
     """
     runs = (QUICK_RUNS if quick else RUNS) if runs is None else runs
-    if not springfem.linalg.have_cholmod():
+    if not springfem.solvers.linalg.have_cholmod():
         runs = [r for r in runs if r[1] != "cholmod"]
     setup = capture(lambda: case.build(quick))
     rows, results = [], []

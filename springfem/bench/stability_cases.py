@@ -16,7 +16,7 @@ import numpy as np
 
 import springfem
 from springfem import lattices as L
-from springfem.starts import flat_start
+from springfem.solvers.starts import flat_start
 
 __all__ = ["Case", "Setup", "CASES", "MINIMA_DIFFER", "AGREE_X", "capture", "sheet", "noisy"]
 

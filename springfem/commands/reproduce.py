@@ -21,11 +21,11 @@ import shutil
 import sys
 from pathlib import Path
 
-from springfem import host
-from springfem.checkpoint import write_atomic
 from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
 from springfem.errors import SchedulerError
-from springfem.progress import Progress
+from springfem.io.atomic import write_atomic
+from springfem.runs import host
+from springfem.runs.progress import Progress
 
 __all__ = ["add_parser", "main"]
 
@@ -140,7 +140,7 @@ def main(args):
     if args.workers < 1:
         error(f"--workers must be >= 1, got {args.workers}")
         return EXIT_USAGE
-    from springfem.executor import DaskExecutor
+    from springfem.runs.executor import DaskExecutor
 
     names = list(dict.fromkeys(n for e in args.experiment
                                for n in (EXPERIMENTS if e == "all" else [e])))

@@ -3,7 +3,7 @@
 Prints a table, one row per record: the swept parameters (dotted scene paths, e.g.
 ``lattice.seed``), then the scalar results (``energy``, ``grad_norm``, ``converged``,
 ``eta``, ...). ``--csv`` writes every scalar column as CSV on stdout instead (lists and
-other non-scalar results stay in the records' ``result_json``, see :mod:`springfem.store`).
+other non-scalar results stay in the records' ``result_json``, see :mod:`springfem.runs.store`).
 A line on stderr tells how many of the manifest's tasks have no record yet. Damaged record
 files (truncated, emptied, not the record of their task) are listed on stderr, every one,
 after the good rows; the exit status is then 1 (re-running the sweep moves them to
@@ -19,7 +19,7 @@ import sys
 
 from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail
 from springfem.errors import InputError
-from springfem.store import Store
+from springfem.runs.store import Store
 
 #: Scalar results shown first, when present (then every other numeric or boolean one).
 FIRST = ("energy", "grad_norm", "converged", "eta", "nit", "nfactor")

@@ -1,10 +1,10 @@
 """``springfem sweep SCENE.toml --param KEY=VALUES ...``: a scene over parameter combinations.
 
-Every combination of the ``--param`` values is one task (:mod:`springfem.sweep`); the tasks
+Every combination of the ``--param`` values is one task (:mod:`springfem.runs.sweep`); the tasks
 run on a Dask LocalCluster (``--scheduler local``, the default: one single-threaded worker
 process per core, on loopback), on an existing Dask scheduler (``--scheduler ADDRESS``),
 or serially (``--scheduler none``), and each finished task is one record of the results
-directory ``--out`` (:mod:`springfem.store`; read it with ``springfem results DIR``).
+directory ``--out`` (:mod:`springfem.runs.store`; read it with ``springfem results DIR``).
 Re-running the same command skips the finished tasks.
 
 A task that fails, or does not converge with ``[solver] require_converged = true``, or whose
@@ -17,9 +17,9 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from springfem import sweep as sw
 from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail, warning
 from springfem.errors import InputError, SceneError
+from springfem.runs import sweep as sw
 
 
 def add_parser(subparsers):

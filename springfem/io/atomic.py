@@ -1,40 +1,96 @@
-"""Atomic files: written under temporary names, renamed over the final names only when complete."""
+"""Atomic files: every file springfem writes goes under a temporary name, renamed when complete.
+
+One naming scheme for every temporary file, :func:`tmp_name` (``.tmp-<stem>.<8 hex><suffix>``
+beside the final name), so that readers skip them (:data:`TMP_PREFIX`) and a later run can
+find what an interrupted one left (:func:`leftover_temporaries`):
+
+- :func:`write_atomic`: bytes to one file (write, fsync, ``os.replace``);
+- :func:`atomic_files`: several files written by other code (meshio, pyvista), renamed over
+  their final names only when all are complete;
+- :func:`writable_dir`: a folder created if needed and checked to take files.
+
+A crash or a full disk at any moment leaves the old file or the whole new one.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import glob
 import os
+import re
+import uuid
 from pathlib import Path
 
-__all__ = ["atomic_files"]
+from springfem.errors import StoreError
+
+__all__ = ["atomic_files", "write_atomic", "writable_dir", "tmp_name", "leftover_temporaries",
+           "TMP_PREFIX"]
+
+#: Prefix of temporary files; never matches a record (``*.parquet``) or a written name.
+TMP_PREFIX = ".tmp-"
 
 
-def _tmp_name(path):
-    """A temporary name beside ``path`` (same folder and suffix), never a written name."""
-    import uuid
+def tmp_name(path):
+    """A temporary name beside ``path`` (same folder and suffix), never a written name.
 
-    return path.with_name(f".tmp-{path.stem}.{uuid.uuid4().hex[:8]}{path.suffix}")
+    Examples
+    --------
+    >>> tmp_name(Path("out/a.vtu")).name.startswith(".tmp-a."), tmp_name(Path("a.vtu")).suffix
+    (True, '.vtu')
+    """
+    path = Path(path)
+    return path.with_name(f"{TMP_PREFIX}{path.stem}.{uuid.uuid4().hex[:8]}{path.suffix}")
 
 
-def _commit(pairs):
-    """fsync then rename every (temporary, final) pair; on error remove the temporaries."""
+def leftover_temporaries(path):
+    """The temporaries of ``path`` (names made by :func:`tmp_name`) present in its folder."""
+    path = Path(path)
+    pattern = rf"{re.escape(TMP_PREFIX + path.stem)}\.[0-9a-f]{{8}}{re.escape(path.suffix)}"
+    return [tmp for tmp in path.parent.glob(f"{glob.escape(TMP_PREFIX + path.stem)}.*"
+                                            f"{glob.escape(path.suffix)}")
+            if re.fullmatch(pattern, tmp.name)]
+
+
+def _write_fd(fd, data):
+    """Write all of ``data`` to file descriptor ``fd`` (the one place bytes hit the disk)."""
+    view = memoryview(data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _fsync(path):
+    fd = os.open(path, os.O_RDONLY)
     try:
-        for tmp, _ in pairs:
-            fd = os.open(tmp, os.O_RDONLY)
-            try:
-                os.fsync(fd)
-            finally:
-                os.close(fd)
-        for tmp, final in pairs:
-            os.replace(tmp, final)
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomic(path, data):
+    """Write ``data`` to ``path`` so that readers see the old file or the whole new one.
+
+    The bytes go to a temporary file in the same folder, which is flushed to disk and then
+    renamed over ``path`` (``os.replace``). On any error (a full disk, say) the temporary
+    file is removed and the error propagates; ``path`` is untouched.
+
+    Parameters
+    ----------
+    path : path-like
+    data : bytes
+    """
+    path = Path(path)
+    tmp = tmp_name(path)
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+    try:
+        try:
+            _write_fd(fd, data)
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(tmp, path)
     except BaseException:
-        _discard(pairs)
+        tmp.unlink(missing_ok=True)
         raise
-
-
-def _discard(pairs):
-    for tmp, _ in pairs:
-        Path(tmp).unlink(missing_ok=True)
 
 
 @contextlib.contextmanager
@@ -54,11 +110,37 @@ def atomic_files(*paths):
     ...     path.read_text(), sorted(p.name for p in path.parent.iterdir())
     ('complete', ['a.txt'])
     """
-    paths = [Path(p) for p in paths]
-    pairs = [(_tmp_name(p), p) for p in paths]
+    pairs = [(tmp_name(p), Path(p)) for p in paths]
     try:
         yield [tmp for tmp, _ in pairs]
+        for tmp, _ in pairs:
+            _fsync(tmp)
+        for tmp, final in pairs:
+            os.replace(tmp, final)
     except BaseException:
-        _discard(pairs)
+        for tmp, _ in pairs:
+            tmp.unlink(missing_ok=True)
         raise
-    _commit(pairs)
+
+
+def writable_dir(path, what="output directory"):
+    """Create ``path`` if needed and check that files can be written there.
+
+    Raises
+    ------
+    StoreError
+        Naming the path, if it is not a directory or a probe file cannot be created (the
+        check works for root too, for whom permission bits say little).
+    """
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = tmp_name(path / "probe")
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        why = err.strerror or type(err).__name__
+        if isinstance(err, FileExistsError | NotADirectoryError):
+            why = "a file is in the way (not a directory)"
+        raise StoreError(str(path), f"{what} is not writable: {why}") from None
+    return path

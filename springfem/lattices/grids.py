@@ -12,7 +12,7 @@ has index ``j * cols + i`` and sits at ``(i + (j mod 2) / 2, j sqrt(3) / 2) a`` 
 Springs of the builders are the mesh edges sorted lexicographically (the order of
 :meth:`~springfem.lattices.Lattice.edges`), which is the order in which :func:`random`
 draws its rest lengths. :func:`colour` and :func:`puckered_rest` are the rules of the
-puckered sheets, shared with the periodic cells of :mod:`springfem.periodic`.
+puckered sheets, shared with the periodic cells of :mod:`springfem.analysis.periodic`.
 
 Examples
 --------

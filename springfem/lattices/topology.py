@@ -2,7 +2,7 @@
 
 Everything here depends only on the triangles ``(T, 3)`` and the node count ``N``, never on
 positions or springs. :func:`boundary_nodes` is the one boundary routine of springfem
-(:meth:`springfem.lattices.Lattice.boundary_nodes` and :mod:`springfem.geometry` use it).
+(:meth:`springfem.lattices.Lattice.boundary_nodes` and :mod:`springfem.analysis.geometry` use it).
 """
 
 from __future__ import annotations

@@ -38,8 +38,8 @@ import functools
 import numpy as np
 import scipy.sparse as sp
 
-from springfem import geometry
-from springfem.relax import relax
+from springfem.analysis import geometry
+from springfem.solvers.relaxation import relax
 
 __all__ = ["survey", "flip", "interior_rings", "mirror_node", "rim_height", "local_newton"]
 
@@ -153,7 +153,7 @@ def rim_height(x, lattice, nodes=None, frame=None):
     -------
     h : ndarray, shape (N,)
         Height along the plane normal oriented to +z (see
-        :func:`springfem.geometry.fit_midplane`), units of length; NaN where not measured.
+        :func:`springfem.analysis.geometry.fit_midplane`), units of length; NaN where not measured.
     """
     x = np.asarray(x, dtype=float).reshape(-1, 3)
     frame = x if frame is None else np.asarray(frame, dtype=float).reshape(-1, 3)
@@ -367,10 +367,10 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
         Minimiser of the whole-sheet relaxations (default the physical gradient flow).
     callback : callable, optional
         Passed to every whole-sheet relaxation, e.g. a
-        :class:`springfem.progress.Progress` (serial runs only).
+        :class:`springfem.runs.progress.Progress` (serial runs only).
     executor : concurrent.futures.Executor, optional
         Runs the whole-sheet relaxations (the costly part), one task per batch of nodes,
-        e.g. a :class:`springfem.executor.DaskExecutor`; its ``map`` must return results in
+        e.g. a :class:`springfem.runs.executor.DaskExecutor`; its ``map`` must return results in
         input order. Default: serially here. The results are the same either way.
     **relax_options
         Passed to :func:`springfem.relax` (backend, gtol, maxiter, the flow's ``tol``, ...).
@@ -399,7 +399,7 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
     Examples
     --------
     >>> import springfem
-    >>> from springfem.starts import relaxed_flat
+    >>> from springfem.solvers.starts import relaxed_flat
     >>> lat, model, res = relaxed_flat(springfem.lattices.puckered(5, 5), bending=None)
     >>> out = survey(model, res.x)
     >>> apex = lat.point_data["apex"]
@@ -538,7 +538,7 @@ RENAMED = {"tol": "renamed: the flip threshold is [protocol] flip_tol ([solver] 
 
 def resolve(t):
     """``flip_tol``, ``kick``, ``trials`` and ``seed`` of :func:`survey`."""
-    from springfem.scene.checks import integer, positive
+    from springfem.protocols.checks import integer, positive
 
     where = "[protocol]"
     return {"flip_tol": positive(f"{where} flip_tol", t.get("flip_tol", KEYS["flip_tol"])),
@@ -549,7 +549,7 @@ def resolve(t):
 
 def check(scene, n_nodes):
     """The protocol sets its own constraints."""
-    from springfem.scene.checks import SceneError
+    from springfem.protocols.checks import SceneError
 
     if any(scene["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
@@ -560,7 +560,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     ``bistable_nodes`` (``nit``: the iterations of every relaxation); the VTU carries
     ``bistable``, ``angular_deficit`` and ``other_energy``. Every relaxation takes the
     scene's ``[solver]`` table."""
-    from springfem.scene.build import Counter, Outcome, relax_options, run_relax
+    from springfem.protocols.base import Counter, Outcome, relax_options, run_relax
 
     counter = Counter(callback)
     out, lat, model, x = run_relax(scene, counter)
@@ -579,7 +579,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then the bistable nodes."""
-    from springfem.scene.build import summary_head
+    from springfem.protocols.base import summary_head
 
     return [*summary_head(scene, result),
             f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "

@@ -2,11 +2,11 @@
 
 :func:`bulk_modulus` measures K both by uniform in-plane strains and by the pressure
 response (docs/model.md), starting a supercell from its primitive cell's ground state, tiled
-(:func:`springfem.periodic.find_ground_state`); it also reports the linear-response moduli of
-:func:`springfem.periodic.elastic_constants`. Measured (k = a = 1, 2 x 2 cells stretched by 0
-to 0.3 %, both routes, relative error <= 3e-5): equilateral sqrt(3)/2, symmetric puckered
-sqrt(3)/6, unrotated puckered 0.26112; the rotated puckered cell is orthotropic, so the routes
-differ: 0.12853 (isotropic strain) and 0.05935 (pressure).
+(:func:`springfem.analysis.periodic.find_ground_state`); it also reports the linear-response moduli
+of :func:`springfem.analysis.periodic.elastic_constants`. Measured (k = a = 1, 2 x 2 cells
+stretched by 0 to 0.3 %, both routes, relative error <= 3e-5): equilateral sqrt(3)/2, symmetric
+puckered sqrt(3)/6, unrotated puckered 0.26112; the rotated puckered cell is orthotropic, so the
+routes differ: 0.12853 (isotropic strain) and 0.05935 (pressure).
 
 The scene's part (``NAME``, ``KEYS``, ``resolve``, ``check``, ``run``, ``summary``; see
 :mod:`springfem.protocols`) and :func:`run_bulk_modulus_scene` are at the end of the module;
@@ -14,7 +14,7 @@ a scene's ``[solver]`` ``backend``, ``gtol`` and ``maxiter`` reach every cell re
 
 Examples
 --------
->>> from springfem.cells import equilateral_cell
+>>> from springfem.lattices.cells import equilateral_cell
 >>> out = bulk_modulus(equilateral_cell((2, 2)), route="strain", n_points=4)
 >>> round(out["K_strain"] / (3**0.5 / 2), 4)
 1.0
@@ -26,12 +26,16 @@ import warnings
 
 import numpy as np
 
-from springfem import linalg
-from springfem.cells import box_area, equilateral_cell, puckered_cell
-from springfem.periodic import PeriodicWarning, elastic_constants, find_ground_state, relax_cell
-from springfem.scene.build import Outcome
-from springfem.scene.checks import SceneError, boolean, choice, integer, number
-from springfem.scene.schema import Scene, load_scene
+from springfem.analysis.periodic import (
+    PeriodicWarning,
+    elastic_constants,
+    find_ground_state,
+    relax_cell,
+)
+from springfem.lattices.cells import box_area, equilateral_cell, puckered_cell
+from springfem.protocols.base import Outcome, resolved
+from springfem.protocols.checks import SceneError, boolean, choice, integer, number
+from springfem.solvers import linalg
 
 __all__ = ["bulk_modulus", "run_bulk_modulus_scene", "ROUTES", "FIT_WARNING", "MAX_HALVINGS"]
 
@@ -167,7 +171,7 @@ def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_onl
     ground : RelaxResult, optional
         A ground state from :func:`relax_cell` with ``box="free"`` to start from (skips 1.).
     **problem_options
-        Bending options of :class:`springfem.periodic.PeriodicProblem` (default: springs
+        Bending options of :class:`springfem.analysis.periodic.PeriodicProblem` (default: springs
         only).
 
     Returns
@@ -336,10 +340,10 @@ def run_bulk_modulus_scene(scene):
 
     Parameters
     ----------
-    scene : dict
-        A resolved scene, or its tables as a dict, resolved here by
-        :func:`springfem.scene.load_scene` (``[protocol] type`` defaults to
-        ``"bulk-modulus"``; absent keys take the defaults shown):
+    scene : Scene
+        A scene resolved by :func:`springfem.scene.load_scene` with ``[protocol] type =
+        "bulk-modulus"`` (:func:`springfem.scene.run_scene` takes a plain dict or a file);
+        absent keys take the defaults shown:
 
         - ``lattice``: ``type`` (``"equilateral"`` or ``"puckered"``), ``periodic = true``
           (required), ``cells = [1, 1]`` (primitive cells along L1, L2), ``a = 1.0``; for
@@ -367,16 +371,14 @@ def run_bulk_modulus_scene(scene):
 
     Examples
     --------
-    >>> out = run_bulk_modulus_scene({"lattice": {"type": "equilateral", "periodic": True},
-    ...                               "protocol": {"type": "bulk-modulus", "route": "strain",
-    ...                                            "n_points": 4}})
+    >>> from springfem.scene import load_scene
+    >>> out = run_bulk_modulus_scene(load_scene({
+    ...     "lattice": {"type": "equilateral", "periodic": True},
+    ...     "protocol": {"type": "bulk-modulus", "route": "strain", "n_points": 4}}))
     >>> round(out["K_strain"], 4), out["K_pressure"], out["n_nodes"], out["max_strain_used"]
     (0.866, None, 1, 0.003)
     """
-    # one source of defaults: the scene schema and this module's KEYS (a resolved scene
-    # comes back as it is)
-    scene = load_scene(scene if isinstance(scene, Scene) else
-                       {**scene, "protocol": {"type": NAME, **scene.get("protocol", {})}})
+    scene = resolved(scene)
     lat, energy, proto = scene["lattice"], scene["energy"], scene["protocol"]
     start, solver = scene["start"], scene["solver"]
     opts = {}

@@ -22,9 +22,10 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from springfem.checkpoint import resume
-from springfem.constraints import Constraints, Problem
-from springfem.spectrum import lowest_modes
+from springfem.energy.constraints import Constraints
+from springfem.energy.problem import Problem
+from springfem.io.checkpoint import resume
+from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["continuation"]
 
@@ -65,8 +66,8 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         Called after every step (resumed ones too) with an object whose ``nit`` is the
         number of steps done, ``load`` is lambda and ``lowest_eigenvalue`` the lowest
         Hessian eigenvalue there (``energy`` and ``grad_norm`` are NaN), e.g. a
-        :class:`springfem.progress.Progress`; returning True ends the path there.
-    checkpoint : str, Path or springfem.checkpoint.Checkpoint, optional
+        :class:`springfem.runs.progress.Progress`; returning True ends the path there.
+    checkpoint : str, Path or springfem.io.checkpoint.Checkpoint, optional
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the path is the same as one uninterrupted
         run. Default: no checkpoints.
@@ -207,7 +208,7 @@ SERIES = True
 def resolve(t):
     """``nodes`` (required; checked against the lattice in :func:`check`), ``direction``,
     ``ds``, ``steps``, ``max_load``, ``max_displacement``."""
-    from springfem.scene.checks import SceneError, integer, positive, vector
+    from springfem.protocols.checks import SceneError, integer, positive, vector
 
     where = "[protocol]"
     if "nodes" not in t:
@@ -224,7 +225,7 @@ def resolve(t):
 
 def check(scene, n_nodes):
     """The loaded nodes are nodes of the lattice."""
-    from springfem.scene.checks import node_list
+    from springfem.protocols.checks import node_list
 
     p = scene["protocol"]
     p["nodes"] = node_list("[protocol] nodes", p["nodes"], n_nodes)
@@ -234,8 +235,8 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax, then trace the path: ``load``, ``displacement``, ``lowest_eigenvalue``,
     ``limit_points``, ``limit_loads``, ``n_steps``. The corrector stops at the scene's
     gradient tolerance (``[solver] gtol`` in units of k a, or ``gtol_abs``)."""
-    from springfem.relax import absolute_gtol
-    from springfem.scene.build import Outcome, constraints, run_relax
+    from springfem.protocols.base import Outcome, constraints, run_relax
+    from springfem.solvers.relaxation import absolute_gtol
 
     out, lat, model, x = run_relax(scene, callback)
     p, pvd, solver = scene["protocol"], scene["output"]["pvd"], scene["solver"]
@@ -263,7 +264,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then the path and its limit loads."""
-    from springfem.scene.build import summary_head
+    from springfem.protocols.base import summary_head
 
     limits = ", ".join(f"{v:.6g}" for v in result["limit_loads"]) or "none"
     return [*summary_head(scene, result),

@@ -13,7 +13,7 @@ where eta says how far it is from the goal.
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from springfem.geometry import align, as_points, fit_midplane
+from springfem.analysis.geometry import align, as_points, fit_midplane
 from springfem.protocols.goals import goal_profile
 
 __all__ = [
@@ -422,8 +422,8 @@ def surface_eta(x_shaped, x_flat, foot, x_goal):
 def quadric_curvatures(x):
     """Principal curvatures of the quadratic height function that best fits a sheet.
 
-    The sheet's heights ``h`` above its mid-plane (:func:`~springfem.geometry.fit_midplane`,
-    normal towards +z)
+    The sheet's heights ``h`` above its mid-plane
+    (:func:`~springfem.analysis.geometry.fit_midplane`, normal towards +z)
     are fitted in the plane's coordinates (u, v) by least squares with
     ``a + b u + c v + (k_uu u^2 + 2 k_uv u v + k_vv v^2) / 2``; the principal curvatures are
     the eigenvalues of ``[[k_uu, k_uv], [k_uv, k_vv]]``. A global, texture-blind measure of

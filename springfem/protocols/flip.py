@@ -3,9 +3,9 @@
 import numpy as np
 
 from springfem.protocols import eta
+from springfem.protocols.base import Counter, Outcome, relax_options, run_relax, summary_head
 from springfem.protocols.bistability import flip, interior_rings
-from springfem.scene.build import Counter, Outcome, relax_options, run_relax, summary_head
-from springfem.scene.checks import SceneError, node, positive
+from springfem.protocols.checks import SceneError, node, positive
 
 NAME = "flip"
 KEYS = {"node": None, "flip_tol": 0.05}

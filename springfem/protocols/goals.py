@@ -24,7 +24,7 @@ Shapes: ``points2d`` (N, 2) or (N, 3) flat positions (a third column is ignored)
 
 import numpy as np
 
-from springfem.geometry import as_points
+from springfem.analysis.geometry import as_points
 
 __all__ = [
     "wrap_on_cylinder",

@@ -22,10 +22,10 @@ import time
 
 import numpy as np
 
-from springfem.checkpoint import resume
-from springfem.constraints import Constraints
-from springfem.intersection import self_intersects
-from springfem.relax import relax
+from springfem.analysis.intersection import self_intersects
+from springfem.energy.constraints import Constraints
+from springfem.io.checkpoint import resume
+from springfem.solvers.relaxation import relax
 
 __all__ = ["hysteresis", "corner_nodes", "corner_frame", "schedule", "loop_area",
            "find_jumps", "find_plateaus"]
@@ -212,7 +212,7 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
     model : springfem.Model
     x : array_like, shape (N, 3)
         Start state (units of length), e.g. the relaxed flat sheet
-        (:func:`springfem.starts.relaxed_flat`). It is first moved rigidly into the
+        (:func:`springfem.solvers.starts.relaxed_flat`). It is first moved rigidly into the
         corner frame (:func:`corner_frame`).
     amplitude : float
         Largest imposed offset of the middle node, in lattice spacings ``a``.
@@ -242,8 +242,8 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         A ``.pvd`` path: the released states are written there, one frame per record (time =
         record index, since Z_mid repeats; :func:`springfem.io.write_series`).
     callback : callable, optional
-        Passed to every relaxation (e.g. a :class:`springfem.progress.Progress`).
-    checkpoint : str, Path or springfem.checkpoint.Checkpoint, optional
+        Passed to every relaxation (e.g. a :class:`springfem.runs.progress.Progress`).
+    checkpoint : str, Path or springfem.io.checkpoint.Checkpoint, optional
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the result is the same as one uninterrupted
         run. Default: no checkpoints.
@@ -263,7 +263,7 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         for every cycle; ``jumps``: record indices that jumped, ``n_jumps``; ``plateaus``:
         (start, stop) index ranges, ``n_plateaus``; ``converged``: every relaxation
         converged; ``nit``: total iterations; ``self_intersecting``: some held or released
-        surface passes through itself (:func:`springfem.intersection.self_intersects`);
+        surface passes through itself (:func:`springfem.analysis.intersection.self_intersects`);
         ``x_start`` (corner frame), ``x_held`` and
         ``x_released`` (M, N, 3); ``mid``, ``corners``, ``series`` (the path or None),
         ``time_s``.
@@ -363,7 +363,7 @@ SERIES = True
 
 def resolve(t):
     """``amplitude`` and ``step`` of the imposed height, the number of ``cycles``."""
-    from springfem.scene.checks import integer, positive
+    from springfem.protocols.checks import integer, positive
 
     return {"amplitude": positive("[protocol] amplitude", t.get("amplitude", KEYS["amplitude"])),
             "step": positive("[protocol] step", t.get("step", KEYS["step"])),
@@ -372,7 +372,7 @@ def resolve(t):
 
 def check(scene, n_nodes):
     """The protocol sets its own constraints."""
-    from springfem.scene.checks import SceneError
+    from springfem.protocols.checks import SceneError
 
     if any(scene["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
@@ -382,7 +382,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax, then cycle the imposed height: ``z_mid``, ``z_avg``, ``loop_area``,
     ``loop_areas``, ``n_jumps``, ``n_plateaus``, ``self_intersecting`` (``nit``: every
     relaxation, resumed ones too). Every relaxation takes the scene's ``[solver]`` table."""
-    from springfem.scene.build import Outcome, relax_options, run_relax
+    from springfem.protocols.base import Outcome, relax_options, run_relax
 
     out, lat, model, x = run_relax(scene, callback)
     p, pvd = scene["protocol"], scene["output"]["pvd"]
@@ -406,7 +406,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then the loop."""
-    from springfem.scene.build import summary_head
+    from springfem.protocols.base import summary_head
 
     return [*summary_head(scene, result),
             f"loop      area {result['loop_area']:.4g} a^2 (last cycle), "

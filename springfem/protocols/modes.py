@@ -2,10 +2,10 @@
 
 import numpy as np
 
-from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
-from springfem.relax import absolute_gtol
-from springfem.scene.build import Outcome, build_parts, run_relax, summary_head
-from springfem.scene.checks import SceneError, boolean, choice, integer, number
+from springfem.analysis.modes import floppiness_by_class, floppy_modes, self_stress_count
+from springfem.protocols.base import Outcome, build_parts, run_relax, summary_head
+from springfem.protocols.checks import SceneError, boolean, choice, integer, number
+from springfem.solvers.relaxation import absolute_gtol
 
 NAME = "modes"
 KEYS = {"relax": True, "rel_tol": 1e-8, "write_modes": False, "max_modes": 10,
@@ -50,7 +50,7 @@ def _unrelaxed(scene, callback):
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """``relaxed``, ``n_zero``, ``n_negative``, ``n_rigid``, ``n_floppy``, ``n_self_stress``,
     ``gap``, ``threshold``, ``lambda_max``, ``maxwell_floppy``, ``modes_method``, ``rigid``
-    and ``floppiness_by_class`` (:func:`springfem.modes.floppiness_by_class` of the reading
+    and ``floppiness_by_class`` (:func:`springfem.analysis.modes.floppiness_by_class` of the reading
     ``rigid`` asks for); the VTU carries ``floppiness`` (that reading),
     ``floppiness_floppy``, ``floppiness_null`` and, with ``write_modes``, ``mode_0``, ..."""
     p = scene["protocol"]

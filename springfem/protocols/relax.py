@@ -1,6 +1,6 @@
 """The ``relax`` protocol: relax the scene's sheet once, with its constraints and loads."""
 
-from springfem.scene.build import Outcome, run_relax, summary_head
+from springfem.protocols.base import Outcome, run_relax, summary_head
 
 NAME = "relax"
 KEYS = {}

@@ -51,11 +51,11 @@ import time
 
 import numpy as np
 
-from springfem import geometry
-from springfem.intersection import self_intersects
+from springfem.analysis import geometry
+from springfem.analysis.intersection import self_intersects
 from springfem.protocols import eta, goals
-from springfem.relax import relax
-from springfem.starts import relaxed_flat
+from springfem.solvers.relaxation import relax
+from springfem.solvers.starts import relaxed_flat
 
 __all__ = ["SURFACES", "GoalError", "wrapped_start", "goal_start", "check_eta_options", "goal_eta",
            "shape"]
@@ -274,7 +274,7 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
         :func:`springfem.protocols.eta.quadric_curvatures` of the relaxed flat sheet, the placed
         start and the relaxed shaped sheet: where eta says how far, these say which way),
         ``self_intersecting`` (the shaped sheet passes through itself,
-        :func:`springfem.intersection.self_intersects`), ``time_s``.
+        :func:`springfem.analysis.intersection.self_intersects`), ``time_s``.
 
     Raises
     ------
@@ -325,7 +325,7 @@ VIEW = "x"  # a shaped cylinder is seen end-on, along its generator (the x axis)
 
 def resolve(t, keys=KEYS):
     """``surface``, ``angle`` (cylinder) or ``curvature`` (sphere, saddle), ``eta``, ``fit``."""
-    from springfem.scene.checks import SceneError, number, positive, show
+    from springfem.protocols.checks import SceneError, number, positive, show
 
     where = "[protocol]"
     surface = t.get("surface", keys["surface"])
@@ -357,7 +357,7 @@ def resolve(t, keys=KEYS):
 
 def _resolve_eta(where, t, surface):
     """``eta`` and ``fit`` (the non-defaults for the cylinder only)."""
-    from springfem.scene.checks import SceneError, choice
+    from springfem.protocols.checks import SceneError, choice
 
     out = {"eta": choice(f"{where} eta", t.get("eta", KEYS["eta"]), eta.ETA_DISTANCES),
            "fit": choice(f"{where} fit", t.get("fit", KEYS["fit"]), eta.ETA_FITS)}
@@ -370,7 +370,7 @@ def _resolve_eta(where, t, surface):
 
 def check(scene, n_nodes):
     """A builder lattice, free: no constraints and no loads (also for springback)."""
-    from springfem.scene.checks import SceneError
+    from springfem.protocols.checks import SceneError
 
     if scene["lattice"]["type"] == "mesh":
         raise SceneError("[lattice] type", "protocol 'shape' needs a builder lattice "
@@ -384,8 +384,8 @@ def check(scene, n_nodes):
 def shaped(scene, opts):
     """:func:`shape` of a scene's lattice onto its ``[protocol]`` goal (springback: the
     cylinder of ``[protocol] angle``), every relaxation with the relax options ``opts``."""
-    from springfem.scene.build import bending_options, build_lattice
-    from springfem.scene.checks import SceneError
+    from springfem.protocols.base import bending_options, build_lattice
+    from springfem.protocols.checks import SceneError
 
     p = scene["protocol"]
     try:
@@ -402,7 +402,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape the sheet: ``eta``, ``eta_distance``, ``eta_fit``, ``R``, ``angle``, ``surface``,
     ``curvature``, ``energy_flat``, the fitted curvatures (``nit`` and ``nfactor`` count both
     relaxations)."""
-    from springfem.scene.build import Outcome, relax_options, relax_summary
+    from springfem.protocols.base import Outcome, relax_options, relax_summary
 
     r = shaped(scene, relax_options(scene, callback))
     flat, shaped_ = r["flat"], r["shaped"]
@@ -423,7 +423,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then eta and the goal."""
-    from springfem.scene.build import summary_head
+    from springfem.protocols.base import summary_head
 
     if result["surface"] == "cylinder":
         line = (f"eta       {result['eta']:.6g} on a {result['surface']} of angle "

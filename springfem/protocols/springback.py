@@ -9,11 +9,11 @@ largest strain of any spring in the squeezed state, the residual strain after re
 relative change of spring lengths from the shaped state: the strain between start and end),
 its largest spring, whether the sheet returned (residual strain below ``return_tol``) and
 whether the squeezed or the released surface passes through itself
-(:func:`springfem.intersection.self_intersects`). Each squeeze starts from the shaped state,
-so the steps are independent trials of growing strength.
+(:func:`springfem.analysis.intersection.self_intersects`). Each squeeze starts from the shaped
+state, so the steps are independent trials of growing strength.
 
 By default the sheet cannot pass through itself: a contact repulsion between non-bonded
-nodes (:mod:`springfem.contact`) acts during the squeeze and the release. Its default range
+nodes (:mod:`springfem.energy.contact`) acts during the squeeze and the release. Its default range
 is 0.9 a and stiffness 10 k: at 0.5 a the squeezed 1.9 pi puckered 7 x 7 cylinder still
 passes through itself (a node slips through a triangle, whose centroid is a / sqrt 3 = 0.58 a
 from its corners), and at 1 k the strongest default squeeze (0.1 k) pushes it through.
@@ -25,12 +25,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import geometry, potentials
-from springfem.checkpoint import resume
-from springfem.contact import Contact
-from springfem.intersection import self_intersects
+from springfem.analysis import geometry
+from springfem.analysis.intersection import self_intersects
+from springfem.energy import potentials
+from springfem.energy.contact import Contact
+from springfem.io.checkpoint import resume
 from springfem.lattices import spring_lengths
-from springfem.relax import relax
+from springfem.solvers.relaxation import relax
 
 __all__ = ["fit_axis", "springback", "CONTACT_RANGE", "CONTACT_STIFFNESS"]
 
@@ -93,7 +94,7 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         cannot pass through itself.
     contact_range, contact_stiffness : float
         Its range ``r_c`` (units of a, default 0.9) and stiffness ``k_c`` (units of k,
-        default 10); see :class:`springfem.contact.Contact`.
+        default 10); see :class:`springfem.energy.contact.Contact`.
     series : str or Path, optional
         A ``.pvd`` path: the squeezed and then the released state of every step are written
         there, 2 frames per step (frame ``2 k`` squeezed, ``2 k + 1`` released; time = frame
@@ -208,7 +209,7 @@ VIEW = "x"
 
 def resolve(t):
     """``angle`` of the cylinder, ``strengths``, ``return_tol``, ``contact``, ``contact_range``."""
-    from springfem.scene.checks import SceneError, boolean, is_real, number, positive, show
+    from springfem.protocols.checks import SceneError, boolean, is_real, number, positive, show
 
     where = "[protocol]"
     out = {"angle": number(f"{where} angle", t.get("angle", KEYS["angle"]),
@@ -238,8 +239,8 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape onto the cylinder, then squeeze and release: ``eta``, ``R``, ``max_recovered``,
     ``ipr``, ``steps``, ``moved_most``, ``self_intersecting``, ``contact`` (``nit``: every
     relaxation, the flat and shaped ones, then two per squeeze step)."""
+    from springfem.protocols.base import Outcome, relax_options, relax_summary
     from springfem.protocols.shape import shaped
-    from springfem.scene.build import Outcome, relax_options, relax_summary
 
     p, pvd = scene["protocol"], scene["output"]["pvd"]
     opts = relax_options(scene, callback)
@@ -269,7 +270,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then eta, the squeezes and what was recovered."""
-    from springfem.scene.build import summary_head
+    from springfem.protocols.base import summary_head
 
     steps = ", ".join(f"{st['deformation']:.3f}{'' if st['returned'] else ' (kept)'}"
                       for st in result["steps"])

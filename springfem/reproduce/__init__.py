@@ -2,7 +2,7 @@
 
 Each experiment is a function ``fn(out_dir, *, quick=False, executor=None, callback=None)``
 returning a :class:`~springfem.reproduce._report.Report`: it runs its ensemble through
-:func:`springfem.ensemble.run` (``executor``: anything with a ``concurrent.futures``-style
+:func:`springfem.runs.ensemble.run` (``executor``: anything with a ``concurrent.futures``-style
 ``map``), writes CSV (one row per realisation, plus a summary), PNG plots (matplotlib, Agg)
 and VTU / PVD files into ``out_dir``, and returns the table it prints. ``quick=True`` runs a
 reduced version (smaller sheets, fewer seeds) for tests.
@@ -43,7 +43,7 @@ def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None):
 
     OpenBLAS runs on one thread meanwhile (restored afterwards): the sheets are small, and
     BLAS threads slowed these runs several-fold on a loaded machine
-    (:mod:`springfem.threads`).
+    (:mod:`springfem.solvers.threads`).
 
     Raises
     ------
@@ -54,7 +54,7 @@ def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None):
 
     if name not in EXPERIMENTS:
         raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {name!r}")
-    from springfem.threads import blas_threads
+    from springfem.solvers.threads import blas_threads
 
     fn = EXPERIMENTS[name][0]
     with blas_threads(1):

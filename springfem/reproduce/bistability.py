@@ -13,12 +13,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import ensemble, io, lattices
+from springfem import io, lattices
 from springfem.protocols.bistability import flip, survey
 from springfem.protocols.shape import shape
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import Report, Timer, markdown_table, timed, write_outputs
-from springfem.starts import relaxed_flat
+from springfem.runs import ensemble
+from springfem.solvers.starts import relaxed_flat
 
 __all__ = ["random_survey_task", "puckered_survey_task", "bistability_experiment"]
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import ensemble, io, lattices
+from springfem import io, lattices
 from springfem.protocols.hysteresis import hysteresis
 from springfem.protocols.shape import shape
 from springfem.protocols.springback import CONTACT_RANGE, CONTACT_STIFFNESS, springback
@@ -24,7 +24,8 @@ from springfem.reproduce._report import (
     timed,
     write_outputs,
 )
-from springfem.starts import relaxed_flat
+from springfem.runs import ensemble
+from springfem.solvers.starts import relaxed_flat
 
 __all__ = ["hysteresis_task", "springback_task", "hysteresis_experiment",
            "springback_experiment"]

@@ -3,7 +3,7 @@
 Every realisation is one run of :func:`springfem.protocols.shape.shape` (paper bending, edge
 springs of stiffness ratio 0.1, flat start with 1e-3 a of seeded noise) by :func:`shape_task`,
 a picklable top-level function of one parameter dict, mapped over the ensemble by
-:func:`springfem.ensemble.run`. eta depends on which minimum the relaxations find, so each
+:func:`springfem.runs.ensemble.run`. eta depends on which minimum the relaxations find, so each
 group is an ensemble over start seeds (``seed``) and, for random sheets, lattice seeds
 (``lattice_seed``), relaxed by the gradient flow unless a minimiser is named.
 """
@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import ensemble, io, lattices
+from springfem import io, lattices
 from springfem.protocols import eta
 from springfem.protocols.shape import shape
 from springfem.reproduce._plot import figure, label_axes
@@ -23,6 +23,7 @@ from springfem.reproduce._report import (
     timed,
     write_outputs,
 )
+from springfem.runs import ensemble
 
 __all__ = ["shape_task", "SHEETS", "MINIMISERS", "eta_size", "puckered_variants",
            "random_ensemble", "minimisers"]

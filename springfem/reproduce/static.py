@@ -2,9 +2,9 @@
 
 ``floppy``: the floppiness map of a free 7 x 7 puckered sheet (springs only, relaxed by
 Newton to round-off): every coordinate's projection onto the floppy subspace and onto the
-whole null space (:func:`springfem.modes.floppy_modes`), summarised per node class and per
-corner (:func:`springfem.modes.floppiness_by_class`), drawn as one box per node, and the
-Maxwell-Calladine count. ``bulk-modulus``: the periodic cells of :mod:`springfem.periodic`,
+whole null space (:func:`springfem.analysis.modes.floppy_modes`), summarised per node class and per
+corner (:func:`springfem.analysis.modes.floppiness_by_class`), drawn as one box per node, and the
+Maxwell-Calladine count. ``bulk-modulus``: the periodic cells of :mod:`springfem.analysis.periodic`,
 both routes (:func:`springfem.protocols.bulk_modulus.bulk_modulus`).
 """
 
@@ -12,15 +12,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem import ensemble, io, lattices, periodic
-from springfem.model import Model
-from springfem.modes import floppiness_by_class, floppy_modes, self_stress_count
-from springfem.perimeter import NODE_CLASSES, node_classes
+from springfem import io, lattices
+from springfem.analysis import periodic
+from springfem.analysis.modes import floppiness_by_class, floppy_modes, self_stress_count
+from springfem.analysis.perimeter import NODE_CLASSES, node_classes
+from springfem.energy.model import Model
 from springfem.protocols.bulk_modulus import bulk_modulus
-from springfem.relax import relax
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import Report, Timer, markdown_table, timed, write_outputs
-from springfem.starts import flat_start
+from springfem.runs import ensemble
+from springfem.solvers.relaxation import relax
+from springfem.solvers.starts import flat_start
 
 __all__ = ["floppy_experiment", "bulk_task", "bulk_modulus_experiment", "CELLS"]
 
@@ -107,10 +109,10 @@ def floppy_experiment(out_dir, *, quick=False, executor=None, callback=None):
     notes = [f"puckered {n} x {n} sheet ({lat.n_nodes} nodes, {lat.n_springs} springs), springs "
              "only, relaxed by Newton to gradient max-norm 1e-12 from flat plus 1e-3 a noise "
              "(seed 0); zero eigenvalue: |lambda| <= 1e-8 lambda_max",
-             "node classes (springfem.perimeter): {acute_corner} acute corners (2 neighbours), "
-             "{obtuse_corner} obtuse corners (3 neighbours), {boundary} other boundary nodes "
-             "(the zig-zag side nodes with 3 neighbours among them), {interior} interior "
-             "nodes".format(**counts)]
+             "node classes (springfem.analysis.perimeter): {acute_corner} acute corners "
+             "(2 neighbours), {obtuse_corner} obtuse corners (3 neighbours), {boundary} other "
+             "boundary nodes (the zig-zag side nodes with 3 neighbours among them), {interior} "
+             "interior nodes".format(**counts)]
     return Report("floppy", f"floppy modes of a free {n} x {n} puckered sheet", rows, summary,
                   table, files, notes)
 

@@ -14,11 +14,12 @@ plain dict first).
 - :func:`run_scene` -> the JSON-able result of the scene's protocol, writing the outputs
   that the scene asks for.
 
-The parts: :mod:`~springfem.scene.checks` (value checkers), :mod:`~springfem.scene.schema`
-(per-table resolution; the ``[protocol]`` table is resolved by the protocol module of
-:mod:`springfem.protocols` it names), :mod:`~springfem.scene.build` (lattice, model,
-start, solver options), :mod:`~springfem.scene.run` (the run and its outputs) and
-:mod:`~springfem.scene.toml` (TOML text).
+The parts: :mod:`~springfem.scene.schema` (per-table resolution; the ``[protocol]`` table
+is resolved by the protocol module of :mod:`springfem.protocols` it names),
+:mod:`~springfem.scene.parts` (lattice, model, start, solver options of any scene),
+:mod:`~springfem.scene.run` (the run and its outputs) and :mod:`~springfem.scene.toml` (TOML
+text). The value checks and the build kit that the protocols use sit below, in
+:mod:`springfem.protocols.checks` and :mod:`springfem.protocols.base`.
 
 Invalid scenes raise :class:`SceneError` (a ``ValueError``) whose message starts with the
 offending key, e.g. ``[lattice] rows: expected an integer >= 2, got 'eight'``.
@@ -37,8 +38,10 @@ Traceback (most recent call last):
 springfem.errors.SceneError: [lattice] colums: unknown key (did you mean 'cols'?)
 """
 
+from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import SceneError
-from springfem.scene.build import bending_options, build, build_lattice, relax_options, summary_head
+from springfem.protocols.base import summary_head
+from springfem.scene.parts import bending_options, build, build_lattice, relax_options
 from springfem.scene.run import check_outputs, output_paths, run_scene
 from springfem.scene.schema import (
     LATTICE_TYPES,
@@ -50,7 +53,6 @@ from springfem.scene.schema import (
     read_toml,
 )
 from springfem.scene.toml import dumps_scene, dumps_toml
-from springfem.terms import C_DEFAULT, K_THETA_DEFAULT
 
 __all__ = ["SceneError", "Scene", "load_scene", "build_lattice", "build", "run_scene",
            "relax_options", "bending_options", "dumps_scene", "dumps_toml", "read_toml",

@@ -2,22 +2,20 @@
 
 :func:`run_scene` looks the protocol up (:func:`springfem.scene.schema.protocol`), calls
 its ``run`` and writes what ``[output]`` asks for (the opening lines of the text summary
-that the relaxing protocols share are :func:`springfem.scene.build.summary_head`).
+that the relaxing protocols share are :func:`springfem.protocols.base.summary_head`).
 """
 
 from __future__ import annotations
 
-import glob
-import re
 import time
 from pathlib import Path
 
 from springfem import io
-from springfem.checkpoint import writable_dir
 from springfem.errors import SceneError, StoreError
-from springfem.relax import absolute_gtol, force_unit
+from springfem.io.atomic import leftover_temporaries, writable_dir
 from springfem.scene.schema import load_scene, protocol
 from springfem.scene.toml import dumps_toml
+from springfem.solvers.relaxation import absolute_gtol, force_unit
 
 __all__ = ["run_scene", "output_paths", "check_outputs"]
 
@@ -63,7 +61,7 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
 
 def _metadata(s, result):
     """Run metadata for the VTU field data: what ran, how it ended, the scene."""
-    from springfem import __version__
+    from springfem.version import __version__
 
     keys = ("protocol", "energy", "grad_norm", "grad_norm_rel", "gtol_abs", "converged", "nit",
             "eta")
@@ -110,10 +108,8 @@ def check_outputs(scene, out_dir):
         except StoreError as err:
             raise SceneError(key, str(err)) from None
         for path in paths:  # what a crash in the middle of an earlier write left behind
-            for tmp in path.parent.glob(f".tmp-{glob.escape(path.stem)}.*{path.suffix}"):
-                if re.fullmatch(rf"\.tmp-{re.escape(path.stem)}\.[0-9a-f]{{8}}"
-                                rf"{re.escape(path.suffix)}", tmp.name):
-                    tmp.unlink(missing_ok=True)
+            for tmp in leftover_temporaries(path):
+                tmp.unlink(missing_ok=True)
 
 
 
@@ -140,8 +136,8 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
         current directory. Nothing is written unless ``[output]`` asks for it.
     callback : callable, optional
         Passed to every :func:`springfem.relax` call (e.g. a
-        :class:`springfem.progress.Progress`); returning True stops that relaxation.
-    checkpoint : path-like or springfem.checkpoint.Checkpoint, optional
+        :class:`springfem.runs.progress.Progress`); returning True stops that relaxation.
+    checkpoint : path-like or springfem.io.checkpoint.Checkpoint, optional
         Per-step checkpoints of the hysteresis, springback and continuation protocols: a
         re-run continues from the steps saved there (ignored by the other protocols).
 

@@ -1,29 +1,24 @@
 """The scene schema: every table resolved to its checked keys and defaults, once, by load_scene.
 
-The ``[protocol]`` table is resolved by the protocol module it names: each module of
-:mod:`springfem.protocols` with a ``NAME`` declares its keys (``KEYS``, key -> default),
-checks them (``resolve``) and its cross-table rules (``check``); :func:`protocol` finds them.
+The ``[protocol]`` table is resolved by the protocol module it names: each protocol of
+:mod:`springfem.protocols.registry` declares its keys (``KEYS``, key -> default), checks them
+(``resolve``) and its cross-table rules (``check``).
 Every key and its default is documented in ``docs/scenes.md``.
 """
 
 from __future__ import annotations
 
-import contextlib
 import difflib
-import functools
-import importlib
 import importlib.util
 import inspect
 import os
-import pkgutil
-import sys
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
-from springfem import lattices, linalg
-from springfem.relax import GTOL, MAXITER, METHODS, SUBPROBLEMS
-from springfem.scene.checks import (
+from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
+from springfem.protocols.base import Scene, mesh_lattice
+from springfem.protocols.checks import (
     SceneError,
     boolean,
     check_keys,
@@ -40,7 +35,9 @@ from springfem.scene.checks import (
     table,
     vector,
 )
-from springfem.terms import C_DEFAULT, K_THETA_DEFAULT
+from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names
+from springfem.solvers import linalg
+from springfem.solvers.relaxation import GTOL, MAXITER, METHODS, SUBPROBLEMS
 
 __all__ = ["Scene", "load_scene", "read_toml", "protocol", "protocol_names", "mesh_lattice",
            "TABLES", "LATTICE_TYPES", "BENDINGS", "K_THETA_DEFAULT", "C_DEFAULT"]
@@ -69,47 +66,15 @@ _OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
 
 
 
-class Scene(dict):
-    """A resolved scene: one dict per table of :data:`TABLES` (a plain, TOML-able dict).
-
-    :func:`load_scene` returns it, and the functions that take a scene use it as it is
-    (a plain dict is resolved first). ``mesh`` holds the lattice read from a
-    ``[lattice] file`` (unit stiffness), so that the file is read once.
-    """
-
-    mesh = None
-
-
 # --------------------------------------------------------------------------------------
 # protocols: the modules of springfem.protocols that declare a NAME
 # --------------------------------------------------------------------------------------
 
 
-@functools.cache
-def _registry():
-    package = importlib.import_module("springfem.protocols")
-    found = {}
-    for info in pkgutil.iter_modules(package.__path__):
-        module = importlib.import_module(f"{package.__name__}.{info.name}")
-        if hasattr(module, "NAME"):
-            found[module.NAME] = module
-    return dict(sorted(found.items()))
-
-
-def protocol_names():
-    """The values of ``[protocol] type``, sorted."""
-    return tuple(_registry())
-
-
-def protocol(name):
-    """The module of protocol ``name`` (``NAME``, ``KEYS``, ``resolve``, ``run``, ``summary``)."""
-    return _registry()[name]
-
-
 def _protocol_keys():
     """Key of any protocol -> the protocols it applies to (``type``: all)."""
     keys = {"type": None}
-    for name, module in _registry().items():
+    for name, module in PROTOCOLS.items():
         for key in module.KEYS:
             keys[key] = (*keys.get(key, ()), name)
     return keys
@@ -235,15 +200,15 @@ def _resolve_solver(t, typ, n_nodes):
 
 
 def _flow_default(name):
-    """A default of :func:`springfem.flow.flow` (the scene keeps the flow's own)."""
-    from springfem.flow import flow
+    """A default of :func:`springfem.solvers.flow.flow` (the scene keeps the flow's own)."""
+    from springfem.solvers.flow import flow
 
     return inspect.signature(flow).parameters[name].default
 
 
 def _flow_steps():
     """The values of the flow's ``steps`` option."""
-    from springfem.flow import STEPS
+    from springfem.solvers.flow import STEPS
 
     return STEPS
 
@@ -253,7 +218,7 @@ def _check_backend(key, backend):
     if backend == "cholmod" and not linalg.have_cholmod():
         raise SceneError(key, "'cholmod' needs scikit-sparse, which is not installed "
                               "(use 'scipy' or 'krylov')")
-    if backend == "krylov" and importlib.util.find_spec("springfem.krylov") is None:
+    if backend == "krylov" and importlib.util.find_spec("springfem.solvers.krylov") is None:
         raise SceneError(key, "'krylov' is not available in this installation")
     return backend
 
@@ -344,13 +309,13 @@ def _check_combination(s, n_nodes):
     module = protocol(typ)
     periodic = s["lattice"].get("periodic", False)
     if periodic != getattr(module, "PERIODIC", False):
-        cells = [n for n, m in _registry().items() if getattr(m, "PERIODIC", False)]
+        cells = [n for n, m in PROTOCOLS.items() if getattr(m, "PERIODIC", False)]
         which = " or ".join(map(repr, cells))
         raise SceneError("[lattice] periodic" if periodic else "[protocol] type",
                          f"a periodic lattice runs only the {which} protocol, and that "
                          "protocol needs [lattice] periodic = true")
     if s["output"]["pvd"] is not None and not getattr(module, "SERIES", False):
-        series = [n for n, m in _registry().items() if getattr(m, "SERIES", False)]
+        series = [n for n, m in PROTOCOLS.items() if getattr(m, "SERIES", False)]
         raise SceneError("[output] pvd", "a PVD series is written only by the protocols "
                                          + ", ".join(map(repr, series)))
     if hasattr(module, "check"):
@@ -439,17 +404,3 @@ def read_toml(path):
         raise SceneError(str(path), "the scene file is empty (no tables): give at least a "
                                     "[lattice] table (docs/scenes.md)")
     return data, path
-
-
-def mesh_lattice(spec):
-    """The lattice of a ``[lattice] file`` (its own stiffnesses); SceneError if unreadable."""
-    path = spec["file"]
-    try:
-        # meshio prints failed format guesses to stdout (keep stdout clean for --json) and
-        # calls sys.exit(1) when no reader works
-        with contextlib.redirect_stdout(sys.stderr):
-            return lattices.from_mesh(path, a=spec.get("a"))
-    except (Exception, SystemExit) as err:  # meshio's ReadError, lattices' ValueError
-        why = "meshio cannot read it" if isinstance(err, SystemExit) else (
-            f"{type(err).__name__}: {err}")
-        raise SceneError("[lattice] file", f"cannot use mesh {path}: {why}") from None

@@ -8,8 +8,8 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from springfem.relax import SUBPROBLEMS
-from springfem.scene.checks import is_int, is_real
+from springfem.protocols.checks import is_int, is_real
+from springfem.solvers.relaxation import SUBPROBLEMS
 
 __all__ = ["dumps_scene", "dumps_toml", "UNSET_NOTES"]
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from springfem.energy.model import Model
 from springfem.lattices import with_edge_springs
-from springfem.model import Model
-from springfem.relax import relax
+from springfem.solvers.relaxation import relax
 
 __all__ = ["flat_start", "relaxed_flat"]
 

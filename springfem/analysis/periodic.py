@@ -1,15 +1,15 @@
 """The energy of a periodic cell over its unknowns, its relaxation and linear response.
 
-The cells and their builders are in :mod:`springfem.cells` (re-exported here); the bulk
+The cells and their builders are in :mod:`springfem.lattices.cells` (re-exported here); the bulk
 modulus protocol is :mod:`springfem.protocols.bulk_modulus`.
 
 :class:`PeriodicProblem` treats every distinct (node, shift) pair of the elements as a
-*virtual node*. The ordinary :class:`~springfem.assembly.Assembler` assembles E, g_v and H_v
+*virtual node*. The ordinary :class:`~springfem.energy.assembly.Assembler` assembles E, g_v and H_v
 over the virtual nodes; a constant sparse Jacobian ``J`` maps the cell unknowns ``u`` (free
 node coordinates, then the box unknowns) to the virtual positions, which are linear in ``u``,
 so ``g = J^T g_v`` and ``H = J^T H_v J`` exactly (no curvature term). ``H`` lives on a pattern
 built once; each evaluation maps ``H_v.data`` to ``H.data`` with one sparse product. Its bars
-and hinges are built by :func:`springfem.terms.sheet_terms`, as those of
+and hinges are built by :func:`springfem.energy.terms.sheet_terms`, as those of
 :class:`springfem.Model`.
 
 Unknowns. Node ``pin`` (default 0) is held, which removes the three translations. With
@@ -38,9 +38,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from springfem import linalg
-from springfem.assembly import Assembler
-from springfem.cells import (
+from springfem.energy.assembly import Assembler
+from springfem.energy.terms import sheet_terms
+from springfem.lattices.cells import (
     PeriodicCell,
     as_box,
     box_area,
@@ -48,8 +48,8 @@ from springfem.cells import (
     puckered_cell,
     puckered_symmetric_cell,
 )
-from springfem.relax import relax
-from springfem.terms import sheet_terms
+from springfem.solvers import linalg
+from springfem.solvers.relaxation import relax
 
 __all__ = [
     "PeriodicCell",
@@ -89,12 +89,13 @@ def _ragged_pairs(first_i, count_i, first_j, count_j):
 
 
 class PeriodicProblem:
-    """A periodic cell's energy over its unknowns: what :func:`springfem.newton.newton` minimises.
+    """A periodic cell's energy over its unknowns: what :func:`springfem.solvers.newton.newton`
+    minimises.
 
-    Same protocol as :class:`springfem.constraints.Problem`: ``n``, ``scale``,
+    Same protocol as :class:`springfem.energy.problem.Problem`: ``n``, ``scale``,
     ``evaluate(u, order) -> (E, g, H)`` and ``full(u)`` (node positions), plus
     ``force_unit``: :func:`springfem.relax` takes it as a prebuilt problem
-    (:func:`springfem.relax.is_problem`). Also :meth:`box` and :meth:`area`.
+    (:func:`springfem.solvers.relaxation.is_problem`). Also :meth:`box` and :meth:`area`.
 
     Parameters
     ----------
@@ -114,7 +115,7 @@ class PeriodicProblem:
     bending : {None, "paper", "dihedral"}
         Hinge energy as in :class:`springfem.Model`, with its ``C``, ``k_theta``, ``theta0``
         and ``offset`` (defaults ``k a^2 / 3000``, ``1e-3 k a^2`` of
-        :mod:`springfem.terms` with ``k`` the mean spring stiffness, the angles at ``x0``,
+        :mod:`springfem.energy.terms` with ``k`` the mean spring stiffness, the angles at ``x0``,
         1.1).
 
     Attributes
@@ -341,7 +342,7 @@ def relax_cell(cell, box="fixed", *, x0=None, box0=None, pressure=0.0, pin=0, ba
 
     Returns
     -------
-    springfem.result.RelaxResult
+    springfem.solvers.result.RelaxResult
         As :func:`springfem.relax` (``x`` the positions (N, 3), ``energy`` = E + P A), plus
         ``box`` (2, 3), ``area``, ``pressure``, ``spring_energy`` (E without P A) and
         ``problem``.
@@ -452,7 +453,7 @@ def elastic_constants(cell, x=None, box=None, *, backend=None, **problem_options
 
     Raises
     ------
-    springfem.linalg.NotPositiveDefinite
+    springfem.solvers.linalg.NotPositiveDefinite
         If the node block of the Hessian is indefinite (the state is not a minimum).
     """
     pr = PeriodicProblem(cell, x, box, box="free", **problem_options)

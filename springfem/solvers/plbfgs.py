@@ -2,7 +2,7 @@
 
 L-BFGS (Nocedal & Wright, *Numerical Optimization*, 2nd ed., algorithm 7.4) whose initial
 inverse Hessian is ``M^{-1}``, the solve with the factor of an earlier shifted Hessian
-(:class:`springfem.lagged.LaggedPreconditioner`), as in the preconditioned L-BFGS of
+(:class:`springfem.solvers.lagged.LaggedPreconditioner`), as in the preconditioned L-BFGS of
 Packwood et al., "A universal preconditioner for simulating condensed phase materials",
 J. Chem. Phys. 144, 164109 (2016) (ASE's ``PreconLBFGS``), with the exact Hessian of the
 model in place of their pair-potential preconditioner. Between refreshes only energies and
@@ -20,8 +20,8 @@ from collections import deque
 
 import numpy as np
 
-from springfem.baselines import _Halt, _maxnorm, _NonFinite, _Run
-from springfem.lagged import LaggedPreconditioner
+from springfem.solvers.baselines import _Halt, _maxnorm, _NonFinite, _Run
+from springfem.solvers.lagged import LaggedPreconditioner
 
 __all__ = ["plbfgs"]
 
@@ -37,10 +37,11 @@ def plbfgs(problem, u0, factor, *, gtol=1e-10, maxiter=100_000, callback=None, m
 
     Parameters
     ----------
-    problem : springfem.constraints.Problem
+    problem : springfem.energy.problem.Problem
         ``evaluate(u, order)``, ``full(u)``, ``n`` and ``scale`` (typical length a).
     u0 : ndarray, shape (n,)
-    factor : springfem.linalg.CholmodFactor, ScipyFactor or springfem.krylov.KrylovFactor
+    factor : springfem.solvers.linalg.CholmodFactor, ScipyFactor or
+    springfem.solvers.krylov.KrylovFactor
         Factorises the shifted Hessian for the preconditioner.
     gtol : float
         Converged when the gradient max-norm is <= gtol (units of k a).

@@ -1,7 +1,7 @@
 """External potentials and loads as ordinary energy terms over single nodes.
 
-Each builder returns a :class:`springfem.assembly.Term` to pass to ``Model(..., terms=[...])``.
-Kernels receive node positions of shape (n, 1, 3) and return per-node energy (n,),
+Each builder returns a :class:`springfem.energy.assembly.Term` to pass to ``Model(...,
+terms=[...])``. Kernels receive node positions of shape (n, 1, 3) and return per-node energy (n,),
 gradient (n, 3) and Hessian (n, 3, 3).
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem.assembly import Term
-from springfem.constraints import unit_vector as _unit
+from springfem.energy.assembly import Term
+from springfem.energy.constraints import unit_vector as _unit
 
 __all__ = ["radial", "wall", "point_forces"]
 

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem.geometry import corner_geometry
+from springfem.analysis.geometry import corner_geometry
 
 __all__ = ["NODE_CLASSES", "CORNER_TURN", "boundary_turning", "corner_nodes", "node_classes"]
 

@@ -1,7 +1,7 @@
 """The bar and hinge terms of a sheet, and the hinge defaults: one builder for every model.
 
-:class:`springfem.Model` (a finite sheet) and :class:`springfem.periodic.PeriodicProblem` (a
-periodic cell, over its node images) both build their springs and hinges with
+:class:`springfem.Model` (a finite sheet) and :class:`springfem.analysis.periodic.PeriodicProblem`
+(a periodic cell, over its node images) both build their springs and hinges with
 :func:`sheet_terms`, so the hinge defaults below hold for both.
 
 Examples
@@ -17,8 +17,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem.assembly import Term
 from springfem.elements import bars, hinges
+from springfem.energy.assembly import Term
 
 __all__ = ["sheet_terms", "default_C", "default_k_theta", "C_DEFAULT", "K_THETA_DEFAULT",
            "C_DIVISOR"]
@@ -79,7 +79,7 @@ def sheet_terms(springs, stiffness, rest_length, *, bending=None, hinge_nodes=No
 
     Returns
     -------
-    terms : list of springfem.assembly.Term
+    terms : list of springfem.energy.assembly.Term
         ``"bars"``, then ``"paper hinges"`` or ``"dihedral hinges"`` with bending.
     hinge : dict
         The hinge parameters used: ``C``, ``k_theta``, ``theta0`` (None where not used;

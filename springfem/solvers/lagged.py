@@ -15,7 +15,7 @@ factorises, started at ``SHIFT_START`` times the largest diagonal the first time
 quarter of the last successful shift afterwards (never below the start): ``M`` is positive
 definite while ``H_k`` itself may be indefinite.
 
-:class:`LaggedNewtonCG` is the trust-region subproblem of :func:`springfem.newton.newton`
+:class:`LaggedNewtonCG` is the trust-region subproblem of :func:`springfem.solvers.newton.newton`
 solved by Steihaug-Toint truncated PCG in the norm of ``M`` (Conn, Gould & Toint,
 *Trust-Region Methods*, 2000, algorithm 7.5.1; Nocedal & Wright, *Numerical Optimization*,
 2nd ed., section 7.2). :func:`pcg` solves ``(H + s I) x = b`` for the implicit flow with the
@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem.linalg import NotPositiveDefinite
+from springfem.solvers.linalg import NotPositiveDefinite
 
 __all__ = ["LaggedPreconditioner", "LaggedNewtonCG", "ShiftedPCG", "pcg", "steihaug", "SHIFT_START",
            "LADDER"]
@@ -44,7 +44,8 @@ class LaggedPreconditioner:
 
     Parameters
     ----------
-    factor : springfem.linalg.CholmodFactor, ScipyFactor or springfem.krylov.KrylovFactor
+    factor : springfem.solvers.linalg.CholmodFactor, ScipyFactor or
+    springfem.solvers.krylov.KrylovFactor
         Factorises and (direct backends) solves, or builds an AMG hierarchy and applies one
         V-cycle (``krylov``). Shared with other users: a ``factor`` call by anyone else makes
         this preconditioner stale (it is refactorised at its next use).
@@ -146,7 +147,8 @@ class LaggedNewtonCG:
 
     Parameters
     ----------
-    factor : springfem.linalg.CholmodFactor, ScipyFactor or springfem.krylov.KrylovFactor
+    factor : springfem.solvers.linalg.CholmodFactor, ScipyFactor or
+    springfem.solvers.krylov.KrylovFactor
     refresh : int, optional
         Iterations above which the next call refactorises. Default 20 on direct backends,
         none on ``krylov`` (the hierarchy is rebuilt only when PCG stalls).
@@ -382,7 +384,7 @@ class ShiftedPCG:
 
     Parameters
     ----------
-    factor : springfem.linalg.CholmodFactor or ScipyFactor
+    factor : springfem.solvers.linalg.CholmodFactor or ScipyFactor
         Used by this solver alone (a factorisation by anyone else would replace it).
     rtol : float
         Relative residual ``|b - (H + s I) x| <= rtol |b|`` of every solve.

@@ -2,13 +2,14 @@
 
 Two objects plug into the drivers the way the sparse Cholesky does:
 
-- :class:`KrylovFactor` has the interface of :class:`springfem.linalg.CholmodFactor`:
+- :class:`KrylovFactor` has the interface of :class:`springfem.solvers.linalg.CholmodFactor`:
   ``factor(A, shift)`` builds a smoothed-aggregation AMG hierarchy (pyamg) on ``A + shift I``
   and ``solve(b)`` runs preconditioned conjugate gradients, raising
-  :class:`~springfem.linalg.NotPositiveDefinite` when the matrix shows non-positive
+  :class:`~springfem.solvers.linalg.NotPositiveDefinite` when the matrix shows non-positive
   curvature (how the implicit flow learns that its step must shrink).
-- :class:`~springfem.steihaug.SteihaugSubproblem` (:mod:`springfem.steihaug`, re-exported
-  here) solves the trust-region subproblem of :func:`springfem.newton.newton` by
+- :class:`~springfem.solvers.steihaug.SteihaugSubproblem` (:mod:`springfem.solvers.steihaug`,
+re-exported
+  here) solves the trust-region subproblem of :func:`springfem.solvers.newton.newton` by
   Steihaug-Toint truncated CG, preconditioned by this hierarchy, built on ``H + sigma I``
   with ``sigma >= 0`` large enough for a positive definite preconditioner.
 
@@ -34,10 +35,10 @@ Choices, measured on clamped paper-bending sheets (``springfem bench krylov``):
   ``solve``; the symmetric V-cycle of a positive definite matrix is positive definite).
   Unlike a Cholesky factorisation they are sufficient, not necessary: ``factor`` does not
   certify positive definiteness, an indefinite matrix may only be found out by ``solve``
-  (callers must catch :class:`~springfem.linalg.NotPositiveDefinite` from both), and CG
+  (callers must catch :class:`~springfem.solvers.linalg.NotPositiveDefinite` from both), and CG
   can even converge on an indefinite matrix whose negative modes ``b`` hardly excites.
 - Steihaug: the preconditioner shift ``sigma``, the forcing term and the Cauchy-point
-  safeguard are described in :class:`~springfem.steihaug.SteihaugSubproblem`.
+  safeguard are described in :class:`~springfem.solvers.steihaug.SteihaugSubproblem`.
 - Seeds: pyamg's setup draws random vectors from numpy's legacy global RNG; it is seeded
   (and the caller's state restored) so the same matrix always gives the same hierarchy.
 """
@@ -52,14 +53,14 @@ import scipy.sparse as sp
 from pyamg.aggregation import smoothed_aggregation_solver
 from pyamg.relaxation.smoothing import change_smoothers
 
-from springfem.linalg import (
+from springfem.solvers.linalg import (
     NotPositiveDefinite,
     block_diagonal,
     min_block_eigenvalue,
     node_blocksize,
     rigid_modes,
 )
-from springfem.steihaug import FORCING, SteihaugSubproblem
+from springfem.solvers.steihaug import FORCING, SteihaugSubproblem
 
 __all__ = ["KrylovFactor", "SteihaugSubproblem", "rigid_body_modes", "FORCING"]
 
@@ -72,7 +73,7 @@ _COARSE_RTOL = 1e-10
 
 
 def rigid_body_modes(points, dofs=None):
-    """The rigid-body modes of :func:`springfem.linalg.rigid_modes`, restricted to ``dofs``.
+    """The rigid-body modes of :func:`springfem.solvers.linalg.rigid_modes`, restricted to ``dofs``.
 
     Parameters
     ----------

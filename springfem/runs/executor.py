@@ -4,7 +4,7 @@
 local cluster (``"local"``: one single-threaded worker process per core, on loopback) or
 an existing scheduler's address. Anything that takes a ``concurrent.futures``-style
 executor (``map(fn, iterable)``, results in input order) runs on it: the tasks of a sweep
-(:mod:`springfem.sweep`), the bistability survey
+(:mod:`springfem.runs.sweep`), the bistability survey
 (:func:`springfem.protocols.bistability.survey`) and the ``reproduce`` ensembles.
 """
 

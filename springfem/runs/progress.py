@@ -8,7 +8,7 @@ Short runs print nothing at all (see ``delay``).
 Examples
 --------
 >>> import io, springfem
->>> from springfem.progress import Progress
+>>> from springfem.runs.progress import Progress
 >>> lat = springfem.lattices.random(4, 4)
 >>> with Progress(stream=io.StringIO()) as progress:   # not a TTY: silent
 ...     res = springfem.relax(springfem.Model(lat), lat.points, callback=progress)

@@ -1,9 +1,9 @@
 """The trust-region subproblem by preconditioned Steihaug-Toint truncated CG.
 
 :class:`SteihaugSubproblem` solves ``min_p g.p + p.H p / 2`` subject to ``|p| <= radius``
-for :func:`springfem.newton.newton`, preconditioned by a factor object with the interface
-of :class:`springfem.linalg.CholmodFactor` (in practice the AMG hierarchy of
-:class:`springfem.krylov.KrylovFactor`, which re-exports this class), built on
+for :func:`springfem.solvers.newton.newton`, preconditioned by a factor object with the interface
+of :class:`springfem.solvers.linalg.CholmodFactor` (in practice the AMG hierarchy of
+:class:`springfem.solvers.krylov.KrylovFactor`, which re-exports this class), built on
 ``H + sigma I`` with ``sigma >= 0`` large enough for a positive definite preconditioner.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from springfem.linalg import (
+from springfem.solvers.linalg import (
     NotPositiveDefinite,
     block_diagonal,
     min_block_eigenvalue,

@@ -36,9 +36,15 @@ import time
 
 import numpy as np
 
-from springfem.linalg import NotPositiveDefinite
-from springfem.newton import MAX_SADDLE_KICKS, SHIFT_FLOOR, negative_curvature, newton, stop_status
-from springfem.result import History, RelaxResult
+from springfem.solvers.linalg import NotPositiveDefinite
+from springfem.solvers.newton import (
+    MAX_SADDLE_KICKS,
+    SHIFT_FLOOR,
+    negative_curvature,
+    newton,
+    stop_status,
+)
+from springfem.solvers.result import History, RelaxResult
 
 #: Size of the kick off a saddle, rms per node in units of the lattice spacing (that of the
 #: seeded noise of a flat start).
@@ -63,7 +69,7 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
 
     Parameters
     ----------
-    problem : springfem.constraints.Problem
+    problem : springfem.energy.problem.Problem
     u0 : ndarray, shape (n,)
     factor : object with ``factor(H, shift)`` (raises NotPositiveDefinite) and ``solve(b)``
         The linear solver for ``H + I/dt``.
@@ -84,14 +90,14 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
         Hand over to Newton once H is positive definite and the Newton step is shorter than
         ``basin`` lattice spacings (max-norm).
     radius, max_radius : float, optional
-        Trust radii of the final Newton phase (see :func:`springfem.newton.newton`).
+        Trust radii of the final Newton phase (see :func:`springfem.solvers.newton.newton`).
     dt : float, optional
         First time step (units of 1/k with unit mobility). Default ``0.1 / max|diag H|``.
     steps : {"auto", "pcg", "direct"}
         How the steps' systems ``(H + I/dt) dx = -g`` are solved: ``auto`` (default):
         ``direct`` below :data:`PCG_MIN_UNKNOWNS` unknowns, ``pcg`` above; ``pcg``:
         preconditioned CG to relative residual 1e-10 with the lagged factor of an earlier
-        ``H + I/dt`` (:class:`springfem.lagged.ShiftedPCG`, refactorised when dt moved by
+        ``H + I/dt`` (:class:`springfem.solvers.lagged.ShiftedPCG`, refactorised when dt moved by
         more than 4x or CG needed more than 20 iterations), and a rough PCG Newton
         step gating the basin test's factorisation; ``direct``: a factorisation per system.
         The Krylov backend always takes its own AMG-preconditioned solves.
@@ -108,7 +114,7 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
         steps = "direct" if problem.n < PCG_MIN_UNKNOWNS else "pcg"
     lagged = None
     if steps == "pcg" and getattr(factor, "name", "") != "krylov":
-        from springfem.lagged import ShiftedPCG
+        from springfem.solvers.lagged import ShiftedPCG
 
         # its own factor object: the basin test and the final Newton factorise the other
         lagged = ShiftedPCG(copy.copy(factor))
@@ -209,7 +215,7 @@ def _step(solver, H, g, dt):
 def _in_basin(factor, H, g, scale, tol_abs, lagged=None):
     """True when H is positive definite and the Newton step is shorter than ``tol_abs``.
 
-    With ``lagged`` (:class:`springfem.lagged.ShiftedPCG`), a rough PCG Newton step decides
+    With ``lagged`` (:class:`springfem.solvers.lagged.ShiftedPCG`), a rough PCG Newton step decides
     first: non-positive curvature, or a step longer than twice ``tol_abs``, means outside
     without a factorisation.
     """

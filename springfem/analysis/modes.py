@@ -4,7 +4,7 @@ As in docs/model.md: at a minimum x, the floppy modes are the zero modes of the 
 other than the six rigid motions. This module computes
 
 - :func:`rigid_modes`: the six rigid motions, orthonormal, built analytically;
-- :func:`lowest_modes` and :func:`largest_eigenvalue` (from :mod:`springfem.spectrum`,
+- :func:`lowest_modes` and :func:`largest_eigenvalue` (from :mod:`springfem.solvers.spectrum`,
   re-exported here): the lowest eigenpairs of a symmetric sparse matrix, by dense
   ``scipy.linalg.eigh`` for small matrices and by sparse shift-invert Lanczos for large ones;
 - :func:`floppy_modes`: counts of zero, rigid and floppy modes, the floppy subspace and
@@ -12,7 +12,8 @@ other than the six rigid motions. This module computes
   of the unit vector ``e_i`` onto the floppy subspace (rigid motions removed), and onto the
   whole null space (rigid motions included), both in [0, 1];
 - :func:`floppiness_by_class`: mean floppiness per node class (acute corners, obtuse
-  corners, other boundary nodes, interior; :mod:`springfem.perimeter`) and every corner alone;
+  corners, other boundary nodes, interior; :mod:`springfem.analysis.perimeter`) and every corner
+  alone;
 - :func:`compatibility_matrix` and :func:`self_stress_count`: the rigidity matrix of the
   springs and its number of states of self-stress, for the Maxwell-Calladine count
   ``n_floppy = 3N - S - 6 + n_self_stress`` (springs only, a generic non-planar sheet at
@@ -30,8 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from springfem.linalg import rigid_modes
-from springfem.spectrum import DENSE_MAX, largest_eigenvalue, lowest_modes
+from springfem.solvers.linalg import rigid_modes
+from springfem.solvers.spectrum import DENSE_MAX, largest_eigenvalue, lowest_modes
 
 __all__ = ["rigid_modes", "lowest_modes", "largest_eigenvalue", "FloppyResult",
            "floppy_modes", "floppiness_by_class", "compatibility_matrix", "self_stress_count",
@@ -229,16 +230,17 @@ def floppiness_by_class(F, lattice, x=None):
     F : array_like, shape (N, 3)
         Floppiness of each coordinate (either reading of :func:`floppy_modes`).
     lattice : springfem.lattices.Lattice
-        Its classes come from :func:`springfem.perimeter.node_classes` (reference geometry).
+        Its classes come from :func:`springfem.analysis.perimeter.node_classes` (reference
+        geometry).
     x : array_like, shape (N, 3), optional
         Positions that define the classes (default the reference ``lattice.points``).
 
     Returns
     -------
     dict
-        ``classes``: class name (:data:`springfem.perimeter.NODE_CLASSES`) -> ``{"nodes": count,
-        "F": [mean F_x, mean F_y, mean F_z] or None when the class is empty}``; ``corners``: one
-        ``{"node", "class", "col", "row", "F": [F_x, F_y, F_z]}`` per corner (``col`` / ``row``
+        ``classes``: class name (:data:`springfem.analysis.perimeter.NODE_CLASSES`) -> ``{"nodes":
+        count, "F": [mean F_x, mean F_y, mean F_z] or None when the class is empty}``; ``corners``:
+        one ``{"node", "class", "col", "row", "F": [F_x, F_y, F_z]}`` per corner (``col`` / ``row``
         None without builder point data).
 
     Examples
@@ -251,7 +253,7 @@ def floppiness_by_class(F, lattice, x=None):
     >>> [(c["node"], c["class"]) for c in s["corners"]][:2]
     [(0, 'acute_corner'), (3, 'obtuse_corner')]
     """
-    from springfem.perimeter import NODE_CLASSES, node_classes
+    from springfem.analysis.perimeter import NODE_CLASSES, node_classes
 
     F = np.asarray(F, dtype=float).reshape(-1, 3)
     cls = node_classes(lattice, x)

@@ -1,4 +1,4 @@
-"""``springfem.relax``: one entry point for every minimiser and linear-algebra backend."""
+"""The one entry point for every minimiser and linear-algebra backend: :func:`relax`."""
 
 from __future__ import annotations
 
@@ -6,9 +6,10 @@ import warnings
 
 import numpy as np
 
-from springfem import linalg
-from springfem.constraints import Constraints, Problem
-from springfem.threads import blas_threads, threads_for
+from springfem.energy.constraints import Constraints
+from springfem.energy.problem import Problem
+from springfem.solvers import linalg
+from springfem.solvers.threads import blas_threads, threads_for
 
 __all__ = ["relax", "is_problem", "force_unit", "absolute_gtol", "METHODS", "MAXITER", "GTOL",
            "SUBPROBLEMS"]
@@ -82,7 +83,7 @@ def is_problem(obj):
     """True for a prebuilt problem (``n``, ``scale``, ``evaluate``, ``full``, ``force_unit``).
 
     :func:`relax` relaxes such an object as it is instead of building a
-    :class:`springfem.constraints.Problem` from a model.
+    :class:`springfem.energy.problem.Problem` from a model.
     """
     return all(hasattr(obj, name) for name in ("n", "scale", "evaluate", "full", "force_unit"))
 
@@ -95,10 +96,10 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     ----------
     model : springfem.Model or problem
         The energy. A *prebuilt problem* is any object with the interface of
-        :class:`springfem.constraints.Problem` (see :func:`is_problem`): ``n`` (number of
+        :class:`springfem.energy.problem.Problem` (see :func:`is_problem`): ``n`` (number of
         unknowns), ``scale`` (typical length), ``evaluate(u, order) -> (E, g, H)`` over the
         unknowns ``u`` (shape (n,)), ``full(u)`` (node positions) and ``force_unit`` (the
-        unit ``gtol`` is measured in), e.g. :class:`springfem.periodic.PeriodicProblem`.
+        unit ``gtol`` is measured in), e.g. :class:`springfem.analysis.periodic.PeriodicProblem`.
         It is relaxed from ``u = 0`` (its own base state); ``x0`` and ``constraints`` must
         then be None, and ``gtol`` is not checked against round-off.
     x0 : array_like, shape (N, 3) or (3N,), optional
@@ -106,12 +107,12 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     method : {"newton", "flow", "lbfgs", "fire", "plbfgs"}
         ``newton``: trust-region Newton (default): Steihaug-Toint PCG on the current
         Hessian, preconditioned by the lagged factor of an earlier shifted Hessian
-        (:mod:`springfem.lagged`), or the exact shifted-factorisation subproblem with
+        (:mod:`springfem.solvers.lagged`), or the exact shifted-factorisation subproblem with
         ``subproblem="exact"``;
         ``flow``: implicit overdamped gradient flow, then Newton in the minimum's basin (the
         physical relaxation: use it when which minimum is found matters);
         ``lbfgs``: scipy's L-BFGS-B; ``fire``: FIRE (Bitzek et al. 2006); ``plbfgs``:
-        L-BFGS preconditioned by a lagged factor of the Hessian (:mod:`springfem.plbfgs`).
+        L-BFGS preconditioned by a lagged factor of the Hessian (:mod:`springfem.solvers.plbfgs`).
     backend : {"cholmod", "krylov", "scipy"}, optional
         Linear algebra for ``newton``, ``flow`` and ``plbfgs``. Default: ``cholmod`` when
         scikit-sparse is installed, else a fallback (with one warning).
@@ -128,7 +129,7 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     maxiter : int, optional
         Iteration limit (default depends on the method).
     callback : callable, optional
-        Called with an intermediate :class:`~springfem.result.RelaxResult` after each
+        Called with an intermediate :class:`~springfem.solvers.result.RelaxResult` after each
         iteration; returning True stops the run (status 3).
     **options
         Method options: ``radius``, ``max_radius`` (newton, flow's final phase);
@@ -140,7 +141,7 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         ``"direct"``) (flow); ``ordering`` (cholmod);
         ``maxcor`` (lbfgs, plbfgs); ``refactor_every``, ``maxstep`` (plbfgs); ``dt``, ``dt_max``
         (fire); ``escape_saddles`` (newton, default True: step off saddles; False accepts
-        any stationary point, see :func:`springfem.newton.newton`).
+        any stationary point, see :func:`springfem.solvers.newton.newton`).
 
     Returns
     -------
@@ -175,7 +176,7 @@ def _solve(problem, method, backend, gtol, maxiter, callback, options):
     if maxiter < 0:
         raise ValueError("maxiter must be >= 0")
     if method in ("lbfgs", "fire"):
-        from springfem import baselines
+        from springfem.solvers import baselines
 
         if backend not in (None, "none"):
             raise ValueError(f"method {method!r} uses no linear-algebra backend")
@@ -185,7 +186,7 @@ def _solve(problem, method, backend, gtol, maxiter, callback, options):
     if backend not in linalg.BACKENDS:
         raise ValueError(f"backend must be one of {linalg.BACKENDS}, got {backend!r}")
     if method == "plbfgs":
-        from springfem.plbfgs import plbfgs
+        from springfem.solvers.plbfgs import plbfgs
 
         factor = _factor(backend, options, problem)
         return plbfgs(problem, u0, factor, gtol=gtol, maxiter=maxiter, callback=callback,
@@ -197,11 +198,11 @@ def _solve(problem, method, backend, gtol, maxiter, callback, options):
             kw["escape_saddles"] = bool(options.pop("escape_saddles"))
         if options:
             raise TypeError(f"unknown options for newton: {sorted(options)}")
-        from springfem.newton import newton
+        from springfem.solvers.newton import newton
 
         return newton(problem, u0, subproblem, gtol=gtol, maxiter=maxiter, callback=callback,
                       backend=backend, **kw)
-    from springfem.flow import flow
+    from springfem.solvers.flow import flow
 
     unknown = set(options) - {"tol", "rtol", "basin", "dt", "extrapolate", "steps"}
     if unknown:
@@ -239,8 +240,8 @@ SUBPROBLEMS = ("cg", "exact")
 
 def _linear_algebra(backend, options, problem):
     """The (factor, trust-region subproblem) pair for a backend; pops its options."""
-    from springfem.lagged import LaggedNewtonCG
-    from springfem.newton import DirectSubproblem
+    from springfem.solvers.lagged import LaggedNewtonCG
+    from springfem.solvers.newton import DirectSubproblem
 
     kind = options.pop("subproblem", SUBPROBLEMS[0])
     if kind not in SUBPROBLEMS:
@@ -251,7 +252,7 @@ def _linear_algebra(backend, options, problem):
     lagged["force_unit"] = _unit(problem)
     factor = _factor(backend, options, problem)
     if backend == "krylov":
-        from springfem import krylov
+        from springfem.solvers import krylov
 
         sub = krylov.SteihaugSubproblem(factor) if kind == "exact" else None
     else:
@@ -262,7 +263,7 @@ def _linear_algebra(backend, options, problem):
 def _factor(backend, options, problem):
     """The factor object of a backend; pops its options."""
     if backend == "krylov":
-        from springfem import krylov
+        from springfem.solvers import krylov
 
         kopts = {k: options.pop(k) for k in ("cg_tol", "cg_maxiter") if k in options}
         if getattr(problem, "constraints", None) is not None and \

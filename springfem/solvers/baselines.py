@@ -7,7 +7,7 @@ Both work on a *problem* in reduced coordinates, the object the solver layer bui
   for ``order=0`` and ``H`` (sparse, (n, n)) is ``None`` for ``order < 2``;
 - ``problem.full(u)`` : ``u`` (n,) -> (N, 3) positions of all nodes.
 
-They return a :class:`~springfem.result.RelaxResult` like :func:`springfem.relax`, with
+They return a :class:`~springfem.solvers.result.RelaxResult` like :func:`springfem.relax`, with
 ``nfactor = 0``, ``backend = "none"`` and the reduced unknowns in ``u``. The history has
 ``nit + 1`` rows: row 0 is the starting point, row ``k`` the state after iteration ``k``;
 ``radius`` and ``shift`` are NaN.
@@ -15,7 +15,7 @@ They return a :class:`~springfem.result.RelaxResult` like :func:`springfem.relax
 Examples
 --------
 >>> import numpy as np
->>> from springfem.baselines import fire, lbfgs
+>>> from springfem.solvers.baselines import fire, lbfgs
 >>> class Bowl:
 ...     n = 2
 ...     def evaluate(self, u, order):

@@ -7,7 +7,7 @@ element node ``j`` sits at ``x[n_j] + s_j1 L1 + s_j2 L2`` for integer shifts ``s
 The builders (:func:`equilateral_cell`, :func:`puckered_cell`, :func:`puckered_symmetric_cell`)
 take lattice sites in axial coordinates (q, r), at ``(q + r / 2, r sqrt(3) / 2) a``, the same
 sites as :mod:`springfem.lattices` (``q = i - floor(j / 2)``, ``r = j``), and use its
-colouring. The energy of a cell and its relaxation are in :mod:`springfem.periodic`.
+colouring. The energy of a cell and its relaxation are in :mod:`springfem.analysis.periodic`.
 
 Examples
 --------

@@ -1,17 +1,16 @@
-"""Checkpoints of long protocols, and the atomic writes and fingerprints they rest on.
+"""Checkpoints of long protocols, and the fingerprints that tell their inputs apart.
 
 A long protocol (hysteresis, springback, continuation) saves its state after every step, so
 that a re-run with the same inputs continues where an interrupted one stopped:
 
 - :func:`resume` opens a protocol's :class:`Checkpoint` and returns the steps saved for the
   same inputs (told apart by :func:`fingerprint`);
-- :meth:`Checkpoint.save` writes one step, through :func:`write_atomic` (write a temporary
-  file, fsync, ``os.replace``): a crash at any moment leaves the whole step or none;
-- :func:`writable_dir` checks, before a run, that a folder can take the files.
+- :meth:`Checkpoint.save` writes one step, through :func:`springfem.io.atomic.write_atomic`
+  (write a temporary file, fsync, ``os.replace``): a crash at any moment leaves the whole
+  step or none.
 
-This module sits below the protocols and the results directory (:mod:`springfem.store`,
-which keeps each task's checkpoint in ``DIR/checkpoints/<task>``); it imports nothing of
-springfem but its errors.
+This module sits below the protocols and the results directory (:mod:`springfem.runs.store`,
+which keeps each task's checkpoint in ``DIR/checkpoints/<task>``).
 """
 
 from __future__ import annotations
@@ -19,24 +18,14 @@ from __future__ import annotations
 import hashlib
 import io
 import json
-import os
 import shutil
-import uuid
 from pathlib import Path
 
 import numpy as np
 
-from springfem.errors import StoreError
+from springfem.io.atomic import write_atomic
 
-__all__ = ["Checkpoint", "resume", "fingerprint", "write_atomic", "writable_dir", "TMP_PREFIX"]
-
-#: Prefix of temporary files; never matches a record (``*.parquet``) or a step file.
-TMP_PREFIX = ".tmp-"
-
-
-# --------------------------------------------------------------------------------------
-# atomic writes, fingerprints
-# --------------------------------------------------------------------------------------
+__all__ = ["Checkpoint", "resume", "fingerprint"]
 
 
 def fingerprint(*parts):
@@ -54,69 +43,6 @@ def fingerprint(*parts):
             h.update(repr(part).encode())
         h.update(b"\0")
     return h.hexdigest()
-
-
-def _write_fd(fd, data):
-    """Write all of ``data`` to file descriptor ``fd`` (the one place bytes hit the disk)."""
-    view = memoryview(data)
-    while view:
-        view = view[os.write(fd, view):]
-
-
-def write_atomic(path, data):
-    """Write ``data`` to ``path`` so that readers see the old file or the whole new one.
-
-    The bytes go to a temporary file in the same folder, which is flushed to disk and then
-    renamed over ``path`` (``os.replace``). On any error (a full disk, say) the temporary
-    file is removed and the error propagates; ``path`` is untouched.
-
-    Parameters
-    ----------
-    path : path-like
-    data : bytes
-    """
-    path = Path(path)
-    tmp = path.with_name(f"{TMP_PREFIX}{path.name}.{uuid.uuid4().hex[:8]}")
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
-    try:
-        try:
-            _write_fd(fd, data)
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-
-
-def writable_dir(path, what="output directory"):
-    """Create ``path`` if needed and check that files can be written there.
-
-    Raises
-    ------
-    StoreError
-        Naming the path, if it is not a directory or a probe file cannot be created (the
-        check works for root too, for whom permission bits say little).
-    """
-    path = Path(path)
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-        probe = path / f"{TMP_PREFIX}probe.{uuid.uuid4().hex[:8]}"
-        probe.write_bytes(b"")
-        probe.unlink()
-    except OSError as err:
-        why = err.strerror or type(err).__name__
-        if isinstance(err, FileExistsError | NotADirectoryError):
-            why = "a file is in the way (not a directory)"
-        raise StoreError(str(path), f"{what} is not writable: {why}") from None
-    return path
-
-
-
-# --------------------------------------------------------------------------------------
-# checkpoints of long protocols
-# --------------------------------------------------------------------------------------
 
 
 class Checkpoint:

@@ -14,7 +14,7 @@ A results directory holds everything a run or a sweep produced::
 map to the same record, whatever order or subset of a sweep runs.
 
 Why one Parquet file per record: a finished task is committed by a single ``os.replace``
-of a complete file (:func:`springfem.checkpoint.write_atomic`: write a temporary file,
+of a complete file (:func:`springfem.io.atomic.write_atomic`: write a temporary file,
 fsync, rename), which is atomic on POSIX file systems. A crash or a SIGKILL at any moment leaves
 either the complete record or no record (plus a temporary file whose name never matches
 ``*.parquet`` and which is removed on the next open), never a half-written record read as
@@ -65,8 +65,10 @@ from pathlib import Path
 
 import numpy as np
 
-from springfem.checkpoint import TMP_PREFIX, Checkpoint, writable_dir, write_atomic
 from springfem.errors import StoreError
+from springfem.io.atomic import TMP_PREFIX, writable_dir, write_atomic
+from springfem.io.checkpoint import Checkpoint
+from springfem.version import __version__
 
 __all__ = ["Store", "StoreError", "BadRecord", "task_id", "scene_digest", "read_records",
            "scalars", "timestamp", "TIMING_FIELDS", "MANIFEST", "FORMAT"]
@@ -334,8 +336,6 @@ class Store:
                                         f"(no {MANIFEST}): use an empty or new directory")
         else:
             commit, dirty = _git_commit()
-            from springfem import __version__
-
             manifest = {"format": FORMAT, "scene": scene, "scene_sha256": digest,
                         "scene_file": None if scene_file is None else str(scene_file),
                         "springfem": __version__, "git_commit": commit, "git_dirty": dirty,

@@ -7,27 +7,64 @@ with :func:`run_relax`, the scene's own relaxation. Every function takes a resol
 
 from __future__ import annotations
 
+import contextlib
+import sys
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from springfem import lattices
-from springfem.constraints import Constraints
-from springfem.model import Model
-from springfem.relax import relax
-from springfem.scene.schema import load_scene, mesh_lattice
+from springfem.energy.constraints import Constraints
+from springfem.energy.model import Model
+from springfem.errors import SceneError
+from springfem.solvers.relaxation import relax
 
-__all__ = ["build", "build_lattice", "relax_options", "bending_options", "constraints",
-           "build_parts", "run_relax", "relax_summary", "Outcome", "Counter", "summary_head"]
+__all__ = ["Scene", "resolved", "mesh_lattice", "build", "build_lattice", "relax_options",
+           "bending_options", "constraints", "build_parts", "run_relax", "relax_summary",
+           "Outcome", "Counter", "summary_head"]
+
+
+class Scene(dict):
+    """A resolved scene: one dict per table (a plain, TOML-able dict).
+
+    :func:`springfem.scene.load_scene` returns it, and the functions that take a scene use
+    it as it is. ``mesh`` holds the lattice read from a ``[lattice] file`` (unit stiffness),
+    so that the file is read once.
+    """
+
+    mesh = None
+
+
+def resolved(scene):
+    """``scene`` itself if it is a resolved :class:`Scene`, else a TypeError saying so."""
+    if not isinstance(scene, Scene):
+        raise TypeError(f"expected a scene resolved by springfem.scene.load_scene, got "
+                        f"{type(scene).__name__}")
+    return scene
+
+
+def mesh_lattice(spec):
+    """The lattice of a ``[lattice] file`` (its own stiffnesses); SceneError if unreadable."""
+    path = spec["file"]
+    try:
+        # meshio prints failed format guesses to stdout (keep stdout clean for --json) and
+        # calls sys.exit(1) when no reader works
+        with contextlib.redirect_stdout(sys.stderr):
+            return lattices.from_mesh(path, a=spec.get("a"))
+    except (Exception, SystemExit) as err:  # meshio's ReadError, lattices' ValueError
+        why = "meshio cannot read it" if isinstance(err, SystemExit) else (
+            f"{type(err).__name__}: {err}")
+        raise SceneError("[lattice] file", f"cannot use mesh {path}: {why}") from None
 
 
 def build_lattice(scene):
     """The lattice a scene declares, stiffnesses scaled by ``[energy] k``.
 
     Edge springs are not included: their rest lengths need the relaxed sheet, so
-    :func:`build` adds them. A mesh lattice is the one :func:`load_scene` read.
+    :func:`build` adds them. A mesh lattice is the one :func:`springfem.scene.load_scene`
+    read.
     """
-    s = load_scene(scene)
+    s = resolved(scene)
     spec, k = s["lattice"], s["energy"]["k"]
     typ = spec["type"]
     if typ == "mesh":
@@ -54,10 +91,11 @@ def relax_options(scene, callback=None):
 
     Examples
     --------
-    >>> relax_options({"solver": {"method": "flow", "maxiter": 50}})["maxiter"]
+    >>> from springfem.scene import load_scene
+    >>> relax_options(load_scene({"solver": {"method": "flow", "maxiter": 50}}))["maxiter"]
     50
     """
-    solver = load_scene(scene)["solver"]
+    solver = resolved(scene)["solver"]
     opts = {"method": solver["method"], "gtol": solver["gtol"], "maxiter": solver["maxiter"]}
     if solver.get("gtol_abs") is not None:
         opts["gtol_abs"] = solver["gtol_abs"]
@@ -72,14 +110,14 @@ def relax_options(scene, callback=None):
 
 
 def bending_options(scene):
-    """``bending``, ``C`` and ``k_theta`` of :class:`~springfem.model.Model` for a scene."""
-    energy = load_scene(scene)["energy"]
+    """``bending``, ``C`` and ``k_theta`` of :class:`~springfem.energy.model.Model` for a scene."""
+    energy = resolved(scene)["energy"]
     bending = None if energy["bending"] == "none" else energy["bending"]
     return {"bending": bending, "C": energy.get("C"), "k_theta": energy.get("k_theta")}
 
 
 def _load_terms(loads, n):
-    from springfem import potentials
+    from springfem.energy import potentials
 
     terms = []
     if loads["forces"]:
@@ -96,8 +134,8 @@ def _load_terms(loads, n):
 
 
 def constraints(scene):
-    """The :class:`~springfem.constraints.Constraints` of ``[constraints]``, or None."""
-    spec = load_scene(scene)["constraints"]
+    """The :class:`~springfem.energy.constraints.Constraints` of ``[constraints]``, or None."""
+    spec = resolved(scene)["constraints"]
     if not any(spec.values()):
         return None
     return Constraints(
@@ -113,7 +151,7 @@ def build_parts(scene, callback=None):
 
     Parameters
     ----------
-    scene : Scene, path or mapping
+    scene : Scene
     callback : callable, optional
         Passed to the reference relaxation (with ``[energy] edge_springs > 0``).
 
@@ -121,12 +159,12 @@ def build_parts(scene, callback=None):
     -------
     tuple
         ``(lattice, model, constraints, x0, reference)``: as :func:`build`, and the
-        :class:`~springfem.result.RelaxResult` of the sheet relaxed without its edge
+        :class:`~springfem.solvers.result.RelaxResult` of the sheet relaxed without its edge
         springs (None without edge springs).
     """
-    from springfem.starts import flat_start, relaxed_flat
+    from springfem.solvers.starts import flat_start, relaxed_flat
 
-    s = load_scene(scene)
+    s = resolved(scene)
     lat = build_lattice(s)
     e, start = s["energy"], s["start"]
     bend = bending_options(s)
@@ -150,7 +188,7 @@ def build(scene):
 
     Parameters
     ----------
-    scene : path, mapping or resolved scene
+    scene : Scene
 
     Returns
     -------
@@ -166,7 +204,9 @@ def build(scene):
     Examples
     --------
     >>> import springfem
-    >>> lat, model, cons, x0 = build({"lattice": {"type": "random", "rows": 4, "cols": 4}})
+    >>> from springfem.scene import load_scene
+    >>> scene = load_scene({"lattice": {"type": "random", "rows": 4, "cols": 4}})
+    >>> lat, model, cons, x0 = build(scene)
     >>> springfem.relax(model, x0, constraints=cons).converged
     True
     """
@@ -174,7 +214,7 @@ def build(scene):
 
 
 def relax_summary(res):
-    """The JSON-able numbers of a :class:`~springfem.result.RelaxResult`."""
+    """The JSON-able numbers of a :class:`~springfem.solvers.result.RelaxResult`."""
     return {"energy": float(res.energy), "grad_norm": float(res.grad_norm), "nit": int(res.nit),
             "nfactor": int(res.get("nfactor", 0)), "converged": bool(res.converged),
             "status": int(res.status), "message": str(res.message), "method": str(res.method),
@@ -204,7 +244,7 @@ def run_relax(scene, callback=None):
 
     Parameters
     ----------
-    scene : Scene, path or mapping
+    scene : Scene
     callback : callable, optional
         Passed to every relaxation.
 
@@ -215,7 +255,7 @@ def run_relax(scene, callback=None):
         springs also ``reference_energy`` and ``reference_converged``), the lattice and
         model of :func:`build`, the relaxed positions (N, 3).
     """
-    s = load_scene(scene)
+    s = resolved(scene)
     lat, model, cons, x0, reference = build_parts(s, callback)
     res = relax(model, x0, constraints=cons, **relax_options(s, callback))
     out = relax_summary(res)

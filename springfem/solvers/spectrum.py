@@ -2,11 +2,11 @@
 
 - :func:`lowest_modes`: the lowest eigenpairs, by dense ``scipy.linalg.eigh`` for small
   matrices and by sparse shift-invert Lanczos (``scipy.sparse.linalg.eigsh``, the shifted
-  matrix factorised by :mod:`springfem.linalg`) for large ones;
+  matrix factorised by :mod:`springfem.solvers.linalg`) for large ones;
 - :func:`largest_eigenvalue`: the largest eigenvalue (Lanczos from a seeded start; dense
   for tiny matrices).
 
-Used by the floppy-mode analysis (:mod:`springfem.modes`, which re-exports both), by the
+Used by the floppy-mode analysis (:mod:`springfem.analysis.modes`, which re-exports both), by the
 Newton solver's saddle test and by the continuation protocol. Eigenvalues of a Hessian are
 in units of k (energy per length squared).
 """
@@ -18,7 +18,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from springfem import linalg
+from springfem.solvers import linalg
 
 __all__ = ["lowest_modes", "largest_eigenvalue", "DENSE_MAX"]
 
@@ -166,7 +166,7 @@ def lowest_modes(H, k=None, tol=None, *, n_above=0, dense_max=DENSE_MAX, backend
         Matrices with ``n <= dense_max`` are diagonalised by dense ``scipy.linalg.eigh``
         (all eigenpairs with ``tol``, a subset with ``k``); larger ones (or all with
         ``dense_max=0``) by shift-invert Lanczos: ``eigsh(H, k, sigma=-s, which="LM",
-        OPinv=(H + s I)^-1)`` with ``H + s I`` factorised by :mod:`springfem.linalg`, s the
+        OPinv=(H + s I)^-1)`` with ``H + s I`` factorised by :mod:`springfem.solvers.linalg`, s the
         smallest of ``1e-8 g, 1e-6 g, ...`` (g the largest absolute row sum of H) for which
         the factorisation succeeds, so that every eigenvalue exceeds ``-s`` and the ones
         nearest ``-s`` are the lowest. With ``tol`` the sparse search asks for 16, 32, 64,

@@ -6,9 +6,9 @@ import warnings
 
 import numpy as np
 
-from springfem.assembly import Assembler, Term
-from springfem.contact import contact_kernel
-from springfem.terms import sheet_terms
+from springfem.energy.assembly import Assembler, Term
+from springfem.energy.contact import contact_kernel
+from springfem.energy.terms import sheet_terms
 
 __all__ = ["Model", "BENDING"]
 
@@ -29,7 +29,7 @@ class Model:
         ``1/2 k_theta (theta - theta0)^2``. None or ``"none"``: no hinges are built.
     C : float, optional
         Paper-hinge constant in units of k a^2. Default ``k a^2 / 3000``
-        (:mod:`springfem.terms`) with ``k`` the mean stiffness of the mesh-edge springs and
+        (:mod:`springfem.energy.terms`) with ``k`` the mean stiffness of the mesh-edge springs and
         ``a`` the lattice spacing.
     k_theta : float or array_like of shape (H,), optional
         Dihedral-hinge stiffness (units of k a^2 per rad^2). Default 1e-3 k a^2.
@@ -37,10 +37,10 @@ class Model:
         Dihedral rest angles (rad). Default: the angles of ``lattice.points``.
     offset : float
         The 1.1 of the paper hinge.
-    terms : sequence of springfem.assembly.Term
-        Extra terms (external potentials, point forces; see :mod:`springfem.potentials`).
-    contact : springfem.contact.Contact, optional
-        Repulsion between non-bonded nodes closer than its range (:mod:`springfem.contact`).
+    terms : sequence of springfem.energy.assembly.Term
+        Extra terms (external potentials, point forces; see :mod:`springfem.energy.potentials`).
+    contact : springfem.energy.contact.Contact, optional
+        Repulsion between non-bonded nodes closer than its range (:mod:`springfem.energy.contact`).
         Its pairs are searched at every evaluation; when a new pair comes into range the
         assembly pattern is rebuilt with the union of all pairs found so far (``assembler``
         is then a new object, and ``pattern_version`` grows by one).
@@ -88,7 +88,7 @@ class Model:
                      contact=self.contact)
 
     def with_contact(self, contact):
-        """The same model with ``contact`` (a :class:`springfem.contact.Contact` or None)."""
+        """The same model with ``contact`` (a :class:`springfem.energy.contact.Contact` or None)."""
         return Model(self.lattice, self.bending, C=self.C, k_theta=self.k_theta,
                      theta0=self.theta0, terms=self.extra_terms, contact=contact)
 

@@ -1,7 +1,7 @@
 """Trust-region Newton: the driver, and the exact shifted-Cholesky subproblem.
 
-The driver takes the subproblem as an object. By default (:mod:`springfem.relax`) it is
-:class:`springfem.lagged.LaggedNewtonCG`, Steihaug-Toint PCG on the current Hessian in the
+The driver takes the subproblem as an object. By default (:mod:`springfem.solvers.relaxation`) it is
+:class:`springfem.solvers.lagged.LaggedNewtonCG`, Steihaug-Toint PCG on the current Hessian in the
 norm of a lagged factor; :class:`DirectSubproblem` here solves ``(H + lambda I) p = -g``
 exactly at every iteration (Nocedal & Wright, *Numerical Optimization*, 2nd ed., section
 4.3): ``lambda`` is the smallest shift, starting from a tiny floor that regularises the
@@ -25,9 +25,9 @@ import warnings
 
 import numpy as np
 
-from springfem.linalg import NotPositiveDefinite
-from springfem.result import History, RelaxResult
-from springfem.spectrum import lowest_modes
+from springfem.solvers.linalg import NotPositiveDefinite
+from springfem.solvers.result import History, RelaxResult
+from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["newton", "DirectSubproblem"]
 
@@ -42,7 +42,7 @@ class DirectSubproblem:
 
     Parameters
     ----------
-    factor : springfem.linalg.CholmodFactor or ScipyFactor
+    factor : springfem.solvers.linalg.CholmodFactor or ScipyFactor
         Reused across calls (symbolic analysis once per pattern).
     max_factor : int
         Factorisations allowed per subproblem; then the best step found is taken (scaled onto
@@ -149,14 +149,14 @@ def negative_curvature(H, subproblem, noise=0.0):
     (e.g. an exactly flat frustrated sheet, whose gradient has no out-of-plane part) is not
     reported as a minimum. With a direct factorisation: H + floor I is factorised (one
     factorisation), and only if that fails is the lowest eigenvector computed
-    (:func:`springfem.spectrum.lowest_modes`). With the Krylov backend: a seeded LOBPCG estimate
-    of the lowest eigenpair.
+    (:func:`springfem.solvers.spectrum.lowest_modes`). With the Krylov backend: a seeded LOBPCG
+    estimate of the lowest eigenpair.
 
     Parameters
     ----------
     H : scipy.sparse.csr_matrix, shape (n, n)
-    subproblem : DirectSubproblem, springfem.lagged.LaggedNewtonCG or
-        springfem.krylov.SteihaugSubproblem (``direct`` says whether its factor factorises)
+    subproblem : DirectSubproblem, springfem.solvers.lagged.LaggedNewtonCG or
+        springfem.solvers.krylov.SteihaugSubproblem (``direct`` says whether its factor factorises)
     noise : float
         Curvature that residual forces of the size of the gradient tolerance can create
         (about ``gtol / a``, units of k): eigenvalues above ``-SADDLE_NOISE * noise`` (and
@@ -213,11 +213,11 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
 
     Parameters
     ----------
-    problem : springfem.constraints.Problem
+    problem : springfem.energy.problem.Problem
         Provides ``evaluate(u, order)``, ``full(u)``, ``n`` and ``scale`` (typical length).
     u0 : ndarray, shape (n,)
         Start (reduced unknowns).
-    subproblem : DirectSubproblem, springfem.lagged.LaggedNewtonCG or SteihaugSubproblem
+    subproblem : DirectSubproblem, springfem.solvers.lagged.LaggedNewtonCG or SteihaugSubproblem
         ``solve(H, g, radius) -> (p, hits_boundary, shift)``, ``nfactor`` and optionally
         ``norm(p)``, the norm in which the trust region is measured (default Euclidean).
     gtol : float

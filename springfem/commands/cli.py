@@ -4,7 +4,7 @@
   runs the scene's protocol (see ``docs/scenes.md``) and prints a short summary, or with
   ``--json`` exactly one JSON object on stdout; ``--print-scene`` prints the fully resolved
   scene as TOML instead; ``--results DIR`` also keeps the result in a results directory
-  (:mod:`springfem.store`); ``--max-memory GB`` overrides the memory check (a scene
+  (:mod:`springfem.runs.store`); ``--max-memory GB`` overrides the memory check (a scene
   estimated to need more than the available memory is refused before it starts).
 - ``springfem demo [--out DIR] [--quiet]`` shapes a 7 x 7 puckered sheet onto a cylinder and
   writes ``demo.vtu`` and ``demo.png``.
@@ -24,14 +24,14 @@ import math
 import sys
 import warnings
 
-from springfem import __version__
-from springfem.checkpoint import writable_dir
 from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail, warning
 from springfem.errors import InputError
-from springfem.memory import check_scene
-from springfem.progress import Progress
+from springfem.io.atomic import writable_dir
+from springfem.runs.memory import check_scene
+from springfem.runs.progress import Progress
+from springfem.runs.sweep import stored_run
 from springfem.scene import dumps_scene, load_scene, protocol, run_scene
-from springfem.sweep import stored_run
+from springfem.version import __version__
 
 __all__ = ["main", "DEMO_SCENE", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE"]
 

@@ -4,9 +4,9 @@ A sweep is a scene plus parameters, each a dotted scene path and a list of value
 (:func:`parse_param`: ``lattice.seed=0:15`` is ``range(0, 15)``, ``lattice.size=4,6,8`` a
 list). Every combination (:func:`expand`, the first parameter varying slowest) is one task,
 validated before anything runs (:func:`plan`) and run by :func:`run_task`, serially or on a
-Dask cluster through :class:`~springfem.executor.DaskExecutor`; every finished task is one
-record of a :class:`springfem.store.Store`. Re-running a sweep into the same directory runs only the
-tasks without a record.
+Dask cluster through :class:`~springfem.runs.executor.DaskExecutor`; every finished task is one
+record of a :class:`springfem.runs.store.Store`. Re-running a sweep into the same directory runs
+only the tasks without a record.
 
 Parallel results equal serial ones record for record: a task is a pure function of its
 resolved scene (seeded, no shared state), run in a process of its own, and its files are
@@ -14,8 +14,8 @@ written in a temporary folder and shipped back with the result, so the workers n
 shared file system with the process that writes the store (checkpoints of long protocols
 do use ``DIR/checkpoints``: on a cluster, put DIR on a shared file system to resume them).
 
-:class:`~springfem.executor.DaskExecutor` (:mod:`springfem.executor`, re-exported here with
-:class:`~springfem.errors.SchedulerError` and :data:`CONNECT_TIMEOUT`) runs the tasks on a
+:class:`~springfem.runs.executor.DaskExecutor` (:mod:`springfem.runs.executor`, re-exported here
+with :class:`~springfem.errors.SchedulerError` and :data:`CONNECT_TIMEOUT`) runs the tasks on a
 Dask scheduler.
 """
 
@@ -32,12 +32,12 @@ import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
-from springfem.checkpoint import write_atomic
-from springfem.ensemble import grid
 from springfem.errors import SceneError, SchedulerError
-from springfem.executor import CONNECT_TIMEOUT, DaskExecutor
+from springfem.io.atomic import write_atomic
+from springfem.runs.ensemble import grid
+from springfem.runs.executor import CONNECT_TIMEOUT, DaskExecutor
+from springfem.runs.store import Store, task_id, timestamp
 from springfem.scene import TABLES, load_scene, run_scene
-from springfem.store import Store, task_id, timestamp
 
 __all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
            "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT", "stored_run"]
@@ -247,7 +247,7 @@ def run_task(task, checkpoint=None):
     task : dict
         An entry of :func:`plan` (``task``, ``params``, ``scene``).
     checkpoint : str, optional
-        Checkpoint folder of the long protocols (:meth:`springfem.store.Store.checkpoint`).
+        Checkpoint folder of the long protocols (:meth:`springfem.runs.store.Store.checkpoint`).
 
     Returns
     -------
@@ -301,9 +301,9 @@ def prepare(scene, params, out, *, max_memory=None):
     params : dict
         Dotted key -> list of values (:func:`parse_param`).
     out : path-like
-        The results directory (:class:`springfem.store.Store`).
+        The results directory (:class:`springfem.runs.store.Store`).
     max_memory : float, optional
-        Bytes one task may use (:func:`springfem.memory.check_scene`; default the
+        Bytes one task may use (:func:`springfem.runs.memory.check_scene`; default the
         available memory).
 
     Returns
@@ -320,7 +320,7 @@ def prepare(scene, params, out, *, max_memory=None):
     """
     t0, started = time.perf_counter(), timestamp()
     raw, scene_file, tasks = plan(scene, params)
-    from springfem.memory import check_scene
+    from springfem.runs.memory import check_scene
 
     for t in tasks:
         check_scene(t["scene"], max_memory)

@@ -1,9 +1,10 @@
-"""Constraints that remove coordinates from the unknowns, and the reduced problem solvers see.
+"""The reduced problem the solvers minimise: a model restricted by its constraints.
 
-Nodes can be fixed, held on a line or on a plane through their start position, or held at a
-prescribed position. The positions are written ``x = x_base + T u`` with ``T`` a sparse
-(3N, n) matrix with orthonormal columns (one 3 x d block per node, d = 3, 2, 1 or 0), so the
-constraints hold to round-off and the reduced Hessian is ``T^T H T``.
+The positions are written ``x = x_base + T u`` with ``T`` a sparse (3N, n) matrix with
+orthonormal columns (one 3 x d block per node, d = 3, 2, 1 or 0), so the constraints hold to
+round-off, the reduced gradient is ``T^T g`` and the reduced Hessian ``T^T H T``. When every
+constrained node is fully held, ``T`` is a selection of coordinates and the reduced Hessian is
+read from the full one's data through a cached index map.
 """
 
 from __future__ import annotations
@@ -11,68 +12,9 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["Constraints", "Problem"]
+from springfem.energy.constraints import Constraints
 
-
-class Constraints:
-    """Declarative node constraints.
-
-    Parameters
-    ----------
-    fixed : iterable of int
-        Nodes held at their start positions.
-    lines : dict {int: array_like (3,)}, optional
-        Nodes that move only along the given direction through their start position.
-    planes : dict {int: array_like (3,)}, optional
-        Nodes that move only in the plane with the given normal through their start position.
-    prescribed : dict {int: array_like (3,)}, optional
-        Nodes held at the given positions (units of length).
-    """
-
-    def __init__(self, fixed=(), lines=None, planes=None, prescribed=None):
-        self.fixed = sorted({int(i) for i in np.atleast_1d(np.asarray(fixed, dtype=np.int64))})
-        self.lines = {int(i): unit_vector(v, f"line direction of node {i}")
-                      for i, v in (lines or {}).items()}
-        self.planes = {int(i): unit_vector(v, f"plane normal of node {i}")
-                       for i, v in (planes or {}).items()}
-        self.prescribed = {int(i): np.asarray(v, dtype=float)
-                           for i, v in (prescribed or {}).items()}
-        groups = [set(self.fixed), set(self.lines), set(self.planes), set(self.prescribed)]
-        seen = set()
-        for g in groups:
-            both = seen & g
-            if both:
-                raise ValueError(f"nodes {sorted(both)[:10]} carry more than one constraint")
-            seen |= g
-        for i, p in self.prescribed.items():
-            if p.shape != (3,) or not np.all(np.isfinite(p)):
-                raise ValueError(f"prescribed position of node {i} must be a finite 3-vector")
-
-    @property
-    def nodes(self):
-        """All constrained nodes, sorted."""
-        return sorted(set(self.fixed) | set(self.lines) | set(self.planes) | set(self.prescribed))
-
-    @property
-    def empty(self):
-        """True when nothing is constrained."""
-        return not self.nodes
-
-    @property
-    def selection_only(self):
-        """True when every constrained node is fully held (fixed or prescribed)."""
-        return not self.lines and not self.planes
-
-
-def unit_vector(v, name):
-    """``v`` normalised, or a ValueError naming ``name`` unless it is a finite non-zero 3-vector."""
-    v = np.asarray(v, dtype=float)
-    n = np.linalg.norm(v)
-    if v.shape != (3,) or not np.isfinite(n) or n == 0:
-        raise ValueError(f"{name} must be a non-zero 3-vector, got {v.tolist()!r}")
-    return v / n
-
-
+__all__ = ["Problem"]
 
 
 def _complement_basis(normal):
