@@ -15,6 +15,7 @@ from __future__ import annotations
 import ast
 import importlib
 import pkgutil
+import re
 from pathlib import Path
 
 import pytest
@@ -222,3 +223,15 @@ def test_no_package_attribute_shadows_its_submodule(name):
             value = vars(package)[info.name]
             assert getattr(value, "__name__", None) == f"{name}.{info.name}", \
                 f"{name}.{info.name} is {value!r}, not the submodule"
+
+
+def test_the_readme_layout_lists_every_package_in_layer_order():
+    text = (ROOT / "README.md").read_text().split("## Layout", 1)[1].split("\n## ", 1)[0]
+    rows = [re.findall(r"`(springfem(?:\.\w+)?)`", line.split("|")[1])
+            for line in text.splitlines() if line.startswith("| `springfem")]
+    listed = [name for row in rows for name in row]
+    top = {m for m in _packages() if m.count(".") == 1} | (TOP_LEVEL - {"springfem",
+                                                                         "springfem.__main__"})
+    assert set(listed) == top
+    order = [layer_of(name)[0] for name in listed]
+    assert order == sorted(order), list(zip(listed, order))
