@@ -1,4 +1,4 @@
-"""`springfem reproduce` in --quick form: the physics of issue #5 and files that agree."""
+"""`springfem reproduce` in --quick form: the study's physics, and files that agree."""
 
 import contextlib
 import io

@@ -1,4 +1,4 @@
-"""Stability suite (issue 6, section 3), fast cases: converge and agree, or fail loudly."""
+"""Stability suite, fast cases: stiff and extreme inputs converge and agree, or fail loudly."""
 
 import csv
 
