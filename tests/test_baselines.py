@@ -170,8 +170,8 @@ def check_converged(problem, res, gtol, method):
 
 def test_spring_network_known_minimum():
     problem, u0, Y = triangle_patch()
-    r_lb = lbfgs(problem, u0, gtol=1e-10)
-    r_fi = fire(problem, u0, gtol=1e-8)
+    r_lb = lbfgs(problem, u0, gtol_abs=1e-10)
+    r_fi = fire(problem, u0, gtol_abs=1e-8)
     check_converged(problem, r_lb, 1e-10, "lbfgs")
     check_converged(problem, r_fi, 1e-8, "fire")
     Y3 = np.column_stack([Y, np.zeros(len(Y))])
@@ -182,8 +182,8 @@ def test_spring_network_known_minimum():
 
 def test_frustrated_network_same_minimum(patch):
     problem, u0 = patch
-    r_lb = lbfgs(problem, u0, gtol=1e-8)
-    r_fi = fire(problem, u0, gtol=1e-8)
+    r_lb = lbfgs(problem, u0, gtol_abs=1e-8)
+    r_fi = fire(problem, u0, gtol_abs=1e-8)
     check_converged(problem, r_lb, 1e-8, "lbfgs")
     check_converged(problem, r_fi, 1e-8, "fire")
     assert r_lb.energy > 1e-4  # prestressed: the minimum is not the trivial E = 0
@@ -196,16 +196,16 @@ def test_lbfgs_energy_roundoff_floor(patch):
     # L-BFGS-B line search fails near |g| ~ 5e-10: it must say so (status 2), not claim
     # convergence, and not stop early on the relative energy decrease.
     problem, u0 = patch
-    res = lbfgs(problem, u0, gtol=1e-12)
+    res = lbfgs(problem, u0, gtol_abs=1e-12)
     assert res.status == 2 and not res.converged
     assert res.message.startswith(RelaxResult.STATUS_MESSAGES[2]) and "L-BFGS-B" in res.message
     assert 1e-12 < res.grad_norm < 1e-8
     # FIRE uses the energy only for the record, so it goes lower.
-    assert fire(problem, u0, gtol=1e-10).converged
+    assert fire(problem, u0, gtol_abs=1e-10).converged
 
 
 def test_rosenbrock_lbfgs():
-    res = lbfgs(Rosenbrock(), np.array([-1.2, 1.0]), gtol=1e-10)
+    res = lbfgs(Rosenbrock(), np.array([-1.2, 1.0]), gtol_abs=1e-10)
     assert res.converged and res.grad_norm <= 1e-10
     # Default scipy ftol would stop around |g| ~ 1e-5; reaching 1e-10 shows it is off.
     np.testing.assert_allclose(res.u, [1.0, 1.0], atol=1e-8)
@@ -213,7 +213,7 @@ def test_rosenbrock_lbfgs():
 
 
 def test_rosenbrock_fire():
-    res = fire(Rosenbrock(), np.array([-1.2, 1.0]), gtol=1e-8)
+    res = fire(Rosenbrock(), np.array([-1.2, 1.0]), gtol_abs=1e-8)
     assert res.converged, res.message
     np.testing.assert_allclose(res.u, [1.0, 1.0], atol=1e-6)
 
@@ -221,7 +221,7 @@ def test_rosenbrock_fire():
 @pytest.mark.parametrize("method, maxiter", [("lbfgs", 3), ("fire", 20)])
 def test_maxiter_stop(patch, method, maxiter):
     problem, u0 = patch
-    res = METHODS[method](problem, u0, gtol=1e-10, maxiter=maxiter)
+    res = METHODS[method](problem, u0, gtol_abs=1e-10, maxiter=maxiter)
     assert not res.converged
     assert res.status == 1 and res.message.startswith(RelaxResult.STATUS_MESSAGES[1])
     assert res.nit == maxiter and len(res.history) == maxiter + 1
@@ -251,7 +251,7 @@ def test_history(patch, method):
     problem, u0 = patch
     calls = []
     hist = History()
-    res = METHODS[method](problem, u0, gtol=1e-8, callback=calls.append, history=hist)
+    res = METHODS[method](problem, u0, gtol_abs=1e-8, callback=calls.append, history=hist)
     assert res.history is hist
     assert len(calls) == res.nit and len(hist) == res.nit + 1  # row 0 is the start
     h = hist.as_dict()
@@ -264,9 +264,9 @@ def test_history(patch, method):
 
 def test_converged_start_takes_no_step(patch):
     problem, u0 = patch
-    u = lbfgs(problem, u0, gtol=1e-11).u
+    u = lbfgs(problem, u0, gtol_abs=1e-11).u
     for f in METHODS.values():
-        res = f(problem, u, gtol=1e-8)
+        res = f(problem, u, gtol_abs=1e-8)
         assert res.status == 0 and res.nit == 0 and len(res.history) == 1
         np.testing.assert_array_equal(res.u, u)
 
@@ -300,11 +300,11 @@ def test_nonfinite_midrun_status_4(patch, method):
 def test_fire_dt_argument(patch):
     # An explicit dt is used: a far too small one cannot converge in the same budget.
     problem, u0 = patch
-    assert fire(problem, u0, gtol=1e-8, maxiter=1000).converged
-    res = fire(problem, u0, gtol=1e-8, maxiter=1000, dt=1e-4, dt_max=1e-4)
+    assert fire(problem, u0, gtol_abs=1e-8, maxiter=1000).converged
+    res = fire(problem, u0, gtol_abs=1e-8, maxiter=1000, dt=1e-4, dt_max=1e-4)
     assert res.status == 1
     # Without a Hessian the default dt is 0.1, which suits unit springs.
-    assert fire(NoHessian(problem), u0, gtol=1e-8, maxiter=1000).converged
+    assert fire(NoHessian(problem), u0, gtol_abs=1e-8, maxiter=1000).converged
     with pytest.raises(ValueError, match="dt"):
         fire(problem, u0, dt=-1.0)
 
@@ -334,6 +334,6 @@ def fire_reference(problem, u, dt, nsteps):
 @pytest.mark.parametrize("dt", [0.05, 0.3])  # 0.3: dt_max = 3 is unstable, so F4 resets occur
 def test_fire_matches_reference(patch, dt):
     problem, u0 = patch
-    res = fire(problem, u0, gtol=0.0, maxiter=60, dt=dt)
+    res = fire(problem, u0, gtol_abs=0.0, maxiter=60, dt=dt)
     assert res.status == 1
     np.testing.assert_allclose(res.u, fire_reference(problem, u0, dt, 60), rtol=0, atol=1e-12)

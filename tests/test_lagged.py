@@ -178,41 +178,35 @@ def test_default_newton_reaches_a_minimum_in_fewer_factorisations(sheet):
     assert cg.nsolve > cg.nfactor
 
 
-def test_subproblem_option_reaches_the_driver(sheet, monkeypatch):
-    from springfem.solvers import newton as newton_module
+def test_subproblem_option_reaches_the_driver(sheet, method_calls):
+    from springfem.energy.problem import Problem
+    from springfem.solvers.methods import factor_and_subproblem
 
-    seen = []
-    real = newton_module.newton
-
-    def spy(problem, u0, subproblem, **kw):
-        seen.append(type(subproblem).__name__)
-        return real(problem, u0, subproblem, **kw)
-
-    monkeypatch.setattr(newton_module, "newton", spy)
     _, model, x0 = sheet
-    for kind, backend in (("exact", DIRECT), ("cg", DIRECT), ("exact", "krylov"),
-                          ("cg", "krylov")):
+    cases = (("exact", DIRECT), ("cg", DIRECT), ("exact", "krylov"), ("cg", "krylov"))
+    made = []
+    for kind, backend in cases:
         springfem.relax(model, x0, subproblem=kind, backend=backend, maxiter=1)
-    assert seen == ["DirectSubproblem", "LaggedNewtonCG", "SteihaugSubproblem",
+        made.append(type(factor_and_subproblem(backend, {"subproblem": kind},
+                                               Problem(model, x0))[1]).__name__)
+    assert [(c["subproblem"], c["backend"]) for c in method_calls] == list(cases)
+    assert made == ["DirectSubproblem", "LaggedNewtonCG", "SteihaugSubproblem",
                     "LaggedNewtonCG"]
     with pytest.raises(ValueError, match="subproblem"):
         springfem.relax(model, x0, subproblem="dogleg")
 
 
-def test_refresh_and_cg_iterations_options_reach_the_subproblem(sheet, monkeypatch):
-    from springfem.solvers import newton as newton_module
+def test_refresh_and_cg_iterations_options_reach_the_subproblem(sheet, method_calls):
+    from springfem.energy.problem import Problem
+    from springfem.solvers.methods import factor_and_subproblem
 
-    seen = []
-    real = newton_module.newton
-
-    def spy(problem, u0, subproblem, **kw):
-        seen.append((subproblem.refresh, subproblem.maxiter))
-        return real(problem, u0, subproblem, **kw)
-
-    monkeypatch.setattr(newton_module, "newton", spy)
     _, model, x0 = sheet
     springfem.relax(model, x0, refresh=7, cg_iterations=11, maxiter=1)
-    assert seen == [(7, 11)]
+    (call,) = method_calls
+    assert (call["refresh"], call["cg_iterations"]) == (7, 11)
+    _, sub = factor_and_subproblem(DIRECT, {"refresh": 7, "cg_iterations": 11},
+                                   Problem(model, x0))
+    assert (sub.refresh, sub.maxiter) == (7, 11)
 
 
 # -- plbfgs ------------------------------------------------------------------------------

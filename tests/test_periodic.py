@@ -443,7 +443,7 @@ def test_relax_takes_a_prebuilt_periodic_problem(backend):
                                escape_saddles=False)
     pr2 = P.PeriodicProblem(cell, x0, box="free")
     wired = newton(pr2, np.zeros(pr2.n), DirectSubproblem(linalg.make_factor(backend)),
-                   gtol=1e-10, maxiter=1000, escape_saddles=False)
+                   gtol_abs=1e-10, maxiter=1000, escape_saddles=False)
     assert by_cell.converged and by_cell.nit > 2
     for res in (by_relax, wired):
         assert res.nit == by_cell.nit and res.nfactor == by_cell.nfactor

@@ -25,6 +25,7 @@ from springfem.scene import (
     run_scene,
 )
 from springfem.solvers import linalg
+from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import MAXITER
 from springfem.solvers.starts import flat_start
 
@@ -34,15 +35,18 @@ DOCS = ROOT / "docs" / "scenes.md"
 DISK = ROOT / "meshes" / "disk.msh"
 BACKEND = "cholmod" if linalg.have_cholmod() else "scipy"
 
-# The defaults of the contract (issue 3, section 3a) for a scene that declares nothing.
+# The defaults of the scene contract for a scene that declares nothing.
 MINIMAL = {
     "lattice": {"type": "random", "rows": 8, "cols": 8, "a": 1.0, "spread": 0.1, "seed": 0},
     "energy": {"k": 1.0, "edge_springs": 0.0, "bending": "none"},
     "start": {"noise": 1e-3, "seed": 0},
     "constraints": {"fixed": [], "lines": [], "planes": [], "prescribed": []},
     "loads": {"forces": [], "radial": None, "wall": None},
-    "solver": {"method": "newton", "backend": BACKEND, "subproblem": None, "gtol": 1e-10,
-               "gtol_abs": None, "maxiter": 1000, "radius": None, "require_converged": False},
+    "solver": {"method": "newton", "backend": BACKEND, "gtol": 1e-10, "gtol_abs": None,
+               "maxiter": 1000, "radius": None, "max_radius": None, "subproblem": None,
+               "refresh": None, "cg_iterations": None, "escape_saddles": True,
+               "ordering": None, "cg_tol": None, "cg_maxiter": None,
+               "require_converged": False},
     "protocol": {"type": "relax"},
     "output": {"vtu": None, "png": None, "pvd": None},
 }
@@ -107,7 +111,8 @@ def test_variant_defaults():
                                  "eta": "nearest", "fit": "least-squares"}
     assert shape["solver"]["method"] == "flow"
     assert shape["solver"]["maxiter"] == MAXITER["flow"] == 20_000
-    assert shape["solver"]["tol"] == 1e-5 and "radius" not in shape["solver"]
+    assert shape["solver"]["tol"] == 1e-5 and shape["solver"]["radius"] is None
+    assert "escape_saddles" not in shape["solver"]  # a newton option
     explicit = load_scene({"protocol": {"type": "shape"}, "solver": {"method": "newton"}})
     assert explicit["solver"]["method"] == "newton"
     mesh = load_scene({"lattice": {"type": "mesh", "file": str(DISK)}})
@@ -132,7 +137,7 @@ def test_documentation_lists_exactly_the_keys():
     documented = documented_keys()
     assert set(documented) == set(TABLES)
     resolved = {name: set() for name in TABLES}
-    for scene in VARIANTS:
+    for scene in VARIANTS + [{"solver": {"method": m}} for m in METHODS]:
         for name, table in load_scene(scene).items():
             resolved[name] |= set(table)
     for name in TABLES:
@@ -172,7 +177,8 @@ BAD = [
     ({"solver": {"maxiter": -1}}, "[solver] maxiter: expected an integer >= 0"),
     ({"solver": {"method": "bfgs"}}, "[solver] method: expected one of"),
     ({"solver": {"method": "fire", "backend": "scipy"}}, "[solver] backend: applies only to"),
-    ({"solver": {"radius": 1.0, "method": "flow"}}, "[solver] radius: applies only to"),
+    ({"solver": {"escape_saddles": False, "method": "flow"}},
+     "[solver] escape_saddles: applies only to"),
     ({"solver": {"require_converged": 1}}, "[solver] require_converged: expected true or false"),
     ({"protocol": {"type": "shape", "surface": "torus"}},
      "[protocol] surface: goal surface 'torus' is not implemented yet"),

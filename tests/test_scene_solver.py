@@ -6,17 +6,17 @@ continuation) is recorded: each must carry the scene's gtol, maxiter, backend, m
 radius and subproblem (newton), and tol, subproblem and steps (flow).
 """
 
-import sys
 from pathlib import Path
 
 import pytest
 
 import springfem
 import springfem.protocols.continuation
-import springfem.solvers.newton
 from springfem import lattices
 from springfem.commands import cli
+from springfem.energy.problem import Problem
 from springfem.scene import SceneError, load_scene, run_scene
+from springfem.solvers.methods import factor_and_subproblem
 from springfem.solvers.relaxation import force_unit
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,27 +53,6 @@ SCENES = {
 }
 
 
-def _recorder(calls):
-    real = springfem.relax
-
-    def relax(model, x0=None, method="newton", **kw):
-        calls.append({"method": method, **kw})
-        return real(model, x0, method, **kw)
-
-    return relax
-
-
-@pytest.fixture
-def relax_calls(monkeypatch):
-    """Every springfem.relax call, wherever a module imported the function by name."""
-    calls, real = [], springfem.relax
-    fake = _recorder(calls)
-    for name, module in list(sys.modules.items()):
-        if name.startswith("springfem") and getattr(module, "relax", None) is real:
-            monkeypatch.setattr(module, "relax", fake)
-    return calls
-
-
 def test_every_protocol_has_a_scene_under_test():
     from springfem.scene import protocol_names
 
@@ -81,17 +60,18 @@ def test_every_protocol_has_a_scene_under_test():
 
 
 @pytest.mark.parametrize("name", sorted(SCENES))
-def test_every_relaxation_takes_the_scene_solver_table(name, relax_calls):
+def test_every_relaxation_takes_the_scene_solver_table(name, method_calls):
     scene = SCENES[name]
     result = run_scene(scene)
     assert result["protocol"] == name
     # one relaxation at least; the protocols that relax again must do so with the same table
     least = {"relax": 2, "shape": 2, "springback": 4, "hysteresis": 4, "flip": 2,
              "bistability": 2}.get(name, 1)
-    assert len(relax_calls) >= least, relax_calls
-    for call in relax_calls:
+    assert len(method_calls) >= least, method_calls
+    for call in method_calls:
         for key, value in scene["solver"].items():
-            assert call.get(key) == value, (name, key, call)
+            want = pytest.approx(value, rel=1e-12) if key == "gtol" else value
+            assert call.get(key) == want, (name, key, call)
     summary = cli._summary(load_scene(scene), {"scene": "s.toml", **result})
     assert summary.splitlines()[1].startswith(name[:9])
 
@@ -113,22 +93,16 @@ def test_continuation_corrector_stops_at_the_scene_gtol(monkeypatch):
     assert seen[1][0] == 1e-13
 
 
-def test_bulk_modulus_cells_relax_with_the_scene_solver(monkeypatch):
-    calls, real = [], springfem.solvers.newton.newton
-
-    def newton(problem, u0, sub, **kw):
-        calls.append(kw)
-        return real(problem, u0, sub, **kw)
-
-    monkeypatch.setattr(springfem.solvers.newton, "newton", newton)
+def test_bulk_modulus_cells_relax_with_the_scene_solver(method_calls):
     solver = {"gtol": 3e-10, "maxiter": 77, "backend": "scipy"}
     scene = {"lattice": {"type": "equilateral", "periodic": True},
              "protocol": {"type": "bulk-modulus", "route": "strain", "n_points": 4},
              "solver": solver}
     run_scene(scene)
-    assert len(calls) >= 4
-    for kw in calls:
-        assert (kw["gtol"], kw["maxiter"], kw["backend"]) == (3e-10, 77, "scipy")
+    assert len(method_calls) >= 4
+    for kw in method_calls:
+        assert (kw["method"], kw["maxiter"], kw["backend"]) == ("newton", 77, "scipy")
+        assert kw["gtol"] == pytest.approx(3e-10, rel=1e-12)
 
 
 @pytest.mark.parametrize(("solver", "key"), [({"method": "flow"}, "[solver] method"),
@@ -143,19 +117,23 @@ def test_bulk_modulus_refuses_solver_keys_it_cannot_honour(solver, key):
     assert info.value.key == key
 
 
-def test_the_subproblem_reaches_the_newton_solver(monkeypatch):
-    # relax turns the option into a subproblem object: the exact one factorises H + lambda I
-    seen, real = [], springfem.solvers.newton.newton
-
-    def newton(problem, u0, sub, **kw):
-        seen.append(type(sub).__name__)
-        return real(problem, u0, sub, **kw)
-
-    monkeypatch.setattr(springfem.solvers.newton, "newton", newton)
+def test_the_subproblem_reaches_the_newton_solver(method_calls):
     for sub in ("exact", "cg", None):
         solver = {"backend": "scipy", **({"subproblem": sub} if sub else {})}
         run_scene({"lattice": {"type": "random", "rows": 3, "cols": 3}, "solver": solver})
-    assert seen == ["DirectSubproblem", "LaggedNewtonCG", "LaggedNewtonCG"]
+    assert [c.get("subproblem") for c in method_calls] == ["exact", "cg", None]
+
+
+@pytest.mark.parametrize(("backend", "sub", "kind"), [
+    ("scipy", "exact", "DirectSubproblem"), ("scipy", "cg", "LaggedNewtonCG"),
+    ("scipy", None, "LaggedNewtonCG"), ("krylov", "exact", "SteihaugSubproblem"),
+    ("krylov", None, "LaggedNewtonCG")])
+def test_each_subproblem_name_makes_its_solver(backend, sub, kind):
+    # the exact subproblem factorises H + lambda I; cg (the default) runs PCG on a lagged factor
+    model = springfem.Model(lattices.random(3, 3, seed=0))
+    problem = Problem(model, model.lattice.points)
+    factor, made = factor_and_subproblem(backend, {"subproblem": sub}, problem)
+    assert type(made).__name__ == kind and factor.name == backend
 
 
 @pytest.mark.parametrize(("solver", "message"), [

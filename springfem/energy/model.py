@@ -10,7 +10,7 @@ from springfem.energy.assembly import Assembler, Term
 from springfem.energy.contact import contact_kernel
 from springfem.energy.terms import sheet_terms
 
-__all__ = ["Model", "BENDING"]
+__all__ = ["Model", "BENDING", "force_unit"]
 
 #: Accepted values of ``bending``.
 BENDING = (None, "none", "paper", "dihedral")
@@ -144,3 +144,20 @@ class Model:
         names = ", ".join(f"{t.name} ({t.n_elem})" for t in self.terms)
         return f"Model({self.n_nodes} nodes: {names})"
 
+
+def force_unit(model):
+    """The force unit ``k a`` of a model (energy / length), which ``gtol`` is measured in.
+
+    ``k`` is the mean spring stiffness and ``a`` the lattice spacing; 1 for a lattice
+    without springs.
+
+    Examples
+    --------
+    >>> from springfem import Model, lattices
+    >>> force_unit(Model(lattices.equilateral(3, 3, a=2.0, k=5.0)))
+    10.0
+    """
+    k = model.lattice.stiffness
+    if not len(k):
+        return 1.0
+    return float(np.mean(k)) * float(model.lattice.a)

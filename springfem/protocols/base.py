@@ -17,7 +17,8 @@ from springfem import lattices
 from springfem.energy.constraints import Constraints
 from springfem.energy.model import Model
 from springfem.errors import SceneError
-from springfem.solvers.relaxation import relax
+from springfem.solvers.methods import METHODS
+from springfem.solvers.relaxation import absolute_gtol, relax
 
 __all__ = ["Scene", "resolved", "mesh_lattice", "build", "build_lattice", "relax_options",
            "bending_options", "constraints", "build_parts", "run_relax", "relax_summary",
@@ -86,8 +87,8 @@ def relax_options(scene, callback=None):
     """Keyword arguments of :func:`springfem.relax` for a scene's ``[solver]`` table.
 
     Every relaxation a scene causes takes these: ``method``, ``gtol``, ``maxiter``, and
-    where set ``gtol_abs``, ``backend``, ``subproblem`` (newton, flow), ``radius`` (newton),
-    ``tol`` and ``steps`` (flow).
+    where set ``gtol_abs``, ``backend`` and every option of the method that the table sets
+    (:data:`springfem.solvers.methods.METHODS`).
 
     Examples
     --------
@@ -101,12 +102,24 @@ def relax_options(scene, callback=None):
         opts["gtol_abs"] = solver["gtol_abs"]
     if "backend" in solver:
         opts["backend"] = solver["backend"]
-    for key in ("subproblem", "radius", "tol", "steps"):
-        if solver.get(key) is not None:
-            opts[key] = solver[key]
+    for option in METHODS[solver["method"]].all_options():
+        if solver.get(option.name) is not None:
+            opts[option.name] = solver[option.name]
     if callback is not None:
         opts["callback"] = callback
     return opts
+
+
+def gtol_abs(scene, model):
+    """The absolute gradient max-norm (energy / length) every relaxation of a scene stops at.
+
+    ``[solver] gtol_abs`` when set, else ``[solver] gtol`` times the model's force unit k a
+    (:func:`springfem.solvers.relaxation.absolute_gtol`): the one place a scene's tolerance
+    is made absolute, for what :func:`springfem.relax` is not given (a corrector's
+    tolerance, the convergence test of an unrelaxed state, the summary).
+    """
+    solver = resolved(scene)["solver"]
+    return absolute_gtol(model, solver["gtol"], solver.get("gtol_abs"))
 
 
 def bending_options(scene):

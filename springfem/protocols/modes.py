@@ -3,9 +3,8 @@
 import numpy as np
 
 from springfem.analysis.modes import floppiness_by_class, floppy_modes, self_stress_count
-from springfem.protocols.base import Outcome, build_parts, run_relax, summary_head
+from springfem.protocols.base import Outcome, build_parts, gtol_abs, run_relax, summary_head
 from springfem.protocols.checks import SceneError, boolean, choice, integer, number
-from springfem.solvers.relaxation import absolute_gtol
 
 NAME = "modes"
 KEYS = {"relax": True, "rel_tol": 1e-8, "write_modes": False, "max_modes": 10,
@@ -38,8 +37,7 @@ def _unrelaxed(scene, callback):
     lat, model, _, x, _ = build_parts(scene, callback)
     energy, g = model.evaluate(x, 1)[:2]
     grad_norm = float(np.max(np.abs(g))) if len(g) else 0.0
-    solver = scene["solver"]
-    converged = grad_norm <= absolute_gtol(model, solver["gtol"], solver.get("gtol_abs"))
+    converged = grad_norm <= gtol_abs(scene, model)
     out = {"energy": float(energy), "grad_norm": grad_norm, "nit": 0, "nfactor": 0,
            "converged": converged, "status": 0 if converged else 1,
            "message": "not relaxed ([protocol] relax = false)", "method": "none",

@@ -13,9 +13,10 @@ from pathlib import Path
 from springfem import io
 from springfem.errors import SceneError, StoreError
 from springfem.io.atomic import leftover_temporaries, writable_dir
+from springfem.protocols.base import gtol_abs
 from springfem.scene.schema import load_scene, protocol
 from springfem.scene.toml import dumps_toml
-from springfem.solvers.relaxation import absolute_gtol, force_unit
+from springfem.solvers.relaxation import force_unit
 
 __all__ = ["run_scene", "output_paths", "check_outputs"]
 
@@ -114,12 +115,11 @@ def check_outputs(scene, out_dir):
 
 
 
-def _tolerance_info(solver, model, grad_norm):
+def _tolerance_info(scene, model, grad_norm):
     """What ``converged`` was judged against, each with its unit named."""
-    unit = force_unit(model)
+    unit, solver = force_unit(model), scene["solver"]
     return {"gtol": solver["gtol"], "gtol_unit": "k a" if solver.get("gtol_abs") is None
-            else "absolute (energy / length)",
-            "gtol_abs": absolute_gtol(model, solver["gtol"], solver.get("gtol_abs")),
+            else "absolute (energy / length)", "gtol_abs": gtol_abs(scene, model),
             "force_unit": unit, "grad_norm_rel": float(grad_norm) / unit}
 
 
@@ -162,7 +162,7 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     out, lat, model = run.result, run.lattice, run.model
     result = {"protocol": typ, **out, "n_nodes": int(lat.n_nodes),
               "n_springs": int(lat.n_springs), "n_hinges": int(model.n_hinges),
-              **_tolerance_info(s["solver"], model, out["grad_norm"]),
+              **_tolerance_info(s, model, out["grad_norm"]),
               "time_s": time.perf_counter() - t0}
     view = getattr(protocol(typ), "VIEW", "oblique")
     files, errors = _write_outputs(s["output"], out_dir, lat, model, run.x, run.point_data,

@@ -10,13 +10,13 @@ from __future__ import annotations
 
 import difflib
 import importlib.util
-import inspect
 import os
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
+from springfem.errors import InputError
 from springfem.protocols.base import Scene, mesh_lattice
 from springfem.protocols.checks import (
     SceneError,
@@ -37,7 +37,8 @@ from springfem.protocols.checks import (
 )
 from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names
 from springfem.solvers import linalg
-from springfem.solvers.relaxation import GTOL, MAXITER, METHODS, SUBPROBLEMS
+from springfem.solvers.methods import METHODS
+from springfem.solvers.relaxation import GTOL
 
 __all__ = ["Scene", "load_scene", "read_toml", "protocol", "protocol_names", "mesh_lattice",
            "TABLES", "LATTICE_TYPES", "BENDINGS", "K_THETA_DEFAULT", "C_DEFAULT"]
@@ -59,9 +60,6 @@ _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",
 _START_KEYS = {"noise": None, "seed": None}
 _CONSTRAINT_KEYS = {"fixed": None, "lines": None, "planes": None, "prescribed": None}
 _LOAD_KEYS = {"forces": None, "radial": None, "wall": None}
-_SOLVER_KEYS = {"method": None, "backend": ("newton", "flow"), "gtol": None, "gtol_abs": None,
-                "maxiter": None, "radius": ("newton",), "subproblem": ("newton", "flow"),
-                "tol": ("flow",), "steps": ("flow",), "require_converged": None}
 _OUTPUT_KEYS = {"vtu": None, "png": None, "pvd": None}
 
 
@@ -166,55 +164,57 @@ def _resolve_start(t):
             "seed": integer("[start] seed", t.get("seed", 0), 0)}
 
 
+def _solver_keys():
+    """Key of ``[solver]`` -> the methods it applies to (None: all), from the method table."""
+    keys = {"method": None,
+            "backend": tuple(name for name, m in METHODS.items() if m.backends),
+            "gtol": None, "gtol_abs": None, "maxiter": None}
+    for name, m in METHODS.items():
+        for o in m.all_options():
+            keys[o.name] = keys.get(o.name, ()) + (name,)
+    keys["require_converged"] = None
+    return keys
+
+
 def _resolve_solver(t, typ, n_nodes):
     where = "[solver]"
     method = choice(f"{where} method",
-                    t.get("method", getattr(protocol(typ), "METHOD", "newton")), METHODS)
-    check_keys(where, t, _SOLVER_KEYS, method, "method")
+                    t.get("method", getattr(protocol(typ), "METHOD", "newton")), tuple(METHODS))
+    check_keys(where, t, _solver_keys(), method, "method")
+    m = METHODS[method]
     out = {"method": method}
-    if method in ("newton", "flow"):
+    if m.backends:
         backend = t.get("backend")
         if backend is None:
             backend = linalg.default_backend(3 * n_nodes)
-        out["backend"] = _check_backend(f"{where} backend", backend)
-        # unset: relax's own default (SUBPROBLEMS[0])
-        sub = t.get("subproblem")
-        out["subproblem"] = None if sub is None else choice(f"{where} subproblem", sub,
-                                                            SUBPROBLEMS)
+        out["backend"] = _check_backend(f"{where} backend", backend, m.backends)
     out["gtol"] = positive(f"{where} gtol", t.get("gtol", GTOL))
     # an absolute tolerance (energy / length) instead of gtol (units of k a)
     out["gtol_abs"] = (None if t.get("gtol_abs") is None
                        else positive(f"{where} gtol_abs", t["gtol_abs"]))
-    out["maxiter"] = integer(f"{where} maxiter", t.get("maxiter", MAXITER[method]), 0)
-    if method == "newton":
-        r = t.get("radius")
-        out["radius"] = None if r is None else positive(f"{where} radius", r)
-    elif method == "flow":
-        # tol: the step-doubling error per step (relative)
-        out["tol"] = nonnegative(f"{where} tol", t.get("tol", _flow_default("tol")))
-        out["steps"] = choice(f"{where} steps", t.get("steps", _flow_default("steps")),
-                              _flow_steps())
+    out["maxiter"] = integer(f"{where} maxiter", t.get("maxiter", m.maxiter), 0)
+    # unset: the method table's default (None where the method chooses)
+    for o in m.all_options():
+        out[o.name] = o.default if t.get(o.name) is None else _option(where, o, t[o.name])
     out["require_converged"] = boolean(f"{where} require_converged",
                                        t.get("require_converged", False))
     return out
 
 
-def _flow_default(name):
-    """A default of :func:`springfem.solvers.flow.flow` (the scene keeps the flow's own)."""
-    from springfem.solvers.flow import flow
-
-    return inspect.signature(flow).parameters[name].default
-
-
-def _flow_steps():
-    """The values of the flow's ``steps`` option."""
-    from springfem.solvers.flow import STEPS
-
-    return STEPS
+def _option(where, option, value):
+    """A method option's value, checked by the method table's check."""
+    key = f"{where} {option.name}"
+    values = getattr(option.check, "values", None)
+    if values is not None:  # with the scene's "did you mean" suggestion
+        return choice(key, value, values)
+    try:
+        return option.check(key, value)
+    except InputError as err:
+        raise SceneError(key, err.message) from None
 
 
-def _check_backend(key, backend):
-    backend = choice(key, backend, linalg.BACKENDS)
+def _check_backend(key, backend, backends):
+    backend = choice(key, backend, backends)
     if backend == "cholmod" and not linalg.have_cholmod():
         raise SceneError(key, "'cholmod' needs scikit-sparse, which is not installed "
                               "(use 'scipy' or 'krylov')")

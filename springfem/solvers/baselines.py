@@ -25,18 +25,16 @@ Examples
 >>> res = lbfgs(Bowl(), np.array([1.0, -2.0]))
 >>> res.status, res.x.shape, len(res.history) == res.nit + 1
 (0, (1, 3), True)
->>> bool(fire(Bowl(), np.array([1.0, -2.0]), gtol=1e-8).grad_norm <= 1e-8)
+>>> bool(fire(Bowl(), np.array([1.0, -2.0]), gtol_abs=1e-8).grad_norm <= 1e-8)
 True
 """
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from scipy.optimize import minimize
 
-from .result import History, RelaxResult
+from springfem.solvers.record import GradientRun, Halt, NonFinite, Recorder, maxnorm
 
 __all__ = ["lbfgs", "fire"]
 
@@ -51,92 +49,7 @@ DT_MAX_FACTOR = 10.0
 DT_COLLAPSE = 1e-8
 
 
-class _NonFinite(Exception):
-    """The energy or gradient became non-finite at a trial point."""
-
-
-class _Halt(Exception):
-    """The user callback asked to stop."""
-
-
-class _Run:
-    """Book-keeping shared by the baselines: evaluation, history, callback and result."""
-
-    def __init__(self, problem, u0, method, gtol, callback, history):
-        self.problem, self.method, self.gtol, self.callback = problem, method, gtol, callback
-        self.history = History() if history is None else history
-        self.nfev = 0
-        self.t0 = time.perf_counter()
-        u = np.array(u0, dtype=np.float64)
-        if u.shape != (problem.n,):
-            raise ValueError(f"u0 has shape {u.shape}, expected ({problem.n},)")
-        if not np.all(np.isfinite(u)):
-            raise ValueError("u0 contains non-finite values")
-        try:
-            E, g = self.evaluate(u)
-        except _NonFinite as err:
-            raise ValueError(f"{err} at the starting point u0") from None
-        self.u, self.E, self.g = u, E, g  # last accepted state
-        self.nit = 0
-        self.history.append(0.0, E, _maxnorm(g))
-
-    def evaluate(self, u):
-        """Return ``(E, g)`` at ``u``, raising `_NonFinite` if either is not finite."""
-        E, g, _ = self.problem.evaluate(u, 1)
-        self.nfev += 1
-        E, g = float(E), np.asarray(g, dtype=np.float64)
-        if not np.isfinite(E):
-            raise _NonFinite(f"energy is non-finite ({E})")
-        if not np.all(np.isfinite(g)):
-            raise _NonFinite("gradient is non-finite")
-        return E, g
-
-    def accept(self, u, E, g):
-        """Record iteration ``nit + 1`` at ``(u, E, g)``; raise `_Halt` if the callback says so."""
-        self.u, self.E, self.g = np.array(u, dtype=np.float64), E, g
-        self.nit += 1
-        self.history.append(time.perf_counter() - self.t0, E, _maxnorm(g))
-        if self.callback is not None:
-            info = RelaxResult(
-                x=self.problem.full(self.u),
-                u=self.u.copy(),
-                energy=E,
-                grad_norm=_maxnorm(g),
-                nit=self.nit,
-            )
-            stop = self.callback(info)
-            if isinstance(stop, bool | np.bool_) and stop:
-                raise _Halt
-
-    def result(self, status, detail=""):
-        """Build the `RelaxResult` for the last accepted state."""
-        gnorm = _maxnorm(self.g)
-        converged = bool(gnorm <= self.gtol)
-        if converged:
-            status, detail = 0, ""
-        message = RelaxResult.STATUS_MESSAGES[status] + (f" ({detail})" if detail else "")
-        return RelaxResult(
-            x=self.problem.full(self.u),
-            u=self.u,
-            energy=self.E,
-            grad_norm=gnorm,
-            nit=self.nit,
-            nfev=self.nfev,
-            nfactor=0,
-            converged=converged,
-            status=status,
-            message=message,
-            method=self.method,
-            backend="none",
-            history=self.history,
-        )
-
-
-def _maxnorm(g):
-    return float(np.max(np.abs(g), initial=0.0))
-
-
-def lbfgs(problem, u0, *, gtol=1e-10, maxiter=10000, callback=None, maxcor=20, history=None):
+def lbfgs(problem, u0, *, gtol_abs=1e-10, maxiter=10000, callback=None, maxcor=20, history=None):
     """Minimise with scipy's L-BFGS-B and the analytic gradient.
 
     L-BFGS-B's ``gtol`` (``pgtol``) is the max-norm of the projected gradient, which without
@@ -153,14 +66,13 @@ def lbfgs(problem, u0, *, gtol=1e-10, maxiter=10000, callback=None, maxcor=20, h
         Reduced problem with ``n``, ``evaluate(u, order)`` and ``full(u)``.
     u0 : array_like, shape (n,)
         Starting unknowns.
-    gtol : float
-        Stop when the gradient max-norm is ``<= gtol`` (units of k a).
+    gtol_abs : float
+        Stop when the gradient max-norm is ``<= gtol_abs`` (absolute: energy / length).
     maxiter : int
         Maximum iterations; energy/gradient evaluations are capped at ``20 * maxiter + 100``.
     callback : callable, optional
-        ``callback(intermediate_result)`` after every iteration, with a `RelaxResult`
-        holding ``x``, ``u``, ``energy``, ``grad_norm`` and ``nit``; returning True stops
-        the run (status 3).
+        ``callback(intermediate_result)`` after every iteration, with a `RelaxResult`;
+        a true return value or StopIteration stops the run (status 3).
     maxcor : int
         Number of correction pairs kept by L-BFGS.
     history : History, optional
@@ -176,8 +88,9 @@ def lbfgs(problem, u0, *, gtol=1e-10, maxiter=10000, callback=None, maxcor=20, h
     ValueError
         If ``u0`` or the energy or gradient at ``u0`` is not finite.
     """
-    run = _Run(problem, u0, "lbfgs", gtol, callback, history)
-    if _maxnorm(run.g) <= gtol or maxiter <= 0:
+    run = GradientRun(problem, u0, Recorder(problem, "lbfgs", "none", gtol_abs, callback,
+                                              history=history))
+    if maxnorm(run.g) <= gtol_abs or maxiter <= 0:
         return run.result(1)
     cache = {"u": run.u.copy(), "E": run.E, "g": run.g}
 
@@ -195,7 +108,7 @@ def lbfgs(problem, u0, *, gtol=1e-10, maxiter=10000, callback=None, maxcor=20, h
     options = {
         "maxcor": maxcor,
         "ftol": 0.0,
-        "gtol": gtol,
+        "gtol": gtol_abs,
         "maxiter": maxiter,
         "maxfun": 20 * maxiter + 100,
     }
@@ -203,9 +116,9 @@ def lbfgs(problem, u0, *, gtol=1e-10, maxiter=10000, callback=None, maxcor=20, h
         res = minimize(
             fun, run.u.copy(), jac=True, method="L-BFGS-B", callback=scipy_callback, options=options
         )
-    except _Halt:
+    except Halt:
         return run.result(3)
-    except _NonFinite as err:
+    except NonFinite as err:
         return run.result(4, f"{err} at a trial point in iteration {run.nit + 1}")
     detail = "L-BFGS-B: " + str(res.message).rstrip(": ")
     if str(res.message).startswith("ABNORMAL"):
@@ -214,7 +127,8 @@ def lbfgs(problem, u0, *, gtol=1e-10, maxiter=10000, callback=None, maxcor=20, h
 
 
 def fire(
-    problem, u0, *, gtol=1e-10, maxiter=100000, callback=None, dt=None, dt_max=None, history=None
+    problem, u0, *, gtol_abs=1e-10, maxiter=100000, callback=None, dt=None, dt_max=None,
+    history=None
 ):
     """Minimise with FIRE, the fast inertial relaxation engine.
 
@@ -231,14 +145,13 @@ def fire(
         Reduced problem with ``n``, ``evaluate(u, order)`` and ``full(u)``.
     u0 : array_like, shape (n,)
         Starting unknowns.
-    gtol : float
-        Stop when the gradient max-norm is ``<= gtol`` (units of k a).
+    gtol_abs : float
+        Stop when the gradient max-norm is ``<= gtol_abs`` (absolute: energy / length).
     maxiter : int
         Maximum MD steps (one energy and gradient evaluation each).
     callback : callable, optional
-        ``callback(intermediate_result)`` after every step, with a `RelaxResult` holding
-        ``x``, ``u``, ``energy``, ``grad_norm`` and ``nit``; returning True stops the run
-        (status 3).
+        ``callback(intermediate_result)`` after every step, with a `RelaxResult`; a true
+        return value or StopIteration stops the run (status 3).
     dt : float, optional
         Initial time step, in units of sqrt(m / k) with unit masses m. By default
         ``0.1 / sqrt(k_max)`` with k_max the Gershgorin bound on the Hessian at ``u0``
@@ -260,7 +173,8 @@ def fire(
     ValueError
         If ``u0`` or the energy or gradient at ``u0`` is not finite, or ``dt <= 0``.
     """
-    run = _Run(problem, u0, "fire", gtol, callback, history)
+    run = GradientRun(problem, u0, Recorder(problem, "fire", "none", gtol_abs, callback,
+                                              history=history))
     dt = _fire_dt(problem, run.u) if dt is None else float(dt)
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be positive and finite, got {dt}")
@@ -269,7 +183,7 @@ def fire(
     u, F = run.u.copy(), -run.g
     v, alpha, npos = np.zeros_like(u), ALPHA_START, 0
     try:
-        while _maxnorm(run.g) > gtol:
+        while maxnorm(run.g) > gtol_abs:
             if run.nit >= maxiter:
                 return run.result(1)
             if dt < DT_COLLAPSE * dt0:
@@ -288,9 +202,9 @@ def fire(
             else:  # F4
                 npos, dt, alpha = 0, dt * F_DEC, ALPHA_START
                 v[:] = 0.0
-    except _Halt:
+    except Halt:
         return run.result(3)
-    except _NonFinite as err:
+    except NonFinite as err:
         return run.result(4, f"{err} at step {run.nit + 1}")
     return run.result(0)
 

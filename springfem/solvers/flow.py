@@ -32,7 +32,6 @@ the valley with the integration error, up to about 7 ``tol`` (0.058 a at 1e-3, 7
 from __future__ import annotations
 
 import copy
-import time
 
 import numpy as np
 
@@ -44,7 +43,8 @@ from springfem.solvers.newton import (
     newton,
     stop_status,
 )
-from springfem.solvers.result import History, RelaxResult
+from springfem.solvers.record import Recorder
+from springfem.solvers.result import History
 
 #: Size of the kick off a saddle, rms per node in units of the lattice spacing (that of the
 #: seeded noise of a flat start).
@@ -59,10 +59,10 @@ PCG_MIN_UNKNOWNS = 1000
 #: How the step systems may be solved (option ``steps`` of :func:`flow`).
 STEPS = ("auto", "pcg", "direct")
 
-__all__ = ["flow", "PCG_MIN_UNKNOWNS", "STEPS"]
+__all__ = ["flow", "StepDoubling", "saddle_kick", "PCG_MIN_UNKNOWNS", "STEPS"]
 
 
-def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5, rtol=0.0,
+def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1e-5, rtol=0.0,
          basin=1e-2, dt=None, extrapolate=True, callback=None, backend="", radius=None,
          max_radius=None, steps="auto"):
     """Follow the gradient flow from ``u0`` to a minimum.
@@ -75,8 +75,8 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
         The linear solver for ``H + I/dt``.
     subproblem : object
         Trust-region subproblem for the final Newton phase (shares ``factor``).
-    gtol : float
-        Gradient max-norm for convergence (units of k a).
+    gtol_abs : float
+        Gradient max-norm for convergence (absolute: energy / length).
     maxiter : int
         Maximum number of flow steps plus Newton iterations.
     tol, rtol : float
@@ -107,7 +107,6 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
     RelaxResult
         With ``nflow`` (accepted flow steps) and ``flow_time`` (physical time followed).
     """
-    t0 = time.perf_counter()
     if steps not in STEPS:
         raise ValueError(f"steps must be one of {STEPS}, got {steps!r}")
     if steps == "auto":
@@ -118,33 +117,38 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
 
         # its own factor object: the basin test and the final Newton factorise the other
         lagged = ShiftedPCG(copy.copy(factor))
+
+    def counts():
+        extra_f, extra_s = (0, 0) if lagged is None else (lagged.nfactor, lagged.nsolve)
+        return factor.nfactor + extra_f, getattr(factor, "nsolve", 0) + extra_s
+
+    rec = Recorder(problem, "flow", backend, gtol_abs, callback, counts=counts)
+    stepper = StepDoubling(factor if lagged is None else lagged, tol * problem.scale, rtol,
+                           extrapolate)
     u = np.array(u0, dtype=float)
-    atol_abs = tol * problem.scale
     check_basin = True
     E, g, H = problem.evaluate(u, 2)
     if not np.isfinite(E) or not np.all(np.isfinite(g)):
         raise ValueError(f"non-finite energy or gradient at the start (E = {E})")
     scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
     dt = 0.1 / scale if dt is None else float(dt)
-    hist = History()
     gn = np.max(np.abs(g), initial=0.0)
-    hist.append(0.0, E, gn, np.nan, 1.0 / dt)
+    rec.start(E, gn, np.nan, 1.0 / dt)
     nit = nflow = 0
     t_phys = 0.0
     status, kicks = None, 0
     while status is None:
-        status = stop_status(gn, gtol, nit, maxiter)
+        status = stop_status(gn, gtol_abs, nit, maxiter)
         if status == 0:
             # Stationary: a minimum, or a saddle the flow cannot leave by itself (an exactly
-            # flat frustrated sheet). A saddle gets a kick of rms KICK a per node along its
-            # negative-curvature direction, as noise would give it, and the flow goes on.
-            v = negative_curvature(H, subproblem, gtol / problem.scale)
-            if v is not None:
+            # flat frustrated sheet), which gets a kick and the flow goes on.
+            kick = saddle_kick(problem, H, subproblem, gtol_abs)
+            if kick is not None:
                 if kicks >= MAX_SADDLE_KICKS:
                     status = 5
                     break
                 kicks += 1
-                u = u + KICK * problem.scale * np.sqrt(max(problem.n, 3) / 3) * v
+                u = u + kick
                 E, g, H = problem.evaluate(u, 2)
                 gn = np.max(np.abs(g))
                 check_basin, status = True, None
@@ -154,53 +158,99 @@ def flow(problem, u0, factor, subproblem, *, gtol=1e-10, maxiter=1000, tol=1e-5,
         if check_basin and _in_basin(factor, H, g, scale, basin * problem.scale, lagged):
             break
         nit += 1
-        solver = factor if lagged is None else lagged
-        try:
-            dx1 = _step(solver, H, g, dt)
-            dxa = _step(solver, H, g, 0.5 * dt)  # first half step
-            ga = problem.evaluate(u + dxa, 1)[1]
-            dxb = solver.solve(-ga)  # second half step, Hessian frozen at the start
-        except NotPositiveDefinite:
+        step = stepper.propose(problem, u, g, H, dt)
+        if step is None:  # H + I/dt not positive definite: a shorter step
             dt *= 0.25
-            hist.append(time.perf_counter() - t0, E, gn, np.nan, 1.0 / dt)
+            rec.row(E, gn, np.nan, 1.0 / dt)
             continue
-        dx = dxa + dxb
-        err = float(np.max(np.abs(dx - dx1)))
-        allowed = rtol * float(np.max(np.abs(dx))) + atol_abs
+        dx, err, allowed = step
         if err <= allowed:
-            if extrapolate:
-                dx = 2.0 * dx - dx1  # Richardson: second order
             u = u + dx
             E, g, H = problem.evaluate(u, 2)
             gn = np.max(np.abs(g))
             t_phys += dt
             nflow += 1
-            grow = 4.0 if err == 0 else min(4.0, 0.9 * np.sqrt(allowed / err))
-            dt *= max(grow, 1.0)
             check_basin = err < 0.25 * allowed
-        else:
-            dt *= max(0.2, 0.9 * np.sqrt(allowed / err))
-        hist.append(time.perf_counter() - t0, E, gn, np.nan, 1.0 / dt)
-        if callback is not None and callback(RelaxResult(x=problem.full(u), energy=E,
-                                                         grad_norm=gn, nit=nit)):
+        dt = stepper.next_dt(dt, err, allowed)
+        rec.row(E, gn, np.nan, 1.0 / dt)
+        if rec.stop_requested(u, E, gn, nit):
             status = 3
-    extra_f = 0 if lagged is None else lagged.nfactor
-    extra_s = 0 if lagged is None else lagged.nsolve
     if status is None:  # in the basin: Newton to the end
-        res = newton(problem, u, subproblem, gtol=gtol, maxiter=maxiter - nit, method="flow",
-                     backend=backend, callback=callback, radius=radius, max_radius=max_radius)
-        offset = hist["time"][-1]
-        for row in zip(*(res.history[c] for c in History.columns)):
-            hist.append(row[0] + offset, *row[1:])
-        res.update(nit=nit + res.nit, history=hist, nflow=nflow, flow_time=t_phys,
-                   nfactor=subproblem.nfactor + extra_f, nsolve=res.nsolve + extra_s)
-        return res
-    return RelaxResult(x=problem.full(u), u=u, energy=float(E), grad_norm=float(gn), nit=nit,
-                       nfactor=factor.nfactor + extra_f,
-                       nsolve=getattr(factor, "nsolve", 0) + extra_s, converged=status == 0,
-                       status=status, success=status == 0,
-                       message=RelaxResult.STATUS_MESSAGES[status], method="flow",
-                       backend=backend, history=hist, nflow=nflow, flow_time=t_phys)
+        return _newton_to_the_end(problem, u, subproblem, rec, nit, maxiter, radius,
+                                  max_radius, counts, nflow=nflow, flow_time=t_phys)
+    return rec.result(u, E, gn, nit, status, nflow=nflow, flow_time=t_phys)
+
+
+class StepDoubling:
+    """Linearly implicit Euler steps of the flow with step-doubling error control.
+
+    Parameters
+    ----------
+    solver : object
+        A factor (``factor(H, shift)``, ``solve(b)``) or a
+        :class:`springfem.solvers.lagged.ShiftedPCG` (``prepare(H, shift)``, ``solve(b)``).
+    atol : float
+        Local error allowed per step (units of length).
+    rtol : float
+        Relative part of the allowed error, times the step's max-norm.
+    extrapolate : bool
+        Take the Richardson extrapolation of the two half steps and the full step.
+    """
+
+    def __init__(self, solver, atol, rtol, extrapolate):
+        self.solver, self.atol, self.rtol, self.extrapolate = solver, atol, rtol, extrapolate
+
+    def propose(self, problem, u, g, H, dt):
+        """``(dx, err, allowed)`` of a step of ``dt`` from ``u``, or None where H + I/dt is
+        not positive definite. ``dx`` is the state change to take if ``err <= allowed``."""
+        try:
+            dx1 = _step(self.solver, H, g, dt)
+            dxa = _step(self.solver, H, g, 0.5 * dt)  # first half step
+            ga = problem.evaluate(u + dxa, 1)[1]
+            dxb = self.solver.solve(-ga)  # second half step, Hessian frozen at the start
+        except NotPositiveDefinite:
+            return None
+        dx = dxa + dxb
+        err = float(np.max(np.abs(dx - dx1)))
+        allowed = self.rtol * float(np.max(np.abs(dx))) + self.atol
+        if self.extrapolate and err <= allowed:
+            dx = 2.0 * dx - dx1  # Richardson: second order
+        return dx, err, allowed
+
+    @staticmethod
+    def next_dt(dt, err, allowed):
+        """The next time step: grown as sqrt(allowed / err) (at most 4x) after an accepted
+        step, never shrunk; cut (at most 5x) after a rejected one."""
+        if err <= allowed:
+            grow = 4.0 if err == 0 else min(4.0, 0.9 * np.sqrt(allowed / err))
+            return dt * max(grow, 1.0)
+        return dt * max(0.2, 0.9 * np.sqrt(allowed / err))
+
+
+def saddle_kick(problem, H, subproblem, gtol_abs):
+    """The kick off a saddle at a stationary state, or None at a minimum.
+
+    Along the negative-curvature direction (:func:`springfem.solvers.newton.negative_curvature`),
+    of rms :data:`KICK` lattice spacings per node, as the seeded noise of a flat start.
+    """
+    v = negative_curvature(H, subproblem, gtol_abs / problem.scale)
+    if v is None:
+        return None
+    return KICK * problem.scale * np.sqrt(max(problem.n, 3) / 3) * v
+
+
+def _newton_to_the_end(problem, u, subproblem, rec, nit, maxiter, radius, max_radius, counts,
+                       **extra):
+    """Trust-region Newton from a state inside a minimum's basin; the run's one result."""
+    res = newton(problem, u, subproblem, gtol_abs=rec.gtol_abs, maxiter=maxiter - nit,
+                 method="flow", backend=rec.backend, callback=rec.callback, radius=radius,
+                 max_radius=max_radius)
+    offset = rec.history["time"][-1]
+    for row in zip(*(res.history[c] for c in History.columns)):
+        rec.history.append(row[0] + offset, *row[1:])
+    nfactor, nsolve = counts()
+    res.update(nit=nit + res.nit, history=rec.history, nfactor=nfactor, nsolve=nsolve, **extra)
+    return res
 
 
 def _step(solver, H, g, dt):

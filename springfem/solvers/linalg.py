@@ -25,7 +25,7 @@ import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["rigid_modes", "node_blocksize", "block_diagonal", "min_block_eigenvalue",
+__all__ = ["ORDERINGS", "rigid_modes", "node_blocksize", "block_diagonal", "min_block_eigenvalue",
            "NotPositiveDefinite", "CholmodFactor", "ScipyFactor", "have_cholmod",
            "default_backend", "direct_backend", "make_factor", "BACKENDS"]
 
@@ -122,6 +122,10 @@ def _as_csc(A):
     """The CSC view of a symmetric CSR matrix (same arrays, no copy)."""
     A = A.tocsr() if not sp.isspmatrix_csr(A) else A
     return sp.csc_matrix((A.data, A.indices, A.indptr), shape=A.shape, copy=False)
+
+
+#: CHOLMOD's fill-reducing orderings (``ordering`` of :class:`CholmodFactor`).
+ORDERINGS = ("default", "amd", "metis", "nesdis", "colamd", "natural", "best")
 
 
 class CholmodFactor:

@@ -20,13 +20,12 @@ of the cost at 1e4 nodes), which is assembled only where a step is taken.
 
 from __future__ import annotations
 
-import time
 import warnings
 
 import numpy as np
 
 from springfem.solvers.linalg import NotPositiveDefinite
-from springfem.solvers.result import History, RelaxResult
+from springfem.solvers.record import Recorder
 from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["newton", "DirectSubproblem"]
@@ -192,9 +191,9 @@ def negative_curvature(H, subproblem, noise=0.0):
     return v / np.linalg.norm(v)
 
 
-def stop_status(gn, gtol, nit, maxiter):
-    """0 when converged (gradient max-norm ``gn <= gtol``), 1 at ``maxiter``, else None."""
-    if gn <= gtol:
+def stop_status(gn, gtol_abs, nit, maxiter):
+    """0 when converged (gradient max-norm ``gn <= gtol_abs``), 1 at ``maxiter``, else None."""
+    if gn <= gtol_abs:
         return 0
     if nit >= maxiter:
         return 1
@@ -206,7 +205,7 @@ def _pred(g, H, p):
     return -(g @ p + 0.5 * p @ (H @ p))
 
 
-def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
+def newton(problem, u0, subproblem, *, gtol_abs=1e-10, maxiter=1000, radius=None,
            max_radius=None, eta=1e-4, callback=None, method="newton", backend="",
            escape_saddles=True):
     """Minimise ``problem`` from ``u0`` with trust-region Newton.
@@ -220,8 +219,8 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     subproblem : DirectSubproblem, springfem.solvers.lagged.LaggedNewtonCG or SteihaugSubproblem
         ``solve(H, g, radius) -> (p, hits_boundary, shift)``, ``nfactor`` and optionally
         ``norm(p)``, the norm in which the trust region is measured (default Euclidean).
-    gtol : float
-        Convergence when the gradient max-norm is <= gtol (units of k a).
+    gtol_abs : float
+        Convergence when the gradient max-norm is <= gtol_abs (absolute: energy / length).
     maxiter : int
         Maximum number of iterations.
     radius, max_radius : float, optional
@@ -233,7 +232,8 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     eta : float
         Steps with ``rho <= eta`` are rejected.
     callback : callable, optional
-        ``callback(intermediate_result)`` after every iteration; returning True stops.
+        ``callback(intermediate_result)`` after every iteration; a true return value or
+        StopIteration stops the run (status 3).
     escape_saddles : bool
         Where the gradient test passes, check the curvature (:func:`negative_curvature`) and
         step off a saddle along its negative-curvature direction; after
@@ -244,7 +244,8 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     -------
     RelaxResult
     """
-    t0 = time.perf_counter()
+    rec = Recorder(problem, method, backend, gtol_abs, callback,
+                   counts=lambda: (subproblem.nfactor, _nsolve(subproblem)))
     norm = getattr(subproblem, "norm", np.linalg.norm)
     u = np.array(u0, dtype=float)
     base = 0.1 * problem.scale * np.sqrt(max(problem.n, 3) / 3)
@@ -256,15 +257,14 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
     max_radius = float(max_radius)
     E, g, H = problem.evaluate(u, 2)
     _check_finite(E, g, "the start")
-    hist = History()
     gn = np.max(np.abs(g), initial=0.0)
-    hist.append(0.0, E, gn, radius, 0.0)
+    rec.start(E, gn, radius, 0.0)
     status, nit, rejected, kicks = None, 0, 0, 0
     while status is None:
-        status = stop_status(gn, gtol, nit, maxiter)
+        status = stop_status(gn, gtol_abs, nit, maxiter)
         v = None
         if status == 0 and escape_saddles:
-            v = negative_curvature(H, subproblem, gtol / problem.scale)
+            v = negative_curvature(H, subproblem, gtol_abs / problem.scale)
             if v is None:
                 break
             if kicks >= MAX_SADDLE_KICKS:
@@ -311,13 +311,12 @@ def newton(problem, u0, subproblem, *, gtol=1e-10, maxiter=1000, radius=None,
             rejected = 0
         else:
             rejected += 1
-        hist.append(time.perf_counter() - t0, E, gn, radius, lam)
+        rec.row(E, gn, radius, lam)
         if rejected >= 30 or radius <= 1e-15 * (problem.scale + np.linalg.norm(u)):
             status = 2
-        elif callback is not None and callback(_result(problem, u, E, gn, nit, subproblem, None,
-                                                         hist, method, backend)):
+        elif rec.stop_requested(u, E, gn, nit):
             status = 3
-    return _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend)
+    return rec.result(u, E, gn, nit, status)
 
 
 def _nsolve(subproblem):
@@ -328,12 +327,3 @@ def _nsolve(subproblem):
 def _check_finite(E, g, where):
     if not np.isfinite(E) or not np.all(np.isfinite(g)):
         raise ValueError(f"non-finite energy or gradient at {where} (E = {E})")
-
-
-def _result(problem, u, E, gn, nit, subproblem, status, hist, method, backend):
-    msg = RelaxResult.STATUS_MESSAGES.get(status, "running")
-    return RelaxResult(x=problem.full(u), u=u, energy=float(E), grad_norm=float(gn), nit=nit,
-                       nfactor=subproblem.nfactor, nsolve=_nsolve(subproblem),
-                       converged=status == 0, status=status,
-                       message=msg, success=status == 0, method=method, backend=backend,
-                       history=hist)

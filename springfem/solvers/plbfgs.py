@@ -20,8 +20,8 @@ from collections import deque
 
 import numpy as np
 
-from springfem.solvers.baselines import _Halt, _maxnorm, _NonFinite, _Run
 from springfem.solvers.lagged import LaggedPreconditioner
+from springfem.solvers.record import GradientRun, Halt, NonFinite, Recorder, maxnorm
 
 __all__ = ["plbfgs"]
 
@@ -31,7 +31,7 @@ C1 = 1e-4
 MAX_BACKTRACK = 30
 
 
-def plbfgs(problem, u0, factor, *, gtol=1e-10, maxiter=100_000, callback=None, maxcor=20,
+def plbfgs(problem, u0, factor, *, gtol_abs=1e-10, maxiter=100_000, callback=None, maxcor=20,
            refactor_every=15, maxstep=0.2, backend=""):
     """Minimise with L-BFGS preconditioned by a lagged factorisation of the Hessian.
 
@@ -43,12 +43,13 @@ def plbfgs(problem, u0, factor, *, gtol=1e-10, maxiter=100_000, callback=None, m
     factor : springfem.solvers.linalg.CholmodFactor, ScipyFactor or
     springfem.solvers.krylov.KrylovFactor
         Factorises the shifted Hessian for the preconditioner.
-    gtol : float
-        Converged when the gradient max-norm is <= gtol (units of k a).
+    gtol_abs : float
+        Converged when the gradient max-norm is <= gtol_abs (absolute: energy / length).
     maxiter : int
         Maximum iterations.
     callback : callable, optional
-        ``callback(intermediate_result)`` after every iteration; True stops (status 3).
+        ``callback(intermediate_result)`` after every iteration; a true return value or
+        StopIteration stops the run (status 3).
     maxcor : int
         Correction pairs kept.
     refactor_every : int
@@ -65,14 +66,15 @@ def plbfgs(problem, u0, factor, *, gtol=1e-10, maxiter=100_000, callback=None, m
         ``nsolve`` (preconditioner applications), ``nfev`` (energy and gradient
         evaluations) and ``nhess`` (Hessian assemblies).
     """
-    run = _Run(problem, u0, "plbfgs", gtol, callback, None)
     pre = LaggedPreconditioner(factor)
+    run = GradientRun(problem, u0, Recorder(problem, "plbfgs", backend, gtol_abs, callback,
+                                            counts=lambda: (pre.nfactor, pre.nsolve)))
     S, Y = deque(maxlen=int(maxcor)), deque(maxlen=int(maxcor))
     cap = float(maxstep) * problem.scale
     since, nhess = None, 0
     status, detail = 0, ""
     try:
-        while _maxnorm(run.g) > gtol:
+        while maxnorm(run.g) > gtol_abs:
             if run.nit >= maxiter:
                 status = 1
                 break
@@ -104,12 +106,12 @@ def plbfgs(problem, u0, factor, *, gtol=1e-10, maxiter=100_000, callback=None, m
                 Y.append(y)
             run.accept(run.u + s, E1, g1)
             since += 1
-    except _Halt:
+    except Halt:
         status = 3
-    except _NonFinite as err:
+    except NonFinite as err:
         status, detail = 4, f"{err} at iteration {run.nit + 1}"
     res = run.result(status, detail)
-    res.update(nfactor=pre.nfactor, nsolve=pre.nsolve, nhess=nhess, backend=backend)
+    res.update(nhess=nhess)
     return res
 
 
@@ -130,19 +132,19 @@ def _two_loop(g, S, Y, h0):
 
 def _line_search(run, d, gd, cap):
     """Backtracking along ``d`` from the run's state; ``(s, E, g)`` or None."""
-    E0, gn0 = run.E, _maxnorm(run.g)
+    E0, gn0 = run.E, maxnorm(run.g)
     dmax = float(np.max(np.abs(d)))
     alpha = min(1.0, cap / dmax) if dmax > 0 else 1.0
     roundoff = 1e3 * np.finfo(float).eps * max(abs(E0), 1e-300)
     for _ in range(MAX_BACKTRACK):
         try:
             E1, g1 = run.evaluate(run.u + alpha * d)
-        except _NonFinite:
+        except NonFinite:
             alpha *= 0.25
             continue
         if E1 <= E0 + C1 * alpha * gd:
             return alpha * d, E1, g1
-        if abs(E1 - E0) <= roundoff and _maxnorm(g1) < gn0:
+        if abs(E1 - E0) <= roundoff and maxnorm(g1) < gn0:
             return alpha * d, E1, g1  # energy change lost in round-off: judge by the gradient
         # minimiser of the quadratic through E0, gd and E1, kept in [0.1, 0.5] alpha
         denom = 2.0 * (E1 - E0 - gd * alpha)
