@@ -24,7 +24,7 @@ import numpy as np
 
 from springfem.analysis.intersection import self_intersects
 from springfem.energy.constraints import Constraints
-from springfem.io.checkpoint import resume
+from springfem.protocols.stepwise import Steps, run_stepwise
 from springfem.solvers.relaxation import relax
 
 __all__ = ["hysteresis", "corner_nodes", "corner_frame", "schedule", "loop_area",
@@ -195,11 +195,17 @@ _SAVED = ("x", "energy", "converged", "nit")  # what a checkpoint keeps of each 
 
 
 class _Step:
-    """A relaxation of a checkpointed step: the fields of :data:`_SAVED`."""
+    """A relaxation of a step, read from the step's values: the fields of :data:`_SAVED`."""
 
-    def __init__(self, saved, name):
+    def __init__(self, values, name):
         for f in _SAVED:
-            setattr(self, f, saved[f"{name}_{f}"])
+            setattr(self, f, values[f"{name}_{f}"])
+
+
+def _step_values(held, released):
+    """The values of a step (what its checkpoint keeps): both relaxations' :data:`_SAVED`."""
+    return {f"{name}_{f}": getattr(r, f) for name, r in (("held", held), ("released", released))
+            for f in _SAVED}
 
 
 def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", mid=None,
@@ -279,76 +285,107 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         raise ValueError(f"hold must be 'point' or 'height', got {hold!r}")
     if carry not in ("held", "released"):
         raise ValueError(f"carry must be 'held' or 'released', got {carry!r}")
-    t0 = time.perf_counter()
-    lattice = model.lattice
-    a = float(lattice.a)
-    offsets = schedule(amplitude, step, cycles) * a
-    corners = corner_nodes(lattice) if corners is None else tuple(int(c) for c in corners)
-    x_start = corner_frame(np.asarray(x, dtype=float).reshape(-1, 3), corners)
-    mid = _middle_node(x_start) if mid is None else int(mid)
-    if mid in corners:
-        raise ValueError(f"the middle node {mid} is one of the corners {corners}")
-    c0, c1, c2 = corners
-    base = {"fixed": [c0], "lines": {c1: [1.0, 0, 0]}, "planes": {c2: [0, 0, 1.0]}}
-    free = Constraints(**base)
-    opts = dict(relax_options, method=method, callback=callback)
+    steps = _Cycles(model, x, amplitude=amplitude, step=step, cycles=cycles, mid=mid,
+                    corners=corners, hold=hold, carry=carry, jump_factor=jump_factor,
+                    jump_tol=jump_tol, plateau_tol=plateau_tol,
+                    relax_options=dict(relax_options, method=method, callback=callback))
+    return run_stepwise(steps, model, steps.x_start, steps.parameters, steps.mid, steps.corners,
+                        hold, carry, method, relax_options, checkpoint=checkpoint,
+                        series=series)
 
-    z_mid0 = float(x_start[mid, 2])
-    cur = x_start
-    rec = {k: [] for k in ("z_held", "z_avg", "z_mid_released", "energy_held", "energy")}
-    x_held, x_rel, converged, nit = [], [], True, 0
-    checkpoint, saved = resume(checkpoint, model, x_start, offsets, mid, corners, hold, carry,
-                                method, relax_options)
-    for k, off in enumerate(offsets):
-        if k < len(saved):
-            held, released = _Step(saved[k], "held"), _Step(saved[k], "released")
-        else:
-            target = z_mid0 + off
-            start = cur.copy()
-            start[mid, 2] = target
-            if hold == "point":
-                held_c = Constraints(**base, prescribed={mid: start[mid]})
-            else:
-                held_c = Constraints(base["fixed"], base["lines"],
-                                     {**base["planes"], mid: [0, 0, 1.0]})
-            held = relax(model, start, constraints=held_c, **opts)
-            released = relax(model, held.x, constraints=free, **opts)
-            if checkpoint is not None:
-                checkpoint.save(k, **{f"{name}_{f}": getattr(r, f) for name, r in
-                                      (("held", held), ("released", released)) for f in _SAVED})
-        converged &= bool(held.converged and released.converged)
-        nit += int(held.nit + released.nit)
-        x_held.append(held.x)
-        x_rel.append(released.x)
+
+class _Cycles(Steps):
+    """The steps of :func:`hysteresis`: one per imposed offset of the middle node.
+
+    A step holds the middle node at its imposed height and relaxes (the held state), then
+    releases it and relaxes again (the released state); ``carry`` says which of the two the
+    next step starts from.
+    """
+
+    def __init__(self, model, x, *, amplitude, step, cycles, mid, corners, hold, carry,
+                 jump_factor, jump_tol, plateau_tol, relax_options):
+        self.t0 = time.perf_counter()
+        self.lattice = model.lattice
+        self.model = model
+        self.a = float(self.lattice.a)
+        self.parameters = schedule(amplitude, step, cycles) * self.a
+        self.cycles = int(cycles)
+        self.corners = corner_nodes(self.lattice) if corners is None else tuple(
+            int(c) for c in corners)
+        self.x_start = corner_frame(np.asarray(x, dtype=float).reshape(-1, 3), self.corners)
+        self.mid = _middle_node(self.x_start) if mid is None else int(mid)
+        if self.mid in self.corners:
+            raise ValueError(f"the middle node {self.mid} is one of the corners {self.corners}")
+        c0, c1, c2 = self.corners
+        self.base = {"fixed": [c0], "lines": {c1: [1.0, 0, 0]}, "planes": {c2: [0, 0, 1.0]}}
+        self.free = Constraints(**self.base)
+        self.hold, self.carry = hold, carry
+        self.jump_factor, self.jump_tol, self.plateau_tol = jump_factor, jump_tol, plateau_tol
+        self.relax_options = relax_options  # of every relaxation, with method and callback
+        self.z_mid0 = float(self.x_start[self.mid, 2])
+        self.current = self.x_start  # the start of the next step
+        self.records = {k: [] for k in ("z_held", "z_avg", "z_mid_released", "energy_held",
+                                        "energy")}
+        self.x_held, self.x_released, self.converged, self.nit = [], [], True, 0
+
+    def _held_constraints(self, start):
+        """The corners, and the middle node at ``start``'s position or height (``hold``)."""
+        base, mid = self.base, self.mid
+        if self.hold == "point":
+            return Constraints(**base, prescribed={mid: start[mid]})
+        return Constraints(base["fixed"], base["lines"], {**base["planes"], mid: [0, 0, 1.0]})
+
+    def compute(self, k, offset):
+        """Impose the height ``z_mid0 + offset``, relax held, release, relax again."""
+        start = self.current.copy()
+        start[self.mid, 2] = self.z_mid0 + offset
+        held = relax(self.model, start, constraints=self._held_constraints(start),
+                     **self.relax_options)
+        released = relax(self.model, held.x, constraints=self.free, **self.relax_options)
+        return _step_values(held, released)
+
+    def record(self, k, values):
+        """The heights and energies of the held and released states."""
+        held, released = _Step(values, "held"), _Step(values, "released")
+        self.converged &= bool(held.converged and released.converged)
+        self.nit += int(held.nit + released.nit)
+        self.x_held.append(held.x)
+        self.x_released.append(released.x)
+        rec = self.records
         rec["z_held"].append(held.x[:, 2].mean())
         rec["z_avg"].append(released.x[:, 2].mean())
-        rec["z_mid_released"].append(released.x[mid, 2])
+        rec["z_mid_released"].append(released.x[self.mid, 2])
         rec["energy_held"].append(held.energy)
         rec["energy"].append(released.energy)
-        cur = held.x if carry == "held" else released.x
+        self.current = held.x if self.carry == "held" else released.x
+        return False
 
-    out = {k: np.array(v, dtype=float) for k, v in rec.items()}
-    z_mid = z_mid0 + offsets
-    n = (len(offsets) - 1) // int(cycles)
-    areas = [loop_area(z_mid[c * n:(c + 1) * n + 1], out["z_avg"][c * n:(c + 1) * n + 1])
-             for c in range(int(cycles))]
-    jumps = find_jumps(out["z_avg"], factor=jump_factor, tol=jump_tol * a)
-    plateaus = find_plateaus(out["z_avg"], tol=plateau_tol * a)
-    x_rel = np.array(x_rel)
-    if series is not None:
-        from springfem import io
+    def frames(self):
+        """The released states, one frame per record."""
+        return iter(np.array(self.x_released)), {}
 
-        series = io.write_series(series, lattice, iter(x_rel))
-    out.update(
-        z_mid=z_mid, cycle=np.r_[0, np.repeat(np.arange(1, int(cycles) + 1), n)],
-        loop_area=areas[-1], loop_areas=np.array(areas), jumps=jumps, n_jumps=int(len(jumps)),
-        plateaus=plateaus, n_plateaus=len(plateaus), converged=bool(converged), nit=nit,
-        self_intersecting=any(self_intersects(xs, lattice.triangles)
-                              for xs in (*x_held, *x_rel)),
-        x_start=x_start, x_held=np.array(x_held), x_released=x_rel, mid=mid,
-        corners=corners, series=series, time_s=time.perf_counter() - t0,
-    )
-    return out
+    def summary(self, series, failed):
+        """The records as arrays, the loop areas per cycle, the jumps and the plateaus."""
+        out = {k: np.array(v, dtype=float) for k, v in self.records.items()}
+        offsets, cycles, a = self.parameters, self.cycles, self.a
+        z_mid = self.z_mid0 + offsets
+        n = (len(offsets) - 1) // cycles
+        areas = [loop_area(z_mid[c * n:(c + 1) * n + 1], out["z_avg"][c * n:(c + 1) * n + 1])
+                 for c in range(cycles)]
+        jumps = find_jumps(out["z_avg"], factor=self.jump_factor, tol=self.jump_tol * a)
+        plateaus = find_plateaus(out["z_avg"], tol=self.plateau_tol * a)
+        x_held, x_released = self.x_held, np.array(self.x_released)
+        out.update(
+            z_mid=z_mid, cycle=np.r_[0, np.repeat(np.arange(1, cycles + 1), n)],
+            loop_area=areas[-1], loop_areas=np.array(areas), jumps=jumps,
+            n_jumps=int(len(jumps)), plateaus=plateaus, n_plateaus=len(plateaus),
+            converged=bool(self.converged), nit=self.nit,
+            self_intersecting=any(self_intersects(xs, self.lattice.triangles)
+                                  for xs in (*x_held, *x_released)),
+            x_start=self.x_start, x_held=np.array(x_held), x_released=x_released, mid=self.mid,
+            corners=self.corners, series=series, time_s=time.perf_counter() - self.t0,
+        )
+        return out
 
 
 # --------------------------------------------------------------------------------------
