@@ -29,8 +29,8 @@ from springfem.analysis import geometry
 from springfem.analysis.intersection import self_intersects
 from springfem.energy import potentials
 from springfem.energy.contact import Contact
-from springfem.io.checkpoint import resume
 from springfem.lattices import spring_lengths
+from springfem.protocols.stepwise import Steps, run_stepwise
 from springfem.solvers.relaxation import relax
 
 __all__ = ["fit_axis", "springback", "CONTACT_RANGE", "CONTACT_STIFFNESS"]
@@ -125,74 +125,106 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         ``states`` (the squeezed and released positions of every step, in turn) and
         ``series`` (the PVD path or None).
     """
-    lat = model.lattice
     strengths = np.geomspace(1e-4, 1e-1, 12) if strengths is None else np.asarray(strengths)
     if strengths.ndim != 1 or np.any(strengths <= 0) or np.any(np.diff(strengths) <= 0):
         raise ValueError("strengths must be positive and increasing")
-    point, radius = fit_axis(x_shaped)
-    L0 = spring_lengths(lat.springs, x_shaped)
     used, touch = None, model.contact  # contact=False keeps the model's own (usually none)
     if contact:
-        touch = Contact(lat, range=contact_range, stiffness=contact_stiffness)
+        touch = Contact(model.lattice, range=contact_range, stiffness=contact_stiffness)
         used = {"range": float(contact_range), "stiffness": float(contact_stiffness)}
-    r0 = _mean_radius(x_shaped, point)
     opts = dict(relax_options, method=method)
     if callback is not None:  # else keep a callback given among the relax options
         opts["callback"] = callback
-    steps, states, max_recovered, first = [], [], 0.0, None
-    checkpoint, saved = resume(checkpoint, model, x_shaped, return_tol, method, relax_options,
-                               str(used))
-    for k, s in enumerate(strengths):
-        # a checkpoint from before the squeezed state (or a field) was kept cannot fill the
-        # series: redo
-        if (k < len(saved) and saved[k]["strength"] == s
-                and all(f in saved[k] for f in (*_STEP_FIELDS, "x_squeezed"))):
-            step = {f: saved[k][f].item() for f in (*_STEP_FIELDS, "nit") if f in saved[k]}
-            squeezed_x, released_x = saved[k]["x_squeezed"], saved[k]["x_released"]
-        else:
-            squeeze = potentials.radial(np.arange(lat.n_nodes), float(s), point=point)
-            # fresh models: each relaxation's contact pattern grows from empty, so a step
-            # does not depend on the steps before it (nor on a resumed checkpoint)
-            squeezed = relax(model.with_terms([squeeze]).with_contact(touch), x_shaped, **opts)
-            released = relax(model.with_contact(touch), squeezed.x, **opts)
-            squeezed_x, released_x = squeezed.x, released.x
-            residual = _strains(lat.springs, released_x, L0)
-            strain = float(np.sqrt(np.mean(residual**2)))
-            step = {"strength": float(s),
-                    "deformation": 1.0 - _mean_radius(squeezed.x, point) / r0,
-                    "max_strain": float(np.max(np.abs(_strains(lat.springs, squeezed_x, L0)))),
-                    "residual_strain": strain,
-                    "max_residual_strain": float(np.max(np.abs(residual))),
-                    "returned": strain < return_tol,
-                    "self_intersecting_squeezed": self_intersects(squeezed_x, lat.triangles),
-                    "self_intersecting_released": self_intersects(released_x, lat.triangles),
-                    "converged": bool(squeezed.converged and released.converged),
-                    "nit": int(squeezed.nit + released.nit)}
-            if checkpoint is not None:
-                saved = saved[:k]  # a step of other strengths: redo from here
-                checkpoint.save(k, x_squeezed=squeezed_x, x_released=released_x, **step)
-        steps.append(step)
-        states += [squeezed_x, released_x]
-        if step["returned"] and first is None:
-            max_recovered = max(max_recovered, step["deformation"])
-        elif first is None:
-            first = released_x
-    if series is not None:
-        from springfem import io
+    steps = _Squeezes(model, x_shaped, strengths, return_tol, touch, used, opts)
+    return run_stepwise(steps, model, x_shaped, return_tol, method, relax_options, str(used),
+                        checkpoint=checkpoint, series=series)
 
-        series = io.write_series(series, lat, iter(states), reference=x_shaped)
-    crossed = any(st["self_intersecting_squeezed"] or st["self_intersecting_released"]
-                  for st in steps)
-    out = {"steps": steps, "max_recovered": max_recovered, "radius": radius, "ipr": None,
-           "self_intersecting": bool(crossed), "contact": used,
-           "moved_most": [], "x_released": first, "series": series, "states": states}
-    if first is not None:
-        hinges = lat.hinges()
-        if len(hinges):
-            out["ipr"] = geometry.dihedral_change_ipr(x_shaped, first, hinges)[0]
-        moved = np.linalg.norm(geometry.align(first, x_shaped) - x_shaped, axis=1)
-        out["moved_most"] = np.argsort(moved)[::-1][:5].tolist()
-    return out
+
+class _Squeezes(Steps):
+    """The steps of :func:`springback`: one squeeze and release per strength.
+
+    Every squeeze starts from the shaped state, so the steps are independent: nothing is
+    carried from one to the next.
+    """
+
+    def __init__(self, model, x_shaped, strengths, return_tol, touch, contact, relax_options):
+        self.model, self.lattice, self.x_shaped = model, model.lattice, x_shaped
+        self.parameters = strengths
+        self.return_tol = return_tol
+        self.touch = touch  # the contact term of the squeeze and the release
+        self.contact = contact  # its range and stiffness, or None
+        self.relax_options = relax_options
+        self.point, self.radius = fit_axis(x_shaped)
+        self.L0 = spring_lengths(self.lattice.springs, x_shaped)
+        self.r0 = _mean_radius(x_shaped, self.point)
+        self.steps, self.states, self.max_recovered, self.first = [], [], 0.0, None
+
+    def restore(self, saved, strength):
+        """The saved step, if it is of this strength and has every field, else None.
+
+        A checkpoint from before the squeezed state (or a field) was kept cannot fill the
+        series: such a step is redone.
+        """
+        if saved["strength"] != strength or not all(
+                f in saved for f in (*_STEP_FIELDS, "x_squeezed")):
+            return None
+        step = {f: saved[f].item() for f in (*_STEP_FIELDS, "nit") if f in saved}
+        return {"x_squeezed": saved["x_squeezed"], "x_released": saved["x_released"], **step}
+
+    def compute(self, k, strength):
+        """Squeeze towards the axis with ``strength``, relax, release, relax again."""
+        lat, point, L0 = self.lattice, self.point, self.L0
+        squeeze = potentials.radial(np.arange(lat.n_nodes), float(strength), point=point)
+        # fresh models: each relaxation's contact pattern grows from empty, so a step does
+        # not depend on the steps before it (nor on a resumed checkpoint)
+        squeezed = relax(self.model.with_terms([squeeze]).with_contact(self.touch),
+                         self.x_shaped, **self.relax_options)
+        released = relax(self.model.with_contact(self.touch), squeezed.x, **self.relax_options)
+        squeezed_x, released_x = squeezed.x, released.x
+        residual = _strains(lat.springs, released_x, L0)
+        strain = float(np.sqrt(np.mean(residual**2)))
+        step = {"strength": float(strength),
+                "deformation": 1.0 - _mean_radius(squeezed.x, point) / self.r0,
+                "max_strain": float(np.max(np.abs(_strains(lat.springs, squeezed_x, L0)))),
+                "residual_strain": strain,
+                "max_residual_strain": float(np.max(np.abs(residual))),
+                "returned": strain < self.return_tol,
+                "self_intersecting_squeezed": self_intersects(squeezed_x, lat.triangles),
+                "self_intersecting_released": self_intersects(released_x, lat.triangles),
+                "converged": bool(squeezed.converged and released.converged),
+                "nit": int(squeezed.nit + released.nit)}
+        return {"x_squeezed": squeezed_x, "x_released": released_x, **step}
+
+    def record(self, k, values):
+        """The step's numbers and both states; the first state the sheet did not return from."""
+        step = {f: v for f, v in values.items() if f not in ("x_squeezed", "x_released")}
+        self.steps.append(step)
+        self.states += [values["x_squeezed"], values["x_released"]]
+        if step["returned"] and self.first is None:
+            self.max_recovered = max(self.max_recovered, step["deformation"])
+        elif self.first is None:
+            self.first = values["x_released"]
+        return False
+
+    def frames(self):
+        """The squeezed and the released state of every step, in turn."""
+        return iter(self.states), {"reference": self.x_shaped}
+
+    def summary(self, series, failed):
+        """What was recovered, and where the first irreversible change happened."""
+        steps, first, x_shaped = self.steps, self.first, self.x_shaped
+        crossed = any(st["self_intersecting_squeezed"] or st["self_intersecting_released"]
+                      for st in steps)
+        out = {"steps": steps, "max_recovered": self.max_recovered, "radius": self.radius,
+               "ipr": None, "self_intersecting": bool(crossed), "contact": self.contact,
+               "moved_most": [], "x_released": first, "series": series, "states": self.states}
+        if first is not None:
+            hinges = self.lattice.hinges()
+            if len(hinges):
+                out["ipr"] = geometry.dihedral_change_ipr(x_shaped, first, hinges)[0]
+            moved = np.linalg.norm(geometry.align(first, x_shaped) - x_shaped, axis=1)
+            out["moved_most"] = np.argsort(moved)[::-1][:5].tolist()
+        return out
 
 
 # --------------------------------------------------------------------------------------
