@@ -16,7 +16,7 @@ as a PVD series (``series=``).
 
 from __future__ import annotations
 
-from types import SimpleNamespace
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -24,7 +24,7 @@ import scipy.sparse.linalg as spla
 
 from springfem.energy.constraints import Constraints
 from springfem.energy.problem import Problem
-from springfem.io.checkpoint import resume
+from springfem.protocols.stepwise import StepReport, Steps, run_stepwise
 from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["continuation"]
@@ -63,10 +63,12 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         start and ``applied_force`` (lambda times the force per unit load, units of k a)
         (:func:`springfem.io.write_series`).
     callback : callable, optional
-        Called after every step (resumed ones too) with an object whose ``nit`` is the
-        number of steps done, ``load`` is lambda and ``lowest_eigenvalue`` the lowest
-        Hessian eigenvalue there (``energy`` and ``grad_norm`` are NaN), e.g. a
-        :class:`springfem.runs.progress.Progress`; returning True ends the path there.
+        Called after every step (resumed ones too) with a
+        :class:`springfem.protocols.stepwise.StepReport` whose ``nit`` is the number of
+        steps done, ``load`` is lambda and ``lowest_eigenvalue`` the lowest Hessian
+        eigenvalue there (``quantities`` is ``{"load": lambda}``; ``energy`` and
+        ``grad_norm`` are NaN), e.g. a :class:`springfem.runs.progress.Progress`; returning
+        True ends the path there.
     checkpoint : str, Path or springfem.io.checkpoint.Checkpoint, optional
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the path is the same as one uninterrupted
@@ -81,71 +83,105 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         by a parabola through the three path points around each), ``converged`` and
         ``series`` (the PVD path or None).
     """
-    nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
-    problem = Problem(model, x0, constraints or Constraints())
-    f = np.zeros((model.n_nodes, 3))
-    f[nodes] = np.broadcast_to(np.asarray(direction, dtype=float), (len(nodes), 3))
-    F = problem.reduce(f)
-    if not np.any(F):
-        raise ValueError("the load acts only on constrained coordinates")
-    u, lam = np.zeros(problem.n), 0.0
-    _, g, H = problem.evaluate(u, 2)
-    if np.max(np.abs(g), initial=0.0) > 1e3 * tol:
-        raise ValueError("x0 is not an equilibrium at zero load: relax it first")
-    t = _tangent(H, F, None)
-    path = [(lam, problem.full(u), _lowest(H))]
-    dl_ds = [t[-1]]
-    ok = True
+    path = _Path(model, x0, nodes, direction, constraints=constraints, ds=ds, steps=steps,
+                 max_load=max_load, max_displacement=max_displacement, tol=tol,
+                 max_newton=max_newton)
     # steps, max_load and max_displacement only say where the path stops: not part of the
     # fingerprint, so that a longer run continues a shorter one
-    checkpoint, saved = resume(checkpoint, model, problem.full(u), F, problem.n, ds, tol,
-                               max_newton)
-    for k in range(steps):
-        if k < len(saved):
-            u, lam, t, lowest = (saved[k][f] for f in ("u", "lam", "t", "lowest"))
-        else:
-            h = ds
-            while True:
-                res = _correct(problem, F, u + h * t[:-1], lam + h * t[-1], u, lam, t, h, tol,
-                               max_newton)
-                if res is not None or h < 1e-6 * ds:
-                    break
-                h *= 0.5
-            if res is None:
-                ok = False
-                break
-            u, lam, H = res
-            t = _tangent(H, F, t)
-            lowest = _lowest(H)
-            if checkpoint is not None:
-                checkpoint.save(k, u=u, lam=lam, t=t, lowest=lowest)
-        x = problem.full(u)
-        path.append((lam, x, lowest))
-        dl_ds.append(t[-1])
-        moved = np.max(np.abs(x - path[0][1]))
-        stop = callback is not None and callback(SimpleNamespace(
-            nit=k + 1, load=float(lam), lowest_eigenvalue=float(lowest), energy=np.nan,
-            grad_norm=np.nan)) is True
-        if stop or (max_load is not None and abs(lam) > max_load) or (
-                max_displacement is not None and moved > max_displacement):
-            break
-    load = np.array([p[0] for p in path])
-    xs = np.array([p[1] for p in path])
-    dl = np.array(dl_ds)
-    limits = np.flatnonzero(np.sign(dl[1:]) != np.sign(dl[:-1]))
-    limits = np.array([i if abs(dl[i]) < abs(dl[i + 1]) else i + 1 for i in limits], dtype=int)
-    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(
-        np.column_stack([xs.reshape(len(xs), -1), load]), axis=0), axis=1))])
-    if series is not None:
-        from springfem import io
+    return run_stepwise(path, model, path.x_start, path.F, path.problem.n, ds, tol, max_newton,
+                        checkpoint=checkpoint, series=series, callback=callback)
 
-        series = io.write_series(series, model.lattice, (
-            {"x": x, "point_data": {"applied_force": lam * f}} for lam, x in zip(load, xs)),
-            times=s, reference=xs[0])  # PVD time: the arc length of the path
-    return {"load": load, "x": xs, "displacement": xs[:, nodes] - xs[0, nodes], "arc_length": s,
-            "lowest_eigenvalue": np.array([p[2] for p in path]), "limit_points": limits,
-            "limit_loads": np.array([_vertex(s, load, i) for i in limits]), "converged": ok,
-            "series": series}
+
+class _Path(Steps):
+    """The steps of :func:`continuation`: one point of the path per step.
+
+    The state carried from step to step is the last point ``(u, lam)`` and the tangent ``t``
+    there; a step is a predictor along ``t`` and the corrector, with the arc-length step
+    halved until the corrector converges (the step fails below ``1e-6 ds``).
+    """
+
+    def __init__(self, model, x0, nodes, direction, *, constraints, ds, steps, max_load,
+                 max_displacement, tol, max_newton):
+        self.nodes = np.atleast_1d(np.asarray(nodes, dtype=np.int64))
+        self.problem = problem = Problem(model, x0, constraints or Constraints())
+        self.f = f = np.zeros((model.n_nodes, 3))  # force per unit load
+        f[self.nodes] = np.broadcast_to(np.asarray(direction, dtype=float),
+                                        (len(self.nodes), 3))
+        self.F = problem.reduce(f)
+        if not np.any(self.F):
+            raise ValueError("the load acts only on constrained coordinates")
+        self.ds, self.tol, self.max_newton = ds, tol, max_newton
+        self.max_load, self.max_displacement = max_load, max_displacement
+        self.parameters = range(steps)
+        self.u, self.lam = np.zeros(problem.n), 0.0
+        _, g, H = problem.evaluate(self.u, 2)
+        if np.max(np.abs(g), initial=0.0) > 1e3 * tol:
+            raise ValueError("x0 is not an equilibrium at zero load: relax it first")
+        self.t = _tangent(H, self.F, None)
+        self.x_start = problem.full(self.u)
+        self.path = [(self.lam, self.x_start, _lowest(H))]  # (lambda, x, lowest) per point
+        self.dl_ds = [self.t[-1]]
+
+    def compute(self, k, parameter):
+        """The next point: predict along the tangent, correct; halve the step until it does."""
+        u, lam, t, ds = self.u, self.lam, self.t, self.ds
+        h = ds
+        while True:
+            res = _correct(self.problem, self.F, u + h * t[:-1], lam + h * t[-1], u, lam, t, h,
+                           self.tol, self.max_newton)
+            if res is not None or h < 1e-6 * ds:
+                break
+            h *= 0.5
+        if res is None:
+            return None
+        u, lam, H = res
+        t = _tangent(H, self.F, t)
+        return {"u": u, "lam": lam, "t": t, "lowest": _lowest(H)}
+
+    def record(self, k, values):
+        """The point on the path; True past ``max_load`` or ``max_displacement``."""
+        self.u, self.lam, self.t = values["u"], values["lam"], values["t"]
+        x = self.problem.full(self.u)
+        self.path.append((self.lam, x, values["lowest"]))
+        self.dl_ds.append(self.t[-1])
+        moved = np.max(np.abs(x - self.x_start))
+        return (self.max_load is not None and abs(self.lam) > self.max_load) or (
+            self.max_displacement is not None and moved > self.max_displacement)
+
+    def report(self, k, values):
+        """The step number, the load and the lowest Hessian eigenvalue."""
+        load = float(values["lam"])
+        return StepReport(k + 1, {"load": load}, load=load,
+                          lowest_eigenvalue=float(values["lowest"]))
+
+    @cached_property
+    def arrays(self):
+        """``load``, ``x`` and ``arc_length`` of the path points."""
+        load = np.array([p[0] for p in self.path])
+        xs = np.array([p[1] for p in self.path])
+        s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(
+            np.column_stack([xs.reshape(len(xs), -1), load]), axis=0), axis=1))])
+        return load, xs, s
+
+    def frames(self):
+        """Every point of the path, with the applied force; PVD time the arc length."""
+        load, xs, s = self.arrays
+        frames = ({"x": x, "point_data": {"applied_force": lam * self.f}}
+                  for lam, x in zip(load, xs))
+        return frames, {"times": s, "reference": xs[0]}
+
+    def summary(self, series, failed):
+        """The path, and its limit points where dlambda/ds changes sign."""
+        load, xs, s = self.arrays
+        nodes, dl = self.nodes, np.array(self.dl_ds)
+        limits = np.flatnonzero(np.sign(dl[1:]) != np.sign(dl[:-1]))
+        limits = np.array([i if abs(dl[i]) < abs(dl[i + 1]) else i + 1 for i in limits],
+                          dtype=int)
+        return {"load": load, "x": xs, "displacement": xs[:, nodes] - xs[0, nodes],
+                "arc_length": s, "lowest_eigenvalue": np.array([p[2] for p in self.path]),
+                "limit_points": limits,
+                "limit_loads": np.array([_vertex(s, load, i) for i in limits]),
+                "converged": not failed, "series": series}
 
 
 def _vertex(s, y, i):
