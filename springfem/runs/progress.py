@@ -3,7 +3,8 @@
 The display writes ``(iteration, energy, gradient max-norm, elapsed time)`` on a single line
 of stderr that is rewritten in place (carriage return), and only when that stream is a
 terminal and the display is not quiet: piped output, logs and ``--json`` runs stay clean.
-Short runs print nothing at all (see ``delay``).
+Short runs print nothing at all (see ``delay``). A protocol that reports its steps instead
+(a result with ``quantities``) gets ``(step, those quantities, elapsed time)``.
 
 Examples
 --------
@@ -89,13 +90,20 @@ class Progress:
         return None
 
     def format(self, result, elapsed):
-        """The text of one progress line for ``result`` after ``elapsed`` seconds."""
+        """The text of one progress line for ``result`` after ``elapsed`` seconds.
+
+        A relaxation's iteration shows its energy and gradient; a step of a stepwise
+        protocol (a result with a non-empty ``quantities`` mapping, name -> number, see
+        :class:`springfem.protocols.stepwise.StepReport`) shows those numbers instead.
+        """
         nit = int(getattr(result, "nit", self.calls))
         energy = float(getattr(result, "energy", float("nan")))
         gnorm = float(getattr(result, "grad_norm", float("nan")))
         head = f"{self.label}: " if self.label else ""
-        if hasattr(result, "load"):  # a continuation step (springfem.protocols.continuation)
-            return f"{head}step {nit:5d}  load = {float(result.load): .6e}  {elapsed:7.1f} s"
+        quantities = getattr(result, "quantities", None)
+        if quantities:  # a protocol's step: the numbers it names
+            shown = "".join(f"  {name} = {float(value): .6e}" for name, value in quantities.items())
+            return f"{head}step {nit:5d}{shown}  {elapsed:7.1f} s"
         head += f"run {self.stage}, " if self.stage > 1 else ""
         return f"{head}it {nit:6d}  E = {energy: .10e}  |g|max = {gnorm:.3e}  {elapsed:7.1f} s"
 
