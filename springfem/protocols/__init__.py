@@ -18,7 +18,9 @@ A protocol module (``springfem.protocols.shape``, ...) declares:
 :mod:`~springfem.protocols.registry` lists them; :mod:`springfem.scene`, above, resolves
 and runs scenes through it. Adding a protocol is adding its module, one registry entry and
 its documentation in ``docs/scenes.md``. The goal surfaces of shaping are in
-:mod:`~springfem.protocols.goals`, eta in :mod:`~springfem.protocols.eta`.
+:mod:`~springfem.protocols.goals`, eta in :mod:`~springfem.protocols.eta`. Hysteresis,
+springback and continuation run step by step on one driver,
+:mod:`~springfem.protocols.stepwise` (checkpoint, steps, series, summary).
 """
 
 from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names
