@@ -19,6 +19,7 @@ def _blocks():
             yield pytest.param(code, id=f"{path.relative_to(ROOT)}#{i}")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("code", list(_blocks()))
 def test_python_block_runs(code, tmp_path):
     # A fresh interpreter in a copy of the clone's sample files, as a reader pasting the

@@ -1,0 +1,117 @@
+"""``springfem bench precision``: reference, error measures, table and CSV on a 5 x 5 sheet."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+import springfem
+from springfem.bench import precision
+from springfem.commands.cli import main
+
+# newton/cholmod is measured (and is the reference run) only where CHOLMOD is installed.
+RUNS = (["newton/cholmod"] if springfem.solvers.linalg.have_cholmod() else []) + ["newton/scipy",
+                                                                        "flow/scipy"]
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("precision")
+    # the budget only caps a run that does not converge: a 5 x 5 sheet converges in well
+    # under a second, and a cap a slow or busy machine can reach would stop the flow early
+    status = main(["bench", "precision", "--quick", "--out", str(out), "--budget", "300",
+                   "--runs", *RUNS, "--quiet"])
+    summary = json.loads((out / "precision.json").read_text())
+    return status, out, summary["scenes"][0]
+
+
+@pytest.mark.slow
+def test_reference_is_converged_to_round_off(quick):
+    status, _, scene = quick
+    ref = scene["reference"]
+    assert status == 0
+    assert ref["converged"] and ref["grad_norm"] < 1e-12
+    # x* perturbed by 1e-8 a and polished comes back to within round-off of itself
+    assert ref["floor"] < 1e-12
+    assert ref["floor_energy"] < 1e-13
+
+
+def test_backends_agree_on_the_minimum(quick):
+    _, _, scene = quick
+    runs = {r["run"]: r for r in scene["runs"]}
+    assert set(runs) == set(RUNS)
+    for r in runs.values():
+        assert r["measured_against"] == "A (reference)"
+        assert r["end_distance_to_reference"] < 1e-10
+        assert r["reached"]["1e-12"] is not None
+
+
+def test_table_times_are_monotone_in_accuracy(quick):
+    _, out, scene = quick
+    for r in scene["runs"]:
+        t = [r["reached"][k] for k in ("0.0001", "1e-08", "1e-12")]
+        reached = [v for v in t if v is not None]
+        assert reached == sorted(reached)
+        assert all(v <= r["time_s"] + 1e-9 for v in reached)
+    md = (out / "precision.md").read_text()
+    assert all(f"| {run} |" in md for run in RUNS)
+    ratios = [float(line.split("|")[3]) for line in md.splitlines()
+              if line.startswith("| newton") or line.startswith("| flow")]
+    assert min(ratios) == pytest.approx(1.0)  # the fastest run's ratio to itself
+
+
+def test_csv_columns_are_consistent(quick):
+    _, out, scene = quick
+    with (out / "precision.csv").open() as fh:
+        rows = list(csv.reader(fh))
+    assert tuple(rows[0]) == precision.CSV_COLUMNS
+    assert all(len(r) == len(rows[0]) for r in rows)
+    data = [dict(zip(rows[0], r)) for r in rows[1:]]
+    for run in RUNS:
+        mine = [d for d in data if d["run"] == run]
+        t = np.array([float(d["time_s"]) for d in mine])
+        err = np.array([float(d["position_error"]) for d in mine])
+        assert np.all(np.diff(t) >= 0) and np.all(err >= 0)
+        # the CSV and the summary tell the same story
+        summary = next(r for r in scene["runs"] if r["run"] == run)
+        assert len(mine) == summary["samples"]
+        assert precision.time_to(t, err, 1e-8) == pytest.approx(summary["reached"]["1e-08"],
+                                                                rel=1e-5)
+    assert {p.name for p in out.glob("*.png")} == {
+        f"random-5x5-relax-{k}.png" for k in ("position", "energy", "gradient")}
+
+
+@pytest.mark.slow
+def test_a_different_minimum_is_measured_against_its_own_end(tmp_path):
+    # with --same-tol 0 every end point counts as "a different minimum"
+    status = main(["bench", "precision", "--quick", "--out", str(tmp_path), "--runs",
+                   "newton/scipy", "--same-tol", "0", "--no-plots", "--quiet"])
+    scene = json.loads((tmp_path / "precision.json").read_text())["scenes"][0]
+    (r,) = scene["runs"]
+    assert status == 0 and r["measured_against"].startswith("B")  # polished from its end
+    assert r["final_position_error"] < 1e-13
+
+
+def test_time_to_and_recorder_thinning():
+    t = np.array([0.1, 0.2, 0.3, 0.4])
+    assert precision.time_to(t, [1.0, 1e-5, 1e-9, 1e-13], 1e-8) == 0.3
+    assert precision.time_to(t, [1.0, 1e-5, 1e-9, 1e-13], 1e-14) is None
+    lat = springfem.lattices.random(4, 4, seed=0)
+    x = lat.points
+    rec = precision.Recorder(budget=1e9, first=5, ratio=1.5, max_bytes=20 * x.nbytes)
+    for i in range(2000):
+        stop = rec(springfem.solvers.result.RelaxResult(x=x + i, energy=1.0 / (i + 1),
+                                                grad_norm=1.0 / (i + 1), nit=i))
+        assert not stop
+    rows, xs = rec.samples()
+    assert len(rows) == len(xs) <= 25  # memory cap respected
+    assert rows[-1][1] == 2000 and np.array_equal(xs[-1], x + 1999)  # last call kept
+    assert [r[1] for r in rows] == sorted(r[1] for r in rows)
+
+
+def test_bad_input(tmp_path, capsys):
+    assert main(["bench", "precision", "--out", str(tmp_path), "--budget", "-1"]) == 2
+    assert main(["bench", "precision", str(tmp_path / "missing.toml"), "--out",
+                 str(tmp_path)]) == 2
+    assert "error" in capsys.readouterr().err
