@@ -7,7 +7,6 @@ import springfem
 from springfem.io.checkpoint import Checkpoint
 from springfem.lattices import spring_lengths
 from springfem.protocols import goals
-from springfem.protocols import springback as sb_module
 from springfem.protocols.shape import shape
 from springfem.protocols.springback import fit_axis, springback
 
@@ -99,7 +98,7 @@ def test_series_holds_the_squeezed_and_released_state_of_every_step(shaped, run)
 
 
 @pytest.mark.slow
-def test_a_resumed_run_writes_the_complete_series(shaped, run, monkeypatch):
+def test_a_resumed_run_writes_the_complete_series(shaped, run, method_calls):
     out, tmp = run
     whole, _ = _frames(out["series"])
     ck = Checkpoint(tmp / "ck")
@@ -109,14 +108,8 @@ def test_a_resumed_run_writes_the_complete_series(shaped, run, monkeypatch):
     with np.load(last) as data:
         old = {k: data[k] for k in data if k != "x_squeezed"}
     np.savez(last, **old)
-    calls = []
-
-    def counting(*args, **kwargs):
-        calls.append(1)
-        return real(*args, **kwargs)
-
-    real = sb_module.relax
-    monkeypatch.setattr(sb_module, "relax", counting)
+    calls = method_calls
+    calls.clear()
     resumed = springback(shaped["model"], shaped["x"], strengths=STRENGTHS,
                          series=tmp / "again.pvd", checkpoint=ck)
     assert len(calls) == 2  # the squeeze and the release of step 2

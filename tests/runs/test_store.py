@@ -13,7 +13,6 @@ import numpy as np
 import pytest
 
 import springfem
-import springfem.protocols.hysteresis as hyst
 from springfem.commands.cli import main
 from springfem.io.atomic import write_atomic
 from springfem.io.checkpoint import Checkpoint
@@ -179,25 +178,24 @@ class Interrupted(Exception):
     pass
 
 
-def test_hysteresis_resumes_from_its_checkpoint_as_if_never_stopped(tmp_path, monkeypatch):
+def test_hysteresis_resumes_from_its_checkpoint_as_if_never_stopped(tmp_path, method_calls):
     lat, model, res = relaxed_flat(springfem.lattices.random(4, 4, seed=1), bending=None)
     kw = dict(amplitude=0.5, step=0.25, cycles=1, method="newton")
     whole = hysteresis(model, res.x, **kw)  # 9 records, 18 relaxations
-    real, calls = hyst.relax, []
+    calls = method_calls
+    calls.clear()
 
-    def counting(*args, limit=None, **kwargs):
-        calls.append(1)
-        if limit is not None and len(calls) > limit:
+    def interrupt_after_7(entry):
+        if len(calls) > 7:
             raise Interrupted
-        return real(*args, **kwargs)
 
     ck = tmp_path / "ck"
-    monkeypatch.setattr(hyst, "relax", lambda *a, **k: counting(*a, limit=7, **k))
+    calls.before = interrupt_after_7
     with pytest.raises(Interrupted):
         hysteresis(model, res.x, checkpoint=ck, **kw)
     assert len(list(ck.glob("step-*.npz"))) == 3  # steps 0-2 done, step 3 was cut short
     calls.clear()
-    monkeypatch.setattr(hyst, "relax", counting)
+    calls.before = None
     resumed = hysteresis(model, res.x, checkpoint=ck, **kw)
     assert len(calls) == 2 * (9 - 3)  # only the missing steps ran
     for key in ("z_avg", "z_held", "energy", "x_held", "x_released", "z_mid"):

@@ -149,30 +149,18 @@ def test_files_lists_every_file_written_and_the_pvd_time_is_the_protocol_s(tmp_p
 
 @pytest.mark.slow
 @pytest.mark.parametrize("protocol", ["hysteresis", "springback"])
-def test_protocol_iteration_counts_cover_every_relaxation(tmp_path, capsys, monkeypatch,
+def test_protocol_iteration_counts_cover_every_relaxation(tmp_path, capsys, method_calls,
                                                           protocol):
     """nit is the sum over every relaxation the protocol ran (hysteresis: the flat sheet,
     then held and released per step; springback: flat, shaped, squeezed and released per
-    strength), recorded here by wrapping springfem.relax where the protocols call it."""
-    import importlib
-
+    strength), each recorded where springfem.relax looks its method up."""
     from springfem.scene import run_scene
 
-    real, seen = importlib.import_module("springfem.solvers.relaxation").relax, []
-
-    def recording(*args, **kwargs):
-        res = real(*args, **kwargs)
-        seen.append(res.nit)
-        return res
-
-    for module in ("springfem.protocols.base", f"springfem.protocols.{protocol}",
-                   "springfem.protocols.shape", "springfem.solvers.starts"):
-        monkeypatch.setattr(importlib.import_module(module), "relax", recording)
     scene = _series_scene(protocol)
     scene["output"] = {}
     result = run_scene(scene)
+    seen = [c["result"].nit for c in method_calls]
     assert len(seen) >= 5 and result["nit"] == sum(seen) > 20
-    monkeypatch.undo()
     path = _scene(tmp_path, scene)
     assert main(["run", path, "-q"]) == 0
     assert f"converged after {result['nit']} iterations" in capsys.readouterr().out
