@@ -8,6 +8,7 @@ edges (``spring_kind`` :data:`MESH_EDGE`), possibly with extra edge springs
 
 from __future__ import annotations
 
+import meshio
 import numpy as np
 
 from .topology import _readonly, _Topology
@@ -248,8 +249,6 @@ class Lattice:
         ``":bool"`` (VTU has no bool type); :func:`from_mesh` restores it. The spacing
         ``a`` is kept in ``mesh.info`` (in memory only: files do not store it).
         """
-        import meshio
-
         zeros = np.zeros(self.n_triangles)
         point_data = {}
         for name, arr in self.point_data.items():

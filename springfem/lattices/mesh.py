@@ -13,6 +13,7 @@ import sys
 import warnings
 from pathlib import Path
 
+import meshio
 import numpy as np
 
 from .lattice import _BOOL_SUFFIX, _INFO_KEY, Lattice, spring_lengths
@@ -25,8 +26,6 @@ _CELL_TYPES_OK = ("triangle", "line", "vertex")
 
 def _read_mesh(mesh_or_path):
     """Return (meshio.Mesh, path or None)."""
-    import meshio
-
     if isinstance(mesh_or_path, meshio.Mesh):
         return mesh_or_path, None
     path = Path(os.fspath(mesh_or_path))

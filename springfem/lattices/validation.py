@@ -11,6 +11,8 @@ import warnings
 from numbers import Real
 
 import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from .topology import _edge_keys, _Topology
 
@@ -155,9 +157,6 @@ def _orient(tri, topo):
     lies in another component than the piece's root. Each piece keeps its majority
     orientation.
     """
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
     n_tri = len(tri)
     e = topo.interior()
     t1, t2 = topo.he_first[e] // 3, topo.he_second[e] // 3
