@@ -13,6 +13,7 @@ goal surfaces (the shaping protocol's goals and its error eta are in
 
 import numpy as np
 
+from springfem.elements.hinges import dihedral_angle
 from springfem.lattices import boundary_nodes
 
 __all__ = [
@@ -170,8 +171,6 @@ def dihedral_angles(x, hinges):
         :func:`springfem.elements.hinges.dihedral_angle`, the same function the hinge energy
         uses.
     """
-    from springfem.elements.hinges import dihedral_angle  # elements sit below geometry
-
     x = as_points(x)
     h = np.asarray(hinges)
     if h.ndim != 2 or h.shape[1] != 4:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from springfem.analysis.perimeter import NODE_CLASSES, node_classes
 from springfem.solvers.linalg import rigid_modes
 from springfem.solvers.spectrum import DENSE_MAX, largest_eigenvalue, lowest_modes
 
@@ -253,8 +254,6 @@ def floppiness_by_class(F, lattice, x=None):
     >>> [(c["node"], c["class"]) for c in s["corners"]][:2]
     [(0, 'acute_corner'), (3, 'obtuse_corner')]
     """
-    from springfem.analysis.perimeter import NODE_CLASSES, node_classes
-
     F = np.asarray(F, dtype=float).reshape(-1, 3)
     cls = node_classes(lattice, x)
     classes = {}

@@ -6,6 +6,7 @@ import contextlib
 import os
 import sys
 import warnings
+from io import BytesIO
 from pathlib import Path
 
 import numpy as np
@@ -102,11 +103,9 @@ def _render_png(lattice, x, values, label, window_size, title, springs, view="ob
     if img is None or img.shape[:2] != (height, width) or np.ptp(img) == 0:
         shape = None if img is None else img.shape
         raise RuntimeError(f"blank or missing image (shape {shape})")
-    import io as _bytes_io
-
     from PIL import Image
 
-    buf = _bytes_io.BytesIO()
+    buf = BytesIO()
     Image.fromarray(np.ascontiguousarray(img)).save(buf, format="PNG")
     return buf.getvalue()
 

@@ -41,6 +41,7 @@ import numpy as np
 
 from springfem.io.atomic import atomic_files
 from springfem.io.meshes import DERIVED_POINT_DATA, SPRING_DATA, to_meshes
+from springfem.lattices import from_mesh
 
 __all__ = ["write_vtu", "write_series", "read_vtu", "read_field_data", "vtu_files",
            "series_files"]
@@ -319,8 +320,6 @@ def read_vtu(path):
     point_data : dict of arrays
         Every point array in the file.
     """
-    from springfem.lattices import from_mesh
-
     path = Path(path)
     if path.suffix.lower() == ".vtm":
         files = {d.get("name"): path.with_name(d.get("file"))

@@ -35,6 +35,7 @@ import copy
 
 import numpy as np
 
+from springfem.solvers.lagged import ShiftedPCG
 from springfem.solvers.linalg import NotPositiveDefinite
 from springfem.solvers.newton import (
     MAX_SADDLE_KICKS,
@@ -113,8 +114,6 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1
         steps = "direct" if problem.n < PCG_MIN_UNKNOWNS else "pcg"
     lagged = None
     if steps == "pcg" and getattr(factor, "name", "") != "krylov":
-        from springfem.solvers.lagged import ShiftedPCG
-
         # its own factor object: the basin test and the final Newton factorise the other
         lagged = ShiftedPCG(copy.copy(factor))
 

@@ -39,6 +39,7 @@ from springfem.solvers.flow import STEPS, flow
 from springfem.solvers.lagged import LaggedNewtonCG
 from springfem.solvers.newton import DirectSubproblem, newton
 from springfem.solvers.plbfgs import plbfgs
+from springfem.solvers.steihaug import SteihaugSubproblem
 
 __all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "register",
            "unregister", "get_method", "factor_and_subproblem", "BACKEND_OPTIONS", "positive",
@@ -260,9 +261,7 @@ def factor_and_subproblem(backend, options, problem):
     factor = _factor(backend, options, problem)
     if kind == "exact":
         if backend == "krylov":
-            from springfem.solvers import krylov
-
-            return factor, krylov.SteihaugSubproblem(factor)
+            return factor, SteihaugSubproblem(factor)
         return factor, DirectSubproblem(factor)
     return factor, LaggedNewtonCG(factor, **lagged)
 
@@ -271,7 +270,7 @@ def _factor(backend, options, problem):
     """The factor object of a backend, with its options (:data:`BACKEND_OPTIONS`)."""
     options = {k: v for k, v in options.items() if v is not None}
     if backend == "krylov":
-        from springfem.solvers import krylov
+        from springfem.solvers import krylov  # pyamg: only when the backend runs
 
         kopts = {k: options[k] for k in ("cg_tol", "cg_maxiter") if k in options}
         if getattr(problem, "constraints", None) is not None and \

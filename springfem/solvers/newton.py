@@ -23,6 +23,7 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
+from scipy.sparse.linalg import lobpcg
 
 from springfem.solvers.linalg import NotPositiveDefinite
 from springfem.solvers.record import Recorder
@@ -165,8 +166,6 @@ def negative_curvature(H, subproblem, noise=0.0):
     -------
     ndarray, shape (n,), or None
     """
-    from scipy.sparse.linalg import lobpcg
-
     scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
     factor = getattr(subproblem, "factor", None)
     n = H.shape[0]
