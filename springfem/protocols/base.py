@@ -14,11 +14,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from springfem import lattices
+from springfem.energy import potentials
 from springfem.energy.constraints import Constraints
 from springfem.energy.model import Model
 from springfem.errors import SceneError
 from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import absolute_gtol, relax
+from springfem.solvers.starts import flat_start, relaxed_flat
 
 __all__ = ["Scene", "resolved", "mesh_lattice", "build", "build_lattice", "relax_options",
            "bending_options", "constraints", "build_parts", "run_relax", "relax_summary",
@@ -130,8 +132,6 @@ def bending_options(scene):
 
 
 def _load_terms(loads, n):
-    from springfem.energy import potentials
-
     terms = []
     if loads["forces"]:
         terms.append(potentials.point_forces([f["node"] for f in loads["forces"]],
@@ -175,8 +175,6 @@ def build_parts(scene, callback=None):
         :class:`~springfem.solvers.result.RelaxResult` of the sheet relaxed without its edge
         springs (None without edge springs).
     """
-    from springfem.solvers.starts import flat_start, relaxed_flat
-
     s = resolved(scene)
     lat = build_lattice(s)
     e, start = s["energy"], s["start"]

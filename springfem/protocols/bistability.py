@@ -39,6 +39,8 @@ import numpy as np
 import scipy.sparse as sp
 
 from springfem.analysis import geometry
+from springfem.protocols.base import Counter, Outcome, relax_options, run_relax, summary_head
+from springfem.protocols.checks import SceneError, integer, positive
 from springfem.solvers.relaxation import relax
 
 __all__ = ["survey", "flip", "interior_rings", "mirror_node", "rim_height", "local_newton"]
@@ -538,8 +540,6 @@ RENAMED = {"tol": "renamed: the flip threshold is [protocol] flip_tol ([solver] 
 
 def resolve(t):
     """``flip_tol``, ``kick``, ``trials`` and ``seed`` of :func:`survey`."""
-    from springfem.protocols.checks import integer, positive
-
     where = "[protocol]"
     return {"flip_tol": positive(f"{where} flip_tol", t.get("flip_tol", KEYS["flip_tol"])),
             "kick": positive(f"{where} kick", t.get("kick", KEYS["kick"])),
@@ -549,8 +549,6 @@ def resolve(t):
 
 def check(scene, n_nodes):
     """The protocol sets its own constraints."""
-    from springfem.protocols.checks import SceneError
-
     if any(scene["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
 
@@ -560,8 +558,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     ``bistable_nodes`` (``nit``: the iterations of every relaxation); the VTU carries
     ``bistable``, ``angular_deficit`` and ``other_energy``. Every relaxation takes the
     scene's ``[solver]`` table."""
-    from springfem.protocols.base import Counter, Outcome, relax_options, run_relax
-
     counter = Counter(callback)
     out, lat, model, x = run_relax(scene, counter)
     p = scene["protocol"]
@@ -579,8 +575,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then the bistable nodes."""
-    from springfem.protocols.base import summary_head
-
     return [*summary_head(scene, result),
             f"bistable  {result['n_bistable']} of {result['n_surveyed']} interior nodes: "
             f"{result['bistable_nodes']}"]

@@ -24,7 +24,10 @@ import scipy.sparse.linalg as spla
 
 from springfem.energy.constraints import Constraints
 from springfem.energy.problem import Problem
+from springfem.protocols.base import Outcome, constraints, run_relax, summary_head
+from springfem.protocols.checks import SceneError, integer, node_list, positive, vector
 from springfem.protocols.stepwise import StepReport, Steps, run_stepwise
+from springfem.solvers.relaxation import absolute_gtol
 from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["continuation"]
@@ -244,8 +247,6 @@ SERIES = True
 def resolve(t):
     """``nodes`` (required; checked against the lattice in :func:`check`), ``direction``,
     ``ds``, ``steps``, ``max_load``, ``max_displacement``."""
-    from springfem.protocols.checks import SceneError, integer, positive, vector
-
     where = "[protocol]"
     if "nodes" not in t:
         raise SceneError(f"{where} nodes", "missing: the loaded nodes")
@@ -261,8 +262,6 @@ def resolve(t):
 
 def check(scene, n_nodes):
     """The loaded nodes are nodes of the lattice."""
-    from springfem.protocols.checks import node_list
-
     p = scene["protocol"]
     p["nodes"] = node_list("[protocol] nodes", p["nodes"], n_nodes)
 
@@ -271,9 +270,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax, then trace the path: ``load``, ``displacement``, ``lowest_eigenvalue``,
     ``limit_points``, ``limit_loads``, ``n_steps``. The corrector stops at the scene's
     gradient tolerance (``[solver] gtol`` in units of k a, or ``gtol_abs``)."""
-    from springfem.protocols.base import Outcome, constraints, run_relax
-    from springfem.solvers.relaxation import absolute_gtol
-
     out, lat, model, x = run_relax(scene, callback)
     p, pvd, solver = scene["protocol"], scene["output"]["pvd"], scene["solver"]
     r = continuation(model, x, p["nodes"], p["direction"], constraints=constraints(scene),
@@ -300,8 +296,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then the path and its limit loads."""
-    from springfem.protocols.base import summary_head
-
     limits = ", ".join(f"{v:.6g}" for v in result["limit_loads"]) or "none"
     return [*summary_head(scene, result),
             f"path      {len(result['load'])} points, load from "

@@ -24,6 +24,8 @@ import numpy as np
 
 from springfem.analysis.intersection import self_intersects
 from springfem.energy.constraints import Constraints
+from springfem.protocols.base import Outcome, relax_options, run_relax, summary_head
+from springfem.protocols.checks import SceneError, integer, positive
 from springfem.protocols.stepwise import Steps, run_stepwise
 from springfem.solvers.relaxation import relax
 
@@ -400,8 +402,6 @@ SERIES = True
 
 def resolve(t):
     """``amplitude`` and ``step`` of the imposed height, the number of ``cycles``."""
-    from springfem.protocols.checks import integer, positive
-
     return {"amplitude": positive("[protocol] amplitude", t.get("amplitude", KEYS["amplitude"])),
             "step": positive("[protocol] step", t.get("step", KEYS["step"])),
             "cycles": integer("[protocol] cycles", t.get("cycles", KEYS["cycles"]), 1)}
@@ -409,8 +409,6 @@ def resolve(t):
 
 def check(scene, n_nodes):
     """The protocol sets its own constraints."""
-    from springfem.protocols.checks import SceneError
-
     if any(scene["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
 
@@ -419,8 +417,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax, then cycle the imposed height: ``z_mid``, ``z_avg``, ``loop_area``,
     ``loop_areas``, ``n_jumps``, ``n_plateaus``, ``self_intersecting`` (``nit``: every
     relaxation, resumed ones too). Every relaxation takes the scene's ``[solver]`` table."""
-    from springfem.protocols.base import Outcome, relax_options, run_relax
-
     out, lat, model, x = run_relax(scene, callback)
     p, pvd = scene["protocol"], scene["output"]["pvd"]
     r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
@@ -443,8 +439,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then the loop."""
-    from springfem.protocols.base import summary_head
-
     return [*summary_head(scene, result),
             f"loop      area {result['loop_area']:.4g} a^2 (last cycle), "
             f"{result['n_jumps']} jumps, {result['n_plateaus']} plateaus over "

@@ -54,6 +54,15 @@ import numpy as np
 from springfem.analysis import geometry
 from springfem.analysis.intersection import self_intersects
 from springfem.protocols import eta, goals
+from springfem.protocols.base import (
+    Outcome,
+    bending_options,
+    build_lattice,
+    relax_options,
+    relax_summary,
+    summary_head,
+)
+from springfem.protocols.checks import SceneError, choice, number, positive, show
 from springfem.solvers.relaxation import relax
 from springfem.solvers.starts import relaxed_flat
 
@@ -325,8 +334,6 @@ VIEW = "x"  # a shaped cylinder is seen end-on, along its generator (the x axis)
 
 def resolve(t, keys=KEYS):
     """``surface``, ``angle`` (cylinder) or ``curvature`` (sphere, saddle), ``eta``, ``fit``."""
-    from springfem.protocols.checks import SceneError, number, positive, show
-
     where = "[protocol]"
     surface = t.get("surface", keys["surface"])
     if not isinstance(surface, str) or not surface:
@@ -357,8 +364,6 @@ def resolve(t, keys=KEYS):
 
 def _resolve_eta(where, t, surface):
     """``eta`` and ``fit`` (the non-defaults for the cylinder only)."""
-    from springfem.protocols.checks import SceneError, choice
-
     out = {"eta": choice(f"{where} eta", t.get("eta", KEYS["eta"]), eta.ETA_DISTANCES),
            "fit": choice(f"{where} fit", t.get("fit", KEYS["fit"]), eta.ETA_FITS)}
     for key in ("eta", "fit"):
@@ -370,8 +375,6 @@ def _resolve_eta(where, t, surface):
 
 def check(scene, n_nodes):
     """A builder lattice, free: no constraints and no loads (also for springback)."""
-    from springfem.protocols.checks import SceneError
-
     if scene["lattice"]["type"] == "mesh":
         raise SceneError("[lattice] type", "protocol 'shape' needs a builder lattice "
                                            "(equilateral, random or puckered), not 'mesh'")
@@ -384,9 +387,6 @@ def check(scene, n_nodes):
 def shaped(scene, opts):
     """:func:`shape` of a scene's lattice onto its ``[protocol]`` goal (springback: the
     cylinder of ``[protocol] angle``), every relaxation with the relax options ``opts``."""
-    from springfem.protocols.base import bending_options, build_lattice
-    from springfem.protocols.checks import SceneError
-
     p = scene["protocol"]
     try:
         return shape(build_lattice(scene), angle=p.get("angle"),
@@ -402,8 +402,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape the sheet: ``eta``, ``eta_distance``, ``eta_fit``, ``R``, ``angle``, ``surface``,
     ``curvature``, ``energy_flat``, the fitted curvatures (``nit`` and ``nfactor`` count both
     relaxations)."""
-    from springfem.protocols.base import Outcome, relax_options, relax_summary
-
     r = shaped(scene, relax_options(scene, callback))
     flat, shaped_ = r["flat"], r["shaped"]
     out = relax_summary(shaped_ if flat.converged else flat)
@@ -423,8 +421,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then eta and the goal."""
-    from springfem.protocols.base import summary_head
-
     if result["surface"] == "cylinder":
         line = (f"eta       {result['eta']:.6g} on a {result['surface']} of angle "
                 f"{result['angle']:.6g} rad, R = {result['R']:.6g}")

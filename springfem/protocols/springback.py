@@ -30,6 +30,9 @@ from springfem.analysis.intersection import self_intersects
 from springfem.energy import potentials
 from springfem.energy.contact import Contact
 from springfem.lattices import spring_lengths
+from springfem.protocols import shape
+from springfem.protocols.base import Outcome, relax_options, relax_summary, summary_head
+from springfem.protocols.checks import SceneError, boolean, is_real, number, positive, show
 from springfem.protocols.stepwise import Steps, run_stepwise
 from springfem.solvers.relaxation import relax
 
@@ -241,8 +244,6 @@ VIEW = "x"
 
 def resolve(t):
     """``angle`` of the cylinder, ``strengths``, ``return_tol``, ``contact``, ``contact_range``."""
-    from springfem.protocols.checks import SceneError, boolean, is_real, number, positive, show
-
     where = "[protocol]"
     out = {"angle": number(f"{where} angle", t.get("angle", KEYS["angle"]),
                            lambda x: 0 < x <= 2 * np.pi, "an angle in (0, 2 pi] (radians)")}
@@ -262,8 +263,6 @@ def resolve(t):
 
 def check(scene, n_nodes):
     """As the shape protocol: a builder lattice, no constraints, no loads."""
-    from springfem.protocols import shape
-
     shape.check(scene, n_nodes)
 
 
@@ -271,12 +270,9 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape onto the cylinder, then squeeze and release: ``eta``, ``R``, ``max_recovered``,
     ``ipr``, ``steps``, ``moved_most``, ``self_intersecting``, ``contact`` (``nit``: every
     relaxation, the flat and shaped ones, then two per squeeze step)."""
-    from springfem.protocols.base import Outcome, relax_options, relax_summary
-    from springfem.protocols.shape import shaped
-
     p, pvd = scene["protocol"], scene["output"]["pvd"]
     opts = relax_options(scene, callback)
-    r = shaped(scene, opts)
+    r = shape.shaped(scene, opts)
     sb = springback(r["model"], r["x"], strengths=p["strengths"], return_tol=p["return_tol"],
                     contact=p["contact"], contact_range=p["contact_range"],
                     checkpoint=checkpoint, **opts)
@@ -302,8 +298,6 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
 
 def summary(scene, result):
     """The shared lines, then eta, the squeezes and what was recovered."""
-    from springfem.protocols.base import summary_head
-
     steps = ", ".join(f"{st['deformation']:.3f}{'' if st['returned'] else ' (kept)'}"
                       for st in result["steps"])
     return [*summary_head(scene, result), f"eta       {result['eta']:.6g}; squeezed by {steps}",

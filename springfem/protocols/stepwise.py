@@ -25,6 +25,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from springfem import io
 from springfem.io.checkpoint import resume
 
 __all__ = ["Steps", "StepReport", "run_stepwise"]
@@ -148,8 +149,6 @@ def run_stepwise(steps, model, start, *inputs, checkpoint=None, series=None, cal
     failed = _run_steps(steps, checkpoint, saved, callback)
     written = None
     if series is not None:
-        from springfem import io
-
         frames, options = steps.frames()
         written = io.write_series(series, model.lattice, frames, **options)
     return steps.summary(written, failed)
