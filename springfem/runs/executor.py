@@ -14,6 +14,7 @@ import concurrent.futures
 import importlib.util
 import logging
 import os
+import signal
 import threading
 import warnings
 
@@ -131,8 +132,6 @@ class DaskExecutor(concurrent.futures.Executor):
 
     def shutdown(self, wait=True, *, cancel_futures=False):
         """Close the client and stop a local cluster (a Ctrl-C meanwhile waits for it)."""
-        import signal
-
         old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             client = getattr(self, "client", None)
@@ -153,8 +152,6 @@ def _local_cluster(n, dashboard):
     signal mask would not survive their exec), so a Ctrl-C later reaches this process only,
     which stops the cluster in order. A Ctrl-C during those few seconds is lost.
     """
-    import signal
-
     from distributed import LocalCluster
     from distributed.security import Security
 

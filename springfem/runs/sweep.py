@@ -36,8 +36,9 @@ from springfem.errors import SceneError, SchedulerError
 from springfem.io.atomic import write_atomic
 from springfem.runs.ensemble import grid
 from springfem.runs.executor import CONNECT_TIMEOUT, DaskExecutor
+from springfem.runs.memory import check_scene
 from springfem.runs.store import Store, task_id, timestamp
-from springfem.scene import TABLES, load_scene, run_scene
+from springfem.scene import TABLES, load_scene, read_toml, run_scene
 
 __all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
            "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT", "stored_run"]
@@ -170,8 +171,6 @@ def _read_scene(scene):
     """(raw dict, base folder, file name or None) of a scene path or dict."""
     if isinstance(scene, Mapping):
         return dict(scene), Path.cwd(), None
-    from springfem.scene import read_toml
-
     raw, path = read_toml(scene)
     return raw, path.parent, str(path.resolve())
 
@@ -320,8 +319,6 @@ def prepare(scene, params, out, *, max_memory=None):
     """
     t0, started = time.perf_counter(), timestamp()
     raw, scene_file, tasks = plan(scene, params)
-    from springfem.runs.memory import check_scene
-
     for t in tasks:
         check_scene(t["scene"], max_memory)
     store = Store.open(out, raw, scene_file=scene_file, params=params,

@@ -17,6 +17,7 @@ from springfem.protocols.base import gtol_abs
 from springfem.scene.schema import load_scene, protocol
 from springfem.scene.toml import dumps_toml
 from springfem.solvers.relaxation import force_unit
+from springfem.version import __version__
 
 __all__ = ["run_scene", "output_paths", "check_outputs"]
 
@@ -62,8 +63,6 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
 
 def _metadata(s, result):
     """Run metadata for the VTU field data: what ran, how it ended, the scene."""
-    from springfem.version import __version__
-
     keys = ("protocol", "energy", "grad_norm", "grad_norm_rel", "gtol_abs", "converged", "nit",
             "eta")
     meta = {k: result[k] for k in keys if result.get(k) is not None}
