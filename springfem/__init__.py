@@ -12,6 +12,8 @@ The packages are layers, each importing only from those below it: ``lattices``,
 ``scene`` -> ``runs`` -> ``bench``, ``reproduce`` -> ``commands``.
 """
 
+import importlib as _importlib
+
 from springfem import lattices
 from springfem.energy.constraints import Constraints
 from springfem.energy.model import Model
@@ -37,7 +39,5 @@ _LAZY = {
 
 def __getattr__(name):
     if name in _LAZY:
-        import importlib
-
-        return importlib.import_module(_LAZY[name])
+        return _importlib.import_module(_LAZY[name])
     raise AttributeError(f"module 'springfem' has no attribute {name!r}")

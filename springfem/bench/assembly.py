@@ -19,17 +19,16 @@ import sys
 import time
 import tracemalloc
 
+import numpy as np
+
+import springfem
 from springfem.bench import script
 from springfem.bench.scaling import format_value
+from springfem.solvers import linalg
 
 
 def one(side, factor=True, repeat=None):
     """Benchmark one square sheet of ``side`` x ``side`` nodes; returns a dict."""
-    import numpy as np
-
-    import springfem
-    from springfem.solvers import linalg
-
     t = time.perf_counter()
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=0))
     t_lattice = time.perf_counter() - t

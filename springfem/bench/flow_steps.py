@@ -16,13 +16,13 @@ import time
 
 import numpy as np
 
+import springfem
+from springfem.analysis.geometry import kabsch
+from springfem.solvers.starts import flat_start
+
 
 def compare(side, seed, bending, gtol=1e-8):
     """One sheet: (rmsd / a, {steps: (nfactor, nsolve, time_s, converged)})."""
-    import springfem
-    from springfem.analysis.geometry import kabsch
-    from springfem.solvers.starts import flat_start
-
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=seed))
     model = springfem.Model(lat, bending=bending)
     x0 = flat_start(lat, 1e-3, seed=seed)

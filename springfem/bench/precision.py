@@ -37,14 +37,29 @@ import importlib.resources
 import json
 import math
 import os
+import sys
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
+import springfem
 from springfem.bench.recorder import Recorder, aligned_rms, measure, rms, time_to
+from springfem.energy.problem import Problem
+from springfem.protocols.shape import goal_start
 from springfem.runs import host
+from springfem.runs.progress import Progress
+from springfem.scene import (
+    SceneError,
+    bending_options,
+    build,
+    build_lattice,
+    load_scene,
+    relax_options,
+)
+from springfem.solvers import relax
 from springfem.solvers.linalg import have_cholmod
+from springfem.solvers.starts import relaxed_flat
 
 __all__ = ["add_arguments", "run", "DEFAULT_SCENES", "SCENES", "packaged_scene", "RUNS",
            "TARGETS", "Recorder", "reference_minimum", "measure", "time_to", "prepare"]
@@ -141,14 +156,6 @@ def prepare(scene):
     shaped relaxation step: the sheet relaxed flat (with the scene's solver), wrapped on the
     goal cylinder, is the start.
     """
-    from springfem.scene import (
-        bending_options,
-        build,
-        build_lattice,
-        load_scene,
-        relax_options,
-    )
-
     s = load_scene(scene)
     kind = s["protocol"]["type"]
     if kind == "relax":
@@ -156,9 +163,6 @@ def prepare(scene):
         return model, cons, np.asarray(x0, dtype=float), {"protocol": "relax"}
     if kind != "shape":
         raise ValueError(f"scene protocol must be 'relax' or 'shape', got {kind!r}")
-    from springfem.protocols.shape import goal_start
-    from springfem.solvers.starts import relaxed_flat
-
     lat, model, flat = relaxed_flat(
         build_lattice(s), **bending_options(s), edge_springs=s["energy"]["edge_springs"],
         noise=s["start"]["noise"], seed=s["start"]["seed"], relax_options=relax_options(s))
@@ -174,8 +178,6 @@ def prepare(scene):
 
 def _relax_run(model, cons, x0, run, recorder, gtol):
     """Relax with one ``method/backend``; returns (RelaxResult, total seconds)."""
-    from springfem.solvers import relax
-
     method, kw = run_options(run)
     maxiter = {"newton": 100_000, "flow": 100_000}.get(method)
     recorder.start()
@@ -197,8 +199,6 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
         x* perturbed by ``perturb`` a and polished the same way (what round-off leaves
         undetermined in x*; NaN when x* did not converge).
     """
-    from springfem.solvers import relax
-
     rec = Recorder(budget, patience=4, callback=callback)
     res, t = _relax_run(model, cons, x0, reference_run(), rec, 1e-14)
     x = np.asarray(res.x, dtype=float)
@@ -221,8 +221,6 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
 
 
 def _free_mask(model, cons, x):
-    from springfem.energy.problem import Problem
-
     free = np.zeros(x.size, dtype=bool)
     free[Problem(model, x, cons).free_dofs] = True
     return free.reshape(x.shape)
@@ -233,8 +231,6 @@ def _which_minimum(model, cons, res, run, minima, args, dist):
     for m in minima:
         if dist(res.x, m["x"]) <= args.same_tol:
             return m["label"], m["x"], m["energy"]
-    from springfem.solvers import relax
-
     polished = relax(model, res.x, method="newton", backend=_direct(), constraints=cons,
                      gtol=1e-14, callback=Recorder(args.budget, patience=4), subproblem="exact")
     label = f"{chr(ord('A') + len(minima))} (from {run})"
@@ -390,8 +386,6 @@ def table(scene_name, n_nodes, summaries, ref, budget, minima=()):
 
 
 def _scenes(args):
-    from springfem.scene import load_scene
-
     if args.quick:
         return {name: packaged_scene(name) for name in QUICK_SCENES}
     if not args.scenes:
@@ -446,11 +440,6 @@ def bench_scene(name, scene, args, out, callback_factory=None):
 
 def run(args):
     """``springfem bench precision``: returns 0 (ok), 1 (a reference failed) or 2 (input)."""
-    import sys
-
-    from springfem.runs.progress import Progress
-    from springfem.scene import SceneError
-
     if args.budget <= 0 or not math.isfinite(args.budget):
         print("springfem: error: --budget must be a positive number of seconds",
               file=sys.stderr)
@@ -490,8 +479,6 @@ def run(args):
 
 def _warm_up():
     """Run every solver once on a 3 x 3 sheet before any clock starts (imports, first calls)."""
-    import springfem
-
     lat = springfem.lattices.random(3, 3, seed=0)
     model = springfem.Model(lat, bending="paper")
     for r in RUNS:

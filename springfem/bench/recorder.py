@@ -12,6 +12,8 @@ import time
 
 import numpy as np
 
+from springfem.analysis.geometry import kabsch
+
 __all__ = ["Recorder", "measure", "time_to", "aligned_rms", "rms"]
 
 
@@ -117,8 +119,6 @@ class Recorder:
 
 def aligned_rms(x, y):
     """Rms distance over nodes (units of length) after the best rigid alignment (Kabsch)."""
-    from springfem.analysis.geometry import kabsch
-
     return float(kabsch(np.asarray(x, dtype=float), np.asarray(y, dtype=float))[2])
 
 

@@ -42,7 +42,15 @@ import subprocess
 import sys
 import time
 
+import numpy as np
+
+import springfem
 from springfem.bench import script
+from springfem.bench.precision import run_options
+from springfem.energy import problem
+from springfem.solvers import krylov, linalg
+from springfem.solvers.relaxation import METHODS
+from springfem.solvers.starts import flat_start
 
 RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton/krylov",
         "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "newton/scipy"]
@@ -81,9 +89,6 @@ class _Meter:
 
 
 def _install_meter():
-    from springfem.energy import problem
-    from springfem.solvers import krylov, linalg
-
     m = _Meter()
     m.wrap(problem.Problem, "evaluate", "assembly")
     for cls in (linalg.CholmodFactor, linalg.ScipyFactor, krylov.KrylovFactor):
@@ -95,10 +100,6 @@ def _install_meter():
 
 def one(side, run, cap, gtol=1e-8):
     """Relax one sheet with one solver; returns a dict of measurements."""
-    import springfem
-    from springfem.bench.precision import run_options
-    from springfem.solvers.starts import flat_start
-
     meter = _install_meter()
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=0))
     model = springfem.Model(lat, bending="paper")
@@ -141,8 +142,6 @@ CHECK_MAX_NODES = 200_000
 
 def _factorises(model, x):
     """Whether H(x) + NOISE I has a Cholesky factor (no eigenvalue below -NOISE)."""
-    from springfem.solvers import linalg
-
     try:
         linalg.make_factor(linalg.direct_backend()).factor(model.hessian(x), NOISE)
     except linalg.NotPositiveDefinite:
@@ -152,8 +151,6 @@ def _factorises(model, x):
 
 def _lowest_eigenvalue(model, x):
     """Lowest Hessian eigenvalue at x, rigid-body zeros included (dense, small sheets)."""
-    import numpy as np
-
     return float(np.linalg.eigvalsh(model.hessian(x).toarray())[0])
 
 
@@ -178,10 +175,6 @@ def add_arguments(p):
 
 def _run_name(text):
     """argparse type: a run ``method[-exact|-direct][/backend]`` that :func:`one` can run."""
-    from springfem.bench.precision import run_options
-    from springfem.solvers import linalg
-    from springfem.solvers.relaxation import METHODS
-
     method, kw = run_options(text)
     backend = kw.get("backend")
     if method not in METHODS:

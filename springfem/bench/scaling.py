@@ -40,7 +40,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+import scipy.sparse as sp
 
+import springfem
 from springfem.runs import host
 
 __all__ = ["add_arguments", "run", "CONFIGS", "measure_config", "fit_exponent"]
@@ -95,13 +97,9 @@ def add_arguments(parser):
 
 def _matrix(side, cache):
     """(shifted-Hessian CSC, timings) for a side, assembling it or loading the cached one."""
-    import scipy.sparse as sp
-
     path = Path(cache) / f"H-{side}.npz"
     if path.exists():
         return sp.load_npz(path).tocsc(), {}
-    import springfem
-
     t = time.perf_counter()
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(side, side, seed=0))
     model = springfem.Model(lat, bending="paper")

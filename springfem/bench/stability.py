@@ -48,6 +48,7 @@ import springfem
 from springfem.analysis.geometry import kabsch
 from springfem.bench.stability_cases import AGREE_X, CASES, MINIMA_DIFFER, Case, Setup, capture
 from springfem.runs import host
+from springfem.solvers.spectrum import largest_eigenvalue, lowest_modes
 
 __all__ = ["Case", "Setup", "CASES", "AGREE_X", "RUNS", "run_case", "add_arguments", "run"]
 
@@ -76,8 +77,6 @@ def spectrum(model, x):
     if H.shape[0] <= DENSE_MAX:
         w = la.eigvalsh(H.toarray())
     else:  # pragma: no cover - the cases are small
-        from springfem.solvers.spectrum import largest_eigenvalue, lowest_modes
-
         w = np.r_[lowest_modes(H, 24)[0], largest_eigenvalue(H)]
     lam_max = float(w[-1])
     extent = float(np.max(np.abs(x))) / max(model.lattice.a, np.finfo(float).tiny)

@@ -15,11 +15,14 @@ Examples
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from springfem.reproduce._report import Report
 from springfem.reproduce.bistability import bistability_experiment
 from springfem.reproduce.loops import hysteresis_experiment, springback_experiment
 from springfem.reproduce.shaping import eta_size, minimisers, puckered_variants, random_ensemble
 from springfem.reproduce.static import bulk_modulus_experiment, floppy_experiment
+from springfem.solvers.threads import blas_threads
 
 __all__ = ["EXPERIMENTS", "Report", "run_experiment"]
 
@@ -50,12 +53,8 @@ def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None):
     ValueError
         For an unknown name.
     """
-    from pathlib import Path
-
     if name not in EXPERIMENTS:
         raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {name!r}")
-    from springfem.solvers.threads import blas_threads
-
     fn = EXPERIMENTS[name][0]
     with blas_threads(1):
         return fn(Path(out_dir) / name, quick=quick, executor=executor, callback=callback)
