@@ -21,6 +21,7 @@ import contextlib
 import importlib
 import json
 import math
+import os
 import sys
 import warnings
 
@@ -228,8 +229,6 @@ def main(argv=None):
 
 def _quiet_stdout():
     """Point stdout at /dev/null, so that the interpreter's final flush does not complain."""
-    import os
-
     os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
 
 

@@ -14,6 +14,7 @@ Exit statuses: ``docs/errors.md``.
 
 from __future__ import annotations
 
+import argparse
 import datetime
 import os
 import shlex
@@ -24,7 +25,10 @@ from pathlib import Path
 from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
 from springfem.errors import SchedulerError
 from springfem.io.atomic import write_atomic
+from springfem.reproduce import EXPERIMENTS, run_experiment
+from springfem.reproduce._report import markdown_table, write_csv
 from springfem.runs import host
+from springfem.runs.executor import DaskExecutor
 from springfem.runs.progress import Progress
 
 __all__ = ["add_parser", "main"]
@@ -45,12 +49,8 @@ class _TaskProgress(Progress):
 
 def add_parser(subparsers):
     """Add ``reproduce`` to the ``springfem`` parser."""
-    from springfem.reproduce import EXPERIMENTS
-
     names = [*EXPERIMENTS, "all"]
     lines = "\n".join(f"  {name:<18} {text}" for name, (_, text) in EXPERIMENTS.items())
-    import argparse
-
     p = subparsers.add_parser(
         "reproduce", help="re-run the experiments of the shape-memory study",
         description="Re-run an experiment of the shape-memory study: "
@@ -106,8 +106,6 @@ def _document(path, reports, args, started):
 
 
 def _run_one(name, args, executor):
-    from springfem.reproduce import run_experiment
-
     with _TaskProgress(quiet=args.quiet, label=name) as progress:
         report = run_experiment(name, args.out, quick=args.quick, executor=executor,
                                 callback=progress.update)
@@ -125,8 +123,6 @@ def _run_one(name, args, executor):
 
 
 def _times(reports, out):
-    from springfem.reproduce._report import markdown_table, write_csv
-
     rows = [{"experiment": r.name, "time_s": r.time_s} for r in reports]
     rows.append({"experiment": "total", "time_s": sum(r.time_s for r in reports)})
     write_csv(Path(out) / "times.csv", rows)
@@ -135,13 +131,9 @@ def _times(reports, out):
 
 def main(args):
     """Run the experiment(s); return the exit status."""
-    from springfem.reproduce import EXPERIMENTS
-
     if args.workers < 1:
         error(f"--workers must be >= 1, got {args.workers}")
         return EXIT_USAGE
-    from springfem.runs.executor import DaskExecutor
-
     names = list(dict.fromkeys(n for e in args.experiment
                                for n in (EXPERIMENTS if e == "all" else [e])))
     started = datetime.datetime.now(datetime.UTC)
