@@ -162,7 +162,7 @@ def test_the_graph_sees_imports_inside_functions_and_import_tables():
     graph = import_graph()
     assert "springfem.elements.bars" in graph["springfem.elements"]
     assert "springfem.elements._batch" in graph["springfem.elements.bars"]
-    assert "springfem.solvers.threads" in graph["springfem.reproduce"]  # inside a function
+    assert "springfem.solvers.krylov" in graph["springfem.solvers.methods"]  # inside a function
     assert "springfem.runs.ensemble" in graph["springfem"]  # the lazy attribute table
     assert "springfem.commands.sweep" in graph["springfem.commands.cli"]  # COMMANDS
     cycle = find_cycle({"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3}, "d": {"a": 4}})
