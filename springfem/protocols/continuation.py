@@ -24,10 +24,9 @@ import scipy.sparse.linalg as spla
 
 from springfem.energy.constraints import Constraints
 from springfem.energy.problem import Problem
-from springfem.protocols.base import Outcome, constraints, run_relax, summary_head
+from springfem.protocols.base import Outcome, constraints, gtol_abs, run_relax, summary_head
 from springfem.protocols.checks import SceneError, integer, node_list, positive, vector
 from springfem.protocols.stepwise import StepReport, Steps, run_stepwise
-from springfem.solvers.relaxation import absolute_gtol
 from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["continuation"]
@@ -271,11 +270,11 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     ``limit_points``, ``limit_loads``, ``n_steps``. The corrector stops at the scene's
     gradient tolerance (``[solver] gtol`` in units of k a, or ``gtol_abs``)."""
     out, lat, model, x = run_relax(scene, callback)
-    p, pvd, solver = scene["protocol"], scene["output"]["pvd"], scene["solver"]
+    p, pvd = scene["protocol"], scene["output"]["pvd"]
     r = continuation(model, x, p["nodes"], p["direction"], constraints=constraints(scene),
                      ds=p["ds"], steps=p["steps"], max_load=p["max_load"],
                      max_displacement=p["max_displacement"],
-                     tol=absolute_gtol(model, solver["gtol"], solver.get("gtol_abs")),
+                     tol=gtol_abs(scene, model),
                      callback=callback, checkpoint=checkpoint)
     out.update(load=r["load"].tolist(), displacement=r["displacement"].tolist(),
                lowest_eigenvalue=r["lowest_eigenvalue"].tolist(),
