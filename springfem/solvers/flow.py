@@ -11,11 +11,13 @@ at most 4x per step, as the flow settles. ``H + I/dt`` must be positive definite
 Hessian itself is positive definite and the Newton step is shorter than ``basin``, the state
 is inside the minimum's basin and trust-region Newton finishes the job.
 
-Measured on a random 8 x 8 sheet with edge springs and paper bending from flat plus 1e-3
-noise: first-order steps (``extrapolate=False``) ended in a different minimum from a fine
-explicit (RK45) integration at every tolerance tried (1e-2 ... 1e-4).
+At the same cost, the extrapolated steps end in the minimum of a tight reference
+integration at least as often as first-order ones (``extrapolate=False``): 9 / 10 against
+8 / 10 random 8 x 8 sheets at ``tol = 1e-3``, 10 / 10 against 9 / 10 at 1e-4
+(benchmarks/FIDELITY.md, "First-order steps against the extrapolated ones", 2026-12-22).
 
-The default ``tol = 1e-5`` comes from ``springfem bench fidelity`` (benchmarks/FIDELITY.md):
+The default ``tol = 1e-5`` comes from ``springfem bench fidelity`` (benchmarks/FIDELITY.md,
+run on 2026-12-17):
 ensembles of 30 relaxations, each also integrated by scipy's BDF at rtol 1e-8. With paper
 bending, random 8 x 8 sheets started flat end in the reference's minimum in 28 / 30 runs at
 ``tol = 1e-3``, 29 / 30 at 1e-4 and 30 / 30 at 1e-5 (the others in other minima, 0.1 to
@@ -53,8 +55,9 @@ KICK = 1e-3
 
 #: Below this many unknowns ``steps="auto"`` factorises every step system: a factorisation
 #: of so small a matrix costs less than the PCG iterations that would replace it (random
-#: sheets with edge springs and paper bending from flat: direct/PCG time 0.42 at 192
-#: unknowns, 0.89 at 432, 1.16 at 1200).
+#: sheets with edge springs and paper bending from flat, direct over PCG time: 0.83 at 192
+#: unknowns, 0.99 at 432, 1.37 at 1200; benchmarks/RELAX.md, "Two defaults of the solvers",
+#: measured 2026-12-22 with ``springfem bench flow-steps``).
 PCG_MIN_UNKNOWNS = 1000
 
 #: How the step systems may be solved (option ``steps`` of :func:`flow`).

@@ -363,7 +363,8 @@ class _MaxiterView(Mapping):
 
 
 #: Default iteration limits per method. The flow's steps grow as tol^(-1/2): at its default
-#: tol = 1e-5 the 7 x 7 puckered sheet placed on a 1.9 pi cylinder takes about 2000.
+#: tol = 1e-5 the example examples/shape-puckered.toml (a 7 x 7 puckered sheet relaxed flat,
+#: then on the 3 pi / 2 cylinder) takes 2850 flow steps and Newton iterations in all.
 MAXITER = _MaxiterView()
 
 register(Method(

@@ -14,8 +14,9 @@ refactorises numerically.
 The radius follows the ratio ``rho = actual / predicted`` decrease, equation (4.4), in the
 subproblem's norm; a rejected step is first retried at half and a quarter of its length
 along the same direction (energy evaluations only, an Armijo-type test on the model), which
-spares the work of a new subproblem. Trial points are evaluated without the Hessian (a fifth
-of the cost at 1e4 nodes), which is assembled only where a step is taken.
+spares the work of a new subproblem (benchmarks/RELAX.md, "Two defaults of the solvers").
+Trial points are evaluated without the Hessian, which is assembled only where a step is
+taken (benchmarks/RELAX.md, "What each change bought", measured 2026-12-17).
 """
 
 from __future__ import annotations
@@ -130,8 +131,9 @@ class DirectSubproblem:
 
 
 #: Fractions of a rejected step tried along its direction before the region shrinks: on
-#: random sheets from flat (``springfem bench relax``) this cut the iterations from 67 to 39
-#: (100 nodes), 93 to 60 (400) and 168 to 100 (1024), and the factorisations by 1.4-1.5x.
+#: random sheets from flat they cut the iterations 1.3x (100 nodes) to 1.8x (1024 nodes)
+#: and the time by about 10 % from 400 nodes (benchmarks/RELAX.md, "Two defaults of the
+#: solvers", measured 2026-12-22).
 BACKTRACK = (0.5, 0.25)
 #: Steps along negative curvature allowed when the gradient test passes at a saddle.
 MAX_SADDLE_KICKS = 50
