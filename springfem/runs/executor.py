@@ -162,9 +162,12 @@ def _local_cluster(n, dashboard):
     serve = bool(dashboard and have_bokeh)
     # without the dashboard the scheduler still serves /health and /metrics: on a free
     # loopback port, so that it never clashes with another cluster's 8787
+    # silence_logs: on a loaded machine a worker can outlive the scheduler by a heartbeat
+    # while the cluster stops, and distributed logs that as an ERROR with a traceback; task
+    # failures reach the caller through their futures, not the logs
     options = dict(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                    dashboard_address="127.0.0.1:0", security=Security.temporary(),
-                   scheduler_kwargs={"dashboard": serve}, silence_logs=logging.ERROR)
+                   scheduler_kwargs={"dashboard": serve}, silence_logs=logging.CRITICAL)
     main_thread = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
     try:
