@@ -14,7 +14,7 @@ import pytest
 
 import springfem
 from springfem.commands.cli import main
-from springfem.io.atomic import write_atomic
+from springfem.io.atomic import TMP_PREFIX, write_atomic
 from springfem.io.checkpoint import Checkpoint
 from springfem.protocols.continuation import continuation
 from springfem.protocols.hysteresis import hysteresis
@@ -101,10 +101,14 @@ def test_sigkill_in_the_middle_then_resume_equals_an_uninterrupted_sweep(tmp_pat
     proc = subprocess.Popen([sys.executable, "-m", "springfem", *argv, "--out", str(killed)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     records = killed / "records"
+
+    def finished():  # not the temporary of a record being written when the kill lands
+        return [p for p in records.glob("*.parquet") if not p.name.startswith(TMP_PREFIX)]
+
     try:
         deadline = time.monotonic() + 120  # a guard against a hang, not a timing claim
         while proc.poll() is None and time.monotonic() < deadline:
-            if records.is_dir() and len(list(records.glob("*.parquet"))) >= 2:
+            if records.is_dir() and len(finished()) >= 2:
                 proc.send_signal(signal.SIGKILL)
                 break
             time.sleep(0.01)
@@ -112,7 +116,7 @@ def test_sigkill_in_the_middle_then_resume_equals_an_uninterrupted_sweep(tmp_pat
         proc.kill()
         proc.wait()
     assert proc.returncode == -signal.SIGKILL, proc.stderr.read().decode()
-    n_at_kill = len(list(records.glob("*.parquet")))
+    n_at_kill = len(finished())
     assert 2 <= n_at_kill < 8  # really killed in the middle
 
     assert main([*argv, "--out", str(killed)]) == 0
