@@ -1,10 +1,10 @@
 """Floppy modes: rigid motions, zero-mode counts, Maxwell-Calladine, floppiness, the scene."""
 
-from functools import lru_cache
 
 import numpy as np
 import pytest
 import scipy.linalg as la
+from sheets import relaxed
 
 import springfem
 from springfem import lattices
@@ -15,7 +15,6 @@ from springfem.analysis.modes import (
     rigid_modes,
     self_stress_count,
 )
-from springfem.solvers.starts import flat_start
 
 CORNERS_7 = [0, 6, 42, 48]  # nodes (0, 0), (6, 0), (0, 6), (6, 6) of a 7 x 7 sheet
 
@@ -23,16 +22,6 @@ CORNERS_7 = [0, 6, 42, 48]  # nodes (0, 0), (6, 0), (0, 6), (6, 6) of a 7 x 7 sh
 def maxwell(lat, n_self_stress):
     """Maxwell-Calladine: floppy modes = 3N - S - 6 + states of self-stress."""
     return 3 * lat.n_nodes - lat.n_springs - 6 + n_self_stress
-
-
-@lru_cache
-def relaxed(kind, rows, noise, seed=0):
-    """A free springs-only sheet relaxed from flat + noise to gtol 1e-12: (lattice, x)."""
-    lat = (lattices.random(rows, rows, seed=1) if kind == "random"
-           else lattices.puckered(rows, rows))
-    res = springfem.relax(springfem.Model(lat), flat_start(lat, noise, seed), gtol=1e-12)
-    assert res.converged, res.message
-    return lat, res.x
 
 
 def null_space_floppiness(lat, x):

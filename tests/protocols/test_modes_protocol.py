@@ -1,7 +1,6 @@
 """The modes protocol: JSON and VTU, the rigid reading, the unrelaxed start, validation."""
 
 import json
-from functools import lru_cache
 from pathlib import Path
 
 import meshio
@@ -15,19 +14,8 @@ from springfem.analysis.modes import (
 )
 from springfem.commands.cli import main
 from springfem.scene import SceneError, load_scene, run_scene
-from springfem.solvers.starts import flat_start
 
 ROOT = Path(__file__).resolve().parents[2]
-
-
-@lru_cache
-def relaxed(kind, rows, noise, seed=0):
-    """A free springs-only sheet relaxed from flat + noise to gtol 1e-12: (lattice, x)."""
-    lat = (lattices.random(rows, rows, seed=1) if kind == "random"
-           else lattices.puckered(rows, rows))
-    res = springfem.relax(springfem.Model(lat), flat_start(lat, noise, seed), gtol=1e-12)
-    assert res.converged, res.message
-    return lat, res.x
 
 
 # -- the modes protocol ----------------------------------------------------------------

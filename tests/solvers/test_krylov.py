@@ -8,52 +8,11 @@ import pytest
 import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from networks import clamped_network, extremes, network, rhs, spring_hessian
 
 import springfem
 from springfem.solvers.krylov import KrylovFactor, rigid_body_modes
 from springfem.solvers.linalg import NotPositiveDefinite
-
-# the 13 neighbour offsets of a cubic grid with face and body diagonals (each pair once)
-_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
-                     if (i, j, k) > (0, 0, 0)])
-
-
-def _network(shape=(8, 8, 4), seed=0, jitter=0.2):
-    """Positions (N, 3) and springs (S, 2) of a jittered cubic grid with diagonal springs."""
-    rng = np.random.default_rng(seed)
-    idx = np.indices(shape).reshape(3, -1).T
-    x = idx + jitter * rng.uniform(-1, 1, idx.shape)
-    number = np.ravel_multi_index(idx.T, shape)
-    springs = []
-    for off in _OFFSETS:
-        nb = idx + off
-        ok = np.all((nb >= 0) & (nb < shape), axis=1)
-        springs.append(np.c_[number[ok], np.ravel_multi_index(nb[ok].T, shape)])
-    return x, np.concatenate(springs)
-
-
-def _spring_hessian(x, springs, seed=0):
-    """Hessian of harmonic springs at rest: blocks k n n^T, assembled COO -> CSR."""
-    k = np.random.default_rng(seed).uniform(0.5, 1.5, len(springs))
-    n = x[springs[:, 1]] - x[springs[:, 0]]
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    blk = k[:, None, None] * n[:, :, None] * n[:, None, :]
-    nodes = springs[:, [0, 1]]
-    sign = np.array([[1, -1], [-1, 1]])
-    vals = sign[None, :, :, None, None] * blk[:, None, None]  # (S, 2, 2, 3, 3)
-    rows = 3 * nodes[:, :, None, None, None] + np.arange(3)[:, None]
-    cols = 3 * nodes[:, None, :, None, None] + np.arange(3)[None, :]
-    rows, cols = np.broadcast_arrays(rows, cols, vals)[:2]
-    N = 3 * len(x)
-    return sp.coo_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(N, N)).tocsr()
-
-
-def _clamped_network(shape=(8, 8, 4), seed=0):
-    """SPD Hessian of a spring network whose x = 0 face is clamped, and the free dofs."""
-    x, springs = _network(shape, seed)
-    H = _spring_hessian(x, springs, seed)
-    free = np.flatnonzero(np.repeat(x[:, 0] > 0.5, 3))
-    return H[free][:, free].tocsr(), x, free
 
 
 def _elasticity(n):
@@ -64,24 +23,15 @@ def _elasticity(n):
 @lru_cache
 def _matrix(kind):
     if kind == "network":
-        return _clamped_network()[0]
+        return clamped_network()[0]
     if kind == "elasticity-misaligned":  # 2-D blocks read as 3 x 3 blocks: 288 unknowns
         return _elasticity(12)
     return _elasticity(11)  # 242 unknowns: scalar AMG
 
 
-def _rhs(n, seed=1):
-    return np.random.default_rng(seed).standard_normal(n)
-
-
 @lru_cache
 def _spectrum(kind):
     return la.eigvalsh(_matrix(kind).toarray())
-
-
-def _extremes(w):
-    """Smallest eigenvalue, the next distinct one (1e-6 relative gap) and the largest."""
-    return w[0], w[np.argmax(w > w[0] + 1e-6 * (w[-1] - w[0]))], w[-1]
 
 
 # -- KrylovFactor --------------------------------------------------------------------------
@@ -90,7 +40,7 @@ def _extremes(w):
 @pytest.mark.parametrize("kind", ["network", "elasticity-misaligned", "elasticity-scalar"])
 def test_factor_solves_spd_system_to_tolerance(kind):
     A = _matrix(kind)
-    b = _rhs(A.shape[0])
+    b = rhs(A.shape[0])
     f = KrylovFactor(cg_tol=1e-10)
     f.factor(A)
     x = f.solve(b)
@@ -103,7 +53,7 @@ def test_factor_solves_spd_system_to_tolerance(kind):
 
 def test_factor_applies_the_shift():
     A = _matrix("network")
-    b = _rhs(A.shape[0])
+    b = rhs(A.shape[0])
     f = KrylovFactor(cg_tol=1e-12)
     f.factor(A, shift=0.3)
     x = f.solve(b)
@@ -113,7 +63,7 @@ def test_factor_applies_the_shift():
 
 def test_factor_solves_several_right_hand_sides():
     A = _matrix("network")
-    Bm = np.column_stack([_rhs(A.shape[0], s) for s in range(3)])
+    Bm = np.column_stack([rhs(A.shape[0], s) for s in range(3)])
     f = KrylovFactor()
     f.factor(A)
     X = f.solve(Bm)
@@ -124,8 +74,8 @@ def test_factor_solves_several_right_hand_sides():
 @pytest.mark.parametrize("kind", ["network", "elasticity-scalar"])
 def test_indefinite_matrix_raises(kind):
     A = _matrix(kind)
-    lo, second, hi = _extremes(_spectrum(kind))
-    b = _rhs(A.shape[0])
+    lo, second, hi = extremes(_spectrum(kind))
+    b = rhs(A.shape[0])
     for shift in (-(lo + 0.3 * (hi - lo)), -0.5 * (lo + second)):  # many / one negative
         f = KrylovFactor()
         with pytest.raises(NotPositiveDefinite):
@@ -138,14 +88,14 @@ def test_barely_positive_definite_matrix_does_not_raise():
     lo = _spectrum("network")[0]
     f = KrylovFactor(cg_tol=1e-8)
     f.factor(A, -0.9 * lo)  # smallest eigenvalue 0.1 lo > 0: condition number x10
-    b = _rhs(A.shape[0])
+    b = rhs(A.shape[0])
     x = f.solve(b)
     assert np.linalg.norm(A @ x - 0.9 * lo * x - b) <= 1e-8 * np.linalg.norm(b)
 
 
 def test_hierarchy_reused_for_same_pattern_and_small_change():
     A = _matrix("network")
-    b = _rhs(A.shape[0])
+    b = rhs(A.shape[0])
     f = KrylovFactor()
     f.factor(A)
     f.solve(b)
@@ -176,7 +126,7 @@ def test_iteration_limit_returns_best_iterate_without_raising():
     # Best in the energy norm of the error, which CG minimises: phi(x) = 1/2 x.A x - b.x
     # decreases with every iteration (the residual norm need not).
     A = _matrix("network")
-    b = _rhs(A.shape[0])
+    b = rhs(A.shape[0])
     phi = []
     for maxiter in (1, 2, 3):
         f = KrylovFactor(cg_tol=1e-14, cg_maxiter=maxiter)
@@ -190,8 +140,8 @@ def test_iteration_limit_returns_best_iterate_without_raising():
 
 
 def test_rigid_body_modes_span_the_null_space_of_a_free_network():
-    x, springs = _network((4, 4, 3))
-    H = _spring_hessian(x, springs)
+    x, springs = network((4, 4, 3))
+    H = spring_hessian(x, springs)
     B = rigid_body_modes(x)
     assert np.linalg.norm(H @ B) <= 1e-12 * np.linalg.norm(B)
     assert np.linalg.matrix_rank(B) == 6
@@ -201,8 +151,8 @@ def test_rigid_body_modes_span_the_null_space_of_a_free_network():
 
 @pytest.mark.slow
 def test_rigid_body_modes_reduce_iterations_on_a_thin_plate():
-    H, x, free = _clamped_network((24, 24, 2), seed=2)
-    b = _rhs(H.shape[0])
+    H, x, free = clamped_network((24, 24, 2), seed=2)
+    b = rhs(H.shape[0])
     its = {}
     for name, B in (("translations", None), ("rigid", rigid_body_modes(x, free))):
         f = KrylovFactor(near_null=B)
@@ -283,11 +233,11 @@ def test_flow_basin_test_treats_a_cg_curvature_failure_as_indefinite():
     from springfem.solvers.flow import _in_basin
 
     A = _matrix("network")
-    lo, second, _ = _extremes(_spectrum("network"))
+    lo, second, _ = extremes(_spectrum("network"))
     H = (A - 0.5 * (lo + second) * sp.identity(A.shape[0])).tocsr()  # one negative eigenvalue
     f = KrylovFactor()
     try:
         f.factor(H)
     except NotPositiveDefinite:
         pytest.fail("the factor itself saw the negative eigenvalue: the test needs another H")
-    assert _in_basin(f, H, _rhs(H.shape[0]), 1.0, 1e9) is False
+    assert _in_basin(f, H, rhs(H.shape[0]), 1.0, 1e9) is False

@@ -159,12 +159,6 @@ def test_refresh_only_after_many_iterations():
                                             SHIFT_START * np.max(H2.diagonal())))
 
 
-@pytest.fixture(scope="module")
-def sheet():
-    lat = springfem.lattices.with_edge_springs(springfem.lattices.random(8, 8, seed=0))
-    return lat, springfem.Model(lat, bending="paper"), flat_start(lat, 1e-3, seed=0)
-
-
 def test_default_newton_reaches_a_minimum_in_fewer_factorisations(sheet):
     lat, model, x0 = sheet
     exact = springfem.relax(model, x0, gtol=1e-9, subproblem="exact")

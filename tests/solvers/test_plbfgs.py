@@ -7,15 +7,8 @@ import scipy.sparse as sp
 import springfem
 from springfem.solvers import linalg
 from springfem.solvers.plbfgs import plbfgs
-from springfem.solvers.starts import flat_start
 
 DIRECT = "cholmod" if linalg.have_cholmod() else "scipy"
-
-
-@pytest.fixture(scope="module")
-def sheet():
-    lat = springfem.lattices.with_edge_springs(springfem.lattices.random(8, 8, seed=0))
-    return lat, springfem.Model(lat, bending="paper"), flat_start(lat, 1e-3, seed=0)
 
 
 # -- plbfgs ------------------------------------------------------------------------------

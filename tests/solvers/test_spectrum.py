@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.linalg as la
 import scipy.sparse as sp
+from sheets import relaxed
 
 import springfem
 from springfem import lattices
@@ -19,16 +20,6 @@ from springfem.solvers.spectrum import largest_eigenvalue
 from springfem.solvers.starts import flat_start
 
 BACKENDS = ["scipy"] + (["cholmod"] if linalg.have_cholmod() else [])
-
-
-@lru_cache
-def relaxed(kind, rows, noise, seed=0):
-    """A free springs-only sheet relaxed from flat + noise to gtol 1e-12: (lattice, x)."""
-    lat = (lattices.random(rows, rows, seed=1) if kind == "random"
-           else lattices.puckered(rows, rows))
-    res = springfem.relax(springfem.Model(lat), flat_start(lat, noise, seed), gtol=1e-12)
-    assert res.converged, res.message
-    return lat, res.x
 
 
 # -- eigen-solvers ---------------------------------------------------------------------

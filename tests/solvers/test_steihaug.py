@@ -7,61 +7,10 @@ import pytest
 import scipy.linalg as la
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+from networks import clamped_network, extremes, network, rhs, spring_hessian
 from scipy.optimize import brentq
 
 from springfem.solvers.krylov import KrylovFactor, SteihaugSubproblem, rigid_body_modes
-
-# the 13 neighbour offsets of a cubic grid with face and body diagonals (each pair once)
-_OFFSETS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
-                     if (i, j, k) > (0, 0, 0)])
-
-
-def _network(shape=(8, 8, 4), seed=0, jitter=0.2):
-    """Positions (N, 3) and springs (S, 2) of a jittered cubic grid with diagonal springs."""
-    rng = np.random.default_rng(seed)
-    idx = np.indices(shape).reshape(3, -1).T
-    x = idx + jitter * rng.uniform(-1, 1, idx.shape)
-    number = np.ravel_multi_index(idx.T, shape)
-    springs = []
-    for off in _OFFSETS:
-        nb = idx + off
-        ok = np.all((nb >= 0) & (nb < shape), axis=1)
-        springs.append(np.c_[number[ok], np.ravel_multi_index(nb[ok].T, shape)])
-    return x, np.concatenate(springs)
-
-
-def _spring_hessian(x, springs, seed=0):
-    """Hessian of harmonic springs at rest: blocks k n n^T, assembled COO -> CSR."""
-    k = np.random.default_rng(seed).uniform(0.5, 1.5, len(springs))
-    n = x[springs[:, 1]] - x[springs[:, 0]]
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    blk = k[:, None, None] * n[:, :, None] * n[:, None, :]
-    nodes = springs[:, [0, 1]]
-    sign = np.array([[1, -1], [-1, 1]])
-    vals = sign[None, :, :, None, None] * blk[:, None, None]  # (S, 2, 2, 3, 3)
-    rows = 3 * nodes[:, :, None, None, None] + np.arange(3)[:, None]
-    cols = 3 * nodes[:, None, :, None, None] + np.arange(3)[None, :]
-    rows, cols = np.broadcast_arrays(rows, cols, vals)[:2]
-    N = 3 * len(x)
-    return sp.coo_matrix((vals.ravel(), (rows.ravel(), cols.ravel())), shape=(N, N)).tocsr()
-
-
-def _clamped_network(shape=(8, 8, 4), seed=0):
-    """SPD Hessian of a spring network whose x = 0 face is clamped, and the free dofs."""
-    x, springs = _network(shape, seed)
-    H = _spring_hessian(x, springs, seed)
-    free = np.flatnonzero(np.repeat(x[:, 0] > 0.5, 3))
-    return H[free][:, free].tocsr(), x, free
-
-
-def _rhs(n, seed=1):
-    return np.random.default_rng(seed).standard_normal(n)
-
-
-def _extremes(w):
-    """Smallest eigenvalue, the next distinct one (1e-6 relative gap) and the largest."""
-    return w[0], w[np.argmax(w > w[0] + 1e-6 * (w[-1] - w[0]))], w[-1]
-
 
 # -- SteihaugSubproblem --------------------------------------------------------------------
 
@@ -112,13 +61,13 @@ def _cauchy_model(H, g, radius):
 
 def _tr_cases():
     """(name, H as CSR, g) for SPD, indefinite and singular (free sheet) Hessians."""
-    A = _clamped_network((5, 5, 3), seed=4)[0]
+    A = clamped_network((5, 5, 3), seed=4)[0]
     n = A.shape[0]
-    lo, _, hi = _extremes(la.eigvalsh(A.toarray()))
-    g = _rhs(n, 5)
-    x, springs = _network((5, 5, 3), seed=6)
-    F = _spring_hessian(x, springs, 6)
-    gf = _rhs(F.shape[0], 7)
+    lo, _, hi = extremes(la.eigvalsh(A.toarray()))
+    g = rhs(n, 5)
+    x, springs = network((5, 5, 3), seed=6)
+    F = spring_hessian(x, springs, 6)
+    gf = rhs(F.shape[0], 7)
     gf -= rigid_body_modes(x) @ np.linalg.lstsq(rigid_body_modes(x), gf, rcond=None)[0]
     I = sp.identity(n, format="csr")
     return [("spd", A, g), ("indefinite", (A - (lo + 0.05 * (hi - lo)) * I).tocsr(), g),
@@ -202,8 +151,8 @@ def test_steihaug_model_value_near_the_exact_solution(tr_cases, forcing):
 
 
 def test_steihaug_forcing_terms():
-    H = _clamped_network((24, 24, 2), seed=2)[0]
-    g = _rhs(H.shape[0])
+    H = clamped_network((24, 24, 2), seed=2)[0]
+    g = rhs(H.shape[0])
     g *= 1e-2 / np.linalg.norm(g)  # |g| = 1e-2: eta = 0.1 (superlinear), 0.01 (quadratic)
     res, its = {}, {}
     for forcing in ("superlinear", "quadratic", 0.5):
