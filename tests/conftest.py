@@ -4,13 +4,7 @@ import dataclasses
 
 import pytest
 
-from springfem.energy.model import force_unit
-from springfem.solvers.methods import METHODS
-
-
-def _unit(problem):
-    unit = getattr(problem, "force_unit", None)
-    return force_unit(problem.model) if unit is None else unit
+from springfem.solvers.methods import METHODS, problem_force_unit
 
 
 class MethodCalls(list):
@@ -34,7 +28,8 @@ def method_calls(monkeypatch):
     calls = MethodCalls()
     for name, m in list(METHODS.items()):
         def run(problem, u0, *, _real=m.run, _name=name, **kw):
-            entry = {"method": _name, "gtol": kw["gtol_abs"] / _unit(problem), **kw}
+            gtol = kw["gtol_abs"] / problem_force_unit(problem)
+            entry = {"method": _name, "gtol": gtol, **kw}
             calls.append(entry)
             if calls.before is not None:
                 calls.before(entry)

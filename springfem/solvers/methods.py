@@ -42,8 +42,8 @@ from springfem.solvers.plbfgs import plbfgs
 from springfem.solvers.steihaug import SteihaugSubproblem
 
 __all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "register",
-           "unregister", "get_method", "factor_and_subproblem", "BACKEND_OPTIONS", "positive",
-           "nonnegative", "integer", "boolean", "one_of"]
+           "unregister", "get_method", "factor_and_subproblem", "problem_force_unit",
+           "BACKEND_OPTIONS", "positive", "nonnegative", "integer", "boolean", "one_of"]
 
 #: Trust-region subproblems of ``newton`` and of the flow's final Newton phase (option
 #: ``subproblem``); the first is the default.
@@ -182,8 +182,7 @@ class Method:
 
     def all_options(self):
         """Its options, then those of its backends."""
-        extra = tuple(o for o in BACKEND_OPTIONS if self.backends)
-        return self.options + extra
+        return self.options + (BACKEND_OPTIONS if self.backends else ())
 
     def option(self, name):
         """The option called ``name`` (KeyError if it has none)."""
@@ -257,7 +256,7 @@ def factor_and_subproblem(backend, options, problem):
     lagged = {"refresh": options.pop("refresh", None),
               "maxiter": options.pop("cg_iterations", None)}
     lagged = {k: v for k, v in lagged.items() if v is not None}
-    lagged["force_unit"] = _unit(problem)
+    lagged["force_unit"] = problem_force_unit(problem)
     factor = _factor(backend, options, problem)
     if kind == "exact":
         if backend == "krylov":
@@ -285,8 +284,8 @@ def _factor(backend, options, problem):
     return linalg.make_factor(backend, **fopts)
 
 
-def _unit(problem):
-    """The force unit of a problem: its own, or that of the model it restricts."""
+def problem_force_unit(problem):
+    """The force unit k a of a problem: its own, or that of the model it restricts."""
     unit = getattr(problem, "force_unit", None)
     return force_unit(problem.model) if unit is None else unit
 
