@@ -29,7 +29,12 @@ Ensembles (30 realisations each, seeds 0..29; ``--quick``: 4):
   protocol does (:func:`springfem.protocols.shape.wrapped_start`);
 - ``puckered flat paper``: the puckered 7 x 7 sheet, flat plus seeded noise, paper bending.
 
-Run: ``springfem bench fidelity [--out DIR] [--quick] [--jobs J] [--only TEXT] [--tols T,...]``.
+Schemes (``--schemes``): the flow's ``rodas4`` (default) and ``euler`` side by side, each on
+its own ladder of tolerances (:data:`TOLERANCES`). ``--refs DIR`` keeps the reference
+integrations (the bulk of the run's time) in DIR and reuses them.
+
+Run: ``springfem bench fidelity [--out DIR] [--quick] [--jobs J] [--only TEXT]
+[--schemes S,...] [--tols T,...] [--refs DIR]``.
 """
 
 from __future__ import annotations
@@ -63,8 +68,10 @@ ENSEMBLES = {
     "random shaped paper": ("random", "paper", "shaped"),
     "puckered flat paper": ("puckered", "paper", "flat"),
 }
-#: Step-error tolerances of the flow, loose to tight (units of a).
-TOLERANCES = (1e-3, 1e-4, 1e-5, 1e-6)
+#: Step-error tolerances of the flow per scheme, loose to tight (units of a).
+TOLERANCES = {"rodas4": (1e-2, 1e-3, 1e-4, 1e-5), "euler": (1e-3, 1e-4, 1e-5, 1e-6)}
+#: The scheme benchmarked when none is named.
+DEFAULT_SCHEME = "rodas4"
 #: Same minimum: aligned rmsd below this (units of a).
 SAME = 1e-6
 #: Gradient max-norm at which the reference integration stops, and of the final polish.
@@ -72,8 +79,8 @@ REF_GTOL, POLISH_GTOL = 1e-10, 1e-12
 #: Shaping: angle of the goal cylinder and edge-spring ratio (the shaping protocol's).
 ANGLE, EDGE = 1.5 * np.pi, 0.1
 
-COLUMNS = ("ensemble", "seed", "tol", "rmsd", "same", "nfactor", "nflow", "nit", "time_s",
-           "ref_minimum", "ref_time_s", "ref_nlu")
+COLUMNS = ("ensemble", "scheme", "seed", "tol", "rmsd", "same", "nfactor", "nflow", "nreject",
+           "nit", "time_s", "ref_minimum", "ref_time_s", "ref_nlu")
 
 
 def setup(name, seed):
@@ -130,27 +137,54 @@ def reference(model, x0, rtol=1e-8, atol=1e-10, t_max=1e12):
             "nlu": int(sol.nlu), "time_s": time.perf_counter() - t0}
 
 
-def flow_run(model, x0, tol, x_ref):
-    """The project's flow at ``tol``; its end polished and compared with ``x_ref``."""
-    t0 = time.perf_counter()
-    res = relax(model, x0, method="flow", tol=tol, maxiter=100_000)
-    seconds = time.perf_counter() - t0
+def flow_run(model, x0, tol, x_ref, scheme=DEFAULT_SCHEME):
+    """The project's flow (``scheme``) at ``tol`` (None: the scheme's default); its end
+    polished and compared with ``x_ref``. Time is CPU time of this process."""
+    t0 = time.process_time()
+    opts = {} if tol is None else {"tol": tol}  # None: the scheme's default
+    res = relax(model, x0, method="flow", scheme=scheme, maxiter=100_000, **opts)
+    seconds = time.process_time() - t0
     rmsd = kabsch(_polish(model, res.x), x_ref)[2]
-    return {"tol": tol, "rmsd": rmsd, "same": bool(rmsd < SAME), "nfactor": int(res.nfactor),
-            "nflow": int(res.get("nflow", 0) or 0), "nit": int(res.nit), "time_s": seconds,
-            "converged": bool(res.converged)}
+    return {"scheme": scheme, "tol": tol, "rmsd": rmsd, "same": bool(rmsd < SAME),
+            "nfactor": int(res.nfactor), "nflow": int(res.get("nflow", 0) or 0),
+            "nreject": int(res.get("nreject", 0) or 0), "nit": int(res.nit),
+            "time_s": seconds, "converged": bool(res.converged)}
+
+
+def cached_reference(model, x0, path=None):
+    """:func:`reference`, read from the ``.npz`` file ``path`` if it exists, else computed
+    and (with a path) written there."""
+    if path is not None and Path(path).exists():
+        with np.load(path) as z:
+            return {"x": z["x"], "minimum": bool(z["minimum"]), "t": float(z["t"]),
+                    "nlu": int(z["nlu"]), "time_s": float(z["time_s"])}
+    ref = reference(model, x0)
+    if path is not None:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(path).with_suffix(".tmp.npz")
+        np.savez(tmp, **ref)
+        tmp.replace(path)
+    return ref
 
 
 def realisation(params):
     """One realisation at the tolerances ``params["tols"]`` (an ensemble task).
 
-    ``params``: ``ensemble``, ``seed``, ``tols``, and optionally ``x_ref`` with ``ref`` (a
-    reference computed before: it is then not recomputed). Returns ``ref`` (the reference's
-    dict with ``x``) and ``runs`` (one dict per tolerance).
+    ``params``: ``ensemble``, ``seed``, ``tols``, optionally ``scheme`` (default
+    :data:`DEFAULT_SCHEME`), ``ref`` (a reference computed before: it is then not recomputed)
+    and ``cache`` (a folder of references, :func:`cached_reference`). Returns ``ref`` (the
+    reference's dict with ``x``) and ``runs`` (one dict per tolerance).
     """
     model, x0 = setup(params["ensemble"], params["seed"])
-    ref = params.get("ref") or reference(model, x0)
-    return {"ref": ref, "runs": [flow_run(model, x0, tol, ref["x"]) for tol in params["tols"]]}
+    ref = params.get("ref")
+    if ref is None:
+        cache = params.get("cache")
+        path = None if cache is None else (
+            Path(cache) / f"{params['ensemble'].replace(' ', '-')}-{params['seed']}.npz")
+        ref = cached_reference(model, x0, path)
+    scheme = params.get("scheme", DEFAULT_SCHEME)
+    return {"ref": ref, "runs": [flow_run(model, x0, tol, ref["x"], scheme)
+                                 for tol in params["tols"]]}
 
 
 def add_arguments(parser):
@@ -164,28 +198,41 @@ def add_arguments(parser):
     parser.add_argument("--only", metavar="TEXT", default=None,
                         help="run only the ensemble named TEXT, or those whose name contains "
                              "it")
+    parser.add_argument("--schemes", metavar="S,S,...", default=",".join(TOLERANCES),
+                        help="flow schemes to benchmark side by side (default "
+                             + ",".join(TOLERANCES) + ")")
     parser.add_argument("--tols", metavar="T,T,...", default=None,
-                        help="step-error tolerances, loose to tight (default "
-                             + ",".join(f"{t:g}" for t in TOLERANCES) + ")")
+                        help="step-error tolerances, loose to tight, for every scheme "
+                             "(default per scheme: "
+                             + "; ".join(f"{k} " + ",".join(f"{t:g}" for t in v)
+                                         for k, v in TOLERANCES.items()) + ")")
+    parser.add_argument("--refs", metavar="DIR", default=None,
+                        help="keep the reference integrations in DIR (one .npz per "
+                             "realisation) and reuse those found there")
 
 
 def _summary(rows):
-    """Per (ensemble, tol): count, fraction same, largest rmsd, mean cost."""
+    """Per (ensemble, scheme, tol): count, fraction same, largest rmsd, mean cost."""
     out = []
-    for name in dict.fromkeys(r["ensemble"] for r in rows):
-        for tol in sorted({r["tol"] for r in rows if r["ensemble"] == name}, reverse=True):
-            g = [r for r in rows if r["ensemble"] == name and r["tol"] == tol]
-            out.append({"ensemble": name, "tol": tol, "count": len(g),
+    keys = dict.fromkeys((r["ensemble"], r.get("scheme", DEFAULT_SCHEME)) for r in rows)
+    for name, scheme in keys:
+        mine = [r for r in rows if r["ensemble"] == name
+                and r.get("scheme", DEFAULT_SCHEME) == scheme]
+        for tol in sorted({r["tol"] for r in mine}, reverse=True):
+            g = [r for r in mine if r["tol"] == tol]
+            out.append({"ensemble": name, "scheme": scheme, "tol": tol, "count": len(g),
                         "same": sum(r["same"] for r in g), "max_rmsd": max(r["rmsd"] for r in g),
-                        **{k: float(np.mean([r[k] for r in g]))
-                           for k in ("nfactor", "nflow", "nit", "time_s")}})
+                        **{k: float(np.mean([r.get(k, 0) for r in g]))
+                           for k in ("nfactor", "nflow", "nreject", "nit", "time_s")}})
     return out
 
 
-def chosen_tol(summary):
+def chosen_tol(summary, scheme=None):
     """The loosest tolerance at which every realisation of every ensemble ends in the
     reference's minimum, or None: per ensemble the first (loosest) tolerance that passes,
-    then the tightest of those."""
+    then the tightest of those. With ``scheme``, only that scheme's rows count."""
+    if scheme is not None:
+        summary = [s for s in summary if s.get("scheme", DEFAULT_SCHEME) == scheme]
     first = {}
     for s in summary:  # tolerances run loose to tight: keep each ensemble's loosest pass
         if s["same"] == s["count"]:
@@ -194,25 +241,26 @@ def chosen_tol(summary):
     return min(first.values()) if names and set(first) == names else None
 
 
-def _markdown(argv, summary, refs, elapsed, where, tol):
+def _markdown(argv, summary, refs, elapsed, where, tols):
     lines = ["# Gradient-flow fidelity", "", "Generated by", "",
              f"    springfem bench fidelity {' '.join(argv)}".rstrip(), "",
              f"on {time.strftime('%Y-%m-%d')} in {elapsed:.0f} s on {where} (times are "
              "indicative only).", "",
              "Each realisation is integrated by scipy's BDF (rtol 1e-8, the sparse Hessian as "
              "Jacobian) until the gradient max-norm is below 1e-10 k a, polished by Newton to "
-             "1e-12 k a, and by `method = \"flow\"` at each `tol`, its end polished the same "
-             f"way. Same minimum: rmsd after rigid alignment below {SAME:g} a. Tolerances go "
-             "from loose to tight and an ensemble stops at the first at which all of its "
-             "realisations end in the reference's minimum. Costs are means per run (flow only, "
-             "polish excluded).", "",
-             "| ensemble | tol | n | in reference minimum | largest rmsd (a) | factorisations "
-             "| flow steps | iterations | seconds |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "1e-12 k a, and by `method = \"flow\"` with each `scheme` at each `tol`, its end "
+             f"polished the same way. Same minimum: rmsd after rigid alignment below {SAME:g} "
+             "a. Tolerances go from loose to tight and an ensemble stops at the first at which "
+             "all of its realisations end in the reference's minimum. Costs are means per run "
+             "(flow only, polish excluded; seconds of CPU).", "",
+             "| ensemble | scheme | tol | n | in reference minimum | largest rmsd (a) "
+             "| factorisations | flow steps | rejected | iterations | seconds |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for s in summary:
-        lines.append(f"| {s['ensemble']} | {s['tol']:g} | {s['count']} | "
+        lines.append(f"| {s['ensemble']} | {s['scheme']} | {s['tol']:g} | {s['count']} | "
                      f"{s['same']}/{s['count']} | {s['max_rmsd']:.2g} | {s['nfactor']:.0f} | "
-                     f"{s['nflow']:.0f} | {s['nit']:.0f} | {s['time_s']:.2f} |")
+                     f"{s['nflow']:.0f} | {s['nreject']:.0f} | {s['nit']:.0f} | "
+                     f"{s['time_s']:.2f} |")
     lines += ["", "Reference integrations:", "",
               "| ensemble | n | minima | mean BDF factorisations | mean seconds |",
               "|---|---|---|---|---|"]
@@ -220,8 +268,11 @@ def _markdown(argv, summary, refs, elapsed, where, tol):
         lines.append(f"| {name} | {len(rs)} | {sum(r['minimum'] for r in rs)}/{len(rs)} | "
                      f"{np.mean([r['nlu'] for r in rs]):.0f} | "
                      f"{np.mean([r['time_s'] for r in rs]):.1f} |")
-    lines += ["", "Cheapest tolerance at which every realisation of every ensemble ends in the "
-              f"reference's minimum: {'none of those tried' if tol is None else f'{tol:g}'}."]
+    lines += [""]
+    for scheme, tol in tols.items():
+        lines.append(f"Cheapest tolerance of `{scheme}` at which every realisation of every "
+                     "ensemble ends in the reference's minimum: "
+                     f"{'none of those tried' if tol is None else f'{tol:g}'}.")
     return "\n".join(lines) + "\n"
 
 
@@ -230,8 +281,14 @@ def run(args):
     argv = ([f"--out {args.out}"] + (["--quick"] if args.quick else [])
             + ([f"--jobs {args.jobs}"] if args.jobs != 1 else [])
             + ([f"--only {args.only!r}"] if args.only else [])
+            + ([f"--schemes {args.schemes}"] if args.schemes != ",".join(TOLERANCES) else [])
             + ([f"--tols {args.tols}"] if args.tols else []))
-    tols = TOLERANCES if not args.tols else tuple(float(t) for t in args.tols.split(","))
+    schemes = [x.strip() for x in args.schemes.split(",") if x.strip()]
+    unknown = [x for x in schemes if x not in TOLERANCES]
+    if unknown:
+        raise SystemExit(f"--schemes: unknown {unknown}; known: {', '.join(TOLERANCES)}")
+    ladders = {x: TOLERANCES[x] if not args.tols else
+               tuple(float(t) for t in args.tols.split(",")) for x in schemes}
     names = ([args.only] if args.only in ENSEMBLES else
              [n for n in ENSEMBLES if args.only is None or args.only in n])
     seeds = range(4 if args.quick else 30)
@@ -246,31 +303,35 @@ def run(args):
         writer.writeheader()
         for name in names:
             cached = {}
-            for tol in tols:
-                params = [{"ensemble": name, "seed": s, "tols": [tol],
-                           "ref": cached.get(s)} for s in seeds]
-                done = ensemble.run(realisation, params, executor=executor, merge=False)
-                for s, d in zip(seeds, done):
-                    cached[s] = d["ref"]
-                    row = {"ensemble": name, "seed": s, **d["runs"][0],
-                           "ref_minimum": d["ref"]["minimum"], "ref_time_s": d["ref"]["time_s"],
-                           "ref_nlu": d["ref"]["nlu"]}
-                    rows.append(row)
-                    writer.writerow(row)
-                fh.flush()
-                g = [r for r in rows if r["ensemble"] == name and r["tol"] == tol]
-                print(f"{name:<22} tol {tol:<6g} {sum(r['same'] for r in g)}/{len(g)} same, "
-                      f"max rmsd {max(r['rmsd'] for r in g):.2g}, "
-                      f"{time.perf_counter() - t0:.0f} s", flush=True)
-                if all(r["same"] for r in g):
-                    break
+            for scheme in schemes:
+                for tol in ladders[scheme]:
+                    params = [{"ensemble": name, "seed": s, "tols": [tol], "scheme": scheme,
+                               "ref": cached.get(s), "cache": args.refs} for s in seeds]
+                    done = ensemble.run(realisation, params, executor=executor, merge=False)
+                    for s, d in zip(seeds, done):
+                        cached[s] = d["ref"]
+                        row = {"ensemble": name, "seed": s, **d["runs"][0],
+                               "ref_minimum": d["ref"]["minimum"],
+                               "ref_time_s": d["ref"]["time_s"], "ref_nlu": d["ref"]["nlu"]}
+                        rows.append(row)
+                        writer.writerow(row)
+                    fh.flush()
+                    g = [r for r in rows if r["ensemble"] == name and r["scheme"] == scheme
+                         and r["tol"] == tol]
+                    print(f"{name:<22} {scheme:<7} tol {tol:<6g} "
+                          f"{sum(r['same'] for r in g)}/{len(g)} same, "
+                          f"max rmsd {max(r['rmsd'] for r in g):.2g}, "
+                          f"{np.mean([r['nfactor'] for r in g]):.0f} factorisations, "
+                          f"{time.perf_counter() - t0:.0f} s", flush=True)
+                    if all(r["same"] for r in g):
+                        break
             refs[name] = list(cached.values())
     if executor is not None:
         executor.shutdown()
     summary = _summary(rows)
-    tol = chosen_tol(summary)
+    tols = {x: chosen_tol(summary, x) for x in schemes}
     (out / "FIDELITY.md").write_text(_markdown(argv, summary, refs, time.perf_counter() - t0,
-                                               load, tol))
-    print(f"default tol: {tol}; wrote {out / 'FIDELITY.md'} and {out / 'fidelity.csv'}")
+                                               load, tols))
+    print("; ".join(f"default tol of {x}: {t}" for x, t in tols.items())
+          + f"; wrote {out / 'FIDELITY.md'} and {out / 'fidelity.csv'}")
     return 0
-

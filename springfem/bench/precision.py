@@ -76,7 +76,7 @@ def reference_run():
 
 
 #: ``method/backend``; ``newton-exact`` is Newton with ``subproblem="exact"``,
-#: ``flow-direct`` the flow with ``steps="direct"``.
+#: ``flow-direct`` the flow with ``steps="direct"``, ``flow-euler`` with ``scheme="euler"``.
 RUNS = ("newton/cholmod", "newton-exact/cholmod", "newton/krylov", "newton-exact/krylov",
         "newton/scipy", "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow/krylov",
         "flow/scipy", "lbfgs", "fire")
@@ -90,6 +90,8 @@ def run_options(run):
         method, kw["subproblem"] = method[:-len("-exact")], "exact"
     elif method.endswith("-direct"):
         method, kw["steps"] = method[:-len("-direct")], "direct"
+    elif method.endswith("-euler"):
+        method, kw["scheme"] = method[:-len("-euler")], "euler"
     return method, kw
 #: Position errors (units of a) of the table.
 TARGETS = (1e-4, 1e-8, 1e-12)

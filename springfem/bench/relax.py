@@ -8,7 +8,8 @@ Each (size, solver) runs in a fresh process so its peak resident memory is its o
 
 Runs are ``method/backend``; ``newton`` is the default trust-region Newton-CG with the lagged
 preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation subproblem;
-``flow`` solves its steps by PCG with a lagged factor, ``flow-direct`` factorises each.
+``flow`` solves its steps by PCG with a lagged factor, ``flow-direct`` factorises each;
+``flow-euler`` is the flow with ``scheme="euler"`` (linearly implicit Euler steps).
 Per run: iterations, factorisations (failed rungs of the shift ladders included), linear
 solves (applications of a factor, or AMG V-cycles), evaluations (energy and gradient, with
 the Hessian assemblies among them), whether the end is a minimum (no Hessian eigenvalue
@@ -53,7 +54,8 @@ from springfem.solvers.relaxation import METHODS
 from springfem.solvers.starts import flat_start
 
 RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton/krylov",
-        "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "newton/scipy"]
+        "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow-euler/cholmod",
+        "newton/scipy"]
 #: Runs whose times are the denominators of the ratio columns.
 BASES = {"lbfgs": "vs_lbfgs", "fire": "vs_fire", "newton-exact/cholmod": "vs_exact"}
 
@@ -184,8 +186,8 @@ def _run_name(text):
                f"unknown backend {backend!r} (one of {', '.join(linalg.BACKENDS)})")
     elif "subproblem" in kw and method not in ("newton", "flow"):
         why = "'-exact' applies only to newton and flow"
-    elif "steps" in kw and method != "flow":
-        why = "'-direct' applies only to flow"
+    elif ("steps" in kw or "scheme" in kw) and method != "flow":
+        why = f"'-{kw.get('steps') or kw.get('scheme')}' applies only to flow"
     else:
         return text
     raise argparse.ArgumentTypeError(f"run {text!r}: {why}; runs are such as "

@@ -225,11 +225,14 @@ def build(scene):
 
 
 def relax_summary(res):
-    """The JSON-able numbers of a :class:`~springfem.solvers.result.RelaxResult`."""
-    return {"energy": float(res.energy), "grad_norm": float(res.grad_norm), "nit": int(res.nit),
-            "nfactor": int(res.get("nfactor", 0)), "converged": bool(res.converged),
-            "status": int(res.status), "message": str(res.message), "method": str(res.method),
-            "backend": None if res.get("backend") is None else str(res.backend)}
+    """The JSON-able numbers of a :class:`~springfem.solvers.result.RelaxResult` (with
+    ``nflow`` and ``nreject``, the accepted and rejected steps, for the flow)."""
+    out = {"energy": float(res.energy), "grad_norm": float(res.grad_norm), "nit": int(res.nit),
+           "nfactor": int(res.get("nfactor", 0)), "converged": bool(res.converged),
+           "status": int(res.status), "message": str(res.message), "method": str(res.method),
+           "backend": None if res.get("backend") is None else str(res.backend)}
+    out.update({k: int(res[k]) for k in ("nflow", "nreject") if res.get(k) is not None})
+    return out
 
 
 @dataclass

@@ -408,6 +408,8 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     fit = {k: [float(c) for c in v] for k, v in r["fit_curvatures"].items()}
     out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
                nfactor=int(flat.get("nfactor", 0) + shaped_.get("nfactor", 0)),
+               **{k: int(flat.get(k, 0) + shaped_.get(k, 0)) for k in ("nflow", "nreject")
+                  if k in out},
                converged=bool(r["converged"]), eta=float(r["eta"]),
                eta_distance=r["eta_distance"], eta_fit=r["eta_fit"],
                R=None if r["R"] is None else float(r["R"]),

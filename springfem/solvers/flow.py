@@ -1,34 +1,28 @@
 """Overdamped gradient flow dx/dt = -grad E, integrated implicitly, ending with Newton.
 
-Each linearly implicit Euler step solves ``(H + I/dt) dx = -g`` with the same sparse
-factorisation machinery as Newton. The step size is adapted by step doubling: one step of
-dt is compared with two steps of dt/2 (the second half step reuses the Hessian of the
-start, so a step costs two factorisations); their max-norm difference estimates the local
-error of the first-order method and is held below ``tol`` lattice spacings. The state taken
-is the Richardson extrapolation of the two (second order), and dt grows as sqrt(tol / err),
-at most 4x per step, as the flow settles. ``H + I/dt`` must be positive definite (dt below
-1/|lowest eigenvalue| on a saddle): if the factorisation says otherwise dt is cut. Once the
-Hessian itself is positive definite and the Newton step is shorter than ``basin``, the state
-is inside the minimum's basin and trust-region Newton finishes the job.
+The default integrator (``scheme="rodas4"``) is RODAS4 (:mod:`springfem.solvers.rosenbrock`),
+the L-stable Rosenbrock method of order 4: each step factorises ``H + I/(gamma dt)`` once
+with the same sparse machinery as Newton (``gamma = 1/4``) and solves six systems with it;
+its embedded order-3 solution estimates the local error, held below ``tol`` lattice
+spacings (max-norm), and the step follows as ``(tol / err)^(1/4)`` with Gustafsson's
+predictive control. ``H + I/(gamma dt)`` must be positive definite (on a saddle, dt below
+``1 / (gamma |lowest eigenvalue|)``): where the factorisation says otherwise dt is cut.
+``scheme="euler"`` keeps the earlier integrator for comparison: linearly implicit Euler
+steps ``(H + I/dt) dx = -g`` with step-doubling error control (two factorisations a step,
+first order, Richardson-extrapolated to second; dt grows as ``sqrt(tol / err)``).
 
-At the same cost, the extrapolated steps end in the minimum of a tight reference
-integration at least as often as first-order ones (``extrapolate=False``): 9 / 10 against
-8 / 10 random 8 x 8 sheets at ``tol = 1e-3``, 10 / 10 against 9 / 10 at 1e-4
-(benchmarks/FIDELITY.md, "First-order steps against the extrapolated ones", 2026-12-22).
+Once the Hessian itself is positive definite and the Newton step is shorter than ``basin``,
+the state is inside the minimum's basin and trust-region Newton finishes the job. The
+Rosenbrock flow's steps grow without bound as it settles and it usually converges by itself
+first, so its basin tests back off (:data:`BASIN_GAP_MAX`).
 
-The default ``tol = 1e-5`` comes from ``springfem bench fidelity`` (benchmarks/FIDELITY.md,
-run on 2026-12-17):
-ensembles of 30 relaxations, each also integrated by scipy's BDF at rtol 1e-8. With paper
-bending, random 8 x 8 sheets started flat end in the reference's minimum in 28 / 30 runs at
-``tol = 1e-3``, 29 / 30 at 1e-4 and 30 / 30 at 1e-5 (the others in other minima, 0.1 to
-0.2 a away); the puckered 7 x 7 sheet in 29 / 30 at 1e-3 and 30 / 30 at 1e-4; shaped starts
-(cylinder placement, edge springs) in 30 / 30 from 1e-3. 1e-5 is the loosest tolerance at
-which every realisation of those ensembles ends in the reference's minimum; it costs about
-7 times the factorisations of 1e-3 there. A sheet with a continuum of zero-energy states
-(random, no bending and no edge springs) has no isolated minimum: its end point moves along
-the valley with the integration error, up to about 7 ``tol`` (0.058 a at 1e-3, 7e-5 a at
-1e-5), and all 30 realisations of that ensemble end within 1e-6 a of the reference only at
-``tol = 1e-7`` (ten times the cost of 1e-5): pass it when that end point itself matters.
+Each scheme's default ``tol`` (:data:`SCHEMES`) is the loosest at which every realisation of
+every ensemble of ``springfem bench fidelity`` with isolated minima ends in the minimum of a
+tight reference integration (scipy's BDF at rtol 1e-8): benchmarks/FIDELITY.md has the
+tables. A sheet with a continuum of zero-energy states (random, no bending and no edge
+springs) has no isolated minimum: its end point moves along the valley with the
+integration error, in proportion to ``tol``; pass a tighter ``tol`` when that end point
+itself matters.
 """
 
 from __future__ import annotations
@@ -48,6 +42,7 @@ from springfem.solvers.newton import (
 )
 from springfem.solvers.record import Recorder
 from springfem.solvers.result import History
+from springfem.solvers.rosenbrock import TABLEAUS, Rosenbrock, prepare
 
 #: Size of the kick off a saddle, rms per node in units of the lattice spacing (that of the
 #: seeded noise of a flat start).
@@ -60,15 +55,24 @@ KICK = 1e-3
 #: measured 2026-12-22 with ``springfem bench flow-steps``).
 PCG_MIN_UNKNOWNS = 1000
 
+#: Integration schemes of :func:`flow` (option ``scheme``) and the default ``tol`` of each.
+SCHEMES = {"rodas4": 1e-3, "euler": 1e-5}
+
+#: Most accepted steps between two basin tests of ``scheme="rodas4"``: after a test that
+#: finds the state outside the minimum's basin the next waits 1, 2, 4, ... steps. The
+#: Rosenbrock flow's steps grow without bound as it settles, so it usually converges by
+#: itself before a test succeeds, and each test costs a factorisation.
+BASIN_GAP_MAX = 32
+
 #: How the step systems may be solved (option ``steps`` of :func:`flow`).
 STEPS = ("auto", "pcg", "direct")
 
-__all__ = ["flow", "StepDoubling", "saddle_kick", "PCG_MIN_UNKNOWNS", "STEPS"]
+__all__ = ["flow", "StepDoubling", "saddle_kick", "PCG_MIN_UNKNOWNS", "SCHEMES", "STEPS"]
 
 
-def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1e-5, rtol=0.0,
-         basin=1e-2, dt=None, extrapolate=True, callback=None, backend="", radius=None,
-         max_radius=None, steps="auto"):
+def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, scheme="rodas4",
+         tol=None, rtol=0.0, basin=1e-2, dt=None, extrapolate=True, callback=None, backend="",
+         radius=None, max_radius=None, steps="auto"):
     """Follow the gradient flow from ``u0`` to a minimum.
 
     Parameters
@@ -83,13 +87,16 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1
         Gradient max-norm for convergence (absolute: energy / length).
     maxiter : int
         Maximum number of flow steps plus Newton iterations.
+    scheme : {"rodas4", "euler"}
+        The integrator (module docstring).
     tol, rtol : float
-        Local error allowed per step (default ``tol = 1e-5``, see the module docstring):
-        ``tol`` lattice spacings plus ``rtol`` times the step's
-        max-norm. The error estimate is the max-norm difference between one step of dt and
-        two of dt/2; the state taken is their Richardson extrapolation (second order).
+        Local error allowed per step: ``tol`` lattice spacings (default: the scheme's, in
+        :data:`SCHEMES`) plus ``rtol`` times the step's max-norm. The error estimate is the
+        max-norm of the embedded solution's difference (``rodas4``), or of the difference
+        between one step of dt and two of dt/2 (``euler``).
     extrapolate : bool
-        Take the Richardson-extrapolated state (default) rather than the two half steps.
+        ``euler`` only: take the Richardson-extrapolated state (default) rather than the two
+        half steps.
     basin : float
         Hand over to Newton once H is positive definite and the Newton step is shorter than
         ``basin`` lattice spacings (max-norm).
@@ -98,23 +105,29 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1
     dt : float, optional
         First time step (units of 1/k with unit mobility). Default ``0.1 / max|diag H|``.
     steps : {"auto", "pcg", "direct"}
-        How the steps' systems ``(H + I/dt) dx = -g`` are solved: ``auto`` (default):
-        ``direct`` below :data:`PCG_MIN_UNKNOWNS` unknowns, ``pcg`` above; ``pcg``:
-        preconditioned CG to relative residual 1e-10 with the lagged factor of an earlier
-        ``H + I/dt`` (:class:`springfem.solvers.lagged.ShiftedPCG`, refactorised when dt moved by
-        more than 4x or CG needed more than 20 iterations), and a rough PCG Newton
-        step gating the basin test's factorisation; ``direct``: a factorisation per system.
+        How the steps' systems are solved: ``auto`` (default): ``direct`` for ``rodas4``
+        (its six solves a step share one factorisation, which then costs less than PCG
+        with a lagged factor at every size measured), and for ``euler`` below
+        :data:`PCG_MIN_UNKNOWNS` unknowns, ``pcg`` above; ``pcg``: preconditioned CG to
+        relative residual 1e-10 with the lagged factor of an earlier step matrix
+        (:class:`springfem.solvers.lagged.ShiftedPCG`, refactorised when its shift moved by
+        more than 4x or CG needed more than 20 iterations), and a rough PCG Newton step
+        gating the basin test's factorisation; ``direct``: a factorisation per step matrix.
         The Krylov backend always takes its own AMG-preconditioned solves.
 
     Returns
     -------
     RelaxResult
-        With ``nflow`` (accepted flow steps) and ``flow_time`` (physical time followed).
+        With ``nflow`` (accepted flow steps), ``nreject`` (rejected ones) and
+        ``flow_time`` (physical time followed).
     """
     if steps not in STEPS:
         raise ValueError(f"steps must be one of {STEPS}, got {steps!r}")
+    if scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {tuple(SCHEMES)}, got {scheme!r}")
+    tol = SCHEMES[scheme] if tol is None else tol
     if steps == "auto":
-        steps = "direct" if problem.n < PCG_MIN_UNKNOWNS else "pcg"
+        steps = "direct" if scheme != "euler" or problem.n < PCG_MIN_UNKNOWNS else "pcg"
     lagged = None
     if steps == "pcg" and getattr(factor, "name", "") != "krylov":
         # its own factor object: the basin test and the final Newton factorise the other
@@ -125,20 +138,24 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1
         return factor.nfactor + extra_f, getattr(factor, "nsolve", 0) + extra_s
 
     rec = Recorder(problem, "flow", backend, gtol_abs, callback, counts=counts)
-    stepper = StepDoubling(factor if lagged is None else lagged, tol * problem.scale, rtol,
-                           extrapolate)
+    solver = factor if lagged is None else lagged
+    if scheme == "euler":
+        stepper = StepDoubling(solver, tol * problem.scale, rtol, extrapolate)
+    else:
+        stepper = Rosenbrock(solver, tol * problem.scale, rtol, TABLEAUS[scheme])
     u = np.array(u0, dtype=float)
     check_basin = True
     E, g, H = problem.evaluate(u, 2)
     if not np.isfinite(E) or not np.all(np.isfinite(g)):
         raise ValueError(f"non-finite energy or gradient at the start (E = {E})")
+
     scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
     dt = 0.1 / scale if dt is None else float(dt)
     gn = np.max(np.abs(g), initial=0.0)
     rec.start(E, gn, np.nan, 1.0 / dt)
-    nit = nflow = 0
+    nit = nflow = nreject = 0
     t_phys = 0.0
-    status, kicks = None, 0
+    status, kicks, wait, gap = None, 0, 0, 1
     while status is None:
         status = stop_status(gn, gtol_abs, nit, maxiter)
         if status == 0:
@@ -153,12 +170,15 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1
                 u = u + kick
                 E, g, H = problem.evaluate(u, 2)
                 gn = np.max(np.abs(g))
-                check_basin, status = True, None
+                check_basin, status, wait, gap = True, None, 0, 1
                 continue
         if status is not None:
             break
-        if check_basin and _in_basin(factor, H, g, scale, basin * problem.scale, lagged):
-            break
+        if check_basin and wait <= 0:
+            if _in_basin(factor, H, g, scale, basin * problem.scale, lagged):
+                break
+            if scheme != "euler":  # the next test after 1, 2, 4, ... accepted steps
+                wait, gap = gap, min(2 * gap, BASIN_GAP_MAX)
         nit += 1
         step = stepper.propose(problem, u, g, H, dt)
         if step is None:  # H + I/dt not positive definite: a shorter step
@@ -166,21 +186,26 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, tol=1
             rec.row(E, gn, np.nan, 1.0 / dt)
             continue
         dx, err, allowed = step
+        dt_next = stepper.next_dt(dt, err, allowed)
         if err <= allowed:
             u = u + dx
             E, g, H = problem.evaluate(u, 2)
             gn = np.max(np.abs(g))
             t_phys += dt
             nflow += 1
+            wait -= 1
             check_basin = err < 0.25 * allowed
-        dt = stepper.next_dt(dt, err, allowed)
+        else:
+            nreject += 1
+        dt = dt_next
         rec.row(E, gn, np.nan, 1.0 / dt)
         if rec.stop_requested(u, E, gn, nit):
             status = 3
     if status is None:  # in the basin: Newton to the end
         return _newton_to_the_end(problem, u, subproblem, rec, nit, maxiter, radius,
-                                  max_radius, counts, nflow=nflow, flow_time=t_phys)
-    return rec.result(u, E, gn, nit, status, nflow=nflow, flow_time=t_phys)
+                                  max_radius, counts, nflow=nflow, nreject=nreject,
+                                  flow_time=t_phys)
+    return rec.result(u, E, gn, nit, status, nflow=nflow, nreject=nreject, flow_time=t_phys)
 
 
 class StepDoubling:
@@ -203,8 +228,9 @@ class StepDoubling:
         self.solver, self.atol, self.rtol, self.extrapolate = solver, atol, rtol, extrapolate
 
     def propose(self, problem, u, g, H, dt):
-        """``(dx, err, allowed)`` of a step of ``dt`` from ``u``, or None where H + I/dt is
-        not positive definite. ``dx`` is the state change to take if ``err <= allowed``."""
+        """``(dx, err, allowed)`` of a step of ``dt`` from ``u`` (gradient ``g``, Hessian
+        ``H``), or None where H + I/dt is not positive definite. ``dx`` is the state change
+        to take if ``err <= allowed``."""
         try:
             dx1 = _step(self.solver, H, g, dt)
             dxa = _step(self.solver, H, g, 0.5 * dt)  # first half step
@@ -257,10 +283,7 @@ def _newton_to_the_end(problem, u, subproblem, rec, nit, maxiter, radius, max_ra
 
 def _step(solver, H, g, dt):
     """Linearly implicit Euler step: solve (H + I/dt) dx = -g (a factor, or ShiftedPCG)."""
-    if hasattr(solver, "prepare"):
-        solver.prepare(H, 1.0 / dt)
-    else:
-        solver.factor(H, 1.0 / dt)
+    prepare(solver, H, 1.0 / dt)
     return solver.solve(-g)
 
 

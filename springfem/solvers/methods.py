@@ -14,8 +14,8 @@ without linear algebra, else the factor's name), and one :func:`register` call n
 
 Examples
 --------
->>> METHODS["flow"].option("tol").default
-1e-05
+>>> METHODS["flow"].option("scheme").default
+'rodas4'
 >>> sorted(o.name for o in METHODS["fire"].options)
 ['dt', 'dt_max']
 >>> METHODS["newton"].check_options({"radius": -1.0})
@@ -35,7 +35,7 @@ from springfem.energy.model import force_unit
 from springfem.errors import InputError
 from springfem.solvers import linalg
 from springfem.solvers.baselines import fire, lbfgs
-from springfem.solvers.flow import STEPS, flow
+from springfem.solvers.flow import SCHEMES, STEPS, flow
 from springfem.solvers.lagged import LaggedNewtonCG
 from springfem.solvers.newton import DirectSubproblem, newton
 from springfem.solvers.plbfgs import plbfgs
@@ -382,9 +382,15 @@ register(Method(
     "relaxation, for when which minimum is found matters",
     backends=linalg.BACKENDS,
     options=_NEWTON_OPTIONS + (
-        Option("tol", nonnegative, 1e-5,
-               "local error allowed per flow step (step doubling), units of a; how the "
-               "default was chosen: benchmarks/FIDELITY.md"),
+        Option("scheme", one_of(*SCHEMES), "rodas4",
+               "integrator of the flow: `\"rodas4\"`, the L-stable Rosenbrock method of "
+               "order 4 with an embedded order-3 error estimate; `\"euler\"`, linearly "
+               "implicit Euler steps with step-doubling error control (second order by "
+               "extrapolation), slower, kept for comparison"),
+        Option("tol", nonnegative, None,
+               "local error allowed per flow step, units of a (max-norm); how the "
+               "defaults were chosen: benchmarks/FIDELITY.md",
+               "1e-3 with `scheme = \"rodas4\"`, 1e-5 with `\"euler\"`"),
         Option("rtol", nonnegative, 0.0,
                "relative part of the error allowed per step, times the step's max-norm"),
         Option("basin", positive, 1e-2,
@@ -393,7 +399,8 @@ register(Method(
         Option("dt", positive, None, "first time step (units of 1/k with unit mobility)",
                "`0.1 / max(abs(diag H))`"),
         Option("extrapolate", boolean, True,
-               "take the Richardson extrapolation of the step-doubling pair (second order)"),
+               "with `scheme = \"euler\"`: take the Richardson extrapolation of the "
+               "step-doubling pair (second order)"),
         Option("steps", one_of(*STEPS), STEPS[0],
                "how the systems (H + I/dt) dx = -g of its steps are solved. `\"direct\"`: "
                "a factorisation per system; `\"pcg\"`: CG preconditioned by the lagged "

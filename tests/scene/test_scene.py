@@ -111,7 +111,8 @@ def test_variant_defaults():
                                  "eta": "nearest", "fit": "least-squares"}
     assert shape["solver"]["method"] == "flow"
     assert shape["solver"]["maxiter"] == MAXITER["flow"] == 20_000
-    assert shape["solver"]["tol"] == 1e-5 and shape["solver"]["radius"] is None
+    assert shape["solver"]["scheme"] == "rodas4" and shape["solver"]["tol"] is None  # its own
+    assert shape["solver"]["radius"] is None
     assert "escape_saddles" not in shape["solver"]  # a newton option
     explicit = load_scene({"protocol": {"type": "shape"}, "solver": {"method": "newton"}})
     assert explicit["solver"]["method"] == "newton"
