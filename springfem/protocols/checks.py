@@ -121,18 +121,44 @@ def node(key, v, n):
 
 
 def node_list(key, v, n, allow_all=False):
-    """A list of distinct node indices in ``[0, n)`` (or ``"all"`` when ``allow_all``)."""
-    if allow_all and v == "all":
+    """A list of distinct node indices in ``[0, n)`` (or ``"all"`` when ``allow_all``).
+
+    The check is linear in the length of the list (numpy): the first bad entry is named,
+    ``key[j]``, then the smallest index listed twice.
+    """
+    if allow_all and isinstance(v, str) and v == "all":
         return "all"
     want = '"all" or a non-empty list of node indices' if allow_all else "a list of node indices"
     v = v.tolist() if isinstance(v, np.ndarray) else v
     if not isinstance(v, list | tuple) or (allow_all and not v):
         raise SceneError(key, f"expected {want}, got {show(v)}")
-    nodes = [node(f"{key}[{j}]", i, n) for j, i in enumerate(v)]
-    dup = sorted({i for i in nodes if nodes.count(i) > 1})
-    if dup:
-        raise SceneError(key, f"node {dup[0]} is listed more than once")
-    return nodes
+    types = set(map(type, v))
+    nodes = _indices(key, v, n, types)
+    ordered = np.sort(nodes)
+    dup = ordered[1:][ordered[1:] == ordered[:-1]]
+    if len(dup):
+        raise SceneError(key, f"node {int(dup[0])} is listed more than once")
+    return list(v) if types <= {int} else nodes.tolist()
+
+
+def _indices(key, v, n, types):
+    """``v`` as an int64 array of indices in ``[0, n)``; SceneError at the first bad entry."""
+    if all(t is int or issubclass(t, np.integer) for t in types):
+        ok = np.ones(len(v), dtype=bool)  # integers all (a bool is not one)
+    else:
+        ok = np.fromiter((is_int(i) for i in v), dtype=bool, count=len(v))
+    if ok.all():
+        try:
+            nodes = np.array(v, dtype=np.int64)
+        except OverflowError:  # beyond int64: out of range
+            ok = np.fromiter((0 <= i < n for i in v), dtype=bool, count=len(v))
+        else:
+            ok = (nodes >= 0) & (nodes < n)
+            if ok.all():
+                return nodes
+    j = int(np.argmin(ok))
+    node(f"{key}[{j}]", v[j], n)  # raises, with the message of a single index
+    raise AssertionError(f"{key}[{j}] = {v[j]!r} passed the check of a single index")
 
 
 def table(where, v):

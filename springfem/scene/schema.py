@@ -15,6 +15,8 @@ import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
+
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
 from springfem.protocols.base import Scene, mesh_lattice
@@ -248,16 +250,27 @@ def _resolve_constraints(t, n):
     for name, vec_key, nonzero in (("lines", "direction", True), ("planes", "normal", True),
                                    ("prescribed", "position", False)):
         out[name] = _records(f"{where} {name}", t.get(name, []), n, vec_key, nonzero)
-    owner = {}
-    for name in _CONSTRAINT_KEYS:
-        for item in out[name]:
-            i = item if name == "fixed" else item["node"]
-            if i in owner:
-                how = "twice" if owner[i] == name else f"in both {owner[i]} and {name}"
-                raise SceneError(f"{where} {name}", f"node {i} is constrained {how}: a node "
-                                                    "takes at most one constraint")
-            owner[i] = name
+    _one_constraint_each(where, out)
     return out
+
+
+def _one_constraint_each(where, out):
+    """Refuse the first node (in table order) that takes a second constraint (linear time)."""
+    names = list(_CONSTRAINT_KEYS)
+    nodes = np.array(out["fixed"] + [r["node"] for name in names[1:] for r in out[name]],
+                     dtype=np.int64)
+    ordered = np.sort(nodes)
+    if not (ordered[1:] == ordered[:-1]).any():
+        return
+    kind = np.repeat(np.arange(len(names)), [len(out[name]) for name in names])
+    _, first, inverse = np.unique(nodes, return_index=True, return_inverse=True)
+    again = np.flatnonzero(first[inverse] != np.arange(len(nodes)))
+    if len(again):
+        p = again[0]
+        name, owner, i = names[kind[p]], names[kind[first[inverse[p]]]], int(nodes[p])
+        how = "twice" if owner == name else f"in both {owner} and {name}"
+        raise SceneError(f"{where} {name}", f"node {i} is constrained {how}: a node "
+                                            "takes at most one constraint")
 
 
 def _potential(where, t, n, radial):
