@@ -11,6 +11,7 @@ from __future__ import annotations
 import difflib
 import importlib.util
 import os
+import stat
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
@@ -400,11 +401,22 @@ def load_scene(scene, *, base_dir=None):
     return out
 
 
+#: The largest scene file read (bytes): a scene is a few kB; a list of 10^6 node indices
+#: takes about 8 MB.
+MAX_SCENE_BYTES = 32 * 2**20
+#: The deepest nesting of arrays and tables in a scene file (a scene needs 4).
+MAX_DEPTH = 16
+
+
 def read_toml(path):
-    """(the parsed tables, the path) of a scene file; SceneError naming the file."""
+    """(the parsed tables, the path) of a scene file; SceneError naming the file.
+
+    Only a regular file of at most :data:`MAX_SCENE_BYTES` is read (not a FIFO or a
+    device), and its arrays and tables nest at most :data:`MAX_DEPTH` deep.
+    """
     path = Path(os.fspath(path))
     try:
-        text = path.read_text(encoding="utf-8")
+        text = _read_scene_file(path).decode("utf-8")
     except FileNotFoundError:
         raise SceneError(str(path), "scene file not found") from None
     except (OSError, UnicodeDecodeError) as err:
@@ -413,7 +425,38 @@ def read_toml(path):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(str(path), f"TOML syntax error: {err}") from None
+    except RecursionError:  # the parser recurses once per level of nesting
+        data = None
+    if data is None or _too_deep(data):
+        raise SceneError(str(path), f"the TOML nests arrays or tables more than {MAX_DEPTH} "
+                                    "deep: a scene needs at most 4 levels")
     if not data:
         raise SceneError(str(path), "the scene file is empty (no tables): give at least a "
                                     "[lattice] table (docs/scenes.md)")
     return data, path
+
+
+def _read_scene_file(path):
+    """The bytes of a regular file of at most MAX_SCENE_BYTES; SceneError otherwise."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # opening a FIFO must not wait
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise SceneError(str(path), "not a regular file (a FIFO, a device or a folder): "
+                                    "give a scene file")
+    with os.fdopen(fd, "rb") as f:
+        data = f.read(MAX_SCENE_BYTES + 1)
+    if len(data) > MAX_SCENE_BYTES:
+        raise SceneError(str(path), f"the scene file has {os.stat(path).st_size} bytes, more "
+                                    f"than the {MAX_SCENE_BYTES} a scene file may have")
+    return data
+
+
+def _too_deep(data):
+    """Whether arrays and tables nest deeper than MAX_DEPTH in parsed TOML (no recursion)."""
+    level = [data]  # the arrays and tables at depth 0, 1, ...
+    for _ in range(MAX_DEPTH + 1):
+        if not level:
+            return False
+        level = [v for x in level for v in (x.values() if isinstance(x, dict) else x)
+                 if isinstance(v, dict | list)]
+    return bool(level)

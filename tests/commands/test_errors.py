@@ -100,6 +100,11 @@ def _locked(tmp):
     return ["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--out", str(out)]
 
 
+def _fifo(path):
+    os.mkfifo(path)  # nothing writes to it: reading it would wait for ever
+    return str(path)
+
+
 def _mkdir(path):
     path.mkdir(parents=True)
     return path
@@ -189,6 +194,11 @@ CASES = {
         "is a directory, not a file"),
     "empty-scene": (lambda t: ["run", _scene(t, "# nothing here\n")], 2,
                     "the scene file is empty (no tables)"),
+    "scene-not-a-file": (lambda t: ["run", _fifo(t / "fifo.toml")], 2,
+                         "not a regular file (a FIFO, a device or a folder)"),
+    "scene-too-deep": (lambda t: ["run", _scene(t, "[lattice]\nfile = " + "[" * 1000
+                                                + "]" * 1000 + "\n")], 2,
+                       "the TOML nests arrays or tables more than 16 deep"),
     "scene-too-large": (lambda t: ["run", _scene(t, {"lattice": {"rows": 10_000_000,
                                                                  "cols": 4}})], 2,
                         "[lattice] rows, cols: a 10000000 x 4 sheet (4e+07 nodes) needs about"),
@@ -264,7 +274,9 @@ def test_docs_table_lists_every_case_with_its_message():
             rows[cells[-1].strip("`")] = (cells[-2], line)
     cases = {**CASES, "disk-full": (None, 1, "No space left on device"),
              # tests/test_outputs.py::test_a_failed_write_keeps_the_numbers_...
-             "output-write-failed": (None, 1, "[output] vtu could not be written")}
+             "output-write-failed": (None, 1, "[output] vtu could not be written"),
+             # tests/scene/test_bounds.py::test_a_scene_file_above_the_size_limit_...
+             "scene-too-big": (None, 2, "a scene file may have")}
     assert set(rows) == set(cases)
     for case, (status, line) in rows.items():
         assert status == str(cases[case][1]), case

@@ -1,12 +1,14 @@
 """Scene input whose work is bounded before it starts: node lists, scene files, protocol work."""
 
+import os
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from springfem.protocols.checks import node_list
-from springfem.scene import SceneError, load_scene
+from springfem.scene import SceneError, load_scene, schema
 
 # -- node lists --------------------------------------------------------------------------
 
@@ -66,3 +68,42 @@ def test_a_node_in_two_constraints_is_named():
     with pytest.raises(SceneError, match=r"\[constraints\] lines: node 2 is constrained twice"):
         load_scene({"constraints": {"lines": [{"node": 2, "direction": [1, 0, 0]},
                                               {"node": 2, "direction": [0, 1, 0]}]}})
+
+
+# -- scene files -------------------------------------------------------------------------
+
+
+def test_a_fifo_or_device_is_not_read(tmp_path):
+    fifo = tmp_path / "fifo.toml"
+    os.mkfifo(fifo)  # nothing ever writes: reading would block for ever
+    for path in (fifo, Path("/dev/zero"), tmp_path):
+        with pytest.raises(SceneError) as info:
+            load_scene(path)
+        assert str(info.value) == f"{path}: not a regular file (a FIFO, a device or a " \
+                                  "folder): give a scene file"
+
+
+def test_a_scene_file_above_the_size_limit_is_refused_unread(tmp_path, monkeypatch):
+    path = tmp_path / "big.toml"
+    path.write_text("[lattice]\nrows = 4\n" + "# padding\n" * 200)
+    assert schema.MAX_SCENE_BYTES > 10**7  # the real limit: a list of 10^6 nodes fits
+    monkeypatch.setattr(schema, "MAX_SCENE_BYTES", 1000)
+    with pytest.raises(SceneError, match=r"big.toml: the scene file has 2019 bytes, more than "
+                                         r"the 1000 a scene file may have"):
+        load_scene(path)
+
+
+@pytest.mark.parametrize("nested", ["[" * 1000 + "]" * 1000, "[" * 40 + "]" * 40,
+                                    "{a = " * 40 + "1" + "}" * 40])
+def test_deeply_nested_toml_is_bad_input(tmp_path, nested):
+    path = tmp_path / "deep.toml"
+    path.write_text(f"[lattice]\nfile = {nested}\n")
+    with pytest.raises(SceneError, match=r"deep.toml: the TOML nests arrays or tables more "
+                                         r"than 16 deep"):
+        load_scene(path)
+
+
+def test_sixteen_levels_of_nesting_are_read():
+    """The limit is MAX_DEPTH levels below the top: 16 nested arrays are read."""
+    assert not schema._too_deep({"t": {"k": [[[[[[[[[[[[[[[]]]]]]]]]]]]]]]}})
+    assert schema._too_deep({"t": {"k": [[[[[[[[[[[[[[[[]]]]]]]]]]]]]]]]}})
