@@ -100,6 +100,15 @@ def _canonical(value):
     return json.dumps(value, sort_keys=True, separators=(",", ":"), default=str)
 
 
+def _extend_new(old, values):
+    """Append to the list ``old`` the ``values`` it does not hold yet, in order (linear time)."""
+    seen = set(old)
+    for v in values:
+        if v not in seen:
+            old.append(v)
+            seen.add(v)
+
+
 def task_id(params):
     """The record name of a task: a digest of its parameter values.
 
@@ -377,8 +386,7 @@ class Store:
     def _merge(self, params, tasks):
         m = self.manifest
         for key, values in params.items():
-            old = m["params"].setdefault(key, [])
-            old += [v for v in values if v not in old]
+            _extend_new(m["params"].setdefault(key, []), values)
         known = {t["task"] for t in m["tasks"]}
         for p in tasks:
             tid = task_id(p)
@@ -397,7 +405,7 @@ class Store:
         """Merge ``{dotted key: values}`` into the manifest's ``seeds``."""
         for key, values in seeds.items():
             old = self.manifest["seeds"].setdefault(key, [])
-            old += [v for v in values if v not in old]
+            _extend_new(old, values)
             old.sort()
 
     def add_run(self, **info):
