@@ -50,6 +50,9 @@ def add_parser(subparsers):
     p.add_argument("--max-memory", metavar="GB", type=float, default=None,
                    help="memory one task may use (default: the available memory); a task "
                         "estimated to need more is refused before the sweep starts")
+    p.add_argument("--max-tasks", metavar="N", type=int, default=sw.MAX_TASKS,
+                   help=f"the most tasks the sweep may have (default {sw.MAX_TASKS}): more "
+                        "combinations of --param values are refused before any is planned")
     p.add_argument("--quiet", "-q", action="store_true", help="no line per finished task")
     return p
 
@@ -67,9 +70,10 @@ def _params(texts):
 def main(args):
     """Run the sweep; return the exit status."""
     out = Path(args.out) if args.out else Path(f"{Path(args.scene).stem}-results")
-    if args.workers is not None and args.workers < 1:
-        error(f"--workers: expected an integer >= 1, got {args.workers}")
-        return EXIT_USAGE
+    for option, value in (("--workers", args.workers), ("--max-tasks", args.max_tasks)):
+        if value is not None and value < 1:
+            error(f"{option}: expected an integer >= 1, got {value}")
+            return EXIT_USAGE
     if args.workers is not None and args.scheduler != "local":
         warning(f"--workers applies to --scheduler local only (ignored for "
                 f"{args.scheduler!r})")
@@ -78,7 +82,7 @@ def main(args):
     try:
         limit = None if args.max_memory is None else args.max_memory * 1e9
         prepared = sw.prepare(args.scene, _params(args.param), out,  # before a cluster starts
-                              max_memory=limit)
+                              max_memory=limit, max_tasks=args.max_tasks)
         for where, why in prepared["quarantined"]:
             warning(f"damaged record ({why}) moved to {where}; its task runs again")
         if args.scheduler != "none" and prepared["todo"]:

@@ -132,6 +132,8 @@ def node_list(key, v, n, allow_all=False):
     v = v.tolist() if isinstance(v, np.ndarray) else v
     if not isinstance(v, list | tuple) or (allow_all and not v):
         raise SceneError(key, f"expected {want}, got {show(v)}")
+    if not v:
+        return []
     types = set(map(type, v))
     nodes = _indices(key, v, n, types)
     ordered = np.sort(nodes)

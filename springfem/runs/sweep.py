@@ -22,6 +22,7 @@ Dask scheduler.
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 import math
 import socket
@@ -40,8 +41,12 @@ from springfem.runs.memory import check_scene
 from springfem.runs.store import Store, task_id, timestamp
 from springfem.scene import TABLES, load_scene, read_toml, run_scene
 
-__all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
-           "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT", "stored_run"]
+__all__ = ["parse_param", "count_tasks", "expand", "apply_params", "plan", "run_task",
+           "prepare", "execute", "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT",
+           "stored_run", "MAX_TASKS"]
+
+#: The most tasks a sweep plans unless told otherwise (``springfem sweep --max-tasks N``).
+MAX_TASKS = 10**5
 
 # --------------------------------------------------------------------------------------
 # parameters
@@ -70,7 +75,8 @@ def parse_param(text):
     -------
     key : str
         The dotted scene path.
-    values : list
+    values : list or range
+        A range for ``a:b`` and ``a:b:step``, not expanded (:func:`count_tasks` counts it).
 
     Raises
     ------
@@ -80,7 +86,7 @@ def parse_param(text):
     Examples
     --------
     >>> parse_param("lattice.seed=0:4")
-    ('lattice.seed', [0, 1, 2, 3])
+    ('lattice.seed', range(0, 4))
     >>> parse_param("energy.bending=none,paper")
     ('energy.bending', ['none', 'paper'])
     >>> parse_param("lattice.spread=0.1,0.2")
@@ -104,7 +110,7 @@ def parse_param(text):
             raise SceneError(where, "a range is a:b or a:b:step with integers a, b, step")
         if len(bounds) == 3 and bounds[2] == 0:
             raise SceneError(where, "the step of a range must not be 0")
-        values = list(range(*bounds))
+        values = range(*bounds)
         if not values:
             raise SceneError(where, f"the range {spec} is empty (a:b runs from a to b - 1)")
         return key, values
@@ -112,6 +118,36 @@ def parse_param(text):
     if any(v == "" for v in values):
         raise SceneError(where, "empty value in the list")
     return key, values
+
+
+def _size(values):
+    """The number of values (a range as long as it is, without expanding it)."""
+    try:
+        return len(values)
+    except OverflowError:  # a range longer than sys.maxsize
+        return max(0, -((values.start - values.stop) // values.step))
+
+
+def count_tasks(params):
+    """The number of combinations of parameter values, counted without expanding them.
+
+    Examples
+    --------
+    >>> count_tasks({"lattice.seed": range(10**9), "lattice.size": [4, 6]})
+    2000000000
+    """
+    return math.prod(_size(v) for v in params.values())
+
+
+def _check_count(params, max_tasks):
+    """SceneError naming the parameters when they make more than ``max_tasks`` tasks."""
+    n = count_tasks(params)
+    if n > max_tasks:
+        sizes = " x ".join(str(_size(v)) for v in params.values())
+        product = f"{sizes} = {n}" if len(params) > 1 else f"{n}"
+        raise SceneError(f"--param {', '.join(params)}",
+                         f"{product} combinations, more than the {max_tasks} tasks a sweep may "
+                         "have: sweep fewer values, or raise the limit with --max-tasks N")
 
 
 def expand(params):
@@ -175,15 +211,19 @@ def _read_scene(scene):
     return raw, path.parent, str(path.resolve())
 
 
-def plan(scene, params):
+def plan(scene, params, *, max_tasks=MAX_TASKS):
     """Validate a sweep: the resolved scene of every task, before anything runs.
+
+    The combinations are counted first (:func:`count_tasks`) and made one at a time.
 
     Parameters
     ----------
     scene : path-like or mapping
         The base scene (TOML file or dict, as :func:`springfem.scene.load_scene` takes).
     params : dict
-        Dotted key -> list of values.
+        Dotted key -> list (or range) of values.
+    max_tasks : int
+        The most combinations planned (default :data:`MAX_TASKS`).
 
     Returns
     -------
@@ -196,11 +236,14 @@ def plan(scene, params):
     Raises
     ------
     SceneError
-        For an invalid base scene or task, the message prefixed with the task's values.
+        For an invalid base scene or task, the message prefixed with the task's values, or
+        more than ``max_tasks`` combinations (naming the parameters).
     """
+    _check_count(params, max_tasks)
     raw, base, scene_file = _read_scene(scene)
     tasks = []
-    for p in expand(params):
+    for combo in itertools.product(*params.values()):
+        p = dict(zip(params, combo))
         try:
             resolved = load_scene(apply_params(raw, p), base_dir=base)
         except SceneError as err:
@@ -290,7 +333,7 @@ def _log_task(log, k, n, out):
         f"{state}, {out['time_s']:.2f} s")
 
 
-def prepare(scene, params, out, *, max_memory=None):
+def prepare(scene, params, out, *, max_memory=None, max_tasks=MAX_TASKS):
     """Validate a sweep and open its results directory, before any cluster starts.
 
     Parameters
@@ -304,6 +347,8 @@ def prepare(scene, params, out, *, max_memory=None):
     max_memory : float, optional
         Bytes one task may use (:func:`springfem.runs.memory.check_scene`; default the
         available memory).
+    max_tasks : int
+        The most tasks planned (:func:`plan`).
 
     Returns
     -------
@@ -318,7 +363,7 @@ def prepare(scene, params, out, *, max_memory=None):
         another sweep (:class:`springfem.errors.StoreError`).
     """
     t0, started = time.perf_counter(), timestamp()
-    raw, scene_file, tasks = plan(scene, params)
+    raw, scene_file, tasks = plan(scene, params, max_tasks=max_tasks)
     for t in tasks:
         check_scene(t["scene"], max_memory)
     store = Store.open(out, raw, scene_file=scene_file, params=params,

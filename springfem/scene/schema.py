@@ -258,6 +258,8 @@ def _resolve_constraints(t, n):
 def _one_constraint_each(where, out):
     """Refuse the first node (in table order) that takes a second constraint (linear time)."""
     names = list(_CONSTRAINT_KEYS)
+    if sum(len(out[name]) for name in names) < 2:
+        return
     nodes = np.array(out["fixed"] + [r["node"] for name in names[1:] for r in out[name]],
                      dtype=np.int64)
     ordered = np.sort(nodes)

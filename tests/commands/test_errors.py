@@ -168,6 +168,11 @@ CASES = {
                                       "--param", "lattice.size=3,1", "--out", str(t / "r")], 2,
                            "[lattice] size: expected an integer >= 2, got 1 (task "
                            "lattice.size=1)"),
+    "sweep-too-many-tasks": (lambda t: ["sweep", _scene(t, SMALL), "--scheduler", "none",
+                                        "--param", "lattice.seed=0:1000", "--param",
+                                        "start.seed=0:1000", "--out", str(t / "r")], 2,
+                             "--param lattice.seed, start.seed: 1000 x 1000 = 1000000 "
+                             "combinations, more than the 100000 tasks a sweep may have"),
     "scheduler-unreachable": (lambda t: ["sweep", _scene(t, SMALL), "--out", str(t / "r"),
                                          "--scheduler", f"127.0.0.1:{_free_port()}",
                                          "--timeout", "1"], 2,

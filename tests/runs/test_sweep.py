@@ -41,7 +41,8 @@ def comparable(store):
     ("loads.radial.strength=0.1", "loads.radial.strength", [0.1]),
 ])
 def test_parse_param(text, key, values):
-    assert parse_param(text) == (key, values)
+    got_key, got = parse_param(text)
+    assert (got_key, list(got)) == (key, values)
 
 
 @pytest.mark.parametrize(("text", "message"), [
