@@ -41,6 +41,7 @@ import scipy.sparse as sp
 from springfem.analysis import geometry
 from springfem.protocols.base import Counter, Outcome, relax_options, run_relax, summary_head
 from springfem.protocols.checks import SceneError, integer, positive
+from springfem.protocols.work import Work, count
 from springfem.solvers.relaxation import relax
 
 __all__ = ["survey", "flip", "interior_rings", "mirror_node", "rim_height", "local_newton"]
@@ -551,6 +552,15 @@ def check(scene, n_nodes):
     """The protocol sets its own constraints."""
     if any(scene["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
+
+
+def work(p, n_nodes):
+    """Up to ``trials + 1`` kicks of every (interior) node, a whole-sheet relaxation of each
+    node that has a second state; a few arrays over the nodes."""
+    steps = (p["trials"] + 1) * n_nodes
+    return Work(steps=steps, states=8, keys="[protocol] trials",
+                how=f"(trials + 1) x {n_nodes} nodes = {count(steps)} kicks",
+                fewer="give fewer trials")
 
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):

@@ -35,6 +35,7 @@ from springfem.analysis.periodic import (
 from springfem.lattices.cells import box_area, equilateral_cell, puckered_cell
 from springfem.protocols.base import Outcome, resolved
 from springfem.protocols.checks import SceneError, boolean, choice, integer, number
+from springfem.protocols.work import Work, count
 from springfem.solvers import linalg
 
 __all__ = ["bulk_modulus", "run_bulk_modulus_scene", "ROUTES", "FIT_WARNING", "MAX_HALVINGS"]
@@ -297,6 +298,13 @@ def check(scene, n_nodes):
     if solver.get("subproblem") not in (None, "exact"):
         raise SceneError("[solver] subproblem", "protocol 'bulk-modulus' relaxes its cells "
                                                 "with the 'exact' subproblem only")
+
+
+def work(p, n_nodes):
+    """``n_points`` stretched (or pressed) cells per route, each relaxed and kept."""
+    n = p["n_points"]
+    return Work(steps=n, states=2 * n, keys="[protocol] n_points",
+                how=f"{count(n)} strains per route", fewer="give fewer points")
 
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):

@@ -27,6 +27,7 @@ from springfem.energy.problem import Problem
 from springfem.protocols.base import Outcome, constraints, gtol_abs, run_relax, summary_head
 from springfem.protocols.checks import SceneError, integer, node_list, positive, vector
 from springfem.protocols.stepwise import StepReport, Steps, run_stepwise
+from springfem.protocols.work import Work, count
 from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["continuation"]
@@ -263,6 +264,13 @@ def check(scene, n_nodes):
     """The loaded nodes are nodes of the lattice."""
     p = scene["protocol"]
     p["nodes"] = node_list("[protocol] nodes", p["nodes"], n_nodes)
+
+
+def work(p, n_nodes):
+    """At most ``steps`` points of the path, each state kept (and copied once)."""
+    steps = p["steps"]
+    return Work(steps=steps, states=2 * (steps + 1), keys="[protocol] steps",
+                how=f"{count(steps)} steps of the path", fewer="give fewer steps")
 
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):

@@ -27,6 +27,7 @@ from springfem.energy.constraints import Constraints
 from springfem.protocols.base import Outcome, relax_options, run_relax, summary_head
 from springfem.protocols.checks import SceneError, integer, positive
 from springfem.protocols.stepwise import Steps, run_stepwise
+from springfem.protocols.work import Work, count
 from springfem.solvers.relaxation import relax
 
 __all__ = ["hysteresis", "corner_nodes", "corner_frame", "schedule", "loop_area",
@@ -411,6 +412,18 @@ def check(scene, n_nodes):
     """The protocol sets its own constraints."""
     if any(scene["constraints"].values()):
         raise SceneError("[constraints]", f"protocol {NAME!r} sets its own constraints")
+
+
+def work(p, n_nodes):
+    """4 n cycles + 1 records (n = amplitude / step, :func:`schedule`), two relaxations
+    each; the held and the released state of every record are kept, and copied once."""
+    ratio = p["amplitude"] / p["step"]
+    n = max(round(ratio), 1) if ratio < 2**53 else ratio
+    steps = 4 * n * p["cycles"] + 1
+    return Work(steps=steps, states=4 * steps, keys="[protocol] amplitude, step, cycles",
+                how=f"4 x cycles x amplitude / step = {count(steps)} imposed heights (two "
+                    "relaxations each)",
+                fewer="use a larger step, a smaller amplitude or fewer cycles")
 
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):

@@ -21,8 +21,9 @@ from springfem.protocols import (
     shape,
     springback,
 )
+from springfem.protocols.work import FEW
 
-__all__ = ["PROTOCOLS", "protocol", "protocol_names"]
+__all__ = ["PROTOCOLS", "protocol", "protocol_names", "protocol_work"]
 
 _MODULES = (bistability, bulk_modulus, continuation, flip, hysteresis, modes, relax, shape,
             springback)
@@ -39,3 +40,17 @@ def protocol_names():
 def protocol(name):
     """The module of protocol ``name`` (``NAME``, ``KEYS``, ``resolve``, ``run``, ``summary``)."""
     return PROTOCOLS[name]
+
+
+def protocol_work(scene, n_nodes):
+    """The :class:`~springfem.protocols.work.Work` of a resolved scene's protocol.
+
+    Parameters
+    ----------
+    scene : Scene
+    n_nodes : int
+        Nodes of the sheet.
+    """
+    p = scene["protocol"]
+    module = PROTOCOLS[p["type"]]
+    return module.work(p, n_nodes) if hasattr(module, "work") else FEW

@@ -34,6 +34,7 @@ from springfem.protocols import shape
 from springfem.protocols.base import Outcome, relax_options, relax_summary, summary_head
 from springfem.protocols.checks import SceneError, boolean, is_real, number, positive, show
 from springfem.protocols.stepwise import Steps, run_stepwise
+from springfem.protocols.work import Work
 from springfem.solvers.relaxation import relax
 
 __all__ = ["fit_axis", "springback", "CONTACT_RANGE", "CONTACT_STIFFNESS"]
@@ -264,6 +265,13 @@ def resolve(t):
 def check(scene, n_nodes):
     """As the shape protocol: a builder lattice, no constraints, no loads."""
     shape.check(scene, n_nodes)
+
+
+def work(p, n_nodes):
+    """One squeeze and one release per strength, both states kept; the shaping before."""
+    n = len(p["strengths"])
+    return Work(steps=n, states=2 * n + 4, keys="[protocol] strengths",
+                how=f"{n} strengths (two relaxations each)", fewer="give fewer strengths")
 
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 
 from springfem.errors import SceneError
+from springfem.protocols.registry import protocol_work
 
 __all__ = ["estimate_bytes", "available_bytes", "check_scene", "scene_nodes",
            "BYTES_PER_NODE_LOG2N", "BASE_BYTES"]
@@ -27,6 +28,8 @@ __all__ = ["estimate_bytes", "available_bytes", "check_scene", "scene_nodes",
 BYTES_PER_NODE_LOG2N = 700.0
 #: The interpreter, numpy, scipy and CHOLMOD loaded (about 80 MB measured at 100 nodes).
 BASE_BYTES = 100e6
+#: Bytes of one state a protocol keeps: N positions of three float64.
+STATE_BYTES_PER_NODE = 24
 
 
 def estimate_bytes(n_nodes):
@@ -51,7 +54,8 @@ def scene_nodes(scene):
     """(number of nodes, the keys that set it) of a resolved scene."""
     lat = scene["lattice"]
     if lat["type"] == "mesh":
-        return None, "[lattice] file"
+        mesh = getattr(scene, "mesh", None)
+        return (None if mesh is None else mesh.n_nodes), "[lattice] file"
     if lat.get("periodic"):
         per_cell = 1 if lat["type"] == "equilateral" else 6 if lat.get("rotate") else 3
         return per_cell * lat["cells"][0] * lat["cells"][1], "[lattice] cells"
@@ -71,7 +75,9 @@ def check_scene(scene, limit=None):
     Raises
     ------
     SceneError
-        Naming ``[lattice] rows, cols`` (or ``cells``), the estimate and the limit.
+        Naming ``[lattice] rows, cols`` (or ``cells``, or ``file``), the estimate and the
+        limit; or the ``[protocol]`` keys when the states the protocol keeps
+        (:func:`springfem.protocols.registry.protocol_work`) make it too much.
     """
     limit = available_bytes() if limit is None else float(limit)
     n, key = scene_nodes(scene)
@@ -79,9 +85,23 @@ def check_scene(scene, limit=None):
         return
     need = estimate_bytes(n)
     if need > limit:
-        lat = scene["lattice"]
-        size = (f"{lat['rows']} x {lat['cols']}" if "rows" in lat
-                else " x ".join(map(str, lat.get("cells", []))) + " cells")
-        raise SceneError(key, f"a {size} sheet ({n:.3g} nodes) needs about {need / 1e9:.3g} GB, "
-                              f"more than the {limit / 1e9:.3g} GB available; use a smaller "
-                              "sheet, or --max-memory GB to allow more")
+        raise SceneError(key, f"{_sheet(scene, n)} needs about {need / 1e9:.3g} GB, more than "
+                              f"the {limit / 1e9:.3g} GB available; use a smaller sheet, or "
+                              "--max-memory GB to allow more")
+    work = protocol_work(scene, n)
+    kept = work.states * n * STATE_BYTES_PER_NODE
+    if need + kept > limit:
+        raise SceneError(work.keys, f"the {work.states:.3g} states the run keeps ({n} nodes "
+                                    f"each) need about {(need + kept) / 1e9:.3g} GB, more than "
+                                    f"the {limit / 1e9:.3g} GB available; ask for fewer "
+                                    "steps, or --max-memory GB to allow more")
+
+
+def _sheet(scene, n):
+    """``a 4 x 4 sheet (16 nodes)``, ``a 2 x 1 cells sheet (...)`` or ``a mesh of N nodes``."""
+    lat = scene["lattice"]
+    if lat["type"] == "mesh":
+        return f"a mesh of {n} nodes"
+    size = (f"{lat['rows']} x {lat['cols']}" if "rows" in lat
+            else " x ".join(map(str, lat.get("cells", []))) + " cells")
+    return f"a {size} sheet ({n:.3g} nodes)"

@@ -38,7 +38,8 @@ from springfem.protocols.checks import (
     table,
     vector,
 )
-from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names
+from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names, protocol_work
+from springfem.protocols.work import check_steps
 from springfem.solvers import linalg
 from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import GTOL
@@ -336,6 +337,7 @@ def _check_combination(s, n_nodes):
                                          + ", ".join(map(repr, series)))
     if hasattr(module, "check"):
         module.check(s, n_nodes)
+    check_steps(protocol_work(s, n_nodes))  # before anything is allocated
 
 
 def load_scene(scene, *, base_dir=None):

@@ -211,6 +211,17 @@ CASES = {
                                          "--param", "lattice.size=3,100000", "--out",
                                          str(t / "r")], 2,
                               "[lattice] rows, cols: a 100000 x 100000 sheet"),
+    "protocol-too-many-steps": (lambda t: ["run", _scene(t, {
+        "lattice": {"type": "puckered", "size": 4},
+        "protocol": {"type": "hysteresis", "amplitude": 1, "step": 1e-8}})], 2,
+        "[protocol] amplitude, step, cycles: 4 x cycles x amplitude / step = 1.6e+09 imposed "
+        "heights (two relaxations each), more than the 1000000 steps a run may take"),
+    "protocol-states-too-large": (lambda t: ["run", _scene(t, {
+        "lattice": {"type": "puckered", "size": 100},
+        "protocol": {"type": "hysteresis", "amplitude": 1, "step": 4e-5, "cycles": 1}}),
+        "--max-memory", "10"], 2,
+        "[protocol] amplitude, step, cycles: the 4e+05 states the run keeps (10000 nodes each) "
+        "need about"),
     "not-converged-required": (lambda t: ["run", _scene(t, {
         "lattice": {"type": "random", "size": 5}, "energy": {"bending": "paper"},
         "solver": {"maxiter": 1, "require_converged": True}})], 1,

@@ -7,8 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from springfem.protocols import work
 from springfem.protocols.checks import node_list
-from springfem.scene import SceneError, load_scene, schema
+from springfem.protocols.registry import protocol_work
+from springfem.runs import memory
+from springfem.scene import SceneError, load_scene, protocol_names, schema
 
 # -- node lists --------------------------------------------------------------------------
 
@@ -107,3 +110,71 @@ def test_sixteen_levels_of_nesting_are_read():
     """The limit is MAX_DEPTH levels below the top: 16 nested arrays are read."""
     assert not schema._too_deep({"t": {"k": [[[[[[[[[[[[[[[]]]]]]]]]]]]]]]}})
     assert schema._too_deep({"t": {"k": [[[[[[[[[[[[[[[[]]]]]]]]]]]]]]]]}})
+
+
+# -- the work of a protocol ---------------------------------------------------------------
+
+SHEET = {"type": "puckered", "size": 4}
+
+
+@pytest.mark.parametrize(("protocol", "message"), [
+    ({"type": "hysteresis", "amplitude": 1, "step": 1e-8},
+     "[protocol] amplitude, step, cycles: 4 x cycles x amplitude / step = 1.6e+09 imposed "
+     "heights (two relaxations each), more than the 1000000 steps a run may take: use a "
+     "larger step, a smaller amplitude or fewer cycles"),
+    ({"type": "hysteresis", "amplitude": 1e300, "step": 1e-300},
+     "[protocol] amplitude, step, cycles: 4 x cycles x amplitude / step = inf imposed"),
+    ({"type": "continuation", "nodes": [5], "steps": 10**9},
+     "[protocol] steps: 1e+09 steps of the path, more than the 1000000 steps a run may take"),
+    ({"type": "bistability", "trials": 10**9},
+     "[protocol] trials: (trials + 1) x 16 nodes = 1.6e+10 kicks, more than the 1000000 "
+     "steps a run may take"),
+    ({"type": "springback", "strengths": [1e-6 * (k + 1) for k in range(1001)]},
+     "[protocol] strengths: 1001 strengths (two relaxations each), more than the 1000 steps"),
+])
+def test_absurd_protocol_work_is_refused_naming_the_keys(protocol, message, monkeypatch):
+    if protocol["type"] == "springback":  # a list of 10^6 strengths is a slow test
+        monkeypatch.setattr(work, "MAX_STEPS", 1000)
+    with pytest.raises(SceneError) as info:
+        load_scene({"lattice": SHEET, "protocol": protocol})
+    assert message in str(info.value)
+
+
+def test_absurd_points_of_the_bulk_modulus_are_refused():
+    with pytest.raises(SceneError, match=r"\[protocol\] n_points: 1e\+09 strains per route, "
+                                         r"more than the 1000000 steps a run may take"):
+        load_scene({"lattice": {"type": "equilateral", "periodic": True},
+                    "protocol": {"type": "bulk-modulus", "n_points": 10**9}})
+
+
+def test_every_protocol_with_its_defaults_is_far_from_the_limits():
+    scenes = {"continuation": {"nodes": [5]}}
+    for name in protocol_names():
+        lattice = ({"type": "equilateral", "periodic": True} if name == "bulk-modulus"
+                   else SHEET)
+        scene = load_scene({"lattice": lattice,
+                            "protocol": {"type": name, **scenes.get(name, {})}})
+        w = protocol_work(scene, 16)
+        assert 1 <= w.steps < 1e4 and 1 <= w.states < 1e4, name
+
+
+def test_stored_states_count_in_the_memory_estimate():
+    """A 100 x 100 sheet stepped 10^5 times keeps about 4 x 10^5 states of 10^4 nodes."""
+    scene = load_scene({"lattice": {"type": "puckered", "size": 100},
+                        "protocol": {"type": "hysteresis", "amplitude": 1, "step": 4e-5,
+                                     "cycles": 1}})
+    with pytest.raises(SceneError) as info:
+        memory.check_scene(scene, limit=10e9)
+    assert str(info.value).startswith(
+        "[protocol] amplitude, step, cycles: the 4e+05 states the run keeps (10000 nodes "
+        "each) need about 96.2 GB, more than the 10 GB available")
+    memory.check_scene(load_scene({"lattice": {"type": "puckered", "size": 100},
+                                   "protocol": {"type": "hysteresis"}}), limit=10e9)
+
+
+def test_a_mesh_scene_is_counted_from_its_mesh():
+    disk = Path(__file__).resolve().parents[2] / "meshes" / "disk.msh"
+    scene = load_scene({"lattice": {"type": "mesh", "file": str(disk)}})
+    assert memory.scene_nodes(scene)[0] == scene.mesh.n_nodes
+    with pytest.raises(SceneError, match=r"\[lattice\] file: a mesh of \d+ nodes needs about"):
+        memory.check_scene(scene, limit=1e6)
