@@ -17,7 +17,16 @@ import meshio
 import numpy as np
 
 from .lattice import _BOOL_SUFFIX, _INFO_KEY, Lattice, spring_lengths
-from .validation import _as_points, _per_spring, _validate_mesh
+from .validation import (
+    SPACING_RANGE,
+    ZERO_AREA,
+    LatticeWarning,
+    ZeroAreaError,
+    _as_points,
+    _fmt,
+    _per_spring,
+    _validate_mesh,
+)
 
 __all__ = ["from_mesh"]
 
@@ -29,8 +38,14 @@ def _read_mesh(mesh_or_path):
     if isinstance(mesh_or_path, meshio.Mesh):
         return mesh_or_path, None
     path = Path(os.fspath(mesh_or_path))
-    if not path.is_file():
+    if not path.exists():
         raise FileNotFoundError(2, "mesh file not found", str(path))
+    if not path.is_file():
+        raise ValueError(f"{path} is not a regular file (a FIFO, a device or a folder)")
+    if path.stat().st_size == 0:
+        raise ValueError("the mesh file is empty (0 bytes)")
+    if _empty_vtu(path):  # which meshio 5.3 cannot read
+        raise ValueError(_EMPTY)
     with warnings.catch_warnings(), contextlib.redirect_stdout(sys.stderr):
         # meshio 5.3 on numpy 2 overflows while sniffing ASCII STL headers (harmless); it
         # prints its failed format guesses to stdout and calls sys.exit when it gives up.
@@ -39,6 +54,60 @@ def _read_mesh(mesh_or_path):
             return meshio.read(path), path
         except SystemExit:
             raise ValueError(f"meshio cannot read {path}") from None
+
+
+_EMPTY = "the mesh is empty (no triangles)"
+
+
+def _empty_vtu(path):
+    """Whether ``path`` is a VTU file of no points (its header says so)."""
+    if path.suffix.lower() != ".vtu":
+        return False
+    with open(path, "rb") as f:
+        head = f.read(4096)
+    return b'NumberOfPoints="0"' in head
+
+
+def _zero_area(points, triangles, degenerate):
+    """``triangles`` without those of zero area (``"drop"``, with a warning), or ValueError.
+
+    A triangle has zero area when its doubled area is at most :data:`ZERO_AREA` times its
+    longest edge squared. Triangles with a node index out of range are left to the checks
+    of the mesh, which name them.
+    """
+    n = len(points)
+    ok = ((triangles >= 0) & (triangles < n)).all(axis=1)
+    tri = np.where(ok[:, None], triangles, 0)
+    p0, p1, p2 = (points[tri[:, k]] for k in range(3))
+    edges = [p1 - p0, p2 - p1, p0 - p2]
+    scale = np.max([np.abs(e).max(axis=1) for e in edges], axis=0)
+    with np.errstate(invalid="ignore", divide="ignore"):  # scaled first: no overflow
+        u, v, w = (e / scale[:, None] for e in edges)
+        longest = np.max([np.einsum("ij,ij->i", e, e) for e in (u, v, w)], axis=0)
+        flat = np.linalg.norm(np.cross(u, v), axis=1) <= ZERO_AREA * longest
+    bad = np.flatnonzero(flat & ok & (scale > 0))
+    if not len(bad):
+        return triangles
+    first = f"triangle {bad[0]} (nodes {', '.join(map(str, triangles[bad[0]]))})"
+    if degenerate != "drop":
+        others = f" (and {len(bad) - 1} more: {_fmt(bad)})" if len(bad) > 1 else ""
+        raise ZeroAreaError(f"{first} has zero area{others}: its corners are collinear")
+    many = f"{len(bad)} triangles of zero area: {first}, all {_fmt(bad)}"
+    warnings.warn(f"dropped {many if len(bad) > 1 else '1 triangle of zero area: ' + first}",
+                  LatticeWarning, stacklevel=3)
+    return np.delete(triangles, bad, axis=0)
+
+
+def _spacing(points, edges):
+    """The median edge length, computed without overflow; ValueError outside SPACING_RANGE."""
+    d = points[edges[:, 0]] - points[edges[:, 1]]
+    a = float(np.median(np.hypot(np.hypot(d[:, 0], d[:, 1]), d[:, 2])))
+    lo, hi = SPACING_RANGE
+    if not lo <= a <= hi:
+        raise ValueError(f"its edges are {a:.3g} long (the median), outside [{lo:g}, {hi:g}]: "
+                         "lengths that far from 1 overflow or vanish when squared; rescale its "
+                         "coordinates")
+    return a
 
 
 def _merge_points(points, triangles, springs, point_data):
@@ -54,7 +123,8 @@ def _merge_points(points, triangles, springs, point_data):
     return points[keep], remap[triangles], springs, pdata
 
 
-def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, merge_points=None):
+def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, merge_points=None,
+              degenerate="error"):
     """Make a Lattice from a ``meshio.Mesh`` or any mesh file meshio reads.
 
     Parameters
@@ -74,6 +144,10 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
         Merge exactly coincident points first. Default: True for ``.stl`` files (STL
         stores every triangle's vertices separately; meshio's reader already merges them
         too), False otherwise, where coincident points are an error.
+    degenerate : {"error", "drop"}
+        A triangle of zero area (collinear corners) is an error naming it and its nodes;
+        ``"drop"`` leaves such triangles out, with a
+        :class:`~springfem.lattices.validation.LatticeWarning`.
 
     Returns
     -------
@@ -94,10 +168,14 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
     if bad:
         raise ValueError(f"unsupported cell types {bad}: only triangle, line and vertex cells")
     tri_blocks = [b for b, t in enumerate(types) if t == "triangle"]
+    if not len(mesh.points) or not (set(types) - {"vertex"}):
+        raise ValueError(_EMPTY)
     if not tri_blocks:
         raise ValueError(f"the mesh has no triangle cells (cell types: {sorted(set(types))})")
     points = _as_points(mesh.points)
     triangles = np.concatenate([mesh.cells[b].data for b in tri_blocks]).astype(np.int64)
+    if not len(triangles):
+        raise ValueError(_EMPTY)
     point_data = {}
     for name, arr in mesh.point_data.items():
         arr = np.asarray(arr)
@@ -116,7 +194,12 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
                                                                point_data)
         own = None if own is None else (springs, *own[1:])
 
+    if degenerate not in ("error", "drop"):
+        raise ValueError(f"degenerate must be 'error' or 'drop', got {degenerate!r}")
+    if np.isfinite(points).all():  # else the mesh checks name the points
+        triangles = _zero_area(points, triangles, degenerate)
     triangles, topo = _validate_mesh(points, triangles)
+    spacing = _spacing(points, topo.edges)
     if own is not None:
         springs, rest, stiff, kind = own
         stiff = stiffness if stiff is None else stiff
@@ -133,9 +216,7 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
         stiff = stiffness
     if a is None:
         info = mesh.info if isinstance(mesh.info, dict) else {}
-        e = topo.edges
-        a = info.get(_INFO_KEY) or float(np.median(
-            np.linalg.norm(points[e[:, 0]] - points[e[:, 1]], axis=1)))
+        a = info.get(_INFO_KEY) or spacing
     lat = Lattice.__new__(Lattice)
     lat._set(points, triangles, springs, rest, stiff, kind, point_data, a, topo)
     lat._validate_springs()

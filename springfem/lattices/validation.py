@@ -16,11 +16,23 @@ from scipy.sparse.csgraph import connected_components
 
 from .topology import _edge_keys, _Topology
 
-__all__ = ["LatticeWarning"]
+__all__ = ["LatticeWarning", "ZeroAreaError", "SPACING_RANGE", "ZERO_AREA"]
+
+#: Lattice spacings (and mesh edge lengths) that the energies can take: lengths are
+#: squared, and hinges multiply four of them, so lengths far from 1 overflow or vanish.
+SPACING_RANGE = (1e-50, 1e50)
+#: A triangle whose doubled area is at most this times its longest edge squared (its
+#: height over its longest edge) has zero area: its corners are collinear.
+ZERO_AREA = 1e-12
 
 
 class LatticeWarning(UserWarning):
     """A lattice is usable but suspicious (re-oriented triangles, impossible rest lengths)."""
+
+
+class ZeroAreaError(ValueError):
+    """A mesh triangle of zero area (collinear corners): ``from_mesh(degenerate="drop")``
+    leaves such triangles out instead."""
 
 
 # --------------------------------------------------------------------------------------

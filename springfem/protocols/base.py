@@ -18,6 +18,7 @@ from springfem.energy import potentials
 from springfem.energy.constraints import Constraints
 from springfem.energy.model import Model
 from springfem.errors import SceneError
+from springfem.lattices.validation import ZeroAreaError
 from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import absolute_gtol, relax
 from springfem.solvers.starts import flat_start, relaxed_flat
@@ -53,11 +54,20 @@ def mesh_lattice(spec):
         # meshio prints failed format guesses to stdout (keep stdout clean for --json) and
         # calls sys.exit(1) when no reader works
         with contextlib.redirect_stdout(sys.stderr):
-            return lattices.from_mesh(path, a=spec.get("a"))
+            return lattices.from_mesh(path, a=spec.get("a"),
+                                      degenerate=spec.get("degenerate", "error"))
     except (Exception, SystemExit) as err:  # meshio's ReadError, lattices' ValueError
-        why = "meshio cannot read it" if isinstance(err, SystemExit) else (
-            f"{type(err).__name__}: {err}")
-        raise SceneError("[lattice] file", f"cannot use mesh {path}: {why}") from None
+        raise SceneError("[lattice] file", f"cannot use mesh {path}: {_why(err)}") from None
+
+
+def _why(err):
+    """Why a mesh cannot be used: the lattice's own message, else the error's type too."""
+    if isinstance(err, SystemExit):
+        return "meshio cannot read it"
+    if isinstance(err, ZeroAreaError):
+        return (f"{err}; remove it, or set [lattice] degenerate = \"drop\" to drop such "
+                "triangles with a warning")
+    return str(err) if type(err) is ValueError else f"{type(err).__name__}: {err}"
 
 
 def build_lattice(scene):

@@ -93,9 +93,11 @@ def choice(key, v, choices):
 
 
 def string(key, v, suffix=None):
-    """A non-empty string, ending in ``suffix`` (any case) when given."""
+    """A non-empty string without NUL bytes, ending in ``suffix`` (any case) when given."""
     if not isinstance(v, str) or not v:
         raise SceneError(key, f"expected a non-empty string, got {show(v)}")
+    if "\0" in v:
+        raise SceneError(key, f"{show(v)} holds a NUL byte, which no file name may hold")
     if suffix and not v.lower().endswith(suffix):
         raise SceneError(key, f"expected a file name ending in {suffix!r}, got {show(v)}")
     return v

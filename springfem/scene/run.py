@@ -99,8 +99,9 @@ def check_outputs(scene, out_dir):
         for path in paths:
             where = path.resolve()
             if not where.is_relative_to(root):
-                raise SceneError(key, f"{scene['output'][name]!r} is outside the output folder "
-                                      f"{root}: give a path inside it")
+                raise SceneError(key, f"{scene['output'][name]!r} leaves the output folder "
+                                      f"(--out) through a symbolic link, to {where}: give a "
+                                      "path inside it")
             if where.is_dir():
                 raise SceneError(key, f"{where} is a directory, not a file")
         try:

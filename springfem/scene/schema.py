@@ -20,6 +20,7 @@ import numpy as np
 
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
+from springfem.lattices.validation import SPACING_RANGE
 from springfem.protocols.base import Scene, mesh_lattice
 from springfem.protocols.checks import (
     SceneError,
@@ -58,6 +59,7 @@ _GRID = ("equilateral", "random", "puckered")
 _LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "size": _GRID, "a": None,
                  "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
                  "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
+                 "degenerate": ("mesh",),
                  "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
 _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",),
                 "k_theta": ("dihedral",)}
@@ -128,7 +130,7 @@ def _resolve_lattice(t, base_dir):
             t = {**t, "rows": size, "cols": size}
         out["rows"] = integer(f"{where} rows", t.get("rows", 8), 2)
         out["cols"] = integer(f"{where} cols", t.get("cols", 8), 2)
-    out["a"] = None if typ == "mesh" and "a" not in t else positive(f"{where} a", t.get("a", 1.0))
+    out["a"] = None if typ == "mesh" and "a" not in t else _spacing(f"{where} a", t.get("a", 1.0))
     if typ == "random":
         out["spread"] = number(f"{where} spread", t.get("spread", 0.1),
                                lambda x: 0 <= x < 2, "a number in [0, 2)")
@@ -142,9 +144,14 @@ def _resolve_lattice(t, base_dir):
             raise SceneError(f"{where} file", "missing: type 'mesh' needs a mesh file")
         path = Path(string(f"{where} file", t["file"])).expanduser()
         path = (path if path.is_absolute() else Path(base_dir) / path).resolve()
-        if not path.is_file():
+        if not path.exists():
             raise SceneError(f"{where} file", f"mesh file not found: {path}")
+        if not path.is_file():
+            raise SceneError(f"{where} file", f"{path} is not a regular file (a FIFO, a device "
+                                              "or a folder): give a mesh file")
         out["file"] = str(path)
+        out["degenerate"] = choice(f"{where} degenerate", t.get("degenerate", "error"),
+                                   ("error", "drop"))
     return out
 
 
@@ -162,9 +169,25 @@ def _resolve_energy(t, a):
     return out
 
 
+def _spacing(key, v):
+    """A lattice spacing: a number in :data:`~springfem.lattices.validation.SPACING_RANGE`."""
+    lo, hi = SPACING_RANGE
+    v = positive(key, v)
+    if not lo <= v <= hi:
+        raise SceneError(key, f"expected a spacing in [{lo:g}, {hi:g}], got {show(v)} (lengths "
+                              "that far from 1 overflow or vanish when squared)")
+    return v
+
+
+#: The largest ``[start] noise`` (units of a): a start far rougher than any sheet.
+MAX_NOISE = 1000.0
+
+
 def _resolve_start(t):
     check_keys("[start]", t, _START_KEYS)
-    return {"noise": nonnegative("[start] noise", t.get("noise", 1e-3)),
+    noise = number("[start] noise", t.get("noise", 1e-3), lambda x: 0 <= x <= MAX_NOISE,
+                   f"a number in [0, {MAX_NOISE:g}] (the rms height of the start, units of a)")
+    return {"noise": noise,
             "seed": integer("[start] seed", t.get("seed", 0), 0)}
 
 

@@ -105,6 +105,14 @@ def _fifo(path):
     return str(path)
 
 
+def _symlink_out(tmp):
+    (tmp / "out").mkdir()
+    (tmp / "elsewhere").mkdir()
+    (tmp / "out" / "link").symlink_to(tmp / "elsewhere")
+    path = _scene(tmp, {**SMALL, "output": {"vtu": "link/x.vtu"}})
+    return ["run", path, "--out", str(tmp / "out")]
+
+
 def _mkdir(path):
     path.mkdir(parents=True)
     return path
@@ -159,6 +167,25 @@ CASES = {
                                                 [("triangle", [[0, 1, 2], [1, 0, 3],
                                                                [0, 4, 2]])])],
                         2, "points [1] have NaN or infinite coordinates"),
+    "mesh-zero-area": (lambda t: ["run", _mesh(t, _TRI[:3] + [[2, 0, 0]],
+                                               [("triangle", [[0, 1, 2], [1, 3, 2],
+                                                              [0, 1, 3]])])],
+                       2, "triangle 2 (nodes 0, 1, 3) has zero area: its corners are collinear"),
+    "mesh-out-of-range": (lambda t: ["run", _mesh(t, np.asarray(_TRI[:4]) * 1e200,
+                                                  [("triangle", [[0, 1, 2], [1, 0, 3]])])],
+                          2, "its edges are 9.43e+199 long (the median), outside [1e-50, "
+                             "1e+50]"),
+    "mesh-empty": (lambda t: ["run", _mesh(t, np.zeros((0, 3)),
+                                           [("triangle", np.zeros((0, 3), int))])],
+                   2, "the mesh is empty (no triangles)"),
+    "mesh-not-a-file": (lambda t: ["run", _scene(t, {"lattice": {
+        "type": "mesh", "file": _fifo(t / "fifo.vtu")}})], 2,
+        "is not a regular file (a FIFO, a device or a folder): give a mesh file"),
+    "spacing-out-of-range": (lambda t: ["run", _scene(t, {"lattice": {"a": 1e-300}})], 2,
+                             "[lattice] a: expected a spacing in [1e-50, 1e+50], got 1e-300"),
+    "noise-out-of-range": (lambda t: ["run", _scene(t, {"start": {"noise": 1e300}})], 2,
+                           "[start] noise: expected a number in [0, 1000] (the rms height of "
+                           "the start, units of a), got 1e+300"),
     "bad-param": (lambda t: ["sweep", _scene(t, SMALL), "--param", "lattice.seed=1.5:3"], 2,
                   "--param lattice.seed=1.5:3: a range is a:b or a:b:step with integers"),
     "param-unknown-key": (lambda t: ["sweep", _scene(t, SMALL), "--scheduler", "none",
@@ -194,6 +221,12 @@ CASES = {
     "output-outside-out": (lambda t: ["run", _scene(t, {**SMALL, "output": {
         "vtu": "../escaped.vtu"}}), "--out", str(t / "out")], 2,
         "[output] vtu: '../escaped.vtu' leaves the output folder (--out)"),
+    "output-symlink-out": (_symlink_out, 2, "[output] vtu: 'link/x.vtu' leaves the output "
+                                            "folder (--out) through a symbolic link"),
+    "output-nul-byte": (lambda t: ["run", _scene(t, {**SMALL, "output": {"vtu": "a\0b.vtu"}}),
+                                   "--out", str(t / "out")], 2,
+                        "[output] vtu: 'a\\x00b.vtu' holds a NUL byte, which no file name may "
+                        "hold"),
     "output-is-a-directory": (lambda t: ["run", _scene(t, {**SMALL, "output": {
         "vtu": "d.vtu"}}), "--out", str(_mkdir(t / "out" / "d.vtu").parent)], 2,
         "is a directory, not a file"),

@@ -35,7 +35,7 @@ OLD_NAMES = {
     "puckered_symmetric": "(rows, cols, a_p=1.1, a=1.0, *, k=1.0)",
     "puckered_equal": "(rows, cols, a=1.0, *, k=1.0)",
     "from_mesh": "(mesh_or_path, rest_length='current', stiffness=1.0, *, a=None, "
-                 "merge_points=None)",
+                 "merge_points=None, degenerate='error')",
     "with_edge_springs": "(lattice, ratio=0.1, reference=None, k=None, *, max_distance=1.9)",
     "spring_lengths": "(springs, x)",
 }

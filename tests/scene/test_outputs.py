@@ -49,7 +49,7 @@ def test_an_output_through_a_symlink_out_of_out_is_refused(tmp_path, capsys):
     path = _scene(tmp_path, {**SMALL, "output": {"vtu": "link/x.vtu"}})
     assert main(["run", path, "--out", str(out)]) == 2
     err = capsys.readouterr().err
-    assert "[output] vtu:" in err and "is outside the output folder" in err
+    assert "[output] vtu: 'link/x.vtu' leaves the output folder (--out)" in err
     assert list(elsewhere.iterdir()) == []
 
 

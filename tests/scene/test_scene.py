@@ -172,7 +172,8 @@ BAD = [
     ({"energy": {"bending": "paper", "C": 0.0}}, "[energy] C: expected a number > 0"),
     ({"energy": {"k_theta": 1e-3}}, "[energy] k_theta: applies only to bending 'dihedral'"),
     ({"energy": {"edge_springs": -0.1}}, "[energy] edge_springs: expected a number >= 0"),
-    ({"start": {"noise": "small"}}, "[start] noise: expected a number >= 0, got 'small'"),
+    ({"start": {"noise": "small"}}, "[start] noise: expected a number in [0, 1000] (the rms "
+                                     "height of the start, units of a), got 'small'"),
     ({"solver": {"gtol": 0}}, "[solver] gtol: expected a number > 0"),
     ({"solver": {"maxiter": -1}}, "[solver] maxiter: expected an integer >= 0"),
     ({"solver": {"method": "bfgs"}}, "[solver] method: expected one of"),
