@@ -57,7 +57,7 @@ def _value(text):
     """A TOML scalar (integer, float, boolean, quoted string), else the text itself."""
     try:
         v = tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):  # nested deeper than the parser goes
         return text
     return v if isinstance(v, bool | int | float | str) else text
 

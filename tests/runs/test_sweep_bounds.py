@@ -86,3 +86,8 @@ def test_resuming_a_large_sweep_merges_its_values_in_linear_time(tmp_path):
     assert store.manifest["params"]["start.seed"] == list(range(n))
     assert store.manifest["seeds"]["start.seed"] == list(range(n))
     assert _Counted.compared < 10 * n
+
+
+def test_a_deeply_nested_value_is_a_string_not_a_recursion_error():
+    text = "[" * 1000 + "]" * 1000
+    assert sw.parse_param(f"lattice.seed={text}") == ("lattice.seed", [text])
