@@ -11,12 +11,16 @@ from __future__ import annotations
 import difflib
 import importlib.util
 import os
+import stat
 import tomllib
 from collections.abc import Mapping
 from pathlib import Path
 
+import numpy as np
+
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
+from springfem.lattices.validation import SPACING_RANGE
 from springfem.protocols.base import Scene, mesh_lattice
 from springfem.protocols.checks import (
     SceneError,
@@ -35,7 +39,8 @@ from springfem.protocols.checks import (
     table,
     vector,
 )
-from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names
+from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names, protocol_work
+from springfem.protocols.work import check_steps
 from springfem.solvers import linalg
 from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import GTOL
@@ -54,6 +59,7 @@ _GRID = ("equilateral", "random", "puckered")
 _LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "size": _GRID, "a": None,
                  "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
                  "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
+                 "degenerate": ("mesh",),
                  "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
 _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",),
                 "k_theta": ("dihedral",)}
@@ -124,7 +130,7 @@ def _resolve_lattice(t, base_dir):
             t = {**t, "rows": size, "cols": size}
         out["rows"] = integer(f"{where} rows", t.get("rows", 8), 2)
         out["cols"] = integer(f"{where} cols", t.get("cols", 8), 2)
-    out["a"] = None if typ == "mesh" and "a" not in t else positive(f"{where} a", t.get("a", 1.0))
+    out["a"] = None if typ == "mesh" and "a" not in t else _spacing(f"{where} a", t.get("a", 1.0))
     if typ == "random":
         out["spread"] = number(f"{where} spread", t.get("spread", 0.1),
                                lambda x: 0 <= x < 2, "a number in [0, 2)")
@@ -138,9 +144,14 @@ def _resolve_lattice(t, base_dir):
             raise SceneError(f"{where} file", "missing: type 'mesh' needs a mesh file")
         path = Path(string(f"{where} file", t["file"])).expanduser()
         path = (path if path.is_absolute() else Path(base_dir) / path).resolve()
-        if not path.is_file():
+        if not path.exists():
             raise SceneError(f"{where} file", f"mesh file not found: {path}")
+        if not path.is_file():
+            raise SceneError(f"{where} file", f"{path} is not a regular file (a FIFO, a device "
+                                              "or a folder): give a mesh file")
         out["file"] = str(path)
+        out["degenerate"] = choice(f"{where} degenerate", t.get("degenerate", "error"),
+                                   ("error", "drop"))
     return out
 
 
@@ -158,9 +169,25 @@ def _resolve_energy(t, a):
     return out
 
 
+def _spacing(key, v):
+    """A lattice spacing: a number in :data:`~springfem.lattices.validation.SPACING_RANGE`."""
+    lo, hi = SPACING_RANGE
+    v = positive(key, v)
+    if not lo <= v <= hi:
+        raise SceneError(key, f"expected a spacing in [{lo:g}, {hi:g}], got {show(v)} (lengths "
+                              "that far from 1 overflow or vanish when squared)")
+    return v
+
+
+#: The largest ``[start] noise`` (units of a): a start far rougher than any sheet.
+MAX_NOISE = 1000.0
+
+
 def _resolve_start(t):
     check_keys("[start]", t, _START_KEYS)
-    return {"noise": nonnegative("[start] noise", t.get("noise", 1e-3)),
+    noise = number("[start] noise", t.get("noise", 1e-3), lambda x: 0 <= x <= MAX_NOISE,
+                   f"a number in [0, {MAX_NOISE:g}] (the rms height of the start, units of a)")
+    return {"noise": noise,
             "seed": integer("[start] seed", t.get("seed", 0), 0)}
 
 
@@ -248,16 +275,29 @@ def _resolve_constraints(t, n):
     for name, vec_key, nonzero in (("lines", "direction", True), ("planes", "normal", True),
                                    ("prescribed", "position", False)):
         out[name] = _records(f"{where} {name}", t.get(name, []), n, vec_key, nonzero)
-    owner = {}
-    for name in _CONSTRAINT_KEYS:
-        for item in out[name]:
-            i = item if name == "fixed" else item["node"]
-            if i in owner:
-                how = "twice" if owner[i] == name else f"in both {owner[i]} and {name}"
-                raise SceneError(f"{where} {name}", f"node {i} is constrained {how}: a node "
-                                                    "takes at most one constraint")
-            owner[i] = name
+    _one_constraint_each(where, out)
     return out
+
+
+def _one_constraint_each(where, out):
+    """Refuse the first node (in table order) that takes a second constraint (linear time)."""
+    names = list(_CONSTRAINT_KEYS)
+    if sum(len(out[name]) for name in names) < 2:
+        return
+    nodes = np.array(out["fixed"] + [r["node"] for name in names[1:] for r in out[name]],
+                     dtype=np.int64)
+    ordered = np.sort(nodes)
+    if not (ordered[1:] == ordered[:-1]).any():
+        return
+    kind = np.repeat(np.arange(len(names)), [len(out[name]) for name in names])
+    _, first, inverse = np.unique(nodes, return_index=True, return_inverse=True)
+    again = np.flatnonzero(first[inverse] != np.arange(len(nodes)))
+    if len(again):
+        p = again[0]
+        name, owner, i = names[kind[p]], names[kind[first[inverse[p]]]], int(nodes[p])
+        how = "twice" if owner == name else f"in both {owner} and {name}"
+        raise SceneError(f"{where} {name}", f"node {i} is constrained {how}: a node "
+                                            "takes at most one constraint")
 
 
 def _potential(where, t, n, radial):
@@ -320,6 +360,7 @@ def _check_combination(s, n_nodes):
                                          + ", ".join(map(repr, series)))
     if hasattr(module, "check"):
         module.check(s, n_nodes)
+    check_steps(protocol_work(s, n_nodes))  # before anything is allocated
 
 
 def load_scene(scene, *, base_dir=None):
@@ -387,11 +428,22 @@ def load_scene(scene, *, base_dir=None):
     return out
 
 
+#: The largest scene file read (bytes): a scene is a few kB; a list of 10^6 node indices
+#: takes about 8 MB.
+MAX_SCENE_BYTES = 32 * 2**20
+#: The deepest nesting of arrays and tables in a scene file (a scene needs 4).
+MAX_DEPTH = 16
+
+
 def read_toml(path):
-    """(the parsed tables, the path) of a scene file; SceneError naming the file."""
+    """(the parsed tables, the path) of a scene file; SceneError naming the file.
+
+    Only a regular file of at most :data:`MAX_SCENE_BYTES` is read (not a FIFO or a
+    device), and its arrays and tables nest at most :data:`MAX_DEPTH` deep.
+    """
     path = Path(os.fspath(path))
     try:
-        text = path.read_text(encoding="utf-8")
+        text = _read_scene_file(path).decode("utf-8")
     except FileNotFoundError:
         raise SceneError(str(path), "scene file not found") from None
     except (OSError, UnicodeDecodeError) as err:
@@ -400,7 +452,38 @@ def read_toml(path):
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise SceneError(str(path), f"TOML syntax error: {err}") from None
+    except RecursionError:  # the parser recurses once per level of nesting
+        data = None
+    if data is None or _too_deep(data):
+        raise SceneError(str(path), f"the TOML nests arrays or tables more than {MAX_DEPTH} "
+                                    "deep: a scene needs at most 4 levels")
     if not data:
         raise SceneError(str(path), "the scene file is empty (no tables): give at least a "
                                     "[lattice] table (docs/scenes.md)")
     return data, path
+
+
+def _read_scene_file(path):
+    """The bytes of a regular file of at most MAX_SCENE_BYTES; SceneError otherwise."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)  # opening a FIFO must not wait
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise SceneError(str(path), "not a regular file (a FIFO, a device or a folder): "
+                                    "give a scene file")
+    with os.fdopen(fd, "rb") as f:
+        data = f.read(MAX_SCENE_BYTES + 1)
+    if len(data) > MAX_SCENE_BYTES:
+        raise SceneError(str(path), f"the scene file has {os.stat(path).st_size} bytes, more "
+                                    f"than the {MAX_SCENE_BYTES} a scene file may have")
+    return data
+
+
+def _too_deep(data):
+    """Whether arrays and tables nest deeper than MAX_DEPTH in parsed TOML (no recursion)."""
+    level = [data]  # the arrays and tables at depth 0, 1, ...
+    for _ in range(MAX_DEPTH + 1):
+        if not level:
+            return False
+        level = [v for x in level for v in (x.values() if isinstance(x, dict) else x)
+                 if isinstance(v, dict | list)]
+    return bool(level)
