@@ -85,6 +85,8 @@ def _parser():
     run.add_argument("--results", metavar="DIR", default=None,
                      help="also keep the result in a results directory (springfem results "
                           "DIR; files in DIR/tasks/ unless --out); a re-run resumes")
+    run.add_argument("--fresh", action="store_true",
+                     help="with --results: discard what DIR holds and start it again")
     demo = sub.add_parser("demo", help="shape a puckered sheet onto a cylinder",
                           description="Shape a 7 x 7 puckered sheet with edge springs and paper "
                                       "bending onto a cylinder of angle 3 pi / 2 (gradient "
@@ -155,7 +157,8 @@ def _cmd_run(args):
         else:
             sys.stdout.write(dumps_scene(scene))
         return EXIT_OK
-    runner = run_scene if args.results is None else stored_run(args.results, args.scene)
+    runner = (run_scene if args.results is None
+              else stored_run(args.results, args.scene, fresh=args.fresh))
     result, status = _run(scene, args.out, args.quiet, args.json, runner)
     if result is None:
         return status

@@ -50,6 +50,9 @@ def add_parser(subparsers):
     p.add_argument("--max-memory", metavar="GB", type=float, default=None,
                    help="memory one task may use (default: the available memory); a task "
                         "estimated to need more is refused before the sweep starts")
+    p.add_argument("--fresh", action="store_true",
+                   help="discard what the results directory holds (records, task files, "
+                        "checkpoints) and start it again, e.g. after its inputs changed")
     p.add_argument("--quiet", "-q", action="store_true", help="no line per finished task")
     return p
 
@@ -78,7 +81,7 @@ def main(args):
     try:
         limit = None if args.max_memory is None else args.max_memory * 1e9
         prepared = sw.prepare(args.scene, _params(args.param), out,  # before a cluster starts
-                              max_memory=limit)
+                              max_memory=limit, fresh=args.fresh)
         for where, why in prepared["quarantined"]:
             warning(f"damaged record ({why}) moved to {where}; its task runs again")
         if args.scheduler != "none" and prepared["todo"]:

@@ -3,7 +3,8 @@
 A results directory holds everything a run or a sweep produced::
 
     DIR/manifest.json              scene, springfem version, git commit, tasks, seeds,
-                                   machine and the timings of every run into DIR
+                                   the fingerprint of the inputs, machine and the
+                                   timings of every run into DIR
     DIR/records/<task>.parquet     one record (one row) per finished task
     DIR/tasks/<task>/...           the task's files ([output] VTU, PNG, PVD series)
     DIR/checkpoints/<task>/...     per-step state of a long protocol while it runs
@@ -22,6 +23,12 @@ good; resuming is "run every task without a good record", with no journal or wri
 process. A record damaged outside springfem (truncated, emptied, overwritten) is found
 when a sweep resumes (:meth:`Store.verify`: it must read, hold one row of its own task
 and the directory's scene digest), moved to ``DIR/quarantine/`` and its task re-run.
+Resuming is refused (:class:`StoreError`, naming what changed) when the records could mix
+results of different inputs: another scene, another springfem version, or another
+fingerprint (:mod:`springfem.runs.fingerprint`: the content of the files the scene reads,
+the resolved scenes with springfem's defaults); ``fresh=True`` (``--fresh``) empties the
+directory and starts it again. A manifest that does not have the types it must have is
+damaged (:class:`StoreError` too), never a traceback later.
 One process at a time writes into a directory: :meth:`Store.open` takes an ``fcntl`` lock
 on ``DIR/.lock`` (released when the process ends, also by ``kill -9``, so a stale lock
 never blocks) and refuses, naming the holder's PID, when another process holds it.
@@ -57,6 +64,7 @@ import hashlib
 import json
 import os
 import platform
+import shutil
 import socket
 import subprocess
 import sys
@@ -252,6 +260,142 @@ def _lock(path):
 
 
 
+#: How a refused resume ends: the way out.
+_ELSEWHERE = ("refusing to mix results: use another directory, or --fresh to discard its "
+              "records and start it again")
+#: What a results directory holds besides temporaries (what --fresh removes).
+_CONTENTS = (MANIFEST, "records", "tasks", "checkpoints", QUARANTINE)
+
+
+def _check_resume(path, manifest, scene, params, fingerprint):
+    """StoreError naming what differs between a directory's manifest and this run."""
+    if manifest["scene_sha256"] != scene_digest(scene):
+        made = manifest.get("scene_file") or "another scene"
+        raise StoreError(str(path), f"made by a different scene ({made}); {_ELSEWHERE}")
+    old, new = list(manifest["params"]), list(params or {})
+    if manifest["tasks"] and set(old) != set(new):
+        raise StoreError(str(path), f"holds a sweep over {old or 'no parameters'}, not "
+                                    f"{new or 'no parameters'}; {_ELSEWHERE}")
+    if not any((path / "records").glob("*.parquet")):
+        manifest.pop("fingerprint", None)
+        return  # no record: nothing made from other inputs to mix with
+    changes = []
+    if manifest["springfem"] != __version__:
+        changes.append(f"springfem {manifest['springfem']} made it, this is springfem "
+                       f"{__version__}")
+    if fingerprint is not None:
+        changes += fingerprint.changes(manifest.get("fingerprint"))
+    if changes:
+        raise StoreError(str(path), f"made with other inputs: {'; '.join(changes)}; "
+                                    f"{_ELSEWHERE}")
+
+
+def _new_manifest(path, scene, scene_file):
+    """The manifest of a new results directory; StoreError if ``path`` holds other files."""
+    if any(p.name not in (MANIFEST, LOCK) and not p.name.startswith(_TMP)
+           for p in path.iterdir()):
+        raise StoreError(str(path), "exists and is not a springfem results directory "
+                                    f"(no {MANIFEST}): use an empty or new directory")
+    commit, dirty = _git_commit()
+    return {"format": FORMAT, "scene": scene, "scene_sha256": scene_digest(scene),
+            "scene_file": None if scene_file is None else str(scene_file),
+            "springfem": __version__, "git_commit": commit, "git_dirty": dirty,
+            "created": timestamp(), "params": {}, "tasks": [], "seeds": {},
+            "machine": _machine(), "runs": []}
+
+
+def _discard(path):
+    """Empty a results directory (``--fresh``); a folder without a springfem manifest is kept.
+
+    Only what a results directory holds goes (:data:`_CONTENTS` and temporaries); the lock
+    file stays, held by the caller.
+    """
+    try:
+        manifest = json.loads((path / MANIFEST).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        return
+    for name in _CONTENTS:
+        target = path / name
+        if target.is_dir() and not target.is_symlink():
+            shutil.rmtree(target)
+        else:
+            target.unlink(missing_ok=True)
+
+
+_KINDS = ((bool, "a boolean"), (str, "a string"), (int, "an integer"), (float, "a number"),
+          (list, "a list"), (dict, "an object"), (type(None), "null"))
+
+
+def _kind(v):
+    return next(name for typ, name in _KINDS if isinstance(v, typ))
+
+
+def _wrong(where, v, typ):
+    """``'<where> is <kind>, expected <kind>'`` if ``v`` is not a ``typ``, else None."""
+    if isinstance(v, typ):
+        return None
+    return f"{where} is {_kind(v)}, expected {_kind(typ())}"
+
+
+#: Manifest key -> the type its value must have.
+_MANIFEST_TYPES = {"scene": dict, "scene_sha256": str, "springfem": str, "params": dict,
+                   "tasks": list, "seeds": dict, "runs": list}
+
+
+def _manifest_problem(m):
+    """What makes a parsed manifest unusable (wrong types, ids), or None if it is sound."""
+    for key, typ in _MANIFEST_TYPES.items():
+        if key not in m:
+            return f'it has no "{key}"'
+        why = _wrong(f'"{key}"', m[key], typ)
+        if why:
+            return why
+    if scene_digest(m["scene"]) != m["scene_sha256"]:
+        return '"scene" does not match "scene_sha256"'
+    for where in ("params", "seeds"):
+        for key, v in m[where].items():
+            why = _wrong(f'{where} "{key}"', v, list)
+            if why:
+                return why
+    for j, t in enumerate(m["tasks"]):
+        why = _task_problem(f"tasks[{j}]", t)
+        if why:
+            return why
+    return _fingerprint_problem(m.get("fingerprint"))
+
+
+def _task_problem(where, t):
+    if not isinstance(t, dict):
+        return _wrong(where, t, dict)
+    if "task" not in t:
+        return f'{where} has no "task"'
+    why = _wrong(f'{where} "task"', t["task"], str) or _wrong(f'{where} "params"',
+                                                             t.get("params"), dict)
+    if why:
+        return why
+    return None if task_id(t["params"]) == t["task"] else f"{where} is not the task of its params"
+
+
+def _fingerprint_problem(fp):
+    if fp is None:
+        return None
+    if not isinstance(fp, dict):
+        return _wrong('"fingerprint"', fp, dict)
+    for key in ("inputs", "resolved"):
+        table = fp.get(key)
+        if not isinstance(table, dict) or not all(isinstance(v, str) for v in table.values()):
+            return f'"fingerprint" "{key}" is not an object of digests'
+    example = fp.get("example")
+    if not isinstance(example, dict):
+        return _wrong('"fingerprint" "example"', example, dict)
+    return next((f'"fingerprint" "example" "{k}" is {_kind(example.get(k))}, expected '
+                 f'{_kind(typ())}' for k, typ in (("task", str), ("params", dict),
+                                                  ("scene", dict))
+                 if not isinstance(example.get(k), typ)), None)
+
+
 def timestamp():
     """The current time, UTC, ISO 8601 to the second (manifest and record times)."""
     return datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
@@ -293,7 +437,8 @@ class Store:
     # -- opening ---------------------------------------------------------------------
 
     @classmethod
-    def open(cls, path, scene, *, scene_file=None, params=None, tasks=None):
+    def open(cls, path, scene, *, scene_file=None, params=None, tasks=None, fingerprint=None,
+             fresh=False):
         """Open a results directory for writing, creating it when needed.
 
         Parameters
@@ -309,38 +454,38 @@ class Store:
         tasks : list of dict, optional
             Parameter values of this run's tasks, in order (merged into the manifest's
             task list).
+        fingerprint : springfem.runs.fingerprint.Fingerprint, optional
+            What this run's results depend on (files read, resolved scenes); resuming a
+            directory whose fingerprint differs is refused. The springfem version is
+            always compared.
+        fresh : bool
+            Discard what a results directory holds (manifest, records, task files,
+            checkpoints, quarantine) and start it again; never touches a folder that is
+            not a results directory.
 
         Raises
         ------
         StoreError
             If ``path`` is not writable, is a non-empty folder that is not a results
-            directory, or holds the results of a different scene (resume refused).
+            directory, holds a damaged manifest, or holds the results of a different scene,
+            other inputs or another springfem version (resume refused, naming what changed).
         """
         path = writable_dir(path, "results directory")
         lock = _lock(path)
-        manifest_path = path / MANIFEST
-        digest = scene_digest(scene)
-        if manifest_path.is_file():
-            manifest = cls._load_manifest(path)
-            if manifest.get("scene_sha256") != digest:
-                made = manifest.get("scene_file") or "another scene"
-                raise StoreError(str(path), f"made by a different scene ({made}); refusing to "
-                                            "mix results: use another directory")
-            old, new = list(manifest.get("params", {})), list(params or {})
-            if manifest.get("tasks") and set(old) != set(new):
-                raise StoreError(str(path), f"holds a sweep over {old or 'no parameters'}, not "
-                                            f"{new or 'no parameters'}: use another directory")
-        elif any(p.name not in (MANIFEST, LOCK) and not p.name.startswith(_TMP)
-                 for p in path.iterdir()):
-            raise StoreError(str(path), "exists and is not a springfem results directory "
-                                        f"(no {MANIFEST}): use an empty or new directory")
-        else:
-            commit, dirty = _git_commit()
-            manifest = {"format": FORMAT, "scene": scene, "scene_sha256": digest,
-                        "scene_file": None if scene_file is None else str(scene_file),
-                        "springfem": __version__, "git_commit": commit, "git_dirty": dirty,
-                        "created": timestamp(), "params": {}, "tasks": [], "seeds": {},
-                        "machine": _machine(), "runs": []}
+        try:
+            if fresh:
+                _discard(path)
+            if (path / MANIFEST).is_file():
+                manifest = cls._load_manifest(path)
+                _check_resume(path, manifest, scene, params, fingerprint)
+            else:
+                manifest = _new_manifest(path, scene, scene_file)
+            if fingerprint is not None:
+                manifest["fingerprint"] = fingerprint.entry(manifest.get("fingerprint"))
+            manifest["springfem"] = __version__  # the same, or no records were made before
+        except BaseException:
+            os.close(lock)
+            raise
         store = cls(path, manifest)
         store._lock = lock
         for sub in ("records", "tasks"):
@@ -367,6 +512,10 @@ class Store:
             raise StoreError(str(path), f"cannot read {MANIFEST}: {err}") from None
         if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
             raise StoreError(str(path), f"{MANIFEST} is not a springfem results manifest")
+        why = _manifest_problem(manifest)
+        if why is not None:
+            raise StoreError(str(path), f"{MANIFEST} is damaged: {why}; restore it, or start "
+                                        "the directory again with --fresh")
         return manifest
 
     def _clean_temporaries(self):

@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import json
 import math
+import os
 import socket
 import sys
 import tempfile
@@ -36,6 +37,7 @@ from springfem.errors import SceneError, SchedulerError
 from springfem.io.atomic import write_atomic
 from springfem.runs.ensemble import grid
 from springfem.runs.executor import CONNECT_TIMEOUT, DaskExecutor
+from springfem.runs.fingerprint import Fingerprint
 from springfem.runs.memory import check_scene
 from springfem.runs.store import Store, task_id, timestamp
 from springfem.scene import TABLES, load_scene, read_toml, run_scene
@@ -290,7 +292,13 @@ def _log_task(log, k, n, out):
         f"{state}, {out['time_s']:.2f} s")
 
 
-def prepare(scene, params, out, *, max_memory=None):
+def _fingerprint(scene, raw, tasks):
+    """The :class:`~springfem.runs.fingerprint.Fingerprint` of the planned tasks of a scene."""
+    base = Path.cwd() if isinstance(scene, Mapping) else Path(os.fspath(scene)).parent
+    return Fingerprint(tasks, resolve=lambda p: load_scene(apply_params(raw, p), base_dir=base))
+
+
+def prepare(scene, params, out, *, max_memory=None, fresh=False):
     """Validate a sweep and open its results directory, before any cluster starts.
 
     Parameters
@@ -304,6 +312,8 @@ def prepare(scene, params, out, *, max_memory=None):
     max_memory : float, optional
         Bytes one task may use (:func:`springfem.runs.memory.check_scene`; default the
         available memory).
+    fresh : bool
+        Discard what the results directory holds and start it again (``--fresh``).
 
     Returns
     -------
@@ -315,14 +325,15 @@ def prepare(scene, params, out, *, max_memory=None):
     ------
     SceneError
         For an invalid scene or parameter, a results directory that is not usable or holds
-        another sweep (:class:`springfem.errors.StoreError`).
+        another sweep, or results made from other inputs (:class:`springfem.errors.StoreError`).
     """
     t0, started = time.perf_counter(), timestamp()
     raw, scene_file, tasks = plan(scene, params)
     for t in tasks:
         check_scene(t["scene"], max_memory)
     store = Store.open(out, raw, scene_file=scene_file, params=params,
-                       tasks=[t["params"] for t in tasks])
+                       tasks=[t["params"] for t in tasks],
+                       fingerprint=_fingerprint(scene, raw, tasks), fresh=fresh)
     store.add_seeds(_seeds(tasks))
     quarantined = store.verify()  # damaged records: moved aside, their tasks run again
     done = store.done()
@@ -444,7 +455,7 @@ def _scheduler_name(executor):
 # --------------------------------------------------------------------------------------
 
 
-def stored_run(results, scene_file):
+def stored_run(results, scene_file, fresh=False):
     """A ``run_scene``-like function that keeps its result in a results directory.
 
     Parameters
@@ -454,18 +465,23 @@ def stored_run(results, scene_file):
     scene_file : path-like or mapping
         The scene as given on the command line (its parsed tables are the identity of the
         directory).
+    fresh : bool
+        Discard what the results directory holds and start it again (``--fresh``).
 
     Returns
     -------
     callable
         ``run(scene, out_dir=None, callback=None) -> result``: opens the store (a
-        :class:`springfem.errors.StoreError` for a directory of another scene), returns the
+        :class:`springfem.errors.StoreError` for a directory of another scene or other
+        inputs, :class:`~springfem.runs.fingerprint.Fingerprint`), returns the
         stored result if the task is done, else runs the scene with checkpoints (files go
         to ``out_dir``, default ``DIR/tasks/<task>``) and writes its record.
     """
     def run(scene, out_dir=None, callback=None):
         raw, _, name = _read_scene(scene_file)
-        store = Store.open(results, raw, scene_file=name, params={}, tasks=[{}])
+        task = {"task": task_id({}), "params": {}, "scene": load_scene(scene)}
+        store = Store.open(results, raw, scene_file=name, params={}, tasks=[{}],
+                           fingerprint=Fingerprint([task]), fresh=fresh)
         for where, why in store.verify():
             print(f"springfem: warning: damaged record ({why}) moved to {where}; running the "
                   "scene again", file=sys.stderr)

@@ -6,6 +6,7 @@ table and this file list the same cases with the same messages.
 """
 
 import errno
+import json
 import os
 import pickle
 import re
@@ -72,6 +73,19 @@ def _damaged_record(tmp):
                  "start.seed=0:2", "--out", out, "-q"]) == 0
     os.truncate(sorted((tmp / "r" / "records").glob("*.parquet"))[0], 100)
     return ["results", out]
+
+
+def _edited_manifest(tmp, edit):
+    out = tmp / "r"
+    argv = ["sweep", _mesh(tmp, _TRI[:4], [("triangle", [[0, 1, 2], [1, 0, 3]])]), "--scheduler",
+            "none", "--param", "start.seed=0:2", "--out", str(out), "-q"]
+    assert main(argv) == 0
+    if edit == "mesh":
+        return ["sweep", _mesh(tmp, _TRI[:3], [("triangle", [[0, 1, 2]])]), *argv[2:]]
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest.update(springfem="0.0.1") if edit == "version" else manifest.update(tasks="oops")
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    return argv if edit == "version" else ["results", str(out)]
 
 
 _HOLD = """
@@ -177,6 +191,13 @@ CASES = {
                                  "made by a different scene"),
     "resume-other-scene-run": (lambda t: _other_scene(t, "run"), 2,
                                "made by a different scene"),
+    "resume-changed-input": (lambda t: _edited_manifest(t, "mesh"), 2,
+                             "that the scene reads has changed"),
+    "resume-other-version": (lambda t: _edited_manifest(t, "version"), 2,
+                             "made with other inputs: springfem 0.0.1 made it, this is "
+                             "springfem"),
+    "damaged-manifest": (lambda t: _edited_manifest(t, "tasks"), 2,
+                         'manifest.json is damaged: "tasks" is a string, expected a list'),
     "results-not-a-results-dir": (lambda t: ["results", str(t)], 2,
                                   "not a springfem results directory"),
     "results-damaged-record": (_damaged_record, 1, "damaged record"),

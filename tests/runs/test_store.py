@@ -302,3 +302,41 @@ def test_a_second_writer_is_refused_naming_the_holder_and_kill_9_frees_it(tmp_pa
     assert (out / ".lock").read_text().strip() == str(holder.pid)  # the stale lock file
     assert main(argv) == 0
     assert "2 tasks: 0 already done, 2 run" in capsys.readouterr().out
+
+
+# --------------------------------------------------------------------------------------
+# a damaged manifest
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("edit", "message"), [
+    (lambda m: m.update(tasks="oops"), '"tasks" is a string, expected a list'),
+    (lambda m: m["tasks"][0].pop("task"), 'tasks[0] has no "task"'),
+    (lambda m: m["tasks"][1].update(params=[1, 2]), 'tasks[1] "params" is a list, expected an '
+                                                    'object'),
+    (lambda m: m.update(params=["start.seed"]), '"params" is a list, expected an object'),
+    (lambda m: m["params"].update({"start.seed": 3}), 'params "start.seed" is an integer, '
+                                                      'expected a list'),
+    (lambda m: m["tasks"][0].update(task="0123456789abcdef"), "tasks[0] is not the task of its "
+                                                              "params"),
+    (lambda m: m.update(seeds=3), '"seeds" is an integer, expected an object'),
+    (lambda m: m.update(runs={}), '"runs" is an object, expected a list'),
+    (lambda m: m.pop("scene"), 'it has no "scene"'),
+])
+def test_a_manifest_with_wrong_types_is_reported_like_a_damaged_record(tmp_path, capsys, edit,
+                                                                      message):
+    out = tmp_path / "r"
+    argv = ["sweep", scene_file(tmp_path), "--scheduler", "none", "--param", "start.seed=0:2",
+            "--out", str(out), "-q"]
+    assert main(argv) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    edit(manifest)
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    capsys.readouterr()
+    for command in (["results", str(out)], argv):
+        assert main(command) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("springfem: error: ") and "Traceback" not in err, err
+        assert f"manifest.json is damaged: {message}" in err
+    assert main([*argv, "--fresh"]) == 0
+    assert "2 tasks: 0 already done, 2 run" in capsys.readouterr().out
