@@ -15,6 +15,7 @@ import importlib.util
 import logging
 import os
 import signal
+import sys
 import threading
 import warnings
 
@@ -145,6 +146,27 @@ class DaskExecutor(concurrent.futures.Executor):
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+#: The ``-W`` option that multiprocessing passes to the processes it starts (its resource
+#: tracker, the workers): the tracker's warnings about semaphores it cleans up itself.
+_TRACKER_QUIET = "ignore:resource_tracker:UserWarning:multiprocessing.resource_tracker"
+
+
+def _quiet_resource_tracker():
+    """Start multiprocessing's resource tracker without its warnings about leaked semaphores.
+
+    After a ``kill -9`` of this process, the tracker (a process of its own) removes the
+    semaphores the cluster's worker processes were started with, and warns about each kind
+    on the terminal: nothing leaks, but the warning says otherwise. The tracker takes its
+    warning filters from ``sys.warnoptions`` when it starts, so the filter goes there first
+    (a tracker already running keeps its own).
+    """
+    from multiprocessing import resource_tracker
+
+    if _TRACKER_QUIET not in sys.warnoptions:
+        sys.warnoptions.append(_TRACKER_QUIET)
+    resource_tracker.ensure_running()
+
+
 def _local_cluster(n, dashboard):
     """A TLS LocalCluster of ``n`` single-threaded worker processes on loopback.
 
@@ -171,6 +193,7 @@ def _local_cluster(n, dashboard):
     main_thread = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
     try:
+        _quiet_resource_tracker()  # SIGINT ignored: the tracker inherits that too
         cluster = LocalCluster(**options)
     finally:
         if main_thread:

@@ -202,6 +202,40 @@ def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
 
 
 @pytest.mark.slow
+def test_kill_9_of_a_local_sweep_prints_no_leaked_semaphore_warning(tmp_path):
+    """SIGKILL to the sweep's own process while its 2 workers run tasks: what is left of the
+    cluster (workers, multiprocessing's resource tracker) ends without a word on stderr."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "slow.toml"
+    path.write_text(dumps_toml({"lattice": {"type": "random", "size": 5},
+                                "energy": {"bending": "paper"},
+                                "protocol": {"type": "hysteresis", "amplitude": 0.5,
+                                             "step": 0.25, "cycles": 2}}))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-m", "springfem", "sweep", str(path), "--param",
+                             "start.seed=0:8", "--workers", "2", "--out", str(tmp_path / "r"),
+                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120  # a hang guard, not a timing claim
+        while not any((tmp_path / "r").glob("checkpoints/*/step-*.npz")):  # tasks are running
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        proc.kill()
+        _, err = proc.communicate(timeout=120)  # EOF: every process holding stderr ended
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == -signal.SIGKILL
+    assert "leaked" not in err and "Traceback" not in err, err
+
+
+@pytest.mark.slow
 def test_bistability_survey_on_the_cluster_equals_the_serial_survey(cluster):
     lat, model, res = relaxed_flat(springfem.lattices.puckered(5, 5), bending=None)
     serial = survey(model, res.x, trials=5)
