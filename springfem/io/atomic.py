@@ -1,8 +1,11 @@
 """Atomic files: every file springfem writes goes under a temporary name, renamed when complete.
 
-One naming scheme for every temporary file, :func:`tmp_name` (``.tmp-<stem>.<8 hex><suffix>``
-beside the final name), so that readers skip them (:data:`TMP_PREFIX`) and a later run can
-find what an interrupted one left (:func:`leftover_temporaries`):
+One naming scheme for every temporary file, :func:`tmp_name`
+(``.tmp-<stem>.<host>-<pid>-<8 hex><suffix>`` beside the final name: a digest of the host
+name and the PID of the writing process), so that readers skip them (:data:`TMP_PREFIX`)
+and a later run can find what an interrupted one left (:func:`leftover_temporaries`: those
+of processes of this host that have ended), never what another run writes at the same time
+into the same folder:
 
 - :func:`write_atomic`: bytes to one file (write, fsync, ``os.replace``);
 - :func:`atomic_files`: several files written by other code (meshio, pyvista), renamed over
@@ -16,8 +19,10 @@ from __future__ import annotations
 
 import contextlib
 import glob
+import hashlib
 import os
 import re
+import socket
 import uuid
 from pathlib import Path
 
@@ -30,8 +35,15 @@ __all__ = ["atomic_files", "write_atomic", "writable_dir", "tmp_name", "leftover
 TMP_PREFIX = ".tmp-"
 
 
+def _host():
+    """6 hex digits of the host name: tells the temporaries of hosts sharing a folder apart."""
+    return hashlib.sha256(socket.gethostname().encode()).hexdigest()[:6]
+
+
 def tmp_name(path):
     """A temporary name beside ``path`` (same folder and suffix), never a written name.
+
+    The name carries the host (:func:`_host`) and the PID of this process.
 
     Examples
     --------
@@ -39,16 +51,36 @@ def tmp_name(path):
     (True, '.vtu')
     """
     path = Path(path)
-    return path.with_name(f"{TMP_PREFIX}{path.stem}.{uuid.uuid4().hex[:8]}{path.suffix}")
+    return path.with_name(f"{TMP_PREFIX}{path.stem}.{_host()}-{os.getpid()}-"
+                          f"{uuid.uuid4().hex[:8]}{path.suffix}")
+
+
+def _ended(pid):
+    """True when no process ``pid`` runs (on this host); a PID of 0 never counts as ended."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:  # someone else's process
+        return False
+    return False
 
 
 def leftover_temporaries(path):
-    """The temporaries of ``path`` (names made by :func:`tmp_name`) present in its folder."""
+    """The temporaries of ``path`` left by processes of this host that have ended.
+
+    Only names made by :func:`tmp_name`; those of a running process (this one included,
+    and any other run writing into the same folder) or of another host are not leftovers.
+    """
     path = Path(path)
-    pattern = rf"{re.escape(TMP_PREFIX + path.stem)}\.[0-9a-f]{{8}}{re.escape(path.suffix)}"
-    return [tmp for tmp in path.parent.glob(f"{glob.escape(TMP_PREFIX + path.stem)}.*"
-                                            f"{glob.escape(path.suffix)}")
-            if re.fullmatch(pattern, tmp.name)]
+    pattern = (rf"{re.escape(TMP_PREFIX + path.stem)}\.([0-9a-f]{{6}})-(\d+)-[0-9a-f]{{8}}"
+               rf"{re.escape(path.suffix)}")
+    found = (re.fullmatch(pattern, tmp.name) for tmp in path.parent.glob(
+        f"{glob.escape(TMP_PREFIX + path.stem)}.*{glob.escape(path.suffix)}"))
+    return [path.with_name(m[0]) for m in found
+            if m is not None and m[1] == _host() and _ended(int(m[2]))]
 
 
 def _write_fd(fd, data):
@@ -137,7 +169,7 @@ def writable_dir(path, what="output directory"):
         path.mkdir(parents=True, exist_ok=True)
         probe = tmp_name(path / "probe")
         probe.write_bytes(b"")
-        probe.unlink()
+        probe.unlink(missing_ok=True)
     except OSError as err:
         why = err.strerror or type(err).__name__
         if isinstance(err, FileExistsError | NotADirectoryError):

@@ -107,7 +107,7 @@ def check_outputs(scene, out_dir):
             writable_dir(paths[0].parent, "its folder")
         except StoreError as err:
             raise SceneError(key, str(err)) from None
-        for path in paths:  # what a crash in the middle of an earlier write left behind
+        for path in paths:  # what a killed run left; never what a running one writes
             for tmp in leftover_temporaries(path):
                 tmp.unlink(missing_ok=True)
 

@@ -4,6 +4,8 @@ listed completely, and the numbers kept when a write fails."""
 import json
 import os
 import stat
+import subprocess
+import sys
 
 import meshio
 import numpy as np
@@ -11,6 +13,7 @@ import pytest
 
 import springfem.io
 from springfem.commands.cli import main
+from springfem.io.atomic import _host
 from springfem.scene import dumps_toml
 
 pv = pytest.importorskip("pyvista")
@@ -169,7 +172,9 @@ def test_protocol_iteration_counts_cover_every_relaxation(tmp_path, capsys, meth
 def test_temporaries_left_by_a_crash_are_removed_by_the_next_run(tmp_path, capsys):
     out = tmp_path / "out"
     out.mkdir()
-    crash = out / ".tmp-x.0123abcd.vtu"  # what a kill during io.write_vtu leaves
+    ended = subprocess.Popen([sys.executable, "-c", "pass"])
+    ended.wait()  # a kill -9 of it during io.write_vtu leaves a temporary with its PID:
+    crash = out / f".tmp-x.{_host()}-{ended.pid}-0123abcd.vtu"
     crash.write_bytes(b"<VTKFile half")
     mine = out / ".tmp-x.notours.vtu"  # not a name springfem writes: left alone
     mine.write_bytes(b"user's")
