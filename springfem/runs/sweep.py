@@ -41,6 +41,7 @@ from springfem.runs.fingerprint import Fingerprint
 from springfem.runs.memory import check_scene
 from springfem.runs.store import Store, task_id, timestamp
 from springfem.scene import TABLES, load_scene, read_toml, run_scene
+from springfem.scene.run import check_output_names
 
 __all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
            "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT", "stored_run"]
@@ -331,6 +332,7 @@ def prepare(scene, params, out, *, max_memory=None, fresh=False):
     raw, scene_file, tasks = plan(scene, params)
     for t in tasks:
         check_scene(t["scene"], max_memory)
+        check_output_names(t["scene"])
     store = Store.open(out, raw, scene_file=scene_file, params=params,
                        tasks=[t["params"] for t in tasks],
                        fingerprint=_fingerprint(scene, raw, tasks), fresh=fresh)

@@ -7,6 +7,7 @@ that the relaxing protocols share are :func:`springfem.protocols.base.summary_he
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 
@@ -19,7 +20,7 @@ from springfem.scene.toml import dumps_toml
 from springfem.solvers.relaxation import force_unit
 from springfem.version import __version__
 
-__all__ = ["run_scene", "output_paths", "check_outputs"]
+__all__ = ["run_scene", "output_paths", "check_outputs", "check_output_names"]
 
 
 def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique",
@@ -84,6 +85,53 @@ def output_paths(scene, out_dir):
     return paths
 
 
+def _series_frame(pvd, path):
+    """The frame whose piece of the series ``pvd`` is ``path`` (both resolved), or None.
+
+    Frame ``k`` of :func:`springfem.io.write_series` is ``<stem>_<k:04d>.vtu`` and
+    ``<stem>_<k:04d>_springs.vtu`` beside the ``.pvd``.
+    """
+    if path.parent != pvd.parent:
+        return None
+    piece = re.fullmatch(rf"{re.escape(pvd.stem)}_(\d{{4}}|[1-9]\d{{4,}})(?:_springs)?\.vtu",
+                         path.name)
+    return None if piece is None else int(piece[1])
+
+
+def check_output_names(scene, out_dir=None):
+    """Check that no two ``[output]`` files of a resolved scene are the same file.
+
+    Every file of every output (the three of ``vtu``, ``png``, the ``.pvd`` and every name
+    of a piece of its series) against every other, before the run.
+
+    Parameters
+    ----------
+    scene : Scene
+    out_dir : path-like, optional
+        The output folder: paths are compared resolved (through symbolic links) inside it;
+        without it, as written.
+
+    Raises
+    ------
+    SceneError
+        Naming the ``[output]`` key and the other output that writes the same file.
+    """
+    files = [(name, path if out_dir is None else path.resolve())
+             for name, paths in output_paths(scene, out_dir or ".").items() for path in paths]
+    given = scene["output"]
+    series = [where for name, where in files if name == "pvd"][:1]
+    for j, (name, where) in enumerate(files):
+        head = f"{given[name]!r} writes {where}, which "
+        for other, there in files[:j]:
+            if other != name and there == where:
+                raise SceneError(f"[output] {name}", f"{head}[output] {other} = "
+                                 f"{given[other]!r} writes too: give them names that differ")
+        frame = None if name == "pvd" or not series else _series_frame(series[0], where)
+        if frame is not None:
+            raise SceneError(f"[output] {name}", f"{head}is also frame {frame} of the series of "
+                             f"[output] pvd = {given['pvd']!r}: give them names that differ")
+
+
 def check_outputs(scene, out_dir):
     """Check, before a run, that every ``[output]`` file can be written inside ``out_dir``.
 
@@ -91,8 +139,10 @@ def check_outputs(scene, out_dir):
     ------
     SceneError
         Naming the ``[output]`` key, for a path outside ``out_dir`` (also through a
-        symbolic link), an existing directory in the way, or a folder that is not writable.
+        symbolic link), a file that another output writes too (a VTU named like a piece of
+        the PVD series), an existing directory in the way, or a folder that is not writable.
     """
+    check_output_names(scene, out_dir)
     root = Path(out_dir).resolve()
     for name, paths in output_paths(scene, out_dir).items():
         key = f"[output] {name}"

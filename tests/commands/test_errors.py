@@ -208,6 +208,11 @@ CASES = {
     "output-is-a-directory": (lambda t: ["run", _scene(t, {**SMALL, "output": {
         "vtu": "d.vtu"}}), "--out", str(_mkdir(t / "out" / "d.vtu").parent)], 2,
         "is a directory, not a file"),
+    "outputs-collide": (lambda t: ["run", _scene(t, {
+        "lattice": {"type": "random", "size": 4}, "output": {"vtu": "h_0000.vtu", "pvd": "h.pvd"},
+        "protocol": {"type": "hysteresis", "amplitude": 0.5, "step": 0.25, "cycles": 1}}),
+        "--out", str(t / "out")], 2, "which is also frame 0 of the series of [output] pvd = "
+        "'h.pvd'"),
     "empty-scene": (lambda t: ["run", _scene(t, "# nothing here\n")], 2,
                     "the scene file is empty (no tables)"),
     "scene-too-large": (lambda t: ["run", _scene(t, {"lattice": {"rows": 10_000_000,
