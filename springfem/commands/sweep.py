@@ -41,8 +41,10 @@ def add_parser(subparsers):
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes of the local cluster (default: one per core)")
     p.add_argument("--dashboard", action="store_true",
-                   help="serve the Dask dashboard of the local cluster (off by default; its "
-                        "address is printed)")
+                   help="serve the Dask dashboard of the local cluster (off by default: then "
+                        "no process of the cluster serves HTTP); plain HTTP on a loopback "
+                        "port, readable by every local user and process; its address is "
+                        "printed")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
                    help="how long to wait for the scheduler (default 5)")
     p.add_argument("--out", metavar="DIR", default=None,

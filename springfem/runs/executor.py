@@ -61,7 +61,10 @@ class DaskExecutor(concurrent.futures.Executor):
     A local cluster talks TLS with temporary credentials
     (:meth:`distributed.security.Security.temporary`: a fresh key and certificate held in
     memory by this process and handed to its workers), so no other local process can
-    connect to its scheduler and run code in the workers. Its worker processes ignore
+    connect to its scheduler and run code in the workers. Without the dashboard no process
+    of the cluster serves HTTP (:mod:`springfem.runs._nodes`): every port it listens on is
+    TLS with those credentials. The dashboard is plain HTTP on a loopback port: every local
+    user and process can read it (tasks, worker logs, call stacks). Its worker processes ignore
     SIGINT: Ctrl-C reaches this process only, which then stops the cluster in order (no
     tracebacks from the workers, no leaked semaphores).
     """
@@ -174,27 +177,29 @@ def _local_cluster(n, dashboard):
     signal mask would not survive their exec), so a Ctrl-C later reaches this process only,
     which stops the cluster in order. A Ctrl-C during those few seconds is lost.
     """
-    from distributed import LocalCluster
     from distributed.security import Security
+
+    from springfem.runs._nodes import Cluster
 
     have_bokeh = importlib.util.find_spec("bokeh") is not None
     if dashboard and not have_bokeh:
         warnings.warn("the Dask dashboard needs bokeh (pip install bokeh): running without it",
                       RuntimeWarning, stacklevel=3)
     serve = bool(dashboard and have_bokeh)
-    # without the dashboard the scheduler still serves /health and /metrics: on a free
-    # loopback port, so that it never clashes with another cluster's 8787
+    # without the dashboard no process of the cluster serves HTTP (springfem.runs._nodes);
+    # with it the scheduler does, on a free loopback port (never another cluster's 8787)
     # silence_logs: on a loaded machine a worker can outlive the scheduler by a heartbeat
     # while the cluster stops, and distributed logs that as an ERROR with a traceback; task
     # failures reach the caller through their futures, not the logs
     options = dict(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                    dashboard_address="127.0.0.1:0", security=Security.temporary(),
-                   scheduler_kwargs={"dashboard": serve}, silence_logs=logging.CRITICAL)
+                   scheduler_kwargs={"dashboard": serve}, serve_http=serve,
+                   silence_logs=logging.CRITICAL)
     main_thread = threading.current_thread() is threading.main_thread()
     old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main_thread else None
     try:
         _quiet_resource_tracker()  # SIGINT ignored: the tracker inherits that too
-        cluster = LocalCluster(**options)
+        cluster = Cluster(**options)
     finally:
         if main_thread:
             signal.signal(signal.SIGINT, old)

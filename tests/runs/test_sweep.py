@@ -138,10 +138,75 @@ def test_local_cluster_speaks_tls_and_serves_no_dashboard(cluster):
         with pytest.raises(Exception):  # noqa: B017 - TypeError (no TLS context), OSError
             Client(target, timeout=2).submit(sum, [1, 2]).result(timeout=5)
     assert cluster.dashboard_link is None
-    port = cluster.cluster.scheduler.http_server.port
-    assert port != 8787
-    with pytest.raises(urllib.error.HTTPError, match="404"):
-        urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=5)
+    assert "dashboard" not in cluster.client.scheduler_info()["services"]
+    for port in _listening_ports():  # no page of any Dask server answers plain HTTP
+        with pytest.raises((urllib.error.URLError, OSError)):
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/json/identity.json", timeout=5)
+
+
+def _listening_ports():
+    """TCP ports this process and its children (the local cluster's workers) listen on."""
+    import psutil  # a dependency of distributed
+
+    me = psutil.Process()
+    return sorted({c.laddr.port for p in [me, *me.children(recursive=True)]
+                   for c in p.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN})
+
+
+def _tls_handshake(port, context):
+    """Complete a TLS handshake with 127.0.0.1:port and read from it; OSError if refused."""
+    import socket
+
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as raw:
+        with context.wrap_socket(raw, server_hostname="127.0.0.1") as tls:
+            tls.settimeout(0.5)
+            try:
+                tls.recv(1)  # TLS 1.3: a server refusing the client's certificate says so here
+            except TimeoutError:
+                pass  # a Dask server waits for the client to speak first
+            return tls.version()
+
+
+def test_every_port_of_a_local_cluster_is_tls_with_its_credentials(cluster):
+    """While a task runs, every TCP port the cluster's processes listen on (scheduler,
+    nannies, workers: no HTTP server) completes a TLS handshake with the sweep's own
+    credentials only."""
+    import ssl
+    import time
+
+    future = cluster.submit(time.sleep, 1.0)  # during a sweep
+    ports = _listening_ports()
+    assert len(ports) >= 1 + 2 * 2  # the scheduler, and per worker its nanny and itself
+    mine = cluster.cluster.security.get_connection_args("client")["ssl_context"]
+    stranger = ssl.create_default_context()
+    stranger.check_hostname, stranger.verify_mode = False, ssl.CERT_NONE
+    for port in ports:
+        assert _tls_handshake(port, mine).startswith("TLS"), port
+        with pytest.raises(OSError):  # no client certificate of the sweep: refused
+            _tls_handshake(port, stranger)
+    future.result()
+
+
+def test_the_scheduler_serves_http_only_for_the_dashboard():
+    """``serve_http`` (``--dashboard``) brings the scheduler's HTTP server back; without it
+    there is none."""
+    import asyncio
+    import urllib.request
+
+    from springfem.runs._nodes import Scheduler
+
+    async def start(serve):
+        async with Scheduler(serve_http=serve, host="127.0.0.1", port=0,
+                             dashboard_address="127.0.0.1:0", dashboard=False) as s:
+            if not serve:
+                return getattr(s, "http_server", None), s.services
+            url = f"http://127.0.0.1:{s.http_server.port}/health"
+            return await asyncio.to_thread(lambda: urllib.request.urlopen(url, timeout=5)
+                                           .read()), s.services
+
+    assert asyncio.run(start(False)) == (None, {})
+    body, services = asyncio.run(start(True))
+    assert body == b"ok" and "dashboard" in services
 
 
 def test_local_workers_ignore_ctrl_c(cluster):
