@@ -157,6 +157,8 @@ def _cmd_run(args):
         else:
             sys.stdout.write(dumps_scene(scene))
         return EXIT_OK
+    if args.fresh and args.results is None:
+        warning("--fresh applies to --results DIR only (ignored)")
     runner = (run_scene if args.results is None
               else stored_run(args.results, args.scene, fresh=args.fresh))
     result, status = _run(scene, args.out, args.quiet, args.json, runner)
