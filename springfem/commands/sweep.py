@@ -41,8 +41,10 @@ def add_parser(subparsers):
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="worker processes of the local cluster (default: one per core)")
     p.add_argument("--dashboard", action="store_true",
-                   help="serve the Dask dashboard of the local cluster (off by default; its "
-                        "address is printed)")
+                   help="serve the Dask dashboard of the local cluster (off by default: then "
+                        "no process of the cluster serves HTTP); plain HTTP on a loopback "
+                        "port, readable by every local user and process; its address is "
+                        "printed")
     p.add_argument("--timeout", type=float, default=None, metavar="SECONDS",
                    help="how long to wait for the scheduler (default 5)")
     p.add_argument("--out", metavar="DIR", default=None,
@@ -53,6 +55,9 @@ def add_parser(subparsers):
     p.add_argument("--max-tasks", metavar="N", type=int, default=sw.MAX_TASKS,
                    help=f"the most tasks the sweep may have (default {sw.MAX_TASKS}): more "
                         "combinations of --param values are refused before any is planned")
+    p.add_argument("--fresh", action="store_true",
+                   help="discard what the results directory holds (records, task files, "
+                        "checkpoints) and start it again, e.g. after its inputs changed")
     p.add_argument("--quiet", "-q", action="store_true", help="no line per finished task")
     return p
 
@@ -82,7 +87,8 @@ def main(args):
     try:
         limit = None if args.max_memory is None else args.max_memory * 1e9
         prepared = sw.prepare(args.scene, _params(args.param), out,  # before a cluster starts
-                              max_memory=limit, max_tasks=args.max_tasks)
+                              max_memory=limit, max_tasks=args.max_tasks,
+                              fresh=args.fresh)
         for where, why in prepared["quarantined"]:
             warning(f"damaged record ({why}) moved to {where}; its task runs again")
         if args.scheduler != "none" and prepared["todo"]:

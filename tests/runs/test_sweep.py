@@ -139,10 +139,75 @@ def test_local_cluster_speaks_tls_and_serves_no_dashboard(cluster):
         with pytest.raises(Exception):  # noqa: B017 - TypeError (no TLS context), OSError
             Client(target, timeout=2).submit(sum, [1, 2]).result(timeout=5)
     assert cluster.dashboard_link is None
-    port = cluster.cluster.scheduler.http_server.port
-    assert port != 8787
-    with pytest.raises(urllib.error.HTTPError, match="404"):
-        urllib.request.urlopen(f"http://127.0.0.1:{port}/status", timeout=5)
+    assert "dashboard" not in cluster.client.scheduler_info()["services"]
+    for port in _listening_ports():  # no page of any Dask server answers plain HTTP
+        with pytest.raises((urllib.error.URLError, OSError)):
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/json/identity.json", timeout=5)
+
+
+def _listening_ports():
+    """TCP ports this process and its children (the local cluster's workers) listen on."""
+    import psutil  # a dependency of distributed
+
+    me = psutil.Process()
+    return sorted({c.laddr.port for p in [me, *me.children(recursive=True)]
+                   for c in p.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN})
+
+
+def _tls_handshake(port, context):
+    """Complete a TLS handshake with 127.0.0.1:port and read from it; OSError if refused."""
+    import socket
+
+    with socket.create_connection(("127.0.0.1", port), timeout=5) as raw:
+        with context.wrap_socket(raw, server_hostname="127.0.0.1") as tls:
+            tls.settimeout(0.5)
+            try:
+                tls.recv(1)  # TLS 1.3: a server refusing the client's certificate says so here
+            except TimeoutError:
+                pass  # a Dask server waits for the client to speak first
+            return tls.version()
+
+
+def test_every_port_of_a_local_cluster_is_tls_with_its_credentials(cluster):
+    """While a task runs, every TCP port the cluster's processes listen on (scheduler,
+    nannies, workers: no HTTP server) completes a TLS handshake with the sweep's own
+    credentials only."""
+    import ssl
+    import time
+
+    future = cluster.submit(time.sleep, 1.0)  # during a sweep
+    ports = _listening_ports()
+    assert len(ports) >= 1 + 2 * 2  # the scheduler, and per worker its nanny and itself
+    mine = cluster.cluster.security.get_connection_args("client")["ssl_context"]
+    stranger = ssl.create_default_context()
+    stranger.check_hostname, stranger.verify_mode = False, ssl.CERT_NONE
+    for port in ports:
+        assert _tls_handshake(port, mine).startswith("TLS"), port
+        with pytest.raises(OSError):  # no client certificate of the sweep: refused
+            _tls_handshake(port, stranger)
+    future.result()
+
+
+def test_the_scheduler_serves_http_only_for_the_dashboard():
+    """``serve_http`` (``--dashboard``) brings the scheduler's HTTP server back; without it
+    there is none."""
+    import asyncio
+    import urllib.request
+
+    from springfem.runs._nodes import Scheduler
+
+    async def start(serve):
+        async with Scheduler(serve_http=serve, host="127.0.0.1", port=0,
+                             dashboard_address="127.0.0.1:0", dashboard=False) as s:
+            if not serve:
+                return getattr(s, "http_server", None), s.services
+            url = f"http://127.0.0.1:{s.http_server.port}/health"
+            return await asyncio.to_thread(lambda: urllib.request.urlopen(url, timeout=5)
+                                           .read()), s.services
+
+    assert asyncio.run(start(False)) == (None, {})
+    body, services = asyncio.run(start(True))
+    assert body == b"ok" and "dashboard" in services
 
 
 def test_local_workers_ignore_ctrl_c(cluster):
@@ -200,6 +265,40 @@ def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
             break
         time.sleep(0.2)
     assert left.stdout.split() == []
+
+
+@pytest.mark.slow
+def test_kill_9_of_a_local_sweep_prints_no_leaked_semaphore_warning(tmp_path):
+    """SIGKILL to the sweep's own process while its 2 workers run tasks: what is left of the
+    cluster (workers, multiprocessing's resource tracker) ends without a word on stderr."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    path = tmp_path / "slow.toml"
+    path.write_text(dumps_toml({"lattice": {"type": "random", "size": 5},
+                                "energy": {"bending": "paper"},
+                                "protocol": {"type": "hysteresis", "amplitude": 0.5,
+                                             "step": 0.25, "cycles": 2}}))
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    proc = subprocess.Popen([sys.executable, "-m", "springfem", "sweep", str(path), "--param",
+                             "start.seed=0:8", "--workers", "2", "--out", str(tmp_path / "r"),
+                             "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=env, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 120  # a hang guard, not a timing claim
+        while not any((tmp_path / "r").glob("checkpoints/*/step-*.npz")):  # tasks are running
+            assert proc.poll() is None and time.monotonic() < deadline
+            time.sleep(0.2)
+        proc.kill()
+        _, err = proc.communicate(timeout=120)  # EOF: every process holding stderr ended
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == -signal.SIGKILL
+    assert "leaked" not in err and "Traceback" not in err, err
 
 
 @pytest.mark.slow
