@@ -15,9 +15,10 @@ realisation is integrated twice from the same start:
 A run *ends in the reference's minimum* when the rmsd of the two end points after the best
 rigid alignment (:func:`springfem.analysis.geometry.kabsch`) is below ``1e-6`` a. Per ensemble and
 tolerance the table gives that fraction, the largest rmsd, and the cost (factorisations,
-flow steps, Newton iterations, seconds). Tolerances are tried from loose to tight; an
-ensemble stops at the first tolerance at which every realisation ends in the reference's
-minimum (the tighter ones cost more and the default is the cheapest that passes everywhere).
+flow steps, rejected steps, Newton iterations, CPU seconds). Tolerances are tried from loose
+to tight; with the schemes of :data:`STOP_EARLY` an ensemble stops at the first tolerance at
+which every realisation ends in the reference's minimum (the tighter ones cost more and the
+default is the cheapest that passes everywhere).
 
 Ensembles (30 realisations each, seeds 0..29; ``--quick``: 4):
 
@@ -68,8 +69,15 @@ ENSEMBLES = {
     "random shaped paper": ("random", "paper", "shaped"),
     "puckered flat paper": ("puckered", "paper", "flat"),
 }
+#: Ensembles without isolated minima (a continuum of zero-energy states): their end point
+#: drifts along the valley with the integration error, so they do not choose a default.
+FLOPPY = ("random flat",)
 #: Step-error tolerances of the flow per scheme, loose to tight (units of a).
-TOLERANCES = {"rodas4": (1e-2, 1e-3, 1e-4, 1e-5), "euler": (1e-3, 1e-4, 1e-5, 1e-6)}
+TOLERANCES = {"rodas4": (1e-2, 1e-3, 1e-4), "euler": (1e-3, 1e-4, 1e-5, 1e-6)}
+#: Schemes whose ladder stops at the first tolerance at which every realisation of an
+#: ensemble ends in the reference's minimum (the tighter ones cost several times more);
+#: the others run every tolerance of theirs, so the default is measured, not inferred.
+STOP_EARLY = ("euler",)
 #: The scheme benchmarked when none is named.
 DEFAULT_SCHEME = "rodas4"
 #: Same minimum: aligned rmsd below this (units of a).
@@ -228,9 +236,11 @@ def _summary(rows):
 
 
 def chosen_tol(summary, scheme=None):
-    """The loosest tolerance at which every realisation of every ensemble ends in the
-    reference's minimum, or None: per ensemble the first (loosest) tolerance that passes,
-    then the tightest of those. With ``scheme``, only that scheme's rows count."""
+    """The loosest tolerance at which every realisation of every ensemble with isolated
+    minima (not in :data:`FLOPPY`) ends in the reference's minimum, or None: per ensemble
+    the first (loosest) tolerance that passes, then the tightest of those. With
+    ``scheme``, only that scheme's rows count."""
+    summary = [s for s in summary if s["ensemble"] not in FLOPPY]
     if scheme is not None:
         summary = [s for s in summary if s.get("scheme", DEFAULT_SCHEME) == scheme]
     first = {}
@@ -250,8 +260,9 @@ def _markdown(argv, summary, refs, elapsed, where, tols):
              "Jacobian) until the gradient max-norm is below 1e-10 k a, polished by Newton to "
              "1e-12 k a, and by `method = \"flow\"` with each `scheme` at each `tol`, its end "
              f"polished the same way. Same minimum: rmsd after rigid alignment below {SAME:g} "
-             "a. Tolerances go from loose to tight and an ensemble stops at the first at which "
-             "all of its realisations end in the reference's minimum. Costs are means per run "
+             "a. Tolerances go from loose to tight; with `euler` an ensemble stops at the first at "
+             "which all of its realisations end in the reference's minimum. Costs are means per "
+             "run "
              "(flow only, polish excluded; seconds of CPU).", "",
              "| ensemble | scheme | tol | n | in reference minimum | largest rmsd (a) "
              "| factorisations | flow steps | rejected | iterations | seconds |",
@@ -271,7 +282,8 @@ def _markdown(argv, summary, refs, elapsed, where, tols):
     lines += [""]
     for scheme, tol in tols.items():
         lines.append(f"Cheapest tolerance of `{scheme}` at which every realisation of every "
-                     "ensemble ends in the reference's minimum: "
+                     "ensemble with isolated minima (all but "
+                     f"{', '.join(repr(f) for f in FLOPPY)}) ends in the reference's minimum: "
                      f"{'none of those tried' if tol is None else f'{tol:g}'}.")
     return "\n".join(lines) + "\n"
 
@@ -282,7 +294,8 @@ def run(args):
             + ([f"--jobs {args.jobs}"] if args.jobs != 1 else [])
             + ([f"--only {args.only!r}"] if args.only else [])
             + ([f"--schemes {args.schemes}"] if args.schemes != ",".join(TOLERANCES) else [])
-            + ([f"--tols {args.tols}"] if args.tols else []))
+            + ([f"--tols {args.tols}"] if args.tols else [])
+            + (["--refs DIR"] if args.refs else []))
     schemes = [x.strip() for x in args.schemes.split(",") if x.strip()]
     unknown = [x for x in schemes if x not in TOLERANCES]
     if unknown:
@@ -323,7 +336,7 @@ def run(args):
                           f"max rmsd {max(r['rmsd'] for r in g):.2g}, "
                           f"{np.mean([r['nfactor'] for r in g]):.0f} factorisations, "
                           f"{time.perf_counter() - t0:.0f} s", flush=True)
-                    if all(r["same"] for r in g):
+                    if scheme in STOP_EARLY and all(r["same"] for r in g):
                         break
             refs[name] = list(cached.values())
     if executor is not None:

@@ -361,9 +361,10 @@ class _MaxiterView(Mapping):
         return repr(dict(self))
 
 
-#: Default iteration limits per method. The flow's steps grow as tol^(-1/2): at its default
-#: tol = 1e-5 the example examples/shape-puckered.toml (a 7 x 7 puckered sheet relaxed flat,
-#: then on the 3 pi / 2 cylinder) takes 2850 flow steps and Newton iterations in all.
+#: Default iteration limits per method. With its defaults the flow takes 259 steps and
+#: Newton iterations in all on examples/shape-puckered.toml (a 7 x 7 puckered sheet relaxed
+#: flat, then on the 3 pi / 2 cylinder); with ``scheme = "euler"``, whose steps grow as
+#: tol^(-1/2), 2850.
 MAXITER = _MaxiterView()
 
 register(Method(

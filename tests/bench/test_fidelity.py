@@ -60,6 +60,8 @@ def test_chosen_tol_is_the_loosest_that_passes_everywhere():
             {"ensemble": "b", "tol": 1e-4, "count": 3, "same": 3}]
     assert F.chosen_tol(rows) == 1e-4
     assert F.chosen_tol(rows[:2]) is None
+    floppy = [{"ensemble": F.FLOPPY[0], "tol": 1e-3, "count": 3, "same": 0}]
+    assert F.chosen_tol(rows + floppy) == 1e-4  # no isolated minimum: no say
     other = [dict(r, scheme="euler", same=0) for r in rows]
     assert F.chosen_tol(rows + other, DEFAULT_SCHEME) == 1e-4
     assert F.chosen_tol(rows + other, "euler") is None

@@ -26,7 +26,7 @@ DISK_SCENE = ROOT / "examples" / "relax-mesh-disk.toml"
 NEWTON = {"method": "newton", "gtol": 3e-9, "maxiter": 321, "backend": "scipy", "radius": 0.7,
           "subproblem": "exact"}
 FLOW = {"method": "flow", "gtol": 2e-9, "maxiter": 4321, "backend": "scipy", "tol": 2e-5,
-        "subproblem": "exact", "steps": "direct"}
+        "scheme": "euler", "subproblem": "exact", "steps": "direct"}
 SHEET = {"type": "puckered", "rows": 5, "cols": 5}
 PAPER = {"bending": "paper"}
 
