@@ -6,10 +6,10 @@ For each scene, every applicable solver/backend (newton -- lagged-preconditioner
 -- and flow with cholmod, krylov and scipy (small sheets only); newton-exact, Newton with
 the exact subproblem; flow-direct, the flow with a factorisation per step; plbfgs; lbfgs;
 fire) relaxes the same start. Along the run a callback records the wall time and a copy of
-the positions (all iterations at first, then on a geometric grid in time so that memory
-stays bounded); the errors are computed after the run, and the time spent inside the
-callback is subtracted from the clock, so measuring does not inflate the timed cost. Per
-sample:
+the positions (all iterations at first, then on a geometric grid of iterations so that
+memory stays bounded: which iterations are sampled does not depend on the machine's speed
+or load); the errors are computed after the run, and the time spent inside the callback is
+subtracted from the clock, so measuring does not inflate the timed cost. Per sample:
 
 - ``energy_error``: E - E*,
 - ``position_error``: ||x - x*|| / sqrt(N) after the best rigid alignment (Kabsch),
@@ -197,14 +197,16 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
         ``status``, ``result`` and ``recorder`` (the run, reused as the newton-exact/cholmod
         curve: the same computation), and ``floor``: the aligned rms distance between x* and
         x* perturbed by ``perturb`` a and polished the same way (what round-off leaves
-        undetermined in x*; NaN when x* did not converge).
+        undetermined in x*; NaN when x* did not converge), with ``floor_energy`` (the
+        polished point's energy difference to x*) and ``floor_grad_norm`` (its gradient
+        max-norm).
     """
     rec = Recorder(budget, patience=4, callback=callback)
     res, t = _relax_run(model, cons, x0, reference_run(), rec, 1e-14)
     x = np.asarray(res.x, dtype=float)
     converged = ((res.status == 0 or (rec.at_floor and res.grad_norm <= 1e-11))
                  and not rec.over_budget)
-    floor = floor_energy = np.nan
+    floor = floor_energy = floor_grad = np.nan
     if converged:
         rng = np.random.default_rng(seed)
         x_pert = x + perturb * model.lattice.a * rng.standard_normal(x.shape)
@@ -214,9 +216,11 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
                          gtol=1e-14, callback=Recorder(budget, patience=4), subproblem="exact")
         floor = aligned_rms(polished.x, x) if cons is None else rms(polished.x, x)
         floor_energy = abs(float(polished.energy) - float(res.energy))
+        floor_grad = float(polished.grad_norm)
     return {"x": x, "energy": float(res.energy), "grad_norm": float(res.grad_norm),
             "converged": bool(converged), "time_s": t, "status": int(res.status),
             "nit": int(res.nit), "floor": float(floor), "floor_energy": float(floor_energy),
+            "floor_grad_norm": floor_grad,
             "result": res, "recorder": rec}
 
 

@@ -1,13 +1,14 @@
 """Recording a relaxation for a work-precision diagram, and measuring it afterwards.
 
-:class:`Recorder` is a ``relax`` callback that samples (time, iteration, E, |g|, x) without
-skewing the clock; :func:`measure` turns its samples into errors against a minimum, and
+:class:`Recorder` is a ``relax`` callback that samples (time, iteration, E, |g|, x) on a grid
+of iterations, without skewing the clock; :func:`measure` turns its samples into errors against a minimum, and
 :func:`time_to` reads the time at which an error first reaches a target. Used by
 :mod:`springfem.bench.precision` (which re-exports them).
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -27,8 +28,8 @@ class Recorder:
     first : int
         Calls recorded unconditionally at the start.
     ratio : float
-        Afterwards a sample is kept when the clock has grown by this factor since the last
-        kept one (and the last call is always kept as well, see :meth:`samples`).
+        Afterwards a sample is kept when the number of calls has grown by this factor since
+        the last kept one (and the last call is always kept as well, see :meth:`samples`).
     max_bytes : float
         Memory for stored positions; when full, every other sample is dropped and ``ratio``
         squared.
@@ -40,8 +41,10 @@ class Recorder:
 
     Notes
     -----
-    ``time_s`` of a sample is the wall time since :meth:`start` minus the time spent inside
-    this callback, so copying positions does not count against the solver.
+    Which calls are kept depends on the call count only, never on the clock: the same run
+    gives the same samples on a fast, a slow or a busy machine. ``time_s`` of a sample is the
+    wall time since :meth:`start` minus the time spent inside this callback, so copying
+    positions does not count against the solver; only the budget reads the clock.
     """
 
     def __init__(self, budget, first=40, ratio=1.05, max_bytes=1.5e9, patience=None,
@@ -54,7 +57,7 @@ class Recorder:
     def start(self):
         """Reset and start the clock."""
         self.rows, self.xs = [], []
-        self.calls, self.overhead, self._next = 0, 0.0, 0.0
+        self.calls, self.overhead, self._next = 0, 0.0, 0
         self._last, self._best, self._since_best = None, np.inf, 0
         self.over_budget = self.at_floor = False
         self.t0 = time.perf_counter()
@@ -69,9 +72,9 @@ class Recorder:
         self.calls += 1
         gn = float(res.grad_norm)
         row = (t, int(self.calls), float(res.energy), gn)
-        if self.calls <= self.first or t >= self._next:
+        if self.calls <= self.first or self.calls >= self._next:
             self._keep(row, res.x)
-            self._next = t * self.ratio
+            self._next = max(self.calls + 1, math.ceil(self.calls * self.ratio - 1e-9))
             self._last = None
         else:
             self._last = (row, res.x)  # a fresh array per call: keeping a reference is free
