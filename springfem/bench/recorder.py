@@ -1,9 +1,9 @@
 """Recording a relaxation for a work-precision diagram, and measuring it afterwards.
 
 :class:`Recorder` is a ``relax`` callback that samples (time, iteration, E, |g|, x) on a grid
-of iterations, without skewing the clock; :func:`measure` turns its samples into errors against a minimum, and
-:func:`time_to` reads the time at which an error first reaches a target. Used by
-:mod:`springfem.bench.precision` (which re-exports them).
+of iterations, without skewing the clock; :func:`measure` turns its samples into errors
+against a minimum, and :func:`time_to` reads the time at which an error first reaches a
+target. Used by :mod:`springfem.bench.precision` (which re-exports them).
 """
 
 from __future__ import annotations
