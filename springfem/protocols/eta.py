@@ -167,7 +167,9 @@ def align_to_arc(points2d, R, angle, *, distance="nearest", fit="least-squares",
     (:func:`~springfem.protocols.goals.goal_profile`), the same onto the reversed arc (profile
     in the reverse orientation), and both of these rotated by pi about the arc's centroid.
     Each start is refined by ``scipy.optimize.least_squares`` over (rotation angle, ty, tz), the
-    rotation about the start's centroid; the lowest cost wins (first start on ties). The sum fit
+    rotation about the start's centroid, in units of R (every tolerance is relative: the
+    alignment does not depend on the unit of length); the lowest cost wins (first start on
+    ties). The sum fit
     starts from every least-squares result (the best one included, so its ``sum Z_i`` is
     never larger than the least-squares fit's) and minimises ``sum Z_i`` by Nelder-Mead,
     restarted from its own result (``sum Z_i`` has kinks where some ``Z_i = 0``).
@@ -203,10 +205,19 @@ def align_to_arc(points2d, R, angle, *, distance="nearest", fit="least-squares",
     """
     _check_eta_options(distance, fit)
     p = as_points(points2d, 2)
-    arc = goal_profile(len(p), R, angle)
-    goal = arc if goal is None else as_points(goal, 2)
-    if goal.shape != p.shape:
+    goal = None if goal is None else as_points(goal, 2)
+    if goal is not None and goal.shape != p.shape:
         raise ValueError(f"goal must have shape {p.shape}, got {goal.shape}")
+    moved, Z = _align_unit_arc(p / R, angle, None if goal is None else goal / R, distance, fit)
+    return R * moved, R * Z
+
+
+def _align_unit_arc(p, angle, goal, distance, fit):
+    """:func:`align_to_arc` in units of the radius: the arc of radius 1, so that every
+    tolerance is relative to R and the fit does not depend on the unit of length."""
+    R = 1.0
+    arc = goal_profile(len(p), R, angle)
+    goal = arc if goal is None else goal
     gc = arc.mean(axis=0)
 
     def residual(moved):
@@ -352,7 +363,8 @@ def align_to_surface(x, foot, x_goal):
     Kabsch motion of ``x`` onto ``x_goal`` (node i onto goal node i), and that motion followed
     by a turn by pi about the x and about the y axis and by pi / 2 about the z axis through
     the centroid of ``x_goal`` (a sheet curved the wrong way; the opposite saddle). The lowest
-    cost wins (first start on ties). Deterministic.
+    cost wins (first start on ties). Computed in units of the rms distance of ``x_goal``
+    from its centroid, so that it does not depend on the unit of length. Deterministic.
 
     Parameters
     ----------
@@ -372,6 +384,16 @@ def align_to_surface(x, foot, x_goal):
     """
     x, x_goal = as_points(x), as_points(x_goal)
     gc = x_goal.mean(axis=0)
+    # in units of the goal's extent, so that rotations and translations weigh alike and
+    # the fit does not depend on the unit of length
+    L = float(np.sqrt(np.mean(np.sum((x_goal - gc) ** 2, axis=1)))) or 1.0
+    aligned = _align_to_surface_unit(x / L, lambda p: foot(L * p) / L, x_goal / L)
+    return L * aligned, np.linalg.norm(L * aligned - foot(L * aligned), axis=1)
+
+
+def _align_to_surface_unit(x, foot, x_goal):
+    """:func:`align_to_surface` of points in units of the goal's extent: the moved points."""
+    gc = x_goal.mean(axis=0)
     base = align(x, x_goal)
     turns = [np.eye(3), _rotvec_matrix([np.pi, 0, 0]), _rotvec_matrix([0, np.pi, 0]),
              _rotvec_matrix([0, 0, np.pi / 2])]
@@ -381,7 +403,7 @@ def align_to_surface(x, foot, x_goal):
         cost = float(np.sum((p - foot(p)) ** 2))
         if cost < best_cost:
             best, best_cost = p, cost
-    return best, np.linalg.norm(best - foot(best), axis=1)
+    return best
 
 
 def surface_eta(x_shaped, x_flat, foot, x_goal):
