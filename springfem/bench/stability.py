@@ -4,7 +4,10 @@ Every case builds a model and a start, then relaxes it with every
 applicable run (``newton`` and ``flow`` on the ``cholmod``, ``krylov`` and ``scipy``
 backends). A run's outcome is one of
 
-- ``converged``: no NaN/Inf anywhere, gradient max-norm <= gtol;
+- ``converged``: no NaN/Inf anywhere, gradient max-norm <= gtol, at a minimum (no
+  negative Hessian eigenvalue);
+- ``saddle``: converged by its gtol at a point with negative Hessian eigenvalues, in a case
+  whose tolerance is loose on purpose (elsewhere that is a ``BUG``);
 - ``not converged``: ``converged=False`` with the solver's message (a loud failure);
 - ``ValueError``: rejected input, with the message;
 - ``other minimum``: converged to a minimum (no negative eigenvalue) other than the
@@ -18,7 +21,8 @@ unknowns, else ``eigsh``): lowest and largest eigenvalue, the lowest one above t
 cluster (rigid and floppy modes) and their ratio, the condition estimate. Eigenvalues below
 minus the zero tolerance make a converged run a saddle.
 
-Each case's verdict: ``ok`` (every run converged and they agree), ``minima differ`` (all
+Each case's verdict: ``ok`` (every run converged to a minimum and they agree), ``saddle``
+(some runs of a loose case stopped at a saddle: never ``ok``), ``minima differ`` (all
 converged to minima, not all the same), ``loud`` (some runs failed
 loudly, the converged ones agree), ``rejected`` (ValueError as expected), ``FAIL``, or
 ``KNOWN`` (a failure whose cause is inside the solvers, described in the case's note).
@@ -141,12 +145,12 @@ def run_one(setup, method, backend, cap, loose=False):
         row.update(outcome="BUG: NaN/Inf in the result", note=res.message)
         return row, None
     row.update(spectrum(setup.model, res.x))
-    if res.converged:
-        row.update(outcome="converged",
-                   note=f"{row['n_neg']} negative eigenvalues (loose gtol)" if row["n_neg"] else "")
-        if row["n_neg"] and not loose:
-            row.update(outcome="BUG: saddle reported converged",
-                       note=f"{row['n_neg']} negative Hessian eigenvalues")
+    if res.converged and not row["n_neg"]:
+        row.update(outcome="converged", note="")
+    elif res.converged:
+        row.update(outcome="saddle" if loose else "BUG: saddle reported converged",
+                   note=f"{row['n_neg']} negative Hessian eigenvalue"
+                        + ("s" if row["n_neg"] != 1 else "") + (" (loose gtol)" if loose else ""))
     else:
         capped = " (wall-time cap)" if res.status == 3 else ""
         row.update(outcome="not converged", note=f"{res.message}{capped}")
@@ -154,23 +158,31 @@ def run_one(setup, method, backend, cap, loose=False):
 
 
 def _judge_agreement(setup, rows, results, loose):
-    """Fill each converged row's ``agree`` (aligned distance / a to its reference, the first
-    converged run of its method, or the invariance reference) and flag disagreements."""
+    """Fill each compared row's ``agree`` (aligned distance / a to its reference: the first
+    converged run of its method, or the invariance reference) and flag disagreements.
+
+    A run that stopped at a saddle (loose cases) is measured, never taken as the reference:
+    its distance is to the first run of its method that reached a minimum.
+    """
+    compared = ("converged", "not converged") if setup.compare_all else ("converged",)
+    measured = [(row, res) for row, res in zip(rows, results)
+                if res is not None and row["outcome"] in compared + ("saddle",)
+                and "wall-time cap" not in row["note"]]  # a capped run stopped mid-way
     first = {}
-    labels = None
-    for row, res in zip(rows, results):
-        compared = ("converged", "not converged") if setup.compare_all else ("converged",)
-        if res is None or row["outcome"] not in compared or "wall-time cap" in row["note"]:
-            continue  # a capped run stopped mid-way: its distance means nothing
-        labels = _components(setup.model.lattice) if labels is None else labels
-        method = row["run"].split("/")[0]
+    for row, res in measured:
+        if row["outcome"] != "saddle":
+            first.setdefault(row["run"].split("/")[0], (row["run"], res.x))
+    labels = _components(setup.model.lattice) if measured else None
+    for row, res in measured:
+        reference = first.get(row["run"].split("/")[0])
         if setup.reference is not None:
             d = _distance(setup.transform(res.x), setup.reference(row["run"]), 1.0, labels)
-        elif method not in first:
-            first[method] = res.x
+        elif reference is None:
+            continue  # only saddles: nothing to measure against
+        elif reference[0] == row["run"]:
             d = 0.0
         else:
-            d = _distance(res.x, first[method], setup.scale, labels)
+            d = _distance(res.x, reference[1], setup.scale, labels)
         row["agree"] = d
         what = "the invariance reference" if setup.reference is not None else \
             "the first converged run"
@@ -224,7 +236,7 @@ def run_case(case, quick=True, runs=None, cap=60.0):
 
 
 def _verdict(case, rows):
-    problems, known = [], []
+    problems, known, saddles = [], [], []
     if case.expect == "reject":
         for row in rows:
             if row["outcome"] != "ValueError" or not re.search(case.match, row["note"]):
@@ -236,15 +248,23 @@ def _verdict(case, rows):
                 problems.append(f"{row['run']}: {row['outcome']} ({row['note']})")
             if row["outcome"] == "other minimum":
                 known.append(f"{row['run']} ends in another minimum, {row['agree']:.2g} a away")
+            if row["outcome"] == "saddle":
+                away = "" if row["agree"] == "" else f", {row['agree']:.2g} a from a minimum"
+                plural = "s" if row["n_neg"] != 1 else ""
+                saddles.append(f"{row['run']} ends at a saddle ({row['n_neg']} negative "
+                               f"eigenvalue{plural}{away})")
             if case.match and not any(re.search(case.match, w) for w in row["warnings"]):
                 problems.append(f"{row['run']}: no warning matching {case.match!r}")
     if problems:
         return ("KNOWN: " if case.known else "FAIL: ") + "; ".join(problems[:3])
+    if saddles:
+        return "saddle: " + "; ".join(saddles + known)
     if known:
         return "minima differ: " + "; ".join(known[:3]) + ("; ..." if len(known) > 3 else "")
     if case.expect == "reject":
         return "rejected"
-    return "ok" if all(r["outcome"] == "converged" for r in rows) else "loud"
+    at_minima = all(r["outcome"] == "converged" and not r.get("n_neg") for r in rows)
+    return "ok" if at_minima else "loud"
 
 
 # --------------------------------------------------------------------------------------
@@ -284,8 +304,10 @@ def _markdown(argv, verdicts, table, quick, elapsed):
         "end point (units of k); `lam_soft` is the lowest above the zero cluster (rigid and "
         "floppy modes, `n_zero` of them), `cond` = lam_max / lam_soft, `n_neg` the number "
         "below the zero tolerance.", "",
-        "Verdicts: ok (all converged and agree), minima differ (all converged to minima, "
-        "not all the same one: see below), loud (some runs stopped with converged=False and "
+        "Verdicts: ok (all converged to minima and agree), saddle (a run of a case with a "
+        "loose tolerance on purpose stopped at a saddle: negative eigenvalues; never ok), "
+        "minima differ (all converged to minima, not all the same one: see below), loud "
+        "(some runs stopped with converged=False and "
         "a message, no NaN, converged ones agree), rejected (ValueError as expected), FAIL, "
         "KNOWN (a failure inside the solvers, see the notes).", "",
         "## Cases", "", "| case | group | verdict |", "|---|---|---|"]

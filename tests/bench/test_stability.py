@@ -119,6 +119,45 @@ def test_exactly_flat_start_leaves_the_saddle():
     assert rows[0]["n_neg"] == 0, rows[0]["note"]
 
 
+def _flat_saddle(loose):
+    """A case whose runs all report convergence at a saddle: the random sheet relaxed within
+    its plane (compressed bars, free to buckle: negative Hessian eigenvalues)."""
+    def build(quick):
+        lat = C.sheet(quick)
+        model = springfem.Model(lat, bending="paper")
+        planes = springfem.Constraints(planes={i: [0, 0, 1] for i in range(lat.n_nodes)})
+        return C.Setup(model, springfem.relax(model, lat.points.copy(), constraints=planes).x)
+    return C.Case("flat saddle", "test", build, quick=True, loose=loose)
+
+
+def test_a_run_that_stops_at_a_saddle_is_never_ok(monkeypatch):
+    def stop_at_the_start(model, x0, **kw):  # what a run that meets its gtol there returns
+        return springfem.solvers.result.RelaxResult(
+            x=x0, energy=model.energy(x0), grad_norm=0.0, nit=0, converged=True, status=0,
+            message="converged")
+
+    monkeypatch.setattr(S.springfem, "relax", stop_at_the_start)
+    verdict, rows = S.run_case(_flat_saddle(loose=True), runs=DIRECT, cap=60.0)
+    assert all(r["n_neg"] > 0 and r["outcome"] == "saddle" for r in rows), rows
+    assert verdict.startswith("saddle: ") and all(r["run"] in verdict for r in rows)
+    # with a tolerance that is not loose on purpose, a saddle reported converged is a bug
+    verdict, rows = S.run_case(_flat_saddle(loose=False), runs=DIRECT, cap=60.0)
+    assert verdict.startswith("FAIL: ") and "saddle reported converged" in verdict
+
+
+def test_loose_default_gtol_case_shows_its_saddles(tmp_path):
+    assert cli.main(["bench", "stability", "--quick", "--only", "a = 1e-6, default gtol",
+                     "--out", str(tmp_path)]) == 0
+    with open(tmp_path / "stability.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert rows and all((int(r["n_neg"]) > 0) == (r["outcome"] == "saddle") for r in rows)
+    cases = (tmp_path / "STABILITY.md").read_text().split("## Cases")[1].split("## Runs")[0]
+    (line,) = [x for x in cases.splitlines() if x.startswith("| a = 1e-6, default gtol")]
+    saddles = [r["run"] for r in rows if r["outcome"] == "saddle"]
+    assert ("| saddle: " in line) == bool(saddles) and all(run in line for run in saddles)
+    assert "| ok |" not in line or not saddles
+
+
 def test_cli_writes_table_and_csv(tmp_path, capsys):
     status = cli.main(["bench", "stability", "--quick", "--only", "NaN", "--out", str(tmp_path)])
     assert status == 0
