@@ -130,8 +130,9 @@ def add_arguments(parser):
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--runs", nargs="+", default=list(RUNS), choices=RUNS, metavar="RUN",
                         help=f"solver/backend runs (default all: {' '.join(RUNS)})")
-    parser.add_argument("--budget", type=float, default=300.0,
-                        help="wall-time budget per run, seconds (default 300)")
+    parser.add_argument("--budget", type=float, default=None,
+                        help="wall-time budget per run, seconds (default 300; 20 with "
+                             "--quick)")
     parser.add_argument("--reference-budget", type=float, default=None,
                         help="wall-time budget of the reference run, which is also the "
                              "newton-exact/cholmod run (default --budget)")
@@ -141,7 +142,8 @@ def add_arguments(parser):
                         help="a run ending further than this (units of a) from x* is in a "
                              "different minimum (default 1e-3)")
     parser.add_argument("--quick", action="store_true",
-                        help="a 5 x 5 random sheet with a 20 s budget (a smoke run)")
+                        help="a 5 x 5 random sheet, by default with a 20 s budget (a smoke "
+                             "run)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
@@ -444,12 +446,12 @@ def bench_scene(name, scene, args, out, callback_factory=None):
 
 def run(args):
     """``springfem bench precision``: returns 0 (ok), 1 (a reference failed) or 2 (input)."""
+    if args.budget is None:  # an explicit budget holds with --quick too
+        args.budget = 20.0 if args.quick else 300.0
     if args.budget <= 0 or not math.isfinite(args.budget):
         print("springfem: error: --budget must be a positive number of seconds",
               file=sys.stderr)
         return 2
-    if args.quick:
-        args.budget = min(args.budget, 20.0)
     try:
         scenes = _scenes(args)
     except (SceneError, OSError) as err:

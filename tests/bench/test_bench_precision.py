@@ -13,6 +13,7 @@ from springfem.commands.cli import main
 # newton/cholmod is measured (and is the reference run) only where CHOLMOD is installed.
 RUNS = (["newton/cholmod"] if springfem.solvers.linalg.have_cholmod() else []) + ["newton/scipy",
                                                                         "flow/scipy"]
+NO_CAP = "1e9"  # seconds: a budget no machine reaches, so no run stops by the clock
 
 
 @pytest.fixture(scope="module")
@@ -39,9 +40,9 @@ def within(softest, *grad_norms):
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("precision")
-    # the budget only caps a run that does not converge: a 5 x 5 sheet converges in well
-    # under a second, and a cap a slow or busy machine can reach would stop the flow early
-    status = main(["bench", "precision", "--quick", "--out", str(out), "--budget", "300",
+    # the budget only caps a run that does not converge: a 5 x 5 sheet converges in about a
+    # second, and a cap a slow or busy machine can reach would stop a run early
+    status = main(["bench", "precision", "--quick", "--out", str(out), "--budget", NO_CAP,
                    "--runs", *RUNS, "--quiet"])
     summary = json.loads((out / "precision.json").read_text())
     return status, out, summary["scenes"][0]
@@ -73,6 +74,13 @@ def test_backends_agree_on_the_minimum(quick, softest):
         # a target below the bound may or may not be met; the table says so if the end is
         if r["final_position_error"] <= 1e-12:
             assert r["reached"]["1e-12"] is not None
+
+
+def test_quick_keeps_an_explicit_budget(quick):
+    _, out, scene = quick
+    assert scene["budget_s"] == float(NO_CAP)
+    assert json.loads((out / "precision.json").read_text())["meta"]["budget_s"] == 1e9
+    assert not any(r["over_budget"] for r in scene["runs"])
 
 
 def test_table_times_are_monotone_in_accuracy(quick):
@@ -114,7 +122,7 @@ def test_csv_columns_are_consistent(quick):
 def test_a_different_minimum_is_measured_against_its_own_end(tmp_path, softest):
     # with --same-tol 0 every end point counts as "a different minimum"
     status = main(["bench", "precision", "--quick", "--out", str(tmp_path), "--runs",
-                   "newton/scipy", "--same-tol", "0", "--budget", "300", "--no-plots",
+                   "newton/scipy", "--same-tol", "0", "--budget", NO_CAP, "--no-plots",
                    "--quiet"])
     scene = json.loads((tmp_path / "precision.json").read_text())["scenes"][0]
     (r,) = scene["runs"]
