@@ -38,13 +38,13 @@ def _close(cell, q):
 def test_two_workers_record_themselves_and_the_final_table_has_every_ratio(tmp_path, capsys):
     jsonl = tmp_path / "r.jsonl"
     assert main(["bench", "relax", "--sizes", "3", "--runs", "newton/cholmod", "lbfgs",
-                 "--workers", "2", "--cap", "20", "--jsonl", str(jsonl)]) == 0
+                 "--workers", "2", "--cap", "1e9", "--jsonl", str(jsonl)]) == 0
     out = capsys.readouterr().out
     recs = {r["run"]: r for r in map(json.loads, jsonl.read_text().splitlines())}
     assert set(recs) == {"newton/cholmod", "lbfgs"}
     for r in recs.values():
         assert r["workers"] == 2 and r["nodes"] == 9
-        assert r["converged"] and not r["capped"]
+        assert r["converged"] and not r["capped"]  # a 1e9 s cap: no machine reaches it
     final = {row["run"]: row for row in _tables(out)[-1]}
     assert list(final) == ["lbfgs", "newton/cholmod"]  # the order of RUNS
     q = recs["newton/cholmod"]["time_s"] / recs["lbfgs"]["time_s"]

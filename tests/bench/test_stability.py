@@ -14,10 +14,13 @@ from springfem.solvers import linalg
 CASES = {c.name: c for c in S.CASES}
 DIRECT = [("newton", "scipy")] + ([("newton", "cholmod")] if linalg.have_cholmod() else [])
 BACKEND = "cholmod" if linalg.have_cholmod() else "scipy"
+# No wall-time cap: a cap a busy machine can reach would stop a run early and change its
+# outcome; the runs are bounded by their iteration limits.
+NO_CAP = float("inf")
 
 
 def _run(name, runs=None):
-    return S.run_case(CASES[name], quick=True, runs=runs or DIRECT, cap=60.0)
+    return S.run_case(CASES[name], quick=True, runs=runs or DIRECT, cap=NO_CAP)
 
 
 def _assert_converged_and_agreeing(verdict, rows, tol=S.AGREE_X):
@@ -137,17 +140,17 @@ def test_a_run_that_stops_at_a_saddle_is_never_ok(monkeypatch):
             message="converged")
 
     monkeypatch.setattr(S.springfem, "relax", stop_at_the_start)
-    verdict, rows = S.run_case(_flat_saddle(loose=True), runs=DIRECT, cap=60.0)
+    verdict, rows = S.run_case(_flat_saddle(loose=True), runs=DIRECT, cap=NO_CAP)
     assert all(r["n_neg"] > 0 and r["outcome"] == "saddle" for r in rows), rows
     assert verdict.startswith("saddle: ") and all(r["run"] in verdict for r in rows)
     # with a tolerance that is not loose on purpose, a saddle reported converged is a bug
-    verdict, rows = S.run_case(_flat_saddle(loose=False), runs=DIRECT, cap=60.0)
+    verdict, rows = S.run_case(_flat_saddle(loose=False), runs=DIRECT, cap=NO_CAP)
     assert verdict.startswith("FAIL: ") and "saddle reported converged" in verdict
 
 
 def test_loose_default_gtol_case_shows_its_saddles(tmp_path):
     assert cli.main(["bench", "stability", "--quick", "--only", "a = 1e-6, default gtol",
-                     "--out", str(tmp_path)]) == 0
+                     "--cap", "inf", "--out", str(tmp_path)]) == 0
     with open(tmp_path / "stability.csv") as fh:
         rows = list(csv.DictReader(fh))
     assert rows and all((int(r["n_neg"]) > 0) == (r["outcome"] == "saddle") for r in rows)

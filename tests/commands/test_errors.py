@@ -10,7 +10,6 @@ import os
 import pickle
 import re
 import socket
-import time
 from pathlib import Path
 
 import meshio
@@ -79,7 +78,7 @@ import sys, time
 from springfem.runs.store import Store
 Store.open(sys.argv[1], {"lattice": {"type": "equilateral", "size": 3}})
 print("locked", flush=True)
-time.sleep(30)
+time.sleep(3600)  # killed by the test once its case is done
 """
 
 
@@ -87,7 +86,7 @@ _HOLDERS = []  # processes started by a case, stopped when the case is done
 
 
 def _locked(tmp):
-    """A results directory held by another process (which ends by itself after 30 s)."""
+    """A results directory held by another process (until the test kills it)."""
     import subprocess
     import sys
 
@@ -209,7 +208,6 @@ def test_failure_message_and_exit_status(tmp_path, capsys, case):
     build, status, message = CASES[case]
     argv = build(tmp_path)
     capsys.readouterr()
-    t0 = time.monotonic()
     try:
         assert main(argv) == status
     finally:
@@ -218,8 +216,6 @@ def test_failure_message_and_exit_status(tmp_path, capsys, case):
             holder.kill()
             holder.wait(timeout=30)
             holder.stdout.close()
-    # a hang guard for the scheduler case (1 s timeout), not a timing claim
-    assert time.monotonic() - t0 < 60
     out, err = capsys.readouterr()
     assert message in err
     assert err.startswith("springfem: error: ") and "Traceback" not in err

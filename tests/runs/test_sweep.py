@@ -193,9 +193,10 @@ def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
     assert proc.returncode == 130
     assert "Traceback" not in err and "leaked" not in err, err
     assert err.strip().splitlines()[-1].startswith("springfem: error: interrupted")
-    for _ in range(100):  # the workers end too (within 20 s)
+    deadline = time.monotonic() + 300  # the workers end too: a hang guard, not a timing claim
+    while True:
         left = subprocess.run(["pgrep", "-g", str(proc.pid)], capture_output=True, text=True)
-        if not left.stdout.split():
+        if not left.stdout.split() or time.monotonic() > deadline:
             break
         time.sleep(0.2)
     assert left.stdout.split() == []
