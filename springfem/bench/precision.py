@@ -6,10 +6,10 @@ For each scene, every applicable solver/backend (newton -- lagged-preconditioner
 -- and flow with cholmod, krylov and scipy (small sheets only); newton-exact, Newton with
 the exact subproblem; flow-direct, the flow with a factorisation per step; plbfgs; lbfgs;
 fire) relaxes the same start. Along the run a callback records the wall time and a copy of
-the positions (all iterations at first, then on a geometric grid in time so that memory
-stays bounded); the errors are computed after the run, and the time spent inside the
-callback is subtracted from the clock, so measuring does not inflate the timed cost. Per
-sample:
+the positions (all iterations at first, then on a geometric grid of iterations so that
+memory stays bounded: which iterations are sampled does not depend on the machine's speed
+or load); the errors are computed after the run, and the time spent inside the callback is
+subtracted from the clock, so measuring does not inflate the timed cost. Per sample:
 
 - ``energy_error``: E - E*,
 - ``position_error``: ||x - x*|| / sqrt(N) after the best rigid alignment (Kabsch),
@@ -132,8 +132,9 @@ def add_arguments(parser):
     parser.add_argument("--out", required=True, help="output folder")
     parser.add_argument("--runs", nargs="+", default=list(RUNS), choices=RUNS, metavar="RUN",
                         help=f"solver/backend runs (default all: {' '.join(RUNS)})")
-    parser.add_argument("--budget", type=float, default=300.0,
-                        help="wall-time budget per run, seconds (default 300)")
+    parser.add_argument("--budget", type=float, default=None,
+                        help="wall-time budget per run, seconds (default 300; 20 with "
+                             "--quick)")
     parser.add_argument("--reference-budget", type=float, default=None,
                         help="wall-time budget of the reference run, which is also the "
                              "newton-exact/cholmod run (default --budget)")
@@ -143,7 +144,8 @@ def add_arguments(parser):
                         help="a run ending further than this (units of a) from x* is in a "
                              "different minimum (default 1e-3)")
     parser.add_argument("--quick", action="store_true",
-                        help="a 5 x 5 random sheet with a 20 s budget (a smoke run)")
+                        help="a 5 x 5 random sheet, by default with a 20 s budget (a smoke "
+                             "run)")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 
@@ -199,14 +201,16 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
         ``status``, ``result`` and ``recorder`` (the run, reused as the newton-exact/cholmod
         curve: the same computation), and ``floor``: the aligned rms distance between x* and
         x* perturbed by ``perturb`` a and polished the same way (what round-off leaves
-        undetermined in x*; NaN when x* did not converge).
+        undetermined in x*; NaN when x* did not converge), with ``floor_energy`` (the
+        polished point's energy difference to x*) and ``floor_grad_norm`` (its gradient
+        max-norm).
     """
     rec = Recorder(budget, patience=4, callback=callback)
     res, t = _relax_run(model, cons, x0, reference_run(), rec, 1e-14)
     x = np.asarray(res.x, dtype=float)
     converged = ((res.status == 0 or (rec.at_floor and res.grad_norm <= 1e-11))
                  and not rec.over_budget)
-    floor = floor_energy = np.nan
+    floor = floor_energy = floor_grad = np.nan
     if converged:
         rng = np.random.default_rng(seed)
         x_pert = x + perturb * model.lattice.a * rng.standard_normal(x.shape)
@@ -216,9 +220,11 @@ def reference_minimum(model, cons, x0, budget, callback=None, perturb=1e-8, seed
                          gtol=1e-14, callback=Recorder(budget, patience=4), subproblem="exact")
         floor = aligned_rms(polished.x, x) if cons is None else rms(polished.x, x)
         floor_energy = abs(float(polished.energy) - float(res.energy))
+        floor_grad = float(polished.grad_norm)
     return {"x": x, "energy": float(res.energy), "grad_norm": float(res.grad_norm),
             "converged": bool(converged), "time_s": t, "status": int(res.status),
             "nit": int(res.nit), "floor": float(floor), "floor_energy": float(floor_energy),
+            "floor_grad_norm": floor_grad,
             "result": res, "recorder": rec}
 
 
@@ -442,12 +448,12 @@ def bench_scene(name, scene, args, out, callback_factory=None):
 
 def run(args):
     """``springfem bench precision``: returns 0 (ok), 1 (a reference failed) or 2 (input)."""
+    if args.budget is None:  # an explicit budget holds with --quick too
+        args.budget = 20.0 if args.quick else 300.0
     if args.budget <= 0 or not math.isfinite(args.budget):
         print("springfem: error: --budget must be a positive number of seconds",
               file=sys.stderr)
         return 2
-    if args.quick:
-        args.budget = min(args.budget, 20.0)
     try:
         scenes = _scenes(args)
     except (SceneError, OSError) as err:
