@@ -13,7 +13,7 @@ where eta says how far it is from the goal.
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from springfem.analysis.geometry import align, as_points, fit_midplane
+from springfem.analysis.geometry import align, as_points, fit_midplane, kabsch
 from springfem.protocols.goals import goal_profile
 
 __all__ = [
@@ -23,6 +23,7 @@ __all__ = [
     "eta",
     "ETA_DISTANCES",
     "ETA_FITS",
+    "ARC_START_ANGLES",
     "align_to_surface",
     "surface_eta",
     "quadric_curvatures",
@@ -63,7 +64,11 @@ def row_profile(x, rows):
 
 
 def _arc_residual(p, R, angle):
-    """Signed distance to the goal arc: + outside the circle, - inside; magnitude exact."""
+    """Signed distance to the goal arc: + outside the circle, - inside; magnitude exact.
+
+    The residual of :func:`_arc_residual_gradient` (the same quantity, to rounding), without
+    the gradient: the fits call it many times.
+    """
     half = min(angle, 2.0 * np.pi) / 2.0
     r = np.hypot(p[:, 0], p[:, 1])
     phi = np.arctan2(p[:, 0], -p[:, 1])  # 0 at the arc's lowest point (0, -R)
@@ -71,6 +76,31 @@ def _arc_residual(p, R, angle):
     d_end = np.min(np.linalg.norm(p[:, None, :] - ends[None], axis=2), axis=1)
     sign = np.where(r >= R, 1.0, -1.0)
     return np.where(np.abs(phi) <= half, r - R, sign * d_end)
+
+
+def _arc_residual_gradient(p, R, angle):
+    """:func:`_arc_residual` of points ``p`` (..., 2) and its gradient (..., 2) in ``p``.
+
+    On the arc's sector the gradient is the radial unit vector; beyond the ends, the unit
+    vector from the nearer end (signed like the residual); 0 where that is undefined.
+    """
+    half = min(angle, 2.0 * np.pi) / 2.0
+    r = np.hypot(p[..., 0], p[..., 1])
+    phi = np.arctan2(p[..., 0], -p[..., 1])  # 0 at the arc's lowest point (0, -R)
+    to_right = p - R * np.array([np.sin(half), -np.cos(half)])
+    to_left = p - R * np.array([-np.sin(half), -np.cos(half)])
+    d_right, d_left = np.hypot(to_right[..., 0], to_right[..., 1]), np.hypot(
+        to_left[..., 0], to_left[..., 1])
+    right = d_right <= d_left
+    d_end = np.where(right, d_right, d_left)
+    v_end = np.where(right[..., None], to_right, to_left)
+    sign = np.where(r >= R, 1.0, -1.0)
+    on_arc = np.abs(phi) <= half
+    residual = np.where(on_arc, r - R, sign * d_end)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        grad = np.where(on_arc[..., None], p / r[..., None],
+                        (sign / d_end)[..., None] * v_end)
+    return residual, np.nan_to_num(grad, nan=0.0, posinf=0.0, neginf=0.0)
 
 
 def arc_distance(points2d, R, angle):
@@ -112,6 +142,15 @@ ETA_DISTANCES = ("nearest", "corresponding")
 ETA_FITS = ("least-squares", "sum")
 
 _SUM_RESTARTS = 4  # Nelder-Mead restarts of the sum fit from its own result, at most
+_SUM_STARTS = 4  # distinct least-squares fits (the lowest) the sum fit starts from
+_POLISHED = 6  # distinct local optima of the batched starts (the lowest) polished by scipy
+_SAME_OPTIMUM = 0.05  # starts whose moved points are this close (units of R): one optimum
+#: Starting rotations of the arc alignment: this many angles, equally spaced over a turn
+#: (besides the Kabsch starts), every one refined. On every shaped and synthetic profile
+#: tried, at least a tenth of the starts end in the best fit's basin.
+ARC_START_ANGLES = 180
+_SHIFTED_START_ANGLES = 12  # angles of the starts shifted by R / 2, per direction
+_LM_ITERATIONS = 200  # Levenberg-Marquardt iterations of the batched starts, at most
 
 
 def _check_eta_options(distance, fit):
@@ -126,6 +165,86 @@ def _profile_distances(moved, R, angle, goal, distance):
     if distance == "nearest":
         return _arc_residual(moved, R, angle)[:, None]
     return moved - goal
+
+
+def _profile_residual_jacobian(moved, angle, goal, distance):
+    """Residuals (..., n, m) of moved profiles (..., n, 2) on the unit arc, and their
+    derivatives (..., n, m, 2) in the moved points (m = 1 nearest, 2 corresponding)."""
+    if distance == "nearest":
+        r, g = _arc_residual_gradient(moved, 1.0, angle)
+        return r[..., None], g[..., None, :]
+    return moved - goal, np.broadcast_to(np.eye(2), moved.shape + (2,))
+
+
+def _rotate_batch(v, theta):
+    """``v`` (n, 2) rotated by each of ``theta`` (M,): (M, n, 2)."""
+    c, s = np.cos(theta)[:, None], np.sin(theta)[:, None]
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=-1)
+
+
+def _fit_from_every_start(s, c, q0, angle, goal, distance):
+    """Least squares of the profile ``s`` rotated about ``c`` and shifted, from each start.
+
+    Levenberg-Marquardt on all starts at once (one batch of 3 x 3 systems per iteration):
+    ``q = (rotation angle, ty, tz)``, ``moved = rot(q_0) (s - c) + c + (q_1, q_2)``, in units
+    of the radius, from each row of ``q0`` (M, 3). A start stops when a step lowers its cost
+    by at most 1e-13 of it (or 1e-30: an exact fit) or its damping reaches 1e12. Returns q
+    (M, 3) and the cost ``sum r^2`` (M,) of each start.
+    """
+    v0 = s - c
+    M = len(q0)
+    q = np.array(q0, dtype=float)
+
+    def evaluate(q):
+        v = _rotate_batch(v0, q[:, 0])
+        r, G = _profile_residual_jacobian(v + c + q[:, None, 1:], angle, goal, distance)
+        return v, r.reshape(len(q), -1), G
+
+    v, r, G = evaluate(q)
+    cost = np.sum(r * r, axis=1)
+    lam = np.full(M, 1e-3)
+    live = np.arange(M)  # the starts still iterating
+    for _ in range(_LM_ITERATIONS):
+        if not len(live):
+            break
+        perp = np.stack([-v[..., 1], v[..., 0]], axis=-1)  # d moved / d rotation angle
+        J = np.concatenate([np.einsum("pnmk,pnk->pnm", G, perp)[..., None], G],
+                           axis=-1).reshape(len(live), -1, 3)
+        A = np.einsum("pki,pkj->pij", J, J)
+        g = np.einsum("pki,pk->pi", J, r)
+        D = np.einsum("pii->pi", A)
+        ridge = 1e-15 * np.maximum(D.sum(axis=1), 1e-300)
+        H = A + (lam[live, None] * D + ridge[:, None])[:, :, None] * np.eye(3)
+        trial = q[live] + np.linalg.solve(H, -g[..., None])[..., 0]
+        v_t, r_t, G_t = evaluate(trial)
+        cost_t = np.sum(r_t * r_t, axis=1)
+        better = cost_t < cost[live]
+        small = better & (cost[live] - cost_t <= np.maximum(1e-13 * cost[live], 1e-30))
+        q[live[better]], cost[live[better]] = trial[better], cost_t[better]
+        lam[live] = np.where(better, np.maximum(lam[live] / 3.0, 1e-12), lam[live] * 4.0)
+        v = np.where(better[:, None, None], v_t, v)
+        r = np.where(better[:, None], r_t, r)
+        G = np.where(better[:, None, None, None], G_t, G)
+        keep = ~small & (lam[live] < 1e12)
+        live, v, r, G = live[keep], v[keep], r[keep], G[keep]
+    return q, cost
+
+
+def _arc_starts(turn):
+    """Starts (M, 3) of the arc alignment, ``(rotation angle, ty, tz)`` in units of R.
+
+    Turned by 0, pi, ``turn`` (onto the reversed arc) and ``turn + pi``, then by each of
+    :data:`ARC_START_ANGLES` angles over a full turn, all in place; then
+    :data:`_SHIFTED_START_ANGLES` angles shifted by R / 2 in each of four directions (a
+    profile centred on the goal's circle can sit at a stationary point that no turn leaves).
+    """
+    turns = np.concatenate([[0.0, np.pi, turn, turn + np.pi],
+                            np.linspace(0.0, 2.0 * np.pi, ARC_START_ANGLES, endpoint=False)])
+    shifted = np.linspace(0.0, 2.0 * np.pi, _SHIFTED_START_ANGLES, endpoint=False)
+    shifts = 0.5 * np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    return np.vstack([np.column_stack([turns, np.zeros((len(turns), 2))])]
+                     + [np.column_stack([shifted, np.tile(t, (len(shifted), 1))])
+                        for t in shifts])
 
 
 def _sum_fit(move, residual, q0, scale, length):
@@ -163,14 +282,18 @@ def align_to_arc(points2d, R, angle, *, distance="nearest", fit="least-squares",
     ``goal[i]`` (``distance="corresponding"``: where row i was placed when the sheet was
     wrapped, :func:`~springfem.protocols.goals.goal_profile`).
 
-    Starts: the Kabsch alignment of point i onto the i-th of n equally spaced points of the arc
-    (:func:`~springfem.protocols.goals.goal_profile`), the same onto the reversed arc (profile
-    in the reverse orientation), and both of these rotated by pi about the arc's centroid.
-    Each start is refined by ``scipy.optimize.least_squares`` over (rotation angle, ty, tz), the
-    rotation about the start's centroid, in units of R (every tolerance is relative: the
-    alignment does not depend on the unit of length); the lowest cost wins (first start on
-    ties). The sum fit
-    starts from every least-squares result (the best one included, so its ``sum Z_i`` is
+    A global search over the rotation: the profile is first placed by the Kabsch alignment of
+    point i onto the i-th of n equally spaced points of the arc
+    (:func:`~springfem.protocols.goals.goal_profile`); the starts are that placement turned
+    about its centroid by 0, pi, the turn of the Kabsch alignment onto the reversed arc
+    (profile in the reverse orientation) and that plus pi, then by each of
+    :data:`ARC_START_ANGLES` angles equally spaced over a full turn, and (a few angles) also
+    shifted by R / 2 up, down, left and right. Every start is refined
+    over (rotation angle, ty, tz) by Levenberg-Marquardt, all at once; the lowest distinct
+    local optima are polished by ``scipy.optimize.least_squares`` and the lowest cost wins
+    (first start on ties). Everything is computed in units of R (every tolerance is
+    relative: the alignment does not depend on the unit of length). The sum fit starts from
+    the lowest polished least-squares optima (the best one included, so its ``sum Z_i`` is
     never larger than the least-squares fit's) and minimises ``sum Z_i`` by Nelder-Mead,
     restarted from its own result (``sum Z_i`` has kinks where some ``Z_i = 0``).
     Deterministic.
@@ -218,35 +341,44 @@ def _align_unit_arc(p, angle, goal, distance, fit):
     R = 1.0
     arc = goal_profile(len(p), R, angle)
     goal = arc if goal is None else goal
-    gc = arc.mean(axis=0)
 
     def residual(moved):
         return _profile_distances(moved, R, angle, goal, distance)
 
-    starts = []
-    for target in (arc, arc[::-1]):
-        s = align(p, target)
-        starts += [s, 2.0 * gc - s]  # the second: rotated by pi about gc
-    fitted = []
-    for s in starts:
-        c = s.mean(axis=0)
+    s = align(p, arc)
+    c = s.mean(axis=0)
+    reverse = kabsch(s, align(p, arc[::-1]))[0]  # the start onto the reversed arc
+    turn = float(np.arctan2(reverse[1, 0], reverse[0, 0]))
+    q0 = _arc_starts(turn)
 
-        def move(q, s=s, c=c):
-            return _rotate2d(s - c, q[0]) + c + R * q[1:]
+    def move(q):
+        return _rotate2d(s - c, q[0]) + c + R * q[1:]
 
-        sol = least_squares(lambda q, move=move: residual(move(q)).ravel(), np.zeros(3),
-                            xtol=1e-14, ftol=1e-14, gtol=1e-14)
-        fitted.append((move, sol.x, float(np.sum(residual(move(sol.x)) ** 2))))
+    def cost(q):
+        return float(np.sum(residual(move(q)) ** 2))
+
+    qs, costs = _fit_from_every_start(s, c, q0, angle, goal, distance)
+    optima = []  # the lowest local optima, one start each (first start on ties)
+    for k in np.argsort(costs, kind="stable"):
+        if len(optima) == _POLISHED:
+            break
+        if all(np.max(np.abs(move(qs[k]) - move(qs[j]))) > _SAME_OPTIMUM for j in optima):
+            optima.append(k)
+    polished = []
+    for k in optima:  # a polish; the problem is in units of R: the tolerances are relative
+        sol = least_squares(lambda q: residual(move(q)).ravel(), qs[k], xtol=1e-14,
+                            ftol=1e-14, gtol=1e-14)
+        polished.append(sol.x if cost(sol.x) < costs[k] else qs[k])
+    polished.sort(key=cost)  # stable: first start on ties
     if fit == "least-squares":
-        move, q, _ = min(fitted, key=lambda f: f[2])  # first on ties
-    else:
-        distinct = []  # starts whose least-squares fits coincide need one sum fit only
-        for move, q, _ in fitted:
-            if all(np.max(np.abs(move(q) - m(r))) > 1e-6 * R for m, r in distinct):
-                distinct.append((move, q))
-        runs = [(move,) + _sum_fit(move, residual, q, 1e-2, 1e-3 * R) for move, q in distinct]
-        move, q, _ = min(runs, key=lambda f: f[2])
-    moved = move(q)
+        moved = move(polished[0])
+        return moved, np.linalg.norm(residual(moved), axis=1)
+    distinct = []  # polished optima that coincide need one sum fit only
+    for q in polished:
+        if all(np.max(np.abs(move(q) - move(d))) > 1e-6 for d in distinct):
+            distinct.append(q)
+    runs = [_sum_fit(move, residual, q, 1e-2, 1e-3) for q in distinct[:_SUM_STARTS]]
+    moved = move(min(runs, key=lambda f: f[1])[0])
     return moved, np.linalg.norm(residual(moved), axis=1)
 
 
