@@ -81,17 +81,24 @@ def test_scene_relaxes_to_the_same_relative_state(a, k):
     assert scaled["energy"] / (k * a**2) == pytest.approx(one["energy"], rel=1e-8)
 
 
+SHAPE = {"lattice": {"type": "puckered", "rows": 5, "cols": 5},
+         "energy": {"bending": "paper", "edge_springs": 0.1},
+         "protocol": {"type": "shape", "angle": 1.5 * np.pi}}
+
+
+@pytest.fixture(scope="module")
+def shaped_at_unit_scale():
+    return run_scene(SHAPE)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("a,k", [(1e-9, 1.0), (1e6, 1e12)])
-def test_shape_scene_gives_the_same_eta_at_every_scale(a, k):
+def test_shape_scene_gives_the_same_eta_at_every_scale(shaped_at_unit_scale, a, k):
     # the flow (the shape protocol's default) ends at the same x / a at every scale, so
     # everything measured on it must agree to round-off: eta is a ratio of lengths squared
-    sc = {"lattice": {"type": "puckered", "rows": 5, "cols": 5},
-          "energy": {"bending": "paper", "edge_springs": 0.1},
-          "protocol": {"type": "shape", "angle": 1.5 * np.pi}}
-    one = run_scene(sc)
-    scaled = run_scene({**sc, "lattice": {**sc["lattice"], "a": a}, "energy": {**sc["energy"],
-                                                                             "k": k}})
+    one = shaped_at_unit_scale
+    scaled = run_scene({**SHAPE, "lattice": {**SHAPE["lattice"], "a": a},
+                        "energy": {**SHAPE["energy"], "k": k}})
     assert one["converged"] and scaled["converged"]
     assert scaled["energy"] / (k * a**2) == pytest.approx(one["energy"], rel=1e-8)
     assert scaled["R"] / a == pytest.approx(one["R"], rel=1e-12)
