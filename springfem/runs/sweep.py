@@ -22,8 +22,10 @@ Dask scheduler.
 from __future__ import annotations
 
 import copy
+import itertools
 import json
 import math
+import os
 import socket
 import sys
 import tempfile
@@ -36,12 +38,18 @@ from springfem.errors import SceneError, SchedulerError
 from springfem.io.atomic import write_atomic
 from springfem.runs.ensemble import grid
 from springfem.runs.executor import CONNECT_TIMEOUT, DaskExecutor
+from springfem.runs.fingerprint import Fingerprint
 from springfem.runs.memory import check_scene
 from springfem.runs.store import Store, task_id, timestamp
 from springfem.scene import TABLES, load_scene, read_toml, run_scene
+from springfem.scene.run import check_output_names
 
-__all__ = ["parse_param", "expand", "apply_params", "plan", "run_task", "prepare", "execute",
-           "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT", "stored_run"]
+__all__ = ["parse_param", "count_tasks", "expand", "apply_params", "plan", "run_task",
+           "prepare", "execute", "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT",
+           "stored_run", "MAX_TASKS"]
+
+#: The most tasks a sweep plans unless told otherwise (``springfem sweep --max-tasks N``).
+MAX_TASKS = 10**5
 
 # --------------------------------------------------------------------------------------
 # parameters
@@ -52,7 +60,7 @@ def _value(text):
     """A TOML scalar (integer, float, boolean, quoted string), else the text itself."""
     try:
         v = tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except (tomllib.TOMLDecodeError, RecursionError):  # nested deeper than the parser goes
         return text
     return v if isinstance(v, bool | int | float | str) else text
 
@@ -70,7 +78,8 @@ def parse_param(text):
     -------
     key : str
         The dotted scene path.
-    values : list
+    values : list or range
+        A range for ``a:b`` and ``a:b:step``, not expanded (:func:`count_tasks` counts it).
 
     Raises
     ------
@@ -80,7 +89,7 @@ def parse_param(text):
     Examples
     --------
     >>> parse_param("lattice.seed=0:4")
-    ('lattice.seed', [0, 1, 2, 3])
+    ('lattice.seed', range(0, 4))
     >>> parse_param("energy.bending=none,paper")
     ('energy.bending', ['none', 'paper'])
     >>> parse_param("lattice.spread=0.1,0.2")
@@ -104,7 +113,7 @@ def parse_param(text):
             raise SceneError(where, "a range is a:b or a:b:step with integers a, b, step")
         if len(bounds) == 3 and bounds[2] == 0:
             raise SceneError(where, "the step of a range must not be 0")
-        values = list(range(*bounds))
+        values = range(*bounds)
         if not values:
             raise SceneError(where, f"the range {spec} is empty (a:b runs from a to b - 1)")
         return key, values
@@ -112,6 +121,36 @@ def parse_param(text):
     if any(v == "" for v in values):
         raise SceneError(where, "empty value in the list")
     return key, values
+
+
+def _size(values):
+    """The number of values (a range as long as it is, without expanding it)."""
+    try:
+        return len(values)
+    except OverflowError:  # a range longer than sys.maxsize
+        return max(0, -((values.start - values.stop) // values.step))
+
+
+def count_tasks(params):
+    """The number of combinations of parameter values, counted without expanding them.
+
+    Examples
+    --------
+    >>> count_tasks({"lattice.seed": range(10**9), "lattice.size": [4, 6]})
+    2000000000
+    """
+    return math.prod(_size(v) for v in params.values())
+
+
+def _check_count(params, max_tasks):
+    """SceneError naming the parameters when they make more than ``max_tasks`` tasks."""
+    n = count_tasks(params)
+    if n > max_tasks:
+        sizes = " x ".join(str(_size(v)) for v in params.values())
+        product = f"{sizes} = {n}" if len(params) > 1 else f"{n}"
+        raise SceneError(f"--param {', '.join(params)}",
+                         f"{product} combinations, more than the {max_tasks} tasks a sweep may "
+                         "have: sweep fewer values, or raise the limit with --max-tasks N")
 
 
 def expand(params):
@@ -175,15 +214,19 @@ def _read_scene(scene):
     return raw, path.parent, str(path.resolve())
 
 
-def plan(scene, params):
+def plan(scene, params, *, max_tasks=MAX_TASKS):
     """Validate a sweep: the resolved scene of every task, before anything runs.
+
+    The combinations are counted first (:func:`count_tasks`) and made one at a time.
 
     Parameters
     ----------
     scene : path-like or mapping
         The base scene (TOML file or dict, as :func:`springfem.scene.load_scene` takes).
     params : dict
-        Dotted key -> list of values.
+        Dotted key -> list (or range) of values.
+    max_tasks : int
+        The most combinations planned (default :data:`MAX_TASKS`).
 
     Returns
     -------
@@ -196,11 +239,14 @@ def plan(scene, params):
     Raises
     ------
     SceneError
-        For an invalid base scene or task, the message prefixed with the task's values.
+        For an invalid base scene or task, the message prefixed with the task's values, or
+        more than ``max_tasks`` combinations (naming the parameters).
     """
+    _check_count(params, max_tasks)
     raw, base, scene_file = _read_scene(scene)
     tasks = []
-    for p in expand(params):
+    for combo in itertools.product(*params.values()):
+        p = dict(zip(params, combo))
         try:
             resolved = load_scene(apply_params(raw, p), base_dir=base)
         except SceneError as err:
@@ -290,7 +336,13 @@ def _log_task(log, k, n, out):
         f"{state}, {out['time_s']:.2f} s")
 
 
-def prepare(scene, params, out, *, max_memory=None):
+def _fingerprint(scene, raw, tasks):
+    """The :class:`~springfem.runs.fingerprint.Fingerprint` of the planned tasks of a scene."""
+    base = Path.cwd() if isinstance(scene, Mapping) else Path(os.fspath(scene)).parent
+    return Fingerprint(tasks, resolve=lambda p: load_scene(apply_params(raw, p), base_dir=base))
+
+
+def prepare(scene, params, out, *, max_memory=None, max_tasks=MAX_TASKS, fresh=False):
     """Validate a sweep and open its results directory, before any cluster starts.
 
     Parameters
@@ -304,6 +356,10 @@ def prepare(scene, params, out, *, max_memory=None):
     max_memory : float, optional
         Bytes one task may use (:func:`springfem.runs.memory.check_scene`; default the
         available memory).
+    max_tasks : int
+        The most tasks planned (:func:`plan`).
+    fresh : bool
+        Discard what the results directory holds and start it again (``--fresh``).
 
     Returns
     -------
@@ -315,14 +371,16 @@ def prepare(scene, params, out, *, max_memory=None):
     ------
     SceneError
         For an invalid scene or parameter, a results directory that is not usable or holds
-        another sweep (:class:`springfem.errors.StoreError`).
+        another sweep, or results made from other inputs (:class:`springfem.errors.StoreError`).
     """
     t0, started = time.perf_counter(), timestamp()
-    raw, scene_file, tasks = plan(scene, params)
+    raw, scene_file, tasks = plan(scene, params, max_tasks=max_tasks)
     for t in tasks:
         check_scene(t["scene"], max_memory)
+        check_output_names(t["scene"])
     store = Store.open(out, raw, scene_file=scene_file, params=params,
-                       tasks=[t["params"] for t in tasks])
+                       tasks=[t["params"] for t in tasks],
+                       fingerprint=_fingerprint(scene, raw, tasks), fresh=fresh)
     store.add_seeds(_seeds(tasks))
     quarantined = store.verify()  # damaged records: moved aside, their tasks run again
     done = store.done()
@@ -444,7 +502,7 @@ def _scheduler_name(executor):
 # --------------------------------------------------------------------------------------
 
 
-def stored_run(results, scene_file):
+def stored_run(results, scene_file, fresh=False):
     """A ``run_scene``-like function that keeps its result in a results directory.
 
     Parameters
@@ -454,18 +512,23 @@ def stored_run(results, scene_file):
     scene_file : path-like or mapping
         The scene as given on the command line (its parsed tables are the identity of the
         directory).
+    fresh : bool
+        Discard what the results directory holds and start it again (``--fresh``).
 
     Returns
     -------
     callable
         ``run(scene, out_dir=None, callback=None) -> result``: opens the store (a
-        :class:`springfem.errors.StoreError` for a directory of another scene), returns the
+        :class:`springfem.errors.StoreError` for a directory of another scene or other
+        inputs, :class:`~springfem.runs.fingerprint.Fingerprint`), returns the
         stored result if the task is done, else runs the scene with checkpoints (files go
         to ``out_dir``, default ``DIR/tasks/<task>``) and writes its record.
     """
     def run(scene, out_dir=None, callback=None):
         raw, _, name = _read_scene(scene_file)
-        store = Store.open(results, raw, scene_file=name, params={}, tasks=[{}])
+        task = {"task": task_id({}), "params": {}, "scene": load_scene(scene)}
+        store = Store.open(results, raw, scene_file=name, params={}, tasks=[{}],
+                           fingerprint=Fingerprint([task]), fresh=fresh)
         for where, why in store.verify():
             print(f"springfem: warning: damaged record ({why}) moved to {where}; running the "
                   "scene again", file=sys.stderr)

@@ -6,6 +6,7 @@ table and this file list the same cases with the same messages.
 """
 
 import errno
+import json
 import os
 import pickle
 import re
@@ -73,6 +74,19 @@ def _damaged_record(tmp):
     return ["results", out]
 
 
+def _edited_manifest(tmp, edit):
+    out = tmp / "r"
+    argv = ["sweep", _mesh(tmp, _TRI[:4], [("triangle", [[0, 1, 2], [1, 0, 3]])]), "--scheduler",
+            "none", "--param", "start.seed=0:2", "--out", str(out), "-q"]
+    assert main(argv) == 0
+    if edit == "mesh":
+        return ["sweep", _mesh(tmp, _TRI[:3], [("triangle", [[0, 1, 2]])]), *argv[2:]]
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest.update(springfem="0.0.1") if edit == "version" else manifest.update(tasks="oops")
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    return argv if edit == "version" else ["results", str(out)]
+
+
 _HOLD = """
 import sys, time
 from springfem.runs.store import Store
@@ -97,6 +111,19 @@ def _locked(tmp):
     _HOLDERS.append(holder)
     assert holder.stdout.readline().strip() == "locked"
     return ["sweep", _scene(tmp, SMALL), "--scheduler", "none", "--out", str(out)]
+
+
+def _fifo(path):
+    os.mkfifo(path)  # nothing writes to it: reading it would wait for ever
+    return str(path)
+
+
+def _symlink_out(tmp):
+    (tmp / "out").mkdir()
+    (tmp / "elsewhere").mkdir()
+    (tmp / "out" / "link").symlink_to(tmp / "elsewhere")
+    path = _scene(tmp, {**SMALL, "output": {"vtu": "link/x.vtu"}})
+    return ["run", path, "--out", str(tmp / "out")]
 
 
 def _mkdir(path):
@@ -153,6 +180,25 @@ CASES = {
                                                 [("triangle", [[0, 1, 2], [1, 0, 3],
                                                                [0, 4, 2]])])],
                         2, "points [1] have NaN or infinite coordinates"),
+    "mesh-zero-area": (lambda t: ["run", _mesh(t, _TRI[:3] + [[2, 0, 0]],
+                                               [("triangle", [[0, 1, 2], [1, 3, 2],
+                                                              [0, 1, 3]])])],
+                       2, "triangle 2 (nodes 0, 1, 3) has zero area: its corners are collinear"),
+    "mesh-out-of-range": (lambda t: ["run", _mesh(t, np.asarray(_TRI[:4]) * 1e200,
+                                                  [("triangle", [[0, 1, 2], [1, 0, 3]])])],
+                          2, "its edges are 9.43e+199 long (the median), outside [1e-50, "
+                             "1e+50]"),
+    "mesh-empty": (lambda t: ["run", _mesh(t, np.zeros((0, 3)),
+                                           [("triangle", np.zeros((0, 3), int))])],
+                   2, "the mesh is empty (no triangles)"),
+    "mesh-not-a-file": (lambda t: ["run", _scene(t, {"lattice": {
+        "type": "mesh", "file": _fifo(t / "fifo.vtu")}})], 2,
+        "is not a regular file (a FIFO, a device or a folder): give a mesh file"),
+    "spacing-out-of-range": (lambda t: ["run", _scene(t, {"lattice": {"a": 1e-300}})], 2,
+                             "[lattice] a: expected a spacing in [1e-50, 1e+50], got 1e-300"),
+    "noise-out-of-range": (lambda t: ["run", _scene(t, {"start": {"noise": 1e300}})], 2,
+                           "[start] noise: expected a number in [0, 1000] (the rms height of "
+                           "the start, units of a), got 1e+300"),
     "bad-param": (lambda t: ["sweep", _scene(t, SMALL), "--param", "lattice.seed=1.5:3"], 2,
                   "--param lattice.seed=1.5:3: a range is a:b or a:b:step with integers"),
     "param-unknown-key": (lambda t: ["sweep", _scene(t, SMALL), "--scheduler", "none",
@@ -162,6 +208,11 @@ CASES = {
                                       "--param", "lattice.size=3,1", "--out", str(t / "r")], 2,
                            "[lattice] size: expected an integer >= 2, got 1 (task "
                            "lattice.size=1)"),
+    "sweep-too-many-tasks": (lambda t: ["sweep", _scene(t, SMALL), "--scheduler", "none",
+                                        "--param", "lattice.seed=0:1000", "--param",
+                                        "start.seed=0:1000", "--out", str(t / "r")], 2,
+                             "--param lattice.seed, start.seed: 1000 x 1000 = 1000000 "
+                             "combinations, more than the 100000 tasks a sweep may have"),
     "scheduler-unreachable": (lambda t: ["sweep", _scene(t, SMALL), "--out", str(t / "r"),
                                          "--scheduler", f"127.0.0.1:{_free_port()}",
                                          "--timeout", "1"], 2,
@@ -176,6 +227,13 @@ CASES = {
                                  "made by a different scene"),
     "resume-other-scene-run": (lambda t: _other_scene(t, "run"), 2,
                                "made by a different scene"),
+    "resume-changed-input": (lambda t: _edited_manifest(t, "mesh"), 2,
+                             "that the scene reads has changed"),
+    "resume-other-version": (lambda t: _edited_manifest(t, "version"), 2,
+                             "made with other inputs: springfem 0.0.1 made it, this is "
+                             "springfem"),
+    "damaged-manifest": (lambda t: _edited_manifest(t, "tasks"), 2,
+                         'manifest.json is damaged: "tasks" is a string, expected a list'),
     "results-not-a-results-dir": (lambda t: ["results", str(t)], 2,
                                   "not a springfem results directory"),
     "results-damaged-record": (_damaged_record, 1, "damaged record"),
@@ -183,11 +241,27 @@ CASES = {
     "output-outside-out": (lambda t: ["run", _scene(t, {**SMALL, "output": {
         "vtu": "../escaped.vtu"}}), "--out", str(t / "out")], 2,
         "[output] vtu: '../escaped.vtu' leaves the output folder (--out)"),
+    "output-symlink-out": (_symlink_out, 2, "[output] vtu: 'link/x.vtu' leaves the output "
+                                            "folder (--out) through a symbolic link"),
+    "output-nul-byte": (lambda t: ["run", _scene(t, {**SMALL, "output": {"vtu": "a\0b.vtu"}}),
+                                   "--out", str(t / "out")], 2,
+                        "[output] vtu: 'a\\x00b.vtu' holds a NUL byte, which no file name may "
+                        "hold"),
     "output-is-a-directory": (lambda t: ["run", _scene(t, {**SMALL, "output": {
         "vtu": "d.vtu"}}), "--out", str(_mkdir(t / "out" / "d.vtu").parent)], 2,
         "is a directory, not a file"),
+    "outputs-collide": (lambda t: ["run", _scene(t, {
+        "lattice": {"type": "random", "size": 4}, "output": {"vtu": "h_0000.vtu", "pvd": "h.pvd"},
+        "protocol": {"type": "hysteresis", "amplitude": 0.5, "step": 0.25, "cycles": 1}}),
+        "--out", str(t / "out")], 2, "which is also frame 0 of the series of [output] pvd = "
+        "'h.pvd'"),
     "empty-scene": (lambda t: ["run", _scene(t, "# nothing here\n")], 2,
                     "the scene file is empty (no tables)"),
+    "scene-not-a-file": (lambda t: ["run", _fifo(t / "fifo.toml")], 2,
+                         "not a regular file (a FIFO, a device or a folder)"),
+    "scene-too-deep": (lambda t: ["run", _scene(t, "[lattice]\nfile = " + "[" * 1000
+                                                + "]" * 1000 + "\n")], 2,
+                       "the TOML nests arrays or tables more than 16 deep"),
     "scene-too-large": (lambda t: ["run", _scene(t, {"lattice": {"rows": 10_000_000,
                                                                  "cols": 4}})], 2,
                         "[lattice] rows, cols: a 10000000 x 4 sheet (4e+07 nodes) needs about"),
@@ -195,6 +269,17 @@ CASES = {
                                          "--param", "lattice.size=3,100000", "--out",
                                          str(t / "r")], 2,
                               "[lattice] rows, cols: a 100000 x 100000 sheet"),
+    "protocol-too-many-steps": (lambda t: ["run", _scene(t, {
+        "lattice": {"type": "puckered", "size": 4},
+        "protocol": {"type": "hysteresis", "amplitude": 1, "step": 1e-8}})], 2,
+        "[protocol] amplitude, step, cycles: 4 x cycles x amplitude / step = 1.6e+09 imposed "
+        "heights (two relaxations each), more than the 1000000 steps a run may take"),
+    "protocol-states-too-large": (lambda t: ["run", _scene(t, {
+        "lattice": {"type": "puckered", "size": 100},
+        "protocol": {"type": "hysteresis", "amplitude": 1, "step": 4e-5, "cycles": 1}}),
+        "--max-memory", "10"], 2,
+        "[protocol] amplitude, step, cycles: the 4e+05 states the run keeps (10000 nodes each) "
+        "need about"),
     "not-converged-required": (lambda t: ["run", _scene(t, {
         "lattice": {"type": "random", "size": 5}, "energy": {"bending": "paper"},
         "solver": {"maxiter": 1, "require_converged": True}})], 1,
@@ -260,7 +345,9 @@ def test_docs_table_lists_every_case_with_its_message():
             rows[cells[-1].strip("`")] = (cells[-2], line)
     cases = {**CASES, "disk-full": (None, 1, "No space left on device"),
              # tests/test_outputs.py::test_a_failed_write_keeps_the_numbers_...
-             "output-write-failed": (None, 1, "[output] vtu could not be written")}
+             "output-write-failed": (None, 1, "[output] vtu could not be written"),
+             # tests/scene/test_bounds.py::test_a_scene_file_above_the_size_limit_...
+             "scene-too-big": (None, 2, "a scene file may have")}
     assert set(rows) == set(cases)
     for case, (status, line) in rows.items():
         assert status == str(cases[case][1]), case

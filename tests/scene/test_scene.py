@@ -111,7 +111,8 @@ def test_variant_defaults():
                                  "eta": "nearest", "fit": "least-squares"}
     assert shape["solver"]["method"] == "flow"
     assert shape["solver"]["maxiter"] == MAXITER["flow"] == 20_000
-    assert shape["solver"]["tol"] == 1e-5 and shape["solver"]["radius"] is None
+    assert shape["solver"]["scheme"] == "rodas4" and shape["solver"]["tol"] is None  # its own
+    assert shape["solver"]["radius"] is None
     assert "escape_saddles" not in shape["solver"]  # a newton option
     explicit = load_scene({"protocol": {"type": "shape"}, "solver": {"method": "newton"}})
     assert explicit["solver"]["method"] == "newton"
@@ -172,7 +173,8 @@ BAD = [
     ({"energy": {"bending": "paper", "C": 0.0}}, "[energy] C: expected a number > 0"),
     ({"energy": {"k_theta": 1e-3}}, "[energy] k_theta: applies only to bending 'dihedral'"),
     ({"energy": {"edge_springs": -0.1}}, "[energy] edge_springs: expected a number >= 0"),
-    ({"start": {"noise": "small"}}, "[start] noise: expected a number >= 0, got 'small'"),
+    ({"start": {"noise": "small"}}, "[start] noise: expected a number in [0, 1000] (the rms "
+                                     "height of the start, units of a), got 'small'"),
     ({"solver": {"gtol": 0}}, "[solver] gtol: expected a number > 0"),
     ({"solver": {"maxiter": -1}}, "[solver] maxiter: expected an integer >= 0"),
     ({"solver": {"method": "bfgs"}}, "[solver] method: expected one of"),
