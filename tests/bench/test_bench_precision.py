@@ -2,6 +2,7 @@
 
 import csv
 import json
+import types
 
 import numpy as np
 import pytest
@@ -133,7 +134,7 @@ def test_a_different_minimum_is_measured_against_its_own_end(tmp_path, softest):
 
 def _record(clock, monkeypatch, calls=600, **kw):
     """Iterations kept by a Recorder fed ``calls`` results while ``clock()`` is the time."""
-    monkeypatch.setattr(recorder.time, "perf_counter", clock)
+    monkeypatch.setattr(recorder, "time", types.SimpleNamespace(perf_counter=clock))
     x = springfem.lattices.random(3, 3, seed=0).points
     rec = precision.Recorder(budget=1e12, **kw)
     for i in range(calls):
