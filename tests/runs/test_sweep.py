@@ -154,13 +154,14 @@ def _listening_ports():
                    for c in p.net_connections(kind="tcp") if c.status == psutil.CONN_LISTEN})
 
 
-def _tls_handshake(port, context):
-    """Complete a TLS handshake with 127.0.0.1:port and read from it; OSError if refused."""
+def _tls_handshake(port, context, wait=0.5):
+    """Complete a TLS handshake with 127.0.0.1:port and read from it for ``wait`` seconds;
+    OSError if refused."""
     import socket
 
-    with socket.create_connection(("127.0.0.1", port), timeout=5) as raw:
+    with socket.create_connection(("127.0.0.1", port), timeout=60) as raw:
         with context.wrap_socket(raw, server_hostname="127.0.0.1") as tls:
-            tls.settimeout(0.5)
+            tls.settimeout(wait)
             try:
                 tls.recv(1)  # TLS 1.3: a server refusing the client's certificate says so here
             except TimeoutError:
@@ -184,7 +185,8 @@ def test_every_port_of_a_local_cluster_is_tls_with_its_credentials(cluster):
     for port in ports:
         assert _tls_handshake(port, mine).startswith("TLS"), port
         with pytest.raises(OSError):  # no client certificate of the sweep: refused
-            _tls_handshake(port, stranger)
+            # a refusal arrives however busy the machine is; only a bug waits out the 60 s
+            _tls_handshake(port, stranger, wait=60)
     future.result()
 
 

@@ -20,9 +20,12 @@ def test_a_million_node_indices_validate_in_linear_time():
     """10^6 distinct indices (a quadratic check takes hours); the work is ~0.1 s."""
     n = 10**6
     nodes = np.random.default_rng(0).permutation(n).tolist()
-    t0 = time.perf_counter()
-    assert node_list("[constraints] fixed", nodes, n) == nodes
-    assert time.perf_counter() - t0 < 1.0  # well under a second
+    best = np.inf
+    for _ in range(3):  # the best of three: a busy machine's pauses are not the check's work
+        t0 = time.perf_counter()
+        assert node_list("[constraints] fixed", nodes, n) == nodes
+        best = min(best, time.perf_counter() - t0)
+    assert best < 1.0  # well under a second
 
 
 def test_a_million_fixed_nodes_resolve_in_a_scene():
