@@ -225,6 +225,20 @@ def test_local_workers_ignore_ctrl_c(cluster):
         assert int(status["SigIgn"], 16) & (1 << (2 - 1)), pid  # SIGINT is signal 2
 
 
+def _slow_sweep_scene(tmp_path):
+    """A hysteresis scene whose tasks run long enough to be interrupted, and the environment
+    of a ``springfem`` subprocess that imports this checkout."""
+    import os
+    import sys
+
+    path = tmp_path / "slow.toml"
+    path.write_text(dumps_toml({"lattice": {"type": "random", "size": 5},
+                                "energy": {"bending": "paper"},
+                                "protocol": {"type": "hysteresis", "amplitude": 0.5,
+                                             "step": 0.25, "cycles": 2}}))
+    return path, {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+
+
 @pytest.mark.slow
 def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
     """SIGINT to the whole process group, as a terminal sends it, while the tasks run:
@@ -235,12 +249,7 @@ def test_ctrl_c_stops_a_local_sweep_quietly(tmp_path):
     import sys
     import time
 
-    path = tmp_path / "slow.toml"
-    path.write_text(dumps_toml({"lattice": {"type": "random", "size": 5},
-                                "energy": {"bending": "paper"},
-                                "protocol": {"type": "hysteresis", "amplitude": 0.5,
-                                             "step": 0.25, "cycles": 2}}))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    path, env = _slow_sweep_scene(tmp_path)
     # As from a terminal: SIGINT at its default disposition even where this test itself runs
     # with it ignored (a shell's background job), which Python and its children inherit.
     proc = subprocess.Popen([sys.executable, "-m", "springfem", "sweep", str(path), "--param",
@@ -280,12 +289,7 @@ def test_kill_9_of_a_local_sweep_prints_no_leaked_semaphore_warning(tmp_path):
     import sys
     import time
 
-    path = tmp_path / "slow.toml"
-    path.write_text(dumps_toml({"lattice": {"type": "random", "size": 5},
-                                "energy": {"bending": "paper"},
-                                "protocol": {"type": "hysteresis", "amplitude": 0.5,
-                                             "step": 0.25, "cycles": 2}}))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    path, env = _slow_sweep_scene(tmp_path)
     proc = subprocess.Popen([sys.executable, "-m", "springfem", "sweep", str(path), "--param",
                              "start.seed=0:8", "--workers", "2", "--out", str(tmp_path / "r"),
                              "-q"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
