@@ -148,7 +148,6 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, schem
     E, g, H = problem.evaluate(u, 2)
     if not np.isfinite(E) or not np.all(np.isfinite(g)):
         raise ValueError(f"non-finite energy or gradient at the start (E = {E})")
-
     scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
     dt = 0.1 / scale if dt is None else float(dt)
     gn = np.max(np.abs(g), initial=0.0)
@@ -186,7 +185,6 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, schem
             rec.row(E, gn, np.nan, 1.0 / dt)
             continue
         dx, err, allowed = step
-        dt_next = stepper.next_dt(dt, err, allowed)
         if err <= allowed:
             u = u + dx
             E, g, H = problem.evaluate(u, 2)
@@ -197,7 +195,7 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, schem
             check_basin = err < 0.25 * allowed
         else:
             nreject += 1
-        dt = dt_next
+        dt = stepper.next_dt(dt, err, allowed)
         rec.row(E, gn, np.nan, 1.0 / dt)
         if rec.stop_requested(u, E, gn, nit):
             status = 3

@@ -26,7 +26,7 @@ import numpy as np
 
 from springfem.solvers.linalg import NotPositiveDefinite
 
-__all__ = ["Rosenbrock", "Rodas4", "Tableau", "RODAS4", "TABLEAUS", "prepare"]
+__all__ = ["Rosenbrock", "Tableau", "RODAS4", "TABLEAUS", "prepare"]
 
 #: Diagonal coefficient: the step matrix is H + I / (GAMMA h).
 GAMMA = 0.25
@@ -103,13 +103,8 @@ class Rosenbrock:
 
     def __init__(self, solver, atol, rtol=0.0, tableau=RODAS4):
         self.solver, self.atol, self.rtol, self.tableau = solver, atol, rtol, tableau
-        self.ngrad = 0
         self._rejected = False
         self._previous = None  # (dt, scaled error) of the last accepted step
-
-    @property
-    def order(self):
-        return self.tableau.order
 
     def propose(self, problem, u, g, H, dt):
         """``(du, err, allowed)`` of a step of ``dt`` from ``u``, or None where the step
@@ -132,7 +127,6 @@ class Rosenbrock:
             for a_i, c_i in zip(t.a, t.c):
                 ui = u + sum(a * kj for a, kj in zip(a_i, k) if a)
                 gi = problem.evaluate(ui, 1)[1]
-                self.ngrad += 1
                 if not np.all(np.isfinite(gi)):
                     return None
                 rhs = -gi + sum((c / dt) * kj for c, kj in zip(c_i, k))
@@ -153,7 +147,7 @@ class Rosenbrock:
         in units of the allowed error, which anticipates a growing error and spares
         rejections.
         """
-        q = 1.0 / self.order
+        q = 1.0 / self.tableau.order
         e = err / allowed
         lo, hi = 1.0 / self.grow_max, 1.0 / self.shrink_max
         shrink = lo if e == 0.0 else max(lo, min(hi, e ** q / self.safety))
@@ -167,11 +161,6 @@ class Rosenbrock:
                 shrink = max(shrink, 1.0)
         self._rejected = e > 1.0
         return dt / shrink
-
-
-def Rodas4(solver, atol, rtol=0.0):
-    """A :class:`Rosenbrock` stepper with the RODAS4 tableau."""
-    return Rosenbrock(solver, atol, rtol, RODAS4)
 
 
 def prepare(solver, H, shift):

@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
 from springfem.solvers.linalg import ScipyFactor
-from springfem.solvers.rosenbrock import A, C, M, Rodas4
+from springfem.solvers.rosenbrock import A, C, M, Rosenbrock
 
 
 class Quartic:
@@ -30,7 +30,7 @@ def spd(eigenvalues, seed=0):
 
 def one_step(problem, u0, h):
     _, g, H = problem.evaluate(u0)
-    du, err, _ = Rodas4(ScipyFactor(), 1.0).propose(problem, u0, g, H, h)
+    du, err, _ = Rosenbrock(ScipyFactor(), 1.0).propose(problem, u0, g, H, h)
     return u0 + du, err
 
 
@@ -89,13 +89,13 @@ def test_indefinite_step_matrix_is_refused():
     problem = Quartic(np.diag([-2.0, 1.0]), 0.0)
     u0 = np.array([0.1, 0.1])
     _, g, H = problem.evaluate(u0)
-    stepper = Rodas4(ScipyFactor(), 1.0)
+    stepper = Rosenbrock(ScipyFactor(), 1.0)
     assert stepper.propose(problem, u0, g, H, 4.0) is None
     assert stepper.propose(problem, u0, g, H, 1.0) is not None
 
 
 def test_step_size_follows_the_fourth_root_of_the_error_ratio():
-    stepper = Rodas4(None, 1.0)
+    stepper = Rosenbrock(None, 1.0)
     assert stepper.next_dt(1.0, 1.0 / 16, 1.0) == pytest.approx(0.9 * 2.0)
     assert stepper.next_dt(1.0, 1e-12, 1.0) == stepper.grow_max
     assert stepper.next_dt(1.0, 1e12, 1.0) == stepper.shrink_max  # rejected
