@@ -21,10 +21,10 @@ def test_a_million_node_indices_validate_in_linear_time():
     n = 10**6
     nodes = np.random.default_rng(0).permutation(n).tolist()
     best = np.inf
-    for _ in range(3):  # the best of three: a busy machine's pauses are not the check's work
-        t0 = time.perf_counter()
+    for _ in range(3):  # CPU time, best of three: other processes' load is not this work
+        t0 = time.process_time()
         assert node_list("[constraints] fixed", nodes, n) == nodes
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     assert best < 1.0  # well under a second
 
 
