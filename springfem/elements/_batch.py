@@ -65,6 +65,8 @@ def _as_batch(x, nodes):
 def _per_element(value, n, name):
     """Broadcast a scalar or (n,) parameter to a float64 array of shape (n,)."""
     value = np.asarray(value, dtype=np.float64)
+    if value.shape == (n,):
+        return value
     try:
         return np.broadcast_to(value, (n,))
     except ValueError:

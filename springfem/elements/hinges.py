@@ -28,6 +28,8 @@ Units: lengths in a; C and the energies in energy units (k a^2); k_theta in ener
 radian^2; gradients in energy / length, Hessians in energy / length^2.
 """
 
+import functools
+
 import numpy as np
 
 from springfem.elements._batch import _as_batch, _check_order, _per_element, _raise_if_any
@@ -141,10 +143,14 @@ class _Geometry:
         self.n = self.N / self.area[:, None]  # unit normals n1, n2
         self.cos = _dot(self.n[0], self.n[1])
         self.sin = _dot(_cross(self.n[0], self.n[1]), self.edge[0]) / self.ell[0]
-        theta = np.arctan2(self.sin, self.cos)
-        self.theta = np.where(theta <= -np.pi, np.pi, theta)  # atan2(-0., -1) = -pi
         self.alpha = -_dot(self.qp, self.edge) / self.ell2
         self.v = -(self.ell / self.area)[:, None] * self.n  # d theta / d apex
+
+    @functools.cached_property
+    def theta(self):
+        """Signed dihedral angles, shape (m,), in (-pi, pi]."""
+        theta = np.arctan2(self.sin, self.cos)
+        return np.where(theta <= -np.pi, np.pi, theta)  # atan2(-0., -1) = -pi
 
     def _triangles(self, x):
         """Edges and normals of both triangles; returns their longest edges squared."""

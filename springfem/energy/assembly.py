@@ -15,10 +15,12 @@ values (a CSR of a symmetric matrix is also its CSC, which is what CHOLMOD reads
 
 from __future__ import annotations
 
+import functools
 import os
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -91,8 +93,15 @@ class Term:
 
     def call(self, x, sel, order):
         """Run the kernel on the elements ``sel`` (a slice or index array) at positions x."""
-        xe = x[self.nodes[sel]]
-        args = [a if a.ndim == 0 else a[sel] for a in self.args]
+        return self.call_gathered(x[self.nodes[sel]], self.chunk_args(sel), sel, order)
+
+    def chunk_args(self, sel):
+        """The per-element parameters of the elements ``sel``."""
+        return [a if a.ndim == 0 else a[sel] for a in self.args]
+
+    def call_gathered(self, xe, args, sel, order):
+        """Run the kernel on the node positions ``xe`` (n, m, 3) of the elements ``sel``,
+        with their parameters ``args`` (:meth:`chunk_args`)."""
         try:
             return self.kernel(xe, *args, order=order, **self.kwargs)
         except DegenerateElementError as err:
@@ -193,6 +202,7 @@ class Assembler:
         entries = sum(9 * t.m * t.m * t.n_elem for t in self.terms if t.hessian)
         self._cache_scatter = entries <= SCATTER_CACHE_ENTRIES
         self._scatter = {}  # (term, chunk start, size) -> (lo, CSR scatter), made on first use
+        self._gathers = {}  # (term, chunk start, size) -> _Gather, made on first use
 
     def chunk_size(self, term):
         """Elements per chunk for ``term``."""
@@ -241,14 +251,17 @@ class Assembler:
     def _chunk(self, x, order, i, s):
         """Evaluate chunk ``s`` of term ``i``: (energy, gradient window, Hessian window)."""
         t = self.terms[i]
-        perm, blocks = self._maps[i]
+        blocks = self._maps[i][1]
         step = self.chunk_size(t)
-        sel = perm[s:s + step]
-        e, ge, He = t.call(x, sel, order)
+        gather = self._gathers.get((i, s, step))
+        if gather is None:
+            gather = self._gather(i, s, step)
+            if self._cache_scatter:
+                self._gathers[(i, s, step)] = gather
+        e, ge, He = t.call_gathered(x[gather.nodes], gather.args, gather.sel, order)
         gw = hw = None
         if order >= 1:
-            dofs = (3 * t.nodes[sel][:, :, None] + np.arange(3)).ravel()
-            gw = _window(dofs, ge.ravel())
+            gw = gather.lo, np.bincount(gather.dofs, weights=ge.ravel(), minlength=gather.width)
         if order >= 2 and t.hessian:
             scatter = self._scatter.get((i, s, step))
             if scatter is None:
@@ -261,6 +274,18 @@ class Assembler:
             if scatter is not None:
                 hw = scatter[0], scatter[1] @ He.ravel()
         return float(np.sum(e)), gw, hw
+
+    def _gather(self, i, s, step):
+        """The elements of chunk ``s`` of term ``i``, their nodes, parameters and the
+        gradient window their entries go to."""
+        t = self.terms[i]
+        sel = self._maps[i][0][s:s + step]
+        nodes = t.nodes[sel]
+        dofs = (3 * nodes[:, :, None] + np.arange(3)).ravel()
+        lo = int(dofs.min()) if dofs.size else 0
+        width = int(dofs.max()) + 1 - lo if dofs.size else 0
+        itype = np.int32 if width < 2**31 else np.int64
+        return _Gather(sel, nodes, t.chunk_args(sel), lo, (dofs - lo).astype(itype), width)
 
     def _positions(self, blocks, m):
         """``(lo, pos, size)``: the entries of element Hessians (n, 3m, 3m) of a chunk go to
@@ -295,7 +320,12 @@ def threads():
     env = os.environ.get("SPRINGFEM_THREADS")
     if env:
         return max(1, int(env))
-    return max(1, min(4, os.cpu_count() or 1))
+    return max(1, min(4, _cpu_count()))
+
+
+@functools.cache
+def _cpu_count():
+    return os.cpu_count() or 1
 
 
 def _scatter_matrix(pos, size):
@@ -308,12 +338,16 @@ def _scatter_matrix(pos, size):
                          shape=(size, len(pos)))
 
 
-def _window(pos, vals):
-    """``(lo, w)`` with ``w[k]`` the sum of ``vals`` at position ``lo + k``."""
-    if pos.size == 0:
-        return 0, np.zeros(0)
-    lo = int(pos.min())
-    return lo, np.bincount(pos - lo, weights=vals, minlength=int(pos.max()) + 1 - lo)
+class _Gather(NamedTuple):
+    """What a chunk of elements reads and where its gradient entries go: element ``k``'s
+    entry ``j`` adds to the gradient at ``lo + dofs[k * 3m + j]``, all in ``[lo, lo + width)``."""
+
+    sel: np.ndarray
+    nodes: np.ndarray
+    args: list
+    lo: int
+    dofs: np.ndarray
+    width: int
 
 
 def _accumulate(E, g, data, e, gw, hw):
