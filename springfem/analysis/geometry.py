@@ -28,6 +28,8 @@ __all__ = [
     "fit_midplane",
     "projected_area",
     "area_per_node",
+    "rms_thickness",
+    "apex_heights",
     "as_points",
     "corner_geometry",
 ]
@@ -452,3 +454,74 @@ def area_per_node(x, triangles, normal=None):
         for large patches.
     """
     return projected_area(x, triangles, normal=normal) / len(x)
+
+
+def rms_thickness(x, triangles):
+    """Out-of-plane roughness of a sheet: rms thickness, and its ratio to the sheet's width.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+    triangles : ndarray of int, shape (T, 3)
+        Consistently oriented triangles (for the width).
+
+    Returns
+    -------
+    thickness : float
+        Root-mean-square distance of the nodes from their least-squares plane
+        (:func:`fit_midplane`), units of length.
+    ratio : float
+        ``thickness / sqrt(A)``, ``A`` the sheet's area projected on that plane
+        (:func:`projected_area`): the thickness over the width of a square of the same area.
+
+    Examples
+    --------
+    >>> x = np.array([[0, 0, 0.1], [1, 0, -0.1], [0, 1, -0.1], [1, 1, 0.1]])
+    >>> t, r = rms_thickness(x, [[0, 1, 3], [0, 3, 2]])
+    >>> round(t, 12), round(r, 12)
+    (0.1, 0.1)
+    """
+    x = as_points(x)
+    centroid, normal, _ = fit_midplane(x)
+    t = float(np.sqrt(np.mean(((x - centroid) @ normal) ** 2)))
+    area = projected_area(x, triangles, normal)
+    return t, (float(t / np.sqrt(area)) if area > 0 else float("inf"))
+
+
+def apex_heights(x, centres, rims):
+    """Height of each apex over the plane fitted to its rim, signed along the sheet's normal.
+
+    Parameters
+    ----------
+    x : ndarray, shape (N, 3)
+        Node positions.
+    centres : ndarray of int, shape (m,)
+        Apex (hexagon centre) nodes.
+    rims : ndarray of int, shape (m, k)
+        The ``k >= 3`` rim nodes of each apex.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        Distance of each apex from the least-squares plane of its rim, positive on the side
+        of the sheet's mid-plane normal (:func:`fit_midplane`), units of length.
+
+    Examples
+    --------
+    >>> ring = [[np.cos(t), np.sin(t), 0.0] for t in np.arange(6) * np.pi / 3]
+    >>> x = np.array(ring + [[0.0, 0.0, 0.3]])
+    >>> apex_heights(x, np.array([6]), np.array([[0, 1, 2, 3, 4, 5]])).round(12).tolist()
+    [0.3]
+    """
+    x = as_points(x)
+    centres, rims = np.asarray(centres, dtype=np.int64), np.asarray(rims, dtype=np.int64)
+    if rims.ndim != 2 or rims.shape[0] != centres.shape[0] or rims.shape[1] < 3:
+        raise ValueError(f"rims must have shape ({len(centres)}, k >= 3), got {rims.shape}")
+    ring = x[rims]                                   # (m, k, 3)
+    mid = ring.mean(axis=1)
+    _, _, Vt = np.linalg.svd(ring - mid[:, None], full_matrices=False)
+    n = Vt[:, 2]                                     # (m, 3) rim-plane normals
+    sheet_normal = fit_midplane(x)[1]
+    n *= np.where(n @ sheet_normal < 0, -1.0, 1.0)[:, None]
+    return np.einsum("mi,mi->m", x[centres] - mid, n)

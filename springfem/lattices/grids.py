@@ -39,6 +39,9 @@ __all__ = [
     "puckered",
     "puckered_symmetric",
     "puckered_equal",
+    "puckered_scaled",
+    "apex_rims",
+    "PUCKERED_EXCESS",
 ]
 
 SQRT3 = np.sqrt(3.0)
@@ -267,3 +270,66 @@ def puckered_symmetric(rows, cols, a_p=1.1, a=1.0, *, k=1.0):
 def puckered_equal(rows, cols, a=1.0, *, k=1.0):
     """The puckered colouring with all rest lengths ``a`` (a_m = a_l = 1): a flat control."""
     return puckered(rows, cols, a_m=1.0, a_l=1.0, rotate=False, a=a, k=k)
+
+
+#: Relative excesses ``a_m - 1`` and ``a_l - 1`` of the default puckered sheet.
+PUCKERED_EXCESS = (0.05, 0.15)
+
+
+def puckered_scaled(rows, cols, scale=1.0, rotate=True, a=1.0, *, k=1.0):
+    """Puckered sheet with its excess scaled: lower (``scale < 1``) or higher pyramids.
+
+    ``a_m = 1 + 0.05 scale`` and ``a_l = 1 + 0.15 scale`` (:data:`PUCKERED_EXCESS`): scale 1
+    is :func:`puckered`'s default, 0 the flat all-equal sheet. A relaxed apex stands about
+    ``a sqrt(2 excess)`` over its rim, so its height goes as ``sqrt(scale)``.
+
+    Parameters
+    ----------
+    rows, cols : int
+    scale : float
+        Factor on both excesses, ``>= 0``.
+    rotate, a, k
+        As in :func:`puckered`.
+
+    Examples
+    --------
+    >>> lat = puckered_scaled(5, 5, scale=0.5)
+    >>> sorted(set(lat.rest_length.round(4).tolist()))
+    [1.0, 1.025, 1.075]
+    """
+    if isinstance(scale, bool) or not isinstance(scale, Real) or not (np.isfinite(scale)
+                                                                      and scale >= 0):
+        raise ValueError(f"scale must be a finite number >= 0, got {scale!r}")
+    d_m, d_l = PUCKERED_EXCESS
+    return puckered(rows, cols, a_m=1.0 + d_m * scale, a_l=1.0 + d_l * scale, rotate=rotate,
+                    a=a, k=k)
+
+
+def apex_rims(lattice):
+    """The apexes of a puckered lattice and the six rim nodes of each.
+
+    Parameters
+    ----------
+    lattice : Lattice
+        With point data ``apex`` (the puckered builders).
+
+    Returns
+    -------
+    centres : ndarray of int, shape (m,)
+    rims : ndarray of int, shape (m, 6)
+        Mesh-edge neighbours of each centre, in increasing node order.
+
+    Examples
+    --------
+    >>> c, r = apex_rims(puckered(5, 5))
+    >>> c.tolist(), r.shape
+    ([6, 13, 16], (3, 6))
+    """
+    if "apex" not in lattice.point_data:
+        raise ValueError("the lattice has no 'apex' point data (build it with puckered())")
+    centres = np.flatnonzero(lattice.point_data["apex"])
+    e = lattice.edges()
+    pairs = np.concatenate([e, e[:, ::-1]])
+    pairs = pairs[np.isin(pairs[:, 0], centres)]
+    pairs = pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    return centres, pairs[:, 1].reshape(len(centres), 6)
