@@ -27,8 +27,9 @@ class Model:
         Hinge energy over every pair of triangles sharing an edge. ``"paper"``:
         ``C / (offset + n1 . n2)`` (the reference study's form); ``"dihedral"``:
         ``1/2 k_theta (theta - theta0)^2``. None or ``"none"``: no hinges are built.
-    C : float, optional
-        Paper-hinge constant in units of k a^2. Default ``k a^2 / 3000``
+    C : float or array_like of shape (H,), optional
+        Paper-hinge constant in units of k a^2, one for all hinges or one per hinge (in the
+        order of ``lattice.hinges()``, e.g. weakened on fold lines). Default ``k a^2 / 3000``
         (:mod:`springfem.energy.terms`) with ``k`` the mean stiffness of the mesh-edge springs and
         ``a`` the lattice spacing.
     k_theta : float or array_like of shape (H,), optional
