@@ -10,8 +10,12 @@ the submodules, lowest first:
 - :mod:`~springfem.lattices.lattice`: the :class:`Lattice` container, the spring kinds
   :data:`MESH_EDGE` and :data:`EDGE_SPRING`, :func:`spring_lengths`;
 - :mod:`~springfem.lattices.grids`: the patch builders :func:`equilateral`, :func:`random`,
-  :func:`puckered`, :func:`puckered_symmetric`, :func:`puckered_equal` and the puckered
-  rules :func:`colour` and :func:`puckered_rest`;
+  :func:`puckered`, :func:`puckered_symmetric`, :func:`puckered_equal`,
+  :func:`puckered_scaled` (lower or higher pyramids), the puckered rules :func:`colour` and
+  :func:`puckered_rest`, and :func:`apex_rims`;
+- :mod:`~springfem.lattices.hierarchical`: :func:`hierarchical`, frustration superposed on
+  coarser superlattices;
+- :mod:`~springfem.lattices.folds`: :func:`fold_lines`, lines of weak hinges or springs;
 - :mod:`~springfem.lattices.mesh`: :func:`from_mesh`, lattices from mesh files;
 - :mod:`~springfem.lattices.edges`: :func:`with_edge_springs`, extra springs at the boundary.
 
@@ -25,16 +29,20 @@ Examples
 """
 
 from .edges import with_edge_springs
+from .folds import FoldLines, fold_lines, pattern_lines
 from .grids import (
     SQRT3,
+    apex_rims,
     colour,
     equilateral,
     puckered,
     puckered_equal,
     puckered_rest,
+    puckered_scaled,
     puckered_symmetric,
     random,
 )
+from .hierarchical import hierarchical, superlattice_factor
 from .lattice import EDGE_SPRING, MESH_EDGE, Lattice, spring_lengths
 from .mesh import from_mesh
 from .topology import boundary_nodes
@@ -51,6 +59,13 @@ __all__ = [
     "puckered",
     "puckered_symmetric",
     "puckered_equal",
+    "puckered_scaled",
+    "apex_rims",
+    "hierarchical",
+    "superlattice_factor",
+    "fold_lines",
+    "pattern_lines",
+    "FoldLines",
     "colour",
     "puckered_rest",
     "from_mesh",
