@@ -25,7 +25,7 @@ from pathlib import Path
 from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
 from springfem.errors import SchedulerError
 from springfem.io.atomic import write_atomic
-from springfem.reproduce import EXPERIMENTS, run_experiment
+from springfem.reproduce import EXPERIMENTS, OPTIONS, STUDY, run_experiment
 from springfem.reproduce._report import markdown_table, write_csv
 from springfem.runs import host
 from springfem.runs.executor import DaskExecutor
@@ -55,7 +55,8 @@ def add_parser(subparsers):
         "reproduce", help="re-run the experiments of the shape-memory study",
         description="Re-run an experiment of the shape-memory study: "
                     "write CSV, PNG and VTU files, print its table and wall time.",
-        epilog=f"experiments:\n{lines}\n  {'all':<18} every experiment above, in this order",
+        epilog=f"experiments:\n{lines}\n  {'all':<18} the study's experiments, "
+               f"{STUDY[0]} to {STUDY[-1]}, in this order",
         formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("experiment", metavar="EXPERIMENT", choices=names, nargs="+",
                    help="one or more of: " + ", ".join(names))
@@ -76,6 +77,10 @@ def add_parser(subparsers):
     p.add_argument("--doc", metavar="FILE", default=None,
                    help="also write the tables, notes and figures of the run into one "
                         "Markdown file (figures are linked from --png-dir when given)")
+    p.add_argument("--sizes", metavar="N", type=int, nargs="+", default=None,
+                   help="scalability only: the sheet sides n (default 8 16 32 64)")
+    p.add_argument("--realisations", metavar="K", type=int, default=None,
+                   help="scalability only: realisations per sheet and size (default 8)")
     p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
     return p
 
@@ -107,8 +112,9 @@ def _document(path, reports, args, started):
 
 def _run_one(name, args, executor):
     with _TaskProgress(quiet=args.quiet, label=name) as progress:
+        options = {k: getattr(args, k) for k in OPTIONS.get(name, ())}
         report = run_experiment(name, args.out, quick=args.quick, executor=executor,
-                                callback=progress.update)
+                                callback=progress.update, **options)
     text = report.text()
     md = Path(args.out) / name / f"{name}.md"
     write_atomic(md, (text + "\n").encode())
@@ -135,7 +141,14 @@ def main(args):
         error(f"--workers must be >= 1, got {args.workers}")
         return EXIT_USAGE
     names = list(dict.fromkeys(n for e in args.experiment
-                               for n in (EXPERIMENTS if e == "all" else [e])))
+                               for n in (STUDY if e == "all" else [e])))
+    if args.sizes is not None and (min(args.sizes) < 4 or "scalability" not in names):
+        error("--sizes must be integers >= 4, for the scalability experiment")
+        return EXIT_USAGE
+    if args.realisations is not None and (args.realisations < 1
+                                          or "scalability" not in names):
+        error("--realisations must be >= 1, for the scalability experiment")
+        return EXIT_USAGE
     started = datetime.datetime.now(datetime.UTC)
     scheduler = args.scheduler or ("local" if args.workers > 1 else "none")
     executor = None

@@ -20,11 +20,12 @@ from pathlib import Path
 from springfem.reproduce._report import Report
 from springfem.reproduce.bistability import bistability_experiment
 from springfem.reproduce.loops import hysteresis_experiment, springback_experiment
+from springfem.reproduce.proposals import compound, scalability, weak_curvature
 from springfem.reproduce.shaping import eta_size, minimisers, puckered_variants, random_ensemble
 from springfem.reproduce.static import bulk_modulus_experiment, floppy_experiment
 from springfem.solvers.threads import blas_threads
 
-__all__ = ["EXPERIMENTS", "Report", "run_experiment"]
+__all__ = ["EXPERIMENTS", "STUDY", "Report", "run_experiment"]
 
 #: Experiment name -> (function, one-line help), in the order ``all`` runs them.
 EXPERIMENTS = {
@@ -38,23 +39,42 @@ EXPERIMENTS = {
     "floppy": (floppy_experiment, "floppiness map of a free 7 x 7 puckered sheet"),
     "bulk-modulus": (bulk_modulus_experiment, "bulk modulus of periodic cells, both routes"),
     "minimisers": (minimisers, "eta-size and puckered-variants once per minimiser"),
+    "scalability": (scalability, "the study's proposals: eta vs n (8..64) for hierarchical "
+                                 "and lower-pyramid sheets"),
+    "weak-curvature": (weak_curvature, "eta vs imposed curvature, pyramids of three heights"),
+    "compound": (compound, "sphere caps and saddles with and without fold lines"),
 }
 
+#: The study's own experiments: what ``all`` runs (the proposals' experiments take longer).
+STUDY = ("eta-size", "puckered-variants", "random-ensemble", "hysteresis", "springback",
+         "bistability", "floppy", "bulk-modulus", "minimisers")
 
-def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None):
+#: Options of single experiments (``run_experiment(..., **options)``).
+OPTIONS = {"scalability": ("sizes", "realisations")}
+
+
+def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None, **options):
     """Run one experiment by name into ``out_dir / name``; return its Report.
 
     OpenBLAS runs on one thread meanwhile (restored afterwards): the sheets are small, and
     BLAS threads slowed these runs several-fold on a loaded machine
     (:mod:`springfem.solvers.threads`).
 
+    ``options`` are the experiment's own (:data:`OPTIONS`); those set to None are left out,
+    and the others experiments do not take are refused.
+
     Raises
     ------
     ValueError
-        For an unknown name.
+        For an unknown name, or an option the experiment does not take.
     """
     if name not in EXPERIMENTS:
         raise ValueError(f"experiment must be one of {sorted(EXPERIMENTS)}, got {name!r}")
+    options = {k: v for k, v in options.items() if v is not None}
+    unknown = sorted(set(options) - set(OPTIONS.get(name, ())))
+    if unknown:
+        raise ValueError(f"experiment {name!r} takes no option {', '.join(unknown)}")
     fn = EXPERIMENTS[name][0]
     with blas_threads(1):
-        return fn(Path(out_dir) / name, quick=quick, executor=executor, callback=callback)
+        return fn(Path(out_dir) / name, quick=quick, executor=executor, callback=callback,
+                  **options)

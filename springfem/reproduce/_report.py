@@ -74,13 +74,14 @@ class Timer:
 def timed(experiment):
     """Decorator of an experiment function: its Report's ``time_s`` is the call's wall time.
 
-    ``experiment(out_dir, *, quick, executor, callback)`` returns a :class:`Report`; the
-    decorated function has the same signature.
+    ``experiment(out_dir, *, quick, executor, callback, **options)`` returns a
+    :class:`Report`; the decorated function has the same signature.
     """
     @functools.wraps(experiment)
-    def run(out_dir, *, quick=False, executor=None, callback=None):
+    def run(out_dir, *, quick=False, executor=None, callback=None, **options):
         timer = Timer()
-        report = experiment(out_dir, quick=quick, executor=executor, callback=callback)
+        report = experiment(out_dir, quick=quick, executor=executor, callback=callback,
+                            **options)
         report.time_s = timer()
         return report
 
