@@ -91,6 +91,10 @@ def build_lattice(scene):
         return lattices.equilateral(rows, cols, a=a, k=k)
     if typ == "random":
         return lattices.random(rows, cols, spread=spec["spread"], seed=spec["seed"], a=a, k=k)
+    if typ == "hierarchical":
+        return lattices.hierarchical(rows, cols, spec["levels"], spec["ratio"],
+                                     spec["amplitudes"], base=spec["base"],
+                                     pattern=spec["pattern"], seed=spec["seed"], a=a, k=k)
     return lattices.puckered(rows, cols, a_m=spec["a_m"], a_l=spec["a_l"],
                              rotate=spec["rotate"], a=a, k=k)
 

@@ -20,6 +20,8 @@ import numpy as np
 
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
+from springfem.lattices.hierarchical import BASES as HIERARCHICAL_BASES
+from springfem.lattices.hierarchical import PATTERNS as HIERARCHICAL_PATTERNS
 from springfem.lattices.validation import SPACING_RANGE
 from springfem.protocols.base import Scene, mesh_lattice
 from springfem.protocols.checks import (
@@ -51,13 +53,16 @@ __all__ = ["Scene", "load_scene", "read_toml", "protocol", "protocol_names", "me
 #: The tables of a scene, in the order they are resolved and printed.
 TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "protocol", "output")
 #: Values of ``[lattice] type``.
-LATTICE_TYPES = ("equilateral", "random", "puckered", "mesh")
+LATTICE_TYPES = ("equilateral", "random", "puckered", "hierarchical", "mesh")
 BENDINGS = ("none", "paper", "dihedral")
 
-_GRID = ("equilateral", "random", "puckered")
+_GRID = ("equilateral", "random", "puckered", "hierarchical")
 # key -> the variants it applies to (None: all). A key of another variant is an error.
 _LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "size": _GRID, "a": None,
-                 "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
+                 "spread": ("random",), "seed": ("random", "hierarchical"),
+                 "a_m": ("puckered",), "levels": ("hierarchical",), "ratio": ("hierarchical",),
+                 "amplitudes": ("hierarchical",), "base": ("hierarchical",),
+                 "pattern": ("hierarchical",),
                  "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
                  "degenerate": ("mesh",),
                  "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
@@ -139,6 +144,8 @@ def _resolve_lattice(t, base_dir):
         out["a_m"] = positive(f"{where} a_m", t.get("a_m", 1.05))
         out["a_l"] = positive(f"{where} a_l", t.get("a_l", 1.15))
         out["rotate"] = boolean(f"{where} rotate", t.get("rotate", True))
+    elif typ == "hierarchical":
+        out.update(_resolve_hierarchical(where, t))
     elif typ == "mesh":
         if "file" not in t:
             raise SceneError(f"{where} file", "missing: type 'mesh' needs a mesh file")
@@ -152,6 +159,24 @@ def _resolve_lattice(t, base_dir):
         out["file"] = str(path)
         out["degenerate"] = choice(f"{where} degenerate", t.get("degenerate", "error"),
                                    ("error", "drop"))
+    return out
+
+
+def _resolve_hierarchical(where, t):
+    """The keys of a ``type = "hierarchical"`` lattice (:func:`springfem.lattices.hierarchical`)."""
+    out = {"levels": integer(f"{where} levels", t.get("levels", 2), 0),
+           "ratio": number(f"{where} ratio", t.get("ratio", 3), lambda x: 1 < x <= 1e3,
+                           "a number in (1, 1000]"),
+           "base": choice(f"{where} base", t.get("base", "puckered"), HIERARCHICAL_BASES),
+           "pattern": choice(f"{where} pattern", t.get("pattern", "puckered"),
+                             HIERARCHICAL_PATTERNS),
+           "seed": integer(f"{where} seed", t.get("seed", 0), 0)}
+    amplitudes = t.get("amplitudes", [1.0] * out["levels"])
+    if not isinstance(amplitudes, list | tuple) or len(amplitudes) != out["levels"]:
+        raise SceneError(f"{where} amplitudes", f"expected a list of {out['levels']} numbers "
+                                                f"(one per level), got {show(amplitudes)}")
+    out["amplitudes"] = [nonnegative(f"{where} amplitudes[{i}]", v)
+                         for i, v in enumerate(amplitudes)]
     return out
 
 
