@@ -13,7 +13,7 @@ the submodules, lowest first:
   :func:`puckered`, :func:`puckered_symmetric`, :func:`puckered_equal`,
   :func:`puckered_scaled` (lower or higher pyramids), the puckered rules :func:`colour` and
   :func:`puckered_rest`, and :func:`apex_rims`;
-- :mod:`~springfem.lattices.hierarchical`: :func:`hierarchical`, frustration superposed on
+- :mod:`~springfem.lattices.superlattices`: :func:`hierarchical`, frustration superposed on
   coarser superlattices;
 - :mod:`~springfem.lattices.folds`: :func:`fold_lines`, lines of weak hinges or springs;
 - :mod:`~springfem.lattices.mesh`: :func:`from_mesh`, lattices from mesh files;
@@ -42,7 +42,7 @@ from .grids import (
     puckered_symmetric,
     random,
 )
-from .hierarchical import hierarchical, superlattice_factor
+from .superlattices import hierarchical, superlattice_factor
 from .lattice import EDGE_SPRING, MESH_EDGE, Lattice, spring_lengths
 from .mesh import from_mesh
 from .topology import boundary_nodes

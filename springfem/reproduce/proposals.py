@@ -24,6 +24,7 @@ import numpy as np
 from springfem import lattices
 from springfem.analysis.geometry import apex_heights, rms_thickness
 from springfem.energy.terms import default_C
+from springfem.protocols.bistability import survey
 from springfem.protocols.shape import shape
 from springfem.reproduce._plot import figure, label_axes
 from springfem.reproduce._report import (
@@ -80,7 +81,9 @@ def proposal_task(params):
         ``sheet`` (a key of :data:`SHEETS`), ``n``, ``seed`` (start noise), optional
         ``lattice_seed`` (default 0), ``surface`` (default ``"cylinder"``), ``angle`` (rad,
         cylinder; default 3 pi / 2), ``curvature`` (1 / a; sphere and saddle), ``folds``
-        (default False: fold lines of weak hinges, :data:`FOLDS`, :data:`WEAKENING`).
+        (default False: fold lines of weak hinges, :data:`FOLDS`, :data:`WEAKENING`),
+        ``survey`` (default False: also survey the relaxed flat sheet's interior nodes for
+        bistability, :func:`springfem.protocols.bistability.survey`).
 
     Returns
     -------
@@ -88,7 +91,8 @@ def proposal_task(params):
         ``eta``, ``converged``, ``nit``, ``R`` (a, None for the saddle), ``thickness`` (the
         relaxed flat sheet's rms thickness over the square root of its projected area),
         ``apex_height`` (mean |height| of its apexes over their rims, a; NaN without
-        apexes), ``time_s``.
+        apexes), ``bistable_fraction`` (of the surveyed nodes; NaN without ``survey``),
+        ``time_s``.
     """
     _, build, _ = SHEETS[params["sheet"]]
     n = int(params["n"])
@@ -105,10 +109,14 @@ def proposal_task(params):
     if "apex" in lat.point_data and lat.point_data["apex"].any():
         centres, rims = lattices.apex_rims(lat)
         height = float(np.mean(np.abs(apex_heights(r["x_flat"], centres, rims))))
+    fraction = float("nan")
+    if params.get("survey"):
+        found = survey(r["model"], r["x_flat"], method="flow")
+        fraction = found["n_bistable"] / max(found["n_surveyed"], 1)
     return {"eta": float(r["eta"]), "converged": bool(r["converged"]), "nit": int(r["nit"]),
             "R": None if r["R"] is None else float(r["R"]),
             "thickness": rms_thickness(r["x_flat"], r["lattice"].triangles)[1],
-            "apex_height": height, "time_s": float(r["time_s"])}
+            "apex_height": height, "bistable_fraction": fraction, "time_s": float(r["time_s"])}
 
 
 def _seeds(sheet, realisations):
@@ -128,7 +136,8 @@ def _grid(sheets, realisations, **axes):
 
 
 def _summary(rows, by):
-    out = ensemble.summarise(rows, by=by, values=["eta", "thickness", "apex_height", "time_s"])
+    out = ensemble.summarise(rows, by=by, values=["eta", "thickness", "apex_height",
+                                                  "bistable_fraction", "time_s"])
     for s in out:
         members = [r for r in rows if all(r[k] == s[k] for k in by)]
         s["converged"] = sum(r["converged"] for r in members)
@@ -168,7 +177,9 @@ def _scalability_params(quick, sizes, realisations):
     kappa = ANGLE / cylinder_width(max(sizes))
     params = []
     for p in _grid(sheets, realisations, n=sizes):
-        params.append({**p, "goal": "angle", "angle": ANGLE})
+        # the bistability survey of the flat sheet at the smallest size only: it costs a
+        # relaxation per candidate node
+        params.append({**p, "goal": "angle", "angle": ANGLE, "survey": p["n"] == min(sizes)})
         if p["n"] != max(sizes):
             params.append({**p, "goal": "curvature", "angle": kappa * cylinder_width(p["n"])})
     return params, kappa
@@ -225,8 +236,11 @@ def scalability(out_dir, *, quick=False, executor=None, callback=None, sizes=Non
         ("sheet", _label), ("goal", "goal"), ("n", "n"), ("angle (rad)", "angle"),
         ("runs", "count"), ("eta mean (SE)", _cell("eta")),
         ("thickness / width mean (SE)", _cell("thickness")),
-        ("apex height / a (SE)", _cell("apex_height")), ("converged", "converged")])
+        ("apex height / a (SE)", _cell("apex_height")),
+        ("bistable fraction (SE)", _cell("bistable_fraction")), ("converged", "converged")])
     notes = convergence_notes(rows, "relaxations did not converge") + [
+        "bistable fraction: of the interior nodes of the relaxed flat sheet "
+        "(springfem.protocols.bistability.survey), at the smallest size",
         f"goal 'angle': the 3 pi / 2 cylinder; goal 'curvature': 1 / R = {kappa:.4g} / a at "
         "every n (the angle is that curvature times the sheet's width (n - 1) sqrt(3) / 2 a)",
         "thickness: the relaxed flat sheet's rms distance from its mid-plane over the square "

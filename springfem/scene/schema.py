@@ -20,8 +20,8 @@ import numpy as np
 
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
-from springfem.lattices.hierarchical import BASES as HIERARCHICAL_BASES
-from springfem.lattices.hierarchical import PATTERNS as HIERARCHICAL_PATTERNS
+from springfem.lattices.superlattices import BASES as HIERARCHICAL_BASES
+from springfem.lattices.superlattices import PATTERNS as HIERARCHICAL_PATTERNS
 from springfem.lattices.validation import SPACING_RANGE
 from springfem.protocols.base import Scene, mesh_lattice
 from springfem.protocols.checks import (

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from springfem.lattices import hierarchical, superlattice_factor
-from springfem.lattices.hierarchical import PUCKERED_EXCESS, RANDOM_SPREAD, triangle_metric
+from springfem.lattices.superlattices import PUCKERED_EXCESS, RANDOM_SPREAD, triangle_metric
 
 SQ3 = np.sqrt(3.0)
 
