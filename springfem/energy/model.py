@@ -70,6 +70,7 @@ class Model:
             points=lattice.points, k_ref=k_ref, a=lattice.a, C=C, k_theta=k_theta,
             theta0=theta0, offset=offset)
         self.C, self.k_theta, self.theta0 = hinge["C"], hinge["k_theta"], hinge["theta0"]
+        self.offset = offset
         self.extra_terms = list(terms)
         self.terms = built + self.extra_terms
         self.contact = contact
@@ -85,13 +86,14 @@ class Model:
     def with_terms(self, terms):
         """The same lattice and hinges with extra ``terms`` (e.g. a squeeze) added."""
         return Model(self.lattice, self.bending, C=self.C, k_theta=self.k_theta,
-                     theta0=self.theta0, terms=self.extra_terms + list(terms),
-                     contact=self.contact)
+                     theta0=self.theta0, offset=self.offset,
+                     terms=self.extra_terms + list(terms), contact=self.contact)
 
     def with_contact(self, contact):
         """The same model with ``contact`` (a :class:`springfem.energy.contact.Contact` or None)."""
         return Model(self.lattice, self.bending, C=self.C, k_theta=self.k_theta,
-                     theta0=self.theta0, terms=self.extra_terms, contact=contact)
+                     theta0=self.theta0, offset=self.offset, terms=self.extra_terms,
+                     contact=contact)
 
     def _update_contact(self, x):
         """Grow the contact term by the pairs in range at ``x`` that it does not hold yet."""

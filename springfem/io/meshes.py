@@ -8,19 +8,17 @@ import meshio
 import numpy as np
 
 from springfem.lattices import spring_lengths
+from springfem.lattices.snapshot import BOOL_SUFFIX, DERIVED_POINT_DATA, SPRING_DATA
 
 __all__ = ["to_meshes", "spring_strain_energy", "triangle_normals", "node_array", "per_item",
            "DERIVED_POINT_DATA", "SPRING_DATA", "DERIVED_CELL_DATA", "BOOL_SUFFIX"]
 
-#: Point arrays that :func:`springfem.io.write_vtu` derives from x, reference and gradient.
-DERIVED_POINT_DATA = ("displacement", "height", "force")
-#: Spring arrays of the lattice itself, written so that the file reads back into a lattice.
-SPRING_DATA = ("rest_length", "stiffness", "spring_kind")
 #: Cell arrays that :func:`springfem.io.write_vtu` derives from x.
 DERIVED_CELL_DATA = ("strain", "spring_energy", "normal")
-#: Bool point data is written as uint8 under ``name + BOOL_SUFFIX``, as
-#: ``Lattice.to_meshio`` does; ``springfem.lattices.from_mesh`` turns it back into bool.
-BOOL_SUFFIX = ":bool"
+# DERIVED_POINT_DATA: the point arrays write_vtu derives from x, reference and gradient;
+# SPRING_DATA: the lattice's own spring arrays, so that the file reads back into a lattice;
+# BOOL_SUFFIX: bool point data is written as uint8 under name + BOOL_SUFFIX. They are
+# defined with the reading side (springfem.lattices.snapshot).
 
 
 def node_array(a, n, name, *, finite=True):

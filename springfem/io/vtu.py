@@ -21,8 +21,11 @@ Layout of a snapshot written by :func:`write_vtu`
     opens as one dataset.
 
 Each file carries only the arrays of its own cells (nothing padded with NaN),
-and all carry the caller's run metadata as VTK field data (its strings, such as the
-scene, in the ``.vtm`` only: meshio cannot read VTK string arrays). A series
+and all carry the lattice spacing ``lattice_a``, the hinge constants of the model
+written with it (:func:`state_fields`) and the caller's run metadata as VTK field data
+(its strings, such as the scene, in the ``.vtm`` only: meshio cannot read VTK string
+arrays). :func:`springfem.lattices.from_mesh` reads the ``.vtu`` (with its springs file
+beside it) or the ``.vtm`` back as the same lattice. A series
 (:func:`write_series`) writes the two VTU files per frame, referenced by the PVD
 as parts 0 and 1 of each time step. Every file is written under a temporary
 name and renamed when complete (:func:`springfem.io.atomic_files`).
@@ -42,9 +45,10 @@ import numpy as np
 from springfem.io.atomic import atomic_files
 from springfem.io.meshes import DERIVED_POINT_DATA, SPRING_DATA, to_meshes
 from springfem.lattices import from_mesh
+from springfem.lattices.snapshot import SPACING_FIELD, springs_path
 
 __all__ = ["write_vtu", "write_series", "read_vtu", "read_field_data", "vtu_files",
-           "series_files"]
+           "series_files", "state_fields"]
 
 
 
@@ -80,6 +84,56 @@ def _field_arrays(field_data, strings=True):
     return arrays
 
 
+def state_fields(lattice, model=None):
+    """The field data that makes a snapshot load back as the same lattice and hinges.
+
+    Parameters
+    ----------
+    lattice : Lattice
+    model : Model, optional
+        Its hinges: ``paper_C`` and ``paper_offset`` for paper bending; ``dihedral_k_theta``
+        (one value or one per hinge) and ``dihedral_theta0`` (one per hinge, in the order of
+        :meth:`Lattice.hinges`) for dihedral bending.
+
+    Returns
+    -------
+    dict
+        ``lattice_a`` (the spacing), then the hinge fields.
+
+    Examples
+    --------
+    >>> from springfem import Model, lattices
+    >>> lat = lattices.equilateral(3, 3)
+    >>> state_fields(lat, Model(lat, "paper", C=0.01))
+    {'lattice_a': 1.0, 'paper_C': 0.01, 'paper_offset': 1.1}
+    """
+    out = {SPACING_FIELD: float(lattice.a)}
+    bending = None if model is None else model.bending
+    if bending is None:
+        return out
+    if model.n_nodes != lattice.n_nodes:
+        raise ValueError(f"model has {model.n_nodes} nodes, the lattice {lattice.n_nodes}: "
+                         "give the model of this lattice")
+    if bending == "paper":
+        out.update(paper_C=float(model.C), paper_offset=float(getattr(model, "offset", 1.1)))
+        return out
+    n = model.n_hinges
+    k_theta = np.asarray(model.k_theta, dtype=float)
+    out["dihedral_k_theta"] = float(k_theta) if k_theta.ndim == 0 else k_theta.ravel()
+    out["dihedral_theta0"] = np.broadcast_to(np.asarray(model.theta0, dtype=float), (n,)).copy()
+    return out
+
+
+def _with_state(lattice, model, field_data):
+    """``field_data`` with the :func:`state_fields` added (ValueError on a name of theirs)."""
+    state = state_fields(lattice, model)
+    clash = sorted(set(state) & set(field_data or {}))
+    if clash:
+        raise ValueError(f"field_data {clash[0]!r} is a name springfem writes itself (the state "
+                         f"of the lattice: {', '.join(state)}): rename it")
+    return {**(field_data or {}), **state}
+
+
 def _add_field_data(path, field_data):
     """Insert the numeric field data into the VTU file meshio wrote at ``path``."""
     arrays = _field_arrays(field_data, strings=False)
@@ -102,7 +156,7 @@ def vtu_files(path):
     ['sheet.vtu', 'sheet_springs.vtu', 'sheet.vtm']
     """
     path = Path(path)
-    return [path, path.with_name(f"{path.stem}_springs.vtu"), path.with_suffix(".vtm")]
+    return [path, springs_path(path), path.with_suffix(".vtm")]
 
 
 def _write_vtm(path, blocks, field_data=None):
@@ -137,7 +191,7 @@ def _write_parts(path, meshes, field_data, vtm):
 
 def write_vtu(
     path, lattice, x=None, *, reference=None, gradient=None, point_data=None, cell_data=None,
-    field_data=None,
+    field_data=None, model=None,
 ):
     """Write a snapshot of `lattice` at positions `x`: surface, springs and a multiblock.
 
@@ -170,7 +224,12 @@ def write_vtu(
     field_data : dict, optional
         Run metadata written as VTK field data: numbers, booleans (as 0/1) and lists of
         numbers in all three files, strings (VTK string arrays) in the ``.vtm`` only (so
-        that meshio still reads the VTU files).
+        that meshio still reads the VTU files). springfem adds ``lattice_a`` (the
+        spacing) and, with ``model``, the hinge constants (:func:`state_fields`).
+    model : Model, optional
+        The model of the state: its bending and hinge constants are written too, so that
+        :func:`springfem.lattices.from_mesh` gives back a lattice whose ``saved_bending``
+        rebuilds the same energy.
 
     Returns
     -------
@@ -198,7 +257,7 @@ def write_vtu(
     """
     meshes = to_meshes(lattice, x, reference=reference, gradient=gradient,
                        point_data=point_data, cell_data=cell_data)
-    _write_parts(Path(path), meshes, field_data, vtm=True)
+    _write_parts(Path(path), meshes, _with_state(lattice, model, field_data), vtm=True)
     return Path(path)
 
 
@@ -262,7 +321,7 @@ def write_series(path, lattice, frames, *, times=None, **kwargs):
         if isinstance(frame, Mapping):
             args.update(frame)
             frame = args.pop("x", None)
-        field = args.pop("field_data", None)
+        field = _with_state(lattice, args.pop("model", None), args.pop("field_data", None))
         meshes = to_meshes(lattice, frame, **args)
         surface, springs = _write_parts(path.with_name(f"{path.stem}_{k:04d}.vtu"), meshes,
                                         field, vtm=False)
@@ -335,7 +394,8 @@ def read_vtu(path):
     cells = [*surface.cells, *springs.cells]
     spring_data = {k: [np.zeros(len(c)) for c in surface.cells] + list(a)
                    for k, a in springs.cell_data.items() if k in SPRING_DATA}
-    source = meshio.Mesh(reference, cells, point_data=own, cell_data=spring_data)
+    source = meshio.Mesh(reference, cells, point_data=own, cell_data=spring_data,
+                         field_data=dict(surface.field_data))
     return from_mesh(source), x, point_data
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import meshio
 import numpy as np
 
+from .snapshot import BOOL_SUFFIX as _BOOL_SUFFIX
 from .topology import _readonly, _Topology
 from .validation import (
     _as_index_array,
@@ -30,7 +31,6 @@ MESH_EDGE = 0
 EDGE_SPRING = 1
 """``spring_kind`` of an extra next-nearest-neighbour edge spring."""
 
-_BOOL_SUFFIX = ":bool"  # VTU has no bool type: to_meshio writes bools as uint8 under name+suffix
 _INFO_KEY = "springfem:a"  # lattice spacing, kept in meshio.Mesh.info (not written to files)
 
 
@@ -79,6 +79,11 @@ class Lattice:
     spring_kind : (S,) int8
     point_data : dict of str to ndarray
     a : float
+    saved_bending : dict or None
+        The :class:`~springfem.energy.model.Model` bending keywords (``bending``, ``C`` and
+        ``offset``, or ``k_theta`` and ``theta0``) of the state a lattice was read from,
+        when :func:`springfem.lattices.from_mesh` read a file springfem wrote with a model;
+        ``Model(lat, **lat.saved_bending)`` has the energy of that state. None otherwise.
 
     Examples
     --------
@@ -136,6 +141,7 @@ class Lattice:
             self.point_data[str(name)] = arr
         self.a = _positive(a, "a")
         self._topo = topo
+        self.saved_bending = None
 
     def _validate_springs(self):
         _validate_springs(self.n_nodes, self.springs, self.rest_length, self.stiffness)
@@ -158,6 +164,7 @@ class Lattice:
             self.a,
             self._topo,
         )
+        new.saved_bending = self.saved_bending
         return new
 
     def _topology(self):
@@ -267,6 +274,51 @@ class Lattice:
             },
             info={_INFO_KEY: self.a},
         )
+
+    def to_pyvista(self, x=None):
+        """The surface and the springs as two ``pyvista.PolyData`` (pyvista must be installed).
+
+        Parameters
+        ----------
+        x : array_like, shape (N, 3) or (3N,), optional
+            Node positions; default ``self.points``.
+
+        Returns
+        -------
+        surface : pyvista.PolyData
+            The triangles at ``x``, with the lattice's ``point_data`` and, when ``x`` is
+            given, ``displacement`` (``x - points``).
+        springs : pyvista.PolyData
+            The springs as lines (in spring order) at ``x``, with cell data
+            ``rest_length``, ``stiffness``, ``spring_kind`` and ``strain``
+            (``(L - l) / l``, L the length at ``x``).
+
+        Examples
+        --------
+        >>> from springfem.lattices import equilateral
+        >>> surface, springs = equilateral(3, 3).to_pyvista()
+        >>> surface.n_cells, springs.n_cells, sorted(springs.cell_data)
+        (8, 16, ['rest_length', 'spring_kind', 'stiffness', 'strain'])
+        """
+        import pyvista as pv
+
+        xs = self.points if x is None else np.asarray(x, dtype=float).reshape(-1, 3)
+        if xs.shape != self.points.shape:
+            raise ValueError(f"x must have shape ({self.n_nodes}, 3) or ({3 * self.n_nodes},), "
+                             f"got {np.shape(x)}")
+        tri = np.column_stack([np.full(self.n_triangles, 3), self.triangles]).ravel()
+        surface = pv.PolyData(xs.copy(), faces=tri)
+        for name, arr in self.point_data.items():
+            surface.point_data[name] = arr
+        if x is not None:
+            surface.point_data["displacement"] = xs - self.points
+        lines = np.column_stack([np.full(self.n_springs, 2), self.springs]).ravel()
+        springs = pv.PolyData(xs.copy(), lines=lines)
+        springs.cell_data["rest_length"] = self.rest_length
+        springs.cell_data["stiffness"] = self.stiffness
+        springs.cell_data["spring_kind"] = self.spring_kind
+        springs.cell_data["strain"] = spring_lengths(self.springs, xs) / self.rest_length - 1
+        return surface, springs
 
     def __repr__(self):
         extra = int(np.count_nonzero(self.spring_kind != MESH_EDGE))

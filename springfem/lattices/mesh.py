@@ -1,15 +1,17 @@
-"""Lattices from mesh files: :func:`from_mesh`, the reading and the merging of points.
+"""Lattices from meshes: :func:`from_mesh`, the reading and the merging of points.
 
-Any triangle mesh meshio reads (.msh, .obj, .stl, .vtu, .ply, ...) becomes a
-:class:`~springfem.lattices.Lattice`; a VTU written from
-:meth:`~springfem.lattices.Lattice.to_meshio` comes back with its own springs.
+Any triangle mesh meshio reads (.msh, .obj, .stl, .vtu, .ply, ...), a .vtp or legacy .vtk
+file (read with pyvista), or a pyvista dataset becomes a
+:class:`~springfem.lattices.Lattice`; a state written by :func:`springfem.io.write_vtu`
+(its ``.vtu`` with the springs file beside it, or its ``.vtm``) comes back with its own
+springs, spacing and hinge constants.
 """
 
 from __future__ import annotations
 
 import contextlib
+import io
 import os
-import sys
 import warnings
 from pathlib import Path
 
@@ -17,6 +19,7 @@ import meshio
 import numpy as np
 
 from .lattice import _BOOL_SUFFIX, _INFO_KEY, Lattice, spring_lengths
+from .snapshot import SPACING_FIELD, combine, saved_bending, snapshot_parts
 from .validation import (
     SPACING_RANGE,
     ZERO_AREA,
@@ -34,26 +37,105 @@ _CELL_TYPES_OK = ("triangle", "line", "vertex")
 
 
 def _read_mesh(mesh_or_path):
-    """Return (meshio.Mesh, path or None)."""
+    """Return (meshio.Mesh, path or None); a springfem snapshot as one mesh of both files."""
     if isinstance(mesh_or_path, meshio.Mesh):
         return mesh_or_path, None
-    path = Path(os.fspath(mesh_or_path))
+    if _is_pyvista(mesh_or_path):
+        return _from_pyvista(mesh_or_path), None
+    if not isinstance(mesh_or_path, str | bytes | os.PathLike):
+        raise TypeError(f"expected a meshio.Mesh, a pyvista PolyData or UnstructuredGrid, or "
+                        f"the path of a mesh file, got {type(mesh_or_path).__name__}")
+    path = Path(os.fsdecode(mesh_or_path))
+    _check_file(path)
+    parts = snapshot_parts(path)
+    if parts is not None:
+        surface, springs = (_read_file(part) for part in parts)
+        return combine(surface, springs, parts[1].name), path
+    if path.name.lower().endswith("_springs.vtu") and _is_springs_file(path):
+        stem = path.name[: -len("_springs.vtu")]
+        raise ValueError(f"{path.name} holds the springs of a springfem snapshot, not its "
+                         f"triangles: give {stem}.vtu or {stem}.vtm")
+    if path.suffix.lower() in _PYVISTA_SUFFIXES:
+        return _read_with_pyvista(path), path
+    return _read_file(path), path
+
+
+def _check_file(path):
     if not path.exists():
         raise FileNotFoundError(2, "mesh file not found", str(path))
     if not path.is_file():
         raise ValueError(f"{path} is not a regular file (a FIFO, a device or a folder)")
     if path.stat().st_size == 0:
         raise ValueError("the mesh file is empty (0 bytes)")
+
+
+def _read_file(path):
+    """``meshio.read(path)``, with meshio's printed lines kept off stdout and stderr.
+
+    meshio prints its failed format guesses and warnings, and calls ``sys.exit`` when no
+    reader works: what it printed becomes part of the error instead.
+    """
+    _check_file(path)
     if _empty_vtu(path):  # which meshio 5.3 cannot read
         raise ValueError(_EMPTY)
-    with warnings.catch_warnings(), contextlib.redirect_stdout(sys.stderr):
-        # meshio 5.3 on numpy 2 overflows while sniffing ASCII STL headers (harmless); it
-        # prints its failed format guesses to stdout and calls sys.exit when it gives up.
+    said = io.StringIO()
+    with warnings.catch_warnings(), contextlib.redirect_stdout(said), \
+            contextlib.redirect_stderr(said):
+        # meshio 5.3 on numpy 2 overflows while sniffing ASCII STL headers (harmless)
         warnings.filterwarnings("ignore", "overflow encountered", RuntimeWarning)
         try:
-            return meshio.read(path), path
+            return meshio.read(path)
         except SystemExit:
-            raise ValueError(f"meshio cannot read {path}") from None
+            err = None
+        except Exception as e:  # meshio's ReadError, a parser's KeyError or ValueError
+            err = e
+    why = " ".join(line.strip() for line in said.getvalue().splitlines() if line.strip())
+    why = why or (str(err) if err is not None else "")
+    raise ValueError(f"meshio cannot read {path.name}" + (f": {why}" if why else "")) from None
+
+
+_PYVISTA_SUFFIXES = (".vtp", ".vtk")
+
+
+def _is_pyvista(obj):
+    """A pyvista dataset (told by its class, so that pyvista need not be imported)."""
+    return any(c.__module__.split(".")[0] == "pyvista" for c in type(obj).__mro__) and hasattr(
+        obj, "cast_to_unstructured_grid")
+
+
+def _from_pyvista(dataset):
+    import pyvista as pv
+
+    return pv.to_meshio(dataset)
+
+
+def _read_with_pyvista(path):
+    """A .vtp or legacy .vtk file (polydata or unstructured grid), read by VTK."""
+    try:
+        import pyvista as pv
+        from vtkmodules.vtkCommonCore import vtkObject
+    except ImportError:
+        raise ValueError(f"reading {path.suffix} files needs pyvista (pip install pyvista), "
+                         "or convert the mesh to .vtu, .msh or .obj") from None
+    shown = vtkObject.GetGlobalWarningDisplay()
+    vtkObject.GlobalWarningDisplayOff()  # VTK prints its reader's complaints to stderr
+    try:
+        dataset = pv.read(path)
+    except Exception as err:
+        raise ValueError(f"VTK cannot read {path.name} ({type(err).__name__}: {err})") from None
+    finally:
+        vtkObject.SetGlobalWarningDisplay(shown)
+    if not _is_pyvista(dataset) or dataset.n_points == 0:
+        raise ValueError(f"{path.name} holds no points (or is not a mesh VTK reads)")
+    return _from_pyvista(dataset)
+
+
+def _is_springs_file(path):
+    """Whether a VTU file has line cells only (the springs file of a snapshot)."""
+    try:
+        return {b.type for b in _read_file(path).cells} == {"line"}
+    except ValueError:
+        return False
 
 
 _EMPTY = "the mesh is empty (no triangles)"
@@ -125,21 +207,25 @@ def _merge_points(points, triangles, springs, point_data):
 
 def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, merge_points=None,
               degenerate="error"):
-    """Make a Lattice from a ``meshio.Mesh`` or any mesh file meshio reads.
+    """Make a Lattice from a mesh: a ``meshio.Mesh``, a pyvista dataset or a mesh file.
 
     Parameters
     ----------
-    mesh_or_path : meshio.Mesh or path-like
-        The mesh (.msh, .obj, .stl, .vtu, .ply, ...). All "triangle" blocks are used; "line"
-        and "vertex" blocks are allowed, any other cell type is an error.
+    mesh_or_path : meshio.Mesh, pyvista.PolyData, pyvista.UnstructuredGrid or path-like
+        The mesh, or its file: anything meshio reads (.msh, .obj, .stl, .vtu, .ply, ...),
+        and .vtp and legacy .vtk files (read with pyvista, which must be installed). All
+        "triangle" cells are used; "line" and "vertex" cells are allowed, any other cell
+        type is an error (split quads and polygons into triangles first, e.g. with
+        pyvista's ``mesh.triangulate()``).
     rest_length : "current", float or array_like, shape (E,)
         Rest lengths of the springs made from the mesh edges (in the order of
         :meth:`Lattice.edges`): their current lengths, a constant, or one per edge.
     stiffness : float or array_like, shape (E,)
         Stiffness of those springs.
     a : float, optional
-        Lattice spacing; default ``mesh.info["springfem:a"]`` when present (meshes made by
-        :meth:`Lattice.to_meshio`), else the median current mesh-edge length.
+        Lattice spacing; default the one the mesh carries (``mesh.info["springfem:a"]``
+        from :meth:`Lattice.to_meshio`, field data ``lattice_a`` in files springfem
+        wrote), else the median current mesh-edge length.
     merge_points : bool, optional
         Merge exactly coincident points first. Default: True for ``.stl`` files (STL
         stores every triangle's vertices separately; meshio's reader already merges them
@@ -152,21 +238,47 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
     Returns
     -------
     Lattice
+        For a state springfem wrote with a model (:func:`springfem.io.write_vtu` with
+        ``model``), ``saved_bending`` holds that model's bending keywords, so that
+        ``Model(lat, **lat.saved_bending).energy(lat.points)`` is the energy written.
+
+    Raises
+    ------
+    ValueError
+        For a mesh that cannot be read or used, saying why (and, for coincident points or
+        cells that are not triangles, what to do). What meshio prints while reading goes
+        into the message, not onto the terminal.
+    TypeError
+        For an object that is neither a mesh nor a path.
 
     Notes
     -----
-    If the mesh has "line" cells and cell data ``rest_length`` (a VTU written from
-    :meth:`Lattice.to_meshio`), the lines are the springs, with their ``rest_length``,
-    ``stiffness`` (else the ``stiffness`` argument) and ``spring_kind`` (else 0); the
-    ``rest_length`` and ``stiffness`` arguments are then not used. Point data of length N
-    is kept (names with suffix ``":bool"`` become bool arrays without the suffix); cell
-    data other than the above is dropped.
+    The springs are the mesh edges unless the mesh has "line" cells with cell data
+    ``rest_length``: a state written by :func:`springfem.io.write_vtu` (read from
+    ``NAME.vtu`` and ``NAME_springs.vtu`` together, or from ``NAME.vtm``) or a mesh from
+    :meth:`Lattice.to_meshio`. Then the lines are the springs, with their
+    ``rest_length``, ``stiffness`` (else the ``stiffness`` argument) and ``spring_kind``
+    (else 0), and the ``rest_length`` and ``stiffness`` arguments are not used. Point
+    data of length N is kept (names with suffix ``":bool"`` become bool arrays without
+    the suffix), except the arrays ``write_vtu`` derives (``displacement``, ``height``,
+    ``force``); cell data other than the above is dropped.
+
+    Examples
+    --------
+    >>> from springfem.lattices import equilateral
+    >>> surface, springs = equilateral(3, 3).to_pyvista()  # a pyvista PolyData
+    >>> lat = from_mesh(surface)
+    >>> lat.n_nodes, lat.n_triangles, lat.n_springs
+    (9, 8, 16)
     """
     mesh, path = _read_mesh(mesh_or_path)
     types = [block.type for block in mesh.cells]
     bad = sorted(set(types) - set(_CELL_TYPES_OK))
     if bad:
-        raise ValueError(f"unsupported cell types {bad}: only triangle, line and vertex cells")
+        hint = ("; split the cells into triangles first (pyvista: mesh.triangulate(); gmsh: "
+                "without Recombine)" if set(bad) & _SPLITTABLE else "")
+        raise ValueError(f"unsupported cell types {bad}: only triangle, line and vertex "
+                         f"cells{hint}")
     tri_blocks = [b for b, t in enumerate(types) if t == "triangle"]
     if not len(mesh.points) or not (set(types) - {"vertex"}):
         raise ValueError(_EMPTY)
@@ -198,7 +310,13 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
         raise ValueError(f"degenerate must be 'error' or 'drop', got {degenerate!r}")
     if np.isfinite(points).all():  # else the mesh checks name the points
         triangles = _zero_area(points, triangles, degenerate)
-    triangles, topo = _validate_mesh(points, triangles)
+    try:
+        triangles, topo = _validate_mesh(points, triangles)
+    except ValueError as err:
+        if not str(err).startswith("coincident points") or merge_points:
+            raise
+        raise ValueError(f"{err}: merge points at the same position with merge_points=True "
+                         "(in a scene: [lattice] merge_points = true)") from None
     spacing = _spacing(points, topo.edges)
     if own is not None:
         springs, rest, stiff, kind = own
@@ -214,13 +332,32 @@ def from_mesh(mesh_or_path, rest_length="current", stiffness=1.0, *, a=None, mer
         else:
             rest = _per_spring(rest_length, len(springs), "rest_length")
         stiff = stiffness
+    field_data = getattr(mesh, "field_data", None) or {}
+    if own is None and path is not None and SPACING_FIELD in field_data:
+        warnings.warn(f"{path.name} is a springfem surface without its springs file "
+                      f"({path.stem}_springs.vtu): the springs are rebuilt from the mesh "
+                      "edges at the rest_length given; keep the files of a snapshot together "
+                      "to load the state as it was written", LatticeWarning, stacklevel=2)
     if a is None:
         info = mesh.info if isinstance(mesh.info, dict) else {}
-        a = info.get(_INFO_KEY) or spacing
+        a = info.get(_INFO_KEY) or _field_number(field_data, SPACING_FIELD) or spacing
     lat = Lattice.__new__(Lattice)
     lat._set(points, triangles, springs, rest, stiff, kind, point_data, a, topo)
     lat._validate_springs()
+    if own is not None:
+        lat.saved_bending = saved_bending(field_data, len(lat.hinges()))
     return lat
+
+
+_SPLITTABLE = {"quad", "polygon", "quad8", "quad9", "triangle6", "triangle7"}
+
+
+def _field_number(field_data, name):
+    """The first value of field data ``name`` as a float, or None."""
+    if name not in field_data:
+        return None
+    v = np.asarray(field_data[name], dtype=float).ravel()
+    return float(v[0]) if v.size else None
 
 
 def _own_springs(mesh, types):

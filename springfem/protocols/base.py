@@ -55,7 +55,8 @@ def mesh_lattice(spec):
         # calls sys.exit(1) when no reader works
         with contextlib.redirect_stdout(sys.stderr):
             return lattices.from_mesh(path, a=spec.get("a"),
-                                      degenerate=spec.get("degenerate", "error"))
+                                      degenerate=spec.get("degenerate", "error"),
+                                      merge_points=spec.get("merge_points"))
     except (Exception, SystemExit) as err:  # meshio's ReadError, lattices' ValueError
         raise SceneError("[lattice] file", f"cannot use mesh {path}: {_why(err)}") from None
 
@@ -83,8 +84,10 @@ def build_lattice(scene):
     if typ == "mesh":
         lat = s.mesh if s.mesh is not None else mesh_lattice(spec)
         if k != 1.0:
+            saved = lat.saved_bending
             lat = lattices.Lattice(lat.points, lat.triangles, lat.springs, lat.rest_length,
                                    lat.stiffness * k, lat.spring_kind, lat.point_data, a=lat.a)
+            lat.saved_bending = saved
         return lat
     rows, cols, a = spec["rows"], spec["cols"], spec["a"]
     if typ == "equilateral":
@@ -200,8 +203,17 @@ def build_parts(scene, callback=None):
     else:
         x0 = flat_start(lat, start["noise"], start["seed"])
     model = Model(lat, bend["bending"], C=bend["C"], k_theta=bend["k_theta"],
-                  terms=_load_terms(s["loads"], lat.n_nodes))
+                  terms=_load_terms(s["loads"], lat.n_nodes), **_saved_hinges(lat, bend))
     return lat, model, constraints(s), x0, reference
+
+
+def _saved_hinges(lattice, bend):
+    """The rest angles (dihedral) or offset (paper) of a state springfem wrote, when the
+    scene's bending is the one it was written with: the scene has no keys for them."""
+    saved = lattice.saved_bending or {}
+    if bend["bending"] is None or saved.get("bending") != bend["bending"]:
+        return {}
+    return {kw: saved[kw] for kw in ("theta0", "offset") if kw in saved}
 
 
 def build(scene):

@@ -50,7 +50,7 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
     if output["vtu"] is not None:
         def write_vtu():
             path = io.write_vtu(out_dir / output["vtu"], lattice, x, gradient=model.gradient(x),
-                                point_data=point_data, field_data=meta)
+                                point_data=point_data, field_data=meta, model=model)
             surface, springs, vtm = io.vtu_files(path)
             files.update(vtu=str(surface), vtu_springs=str(springs), vtm=str(vtm))
         attempt("vtu", write_vtu)

@@ -20,6 +20,7 @@ import numpy as np
 
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
+from springfem.lattices import MESH_EDGE
 from springfem.lattices.validation import SPACING_RANGE
 from springfem.protocols.base import Scene, mesh_lattice
 from springfem.protocols.checks import (
@@ -59,7 +60,7 @@ _GRID = ("equilateral", "random", "puckered")
 _LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "size": _GRID, "a": None,
                  "spread": ("random",), "seed": ("random",), "a_m": ("puckered",),
                  "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
-                 "degenerate": ("mesh",),
+                 "degenerate": ("mesh",), "merge_points": ("mesh",),
                  "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
 _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",),
                 "k_theta": ("dihedral",)}
@@ -152,20 +153,35 @@ def _resolve_lattice(t, base_dir):
         out["file"] = str(path)
         out["degenerate"] = choice(f"{where} degenerate", t.get("degenerate", "error"),
                                    ("error", "drop"))
+        # unset: merged for .stl files only (from_mesh's default)
+        out["merge_points"] = (None if t.get("merge_points") is None
+                               else boolean(f"{where} merge_points", t["merge_points"]))
     return out
 
 
-def _resolve_energy(t, a):
+def _resolve_energy(t, a, mesh=None):
+    """``[energy]``; for a state springfem wrote (``mesh.saved_bending``) its bending and
+    hinge constants are the defaults."""
     where = "[energy]"
-    bending = choice(f"{where} bending", t.get("bending", "none"), BENDINGS)
+    saved = getattr(mesh, "saved_bending", None) or {}
+    bending = choice(f"{where} bending", t.get("bending", saved.get("bending", "none")),
+                     BENDINGS)
     check_keys(where, t, _ENERGY_KEYS, bending, "bending")
     k = positive(f"{where} k", t.get("k", 1.0))
     ratio = nonnegative(f"{where} edge_springs", t.get("edge_springs", 0.0))
+    if ratio > 0 and mesh is not None and (mesh.spring_kind != MESH_EDGE).any():
+        raise SceneError(f"{where} edge_springs", "the mesh already has edge springs (a state "
+                                                  "springfem wrote): leave edge_springs out")
     out = {"k": k, "edge_springs": ratio, "bending": bending}
+    same = saved.get("bending") == bending
     if bending == "paper":
-        out["C"] = positive(f"{where} C", t.get("C", C_DEFAULT * k * a**2))
+        default = k * saved["C"] if same else C_DEFAULT * k * a**2
+        out["C"] = positive(f"{where} C", t.get("C", default))
     elif bending == "dihedral":
-        out["k_theta"] = positive(f"{where} k_theta", t.get("k_theta", K_THETA_DEFAULT * k * a**2))
+        k_theta = np.asarray(saved.get("k_theta", 0.0))
+        default = (k * float(k_theta) if same and k_theta.ndim == 0
+                   else K_THETA_DEFAULT * k * a**2)
+        out["k_theta"] = positive(f"{where} k_theta", t.get("k_theta", default))
     return out
 
 
@@ -416,7 +432,7 @@ def load_scene(scene, *, base_dir=None):
         n_nodes = per_cell * lat["cells"][0] * lat["cells"][1]
     else:
         n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
-    s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"])
+    s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"], mesh)
     s["start"] = _resolve_start(t["start"])
     s["constraints"] = _resolve_constraints(t["constraints"], n_nodes)
     s["loads"] = _resolve_loads(t["loads"], n_nodes)

@@ -149,7 +149,8 @@ def test_vtu_read_back_by_vtk(tmp_path, sheet, state):
         assert fd["converged"].tolist() == [1] and "scene" not in fd
     assert _vtk_field_data(_vtk_multiblock(path.with_suffix(".vtm")))["scene"] == meta["scene"]
     assert io.read_field_data(path.with_suffix(".vtm")) == {
-        "energy": 1.25, "converged": 1, "nit": 7, "scene": meta["scene"]}
+        "energy": 1.25, "converged": 1, "nit": 7, "scene": meta["scene"],
+        "lattice_a": sheet.a}  # and the spacing, which springfem writes itself
     assert meshio.read(path).field_data["energy"].tolist() == [1.25]
 
 
