@@ -113,18 +113,21 @@ def _read_with_pyvista(path):
     """A .vtp or legacy .vtk file (polydata or unstructured grid), read by VTK."""
     try:
         import pyvista as pv
-        from vtkmodules.vtkCommonCore import vtkObject
+        from vtkmodules.vtkCommonCore import vtkLogger, vtkObject
     except ImportError:
         raise ValueError(f"reading {path.suffix} files needs pyvista (pip install pyvista), "
                          "or convert the mesh to .vtu, .msh or .obj") from None
-    shown = vtkObject.GetGlobalWarningDisplay()
-    vtkObject.GlobalWarningDisplayOff()  # VTK prints its reader's complaints to stderr
+    # VTK prints its reader's complaints to stderr, through two channels: the error is ours
+    shown, level = vtkObject.GetGlobalWarningDisplay(), vtkLogger.GetCurrentVerbosityCutoff()
+    vtkObject.GlobalWarningDisplayOff()
+    vtkLogger.SetStderrVerbosity(vtkLogger.VERBOSITY_OFF)
     try:
         dataset = pv.read(path)
     except Exception as err:
         raise ValueError(f"VTK cannot read {path.name} ({type(err).__name__}: {err})") from None
     finally:
         vtkObject.SetGlobalWarningDisplay(shown)
+        vtkLogger.SetStderrVerbosity(level)
     if not _is_pyvista(dataset) or dataset.n_points == 0:
         raise ValueError(f"{path.name} holds no points (or is not a mesh VTK reads)")
     return _from_pyvista(dataset)
