@@ -23,7 +23,8 @@ from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import absolute_gtol, relax
 from springfem.solvers.starts import flat_start, relaxed_flat
 
-__all__ = ["Scene", "resolved", "mesh_lattice", "build", "build_lattice", "relax_options",
+__all__ = ["Scene", "resolved", "mesh_lattice", "build", "build_lattice", "builder_lattice",
+           "relax_options",
            "bending_options", "constraints", "build_parts", "run_relax", "relax_summary",
            "Outcome", "Counter", "summary_head"]
 
@@ -89,7 +90,12 @@ def build_lattice(scene):
                                    lat.stiffness * k, lat.spring_kind, lat.point_data, a=lat.a)
             lat.saved_bending = saved
         return lat
-    rows, cols, a = spec["rows"], spec["cols"], spec["a"]
+    return builder_lattice(spec, k)
+
+
+def builder_lattice(spec, k=1.0):
+    """The finite sheet of a resolved ``[lattice]`` table of a builder type, stiffness ``k``."""
+    typ, rows, cols, a = spec["type"], spec["rows"], spec["cols"], spec["a"]
     if typ == "equilateral":
         return lattices.equilateral(rows, cols, a=a, k=k)
     if typ == "random":

@@ -22,7 +22,7 @@ from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
 from springfem.lattices import MESH_EDGE
 from springfem.lattices.validation import SPACING_RANGE
-from springfem.protocols.base import Scene, mesh_lattice
+from springfem.protocols.base import Scene, builder_lattice, mesh_lattice
 from springfem.protocols.checks import (
     SceneError,
     boolean,
@@ -31,7 +31,6 @@ from springfem.protocols.checks import (
     integer,
     is_int,
     node,
-    node_list,
     nonnegative,
     number,
     positive,
@@ -42,6 +41,7 @@ from springfem.protocols.checks import (
 )
 from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names, protocol_work
 from springfem.protocols.work import check_steps
+from springfem.scene.nodesets import node_set
 from springfem.solvers import linalg
 from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import GTOL
@@ -284,10 +284,10 @@ def _records(where, v, n, vec_key, nonzero):
     return out
 
 
-def _resolve_constraints(t, n):
+def _resolve_constraints(t, n, lattice_of):
     where = "[constraints]"
     check_keys(where, t, _CONSTRAINT_KEYS)
-    out = {"fixed": node_list(f"{where} fixed", t.get("fixed", []), n)}
+    out = {"fixed": node_set(f"{where} fixed", t.get("fixed", []), n, lattice_of)}
     for name, vec_key, nonzero in (("lines", "direction", True), ("planes", "normal", True),
                                    ("prescribed", "position", False)):
         out[name] = _records(f"{where} {name}", t.get(name, []), n, vec_key, nonzero)
@@ -316,7 +316,7 @@ def _one_constraint_each(where, out):
                                             "takes at most one constraint")
 
 
-def _potential(where, t, n, radial):
+def _potential(where, t, n, radial, lattice_of):
     """A ``radial`` or ``wall`` table: strength (required), geometry vectors, nodes."""
     t = table(where, t)
     vectors = ({"point": [0.0, 0.0, 0.0], "axis": [1.0, 0.0, 0.0]} if radial
@@ -332,20 +332,36 @@ def _potential(where, t, n, radial):
         out["radius"] = nonnegative(f"{where}.radius", t.get("radius", 0.0))
     for name, default in vectors.items():
         out[name] = vector(f"{where}.{name}", t.get(name, default), nonzero=name != "point")
-    out["nodes"] = node_list(f"{where}.nodes", t.get("nodes", "all"), n, allow_all=True)
+    out["nodes"] = node_set(f"{where}.nodes", t.get("nodes", "all"), n, lattice_of,
+                            allow_all=True)
     return out
 
 
-def _resolve_loads(t, n):
+def _resolve_loads(t, n, lattice_of):
     where = "[loads]"
     check_keys(where, t, _LOAD_KEYS)
     out = {"forces": _records(f"{where} forces", t.get("forces", []), n, "force", False),
            "radial": None, "wall": None}
     if t.get("radial") is not None:
-        out["radial"] = _potential(f"{where} radial", t["radial"], n, radial=True)
+        out["radial"] = _potential(f"{where} radial", t["radial"], n, True, lattice_of)
     if t.get("wall") is not None:
-        out["wall"] = _potential(f"{where} wall", t["wall"], n, radial=False)
+        out["wall"] = _potential(f"{where} wall", t["wall"], n, False, lattice_of)
     return out
+
+
+class _SceneLattice:
+    """The scene's lattice, built when a named node set first needs its points."""
+
+    def __init__(self, spec, mesh):
+        self.spec, self.lattice = spec, mesh
+
+    def __call__(self, key):
+        if self.spec.get("periodic"):
+            raise SceneError(key, "named node sets and regions need a finite sheet: a "
+                                  "periodic lattice has no boundary; list node indices")
+        if self.lattice is None:
+            self.lattice = builder_lattice(self.spec)
+        return self.lattice
 
 
 def _resolve_output(t):
@@ -434,8 +450,9 @@ def load_scene(scene, *, base_dir=None):
         n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
     s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"], mesh)
     s["start"] = _resolve_start(t["start"])
-    s["constraints"] = _resolve_constraints(t["constraints"], n_nodes)
-    s["loads"] = _resolve_loads(t["loads"], n_nodes)
+    lattice_of = _SceneLattice(s["lattice"], mesh)
+    s["constraints"] = _resolve_constraints(t["constraints"], n_nodes, lattice_of)
+    s["loads"] = _resolve_loads(t["loads"], n_nodes, lattice_of)
     s["solver"] = _resolve_solver(t["solver"], s["protocol"]["type"], n_nodes)
     s["output"] = _resolve_output(t["output"])
     _check_combination(s, n_nodes)

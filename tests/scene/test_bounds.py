@@ -45,7 +45,8 @@ def test_a_million_fixed_nodes_resolve_in_a_scene():
                "64 nodes), got 2.0"),
     ([0, 2**70], "[constraints] fixed[1]: expected a node index in [0, 64)"),
     ([0, "1"], "[constraints] fixed[1]: expected a node index"),
-    ("0", "[constraints] fixed: expected a list of node indices, got '0'"),
+    ("0", "[constraints] fixed: expected a list of node indices, one of 'boundary', "
+          "'corners', or a region"),
 ])
 def test_node_lists_name_the_first_bad_entry(nodes, message):
     with pytest.raises(SceneError) as info:
