@@ -91,6 +91,7 @@ def test_to_pyvista_hands_back_the_surface_and_the_springs():
 
 def test_quads_say_to_triangulate():
     quads = pv.Plane(i_resolution=2, j_resolution=2)
+    quads.points = quads.points.astype(float)
     with pytest.raises(ValueError, match=r"\['quad'\].*triangulate\(\)"):
         lattices.from_mesh(quads)
     assert lattices.from_mesh(quads.triangulate()).n_triangles == 8
