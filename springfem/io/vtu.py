@@ -45,7 +45,8 @@ import numpy as np
 from springfem.io.atomic import atomic_files
 from springfem.io.meshes import DERIVED_POINT_DATA, SPRING_DATA, to_meshes
 from springfem.lattices import from_mesh
-from springfem.lattices.snapshot import SPACING_FIELD, springs_path
+from springfem.lattices.snapshot import SPACING_FIELD
+from springfem.lattices.snapshot import springs_path as _springs_file
 
 __all__ = ["write_vtu", "write_series", "read_vtu", "read_field_data", "vtu_files",
            "series_files", "state_fields"]
@@ -156,7 +157,7 @@ def vtu_files(path):
     ['sheet.vtu', 'sheet_springs.vtu', 'sheet.vtm']
     """
     path = Path(path)
-    return [path, springs_path(path), path.with_suffix(".vtm")]
+    return [path, _springs_file(path), path.with_suffix(".vtm")]
 
 
 def _write_vtm(path, blocks, field_data=None):
@@ -281,7 +282,8 @@ def write_series(path, lattice, frames, *, times=None, **kwargs):
         Time of each frame, e.g. the protocol's own parameter (imposed height, squeeze
         strength, arc length); default 0, 1, 2, ...
     **kwargs
-        Passed to every :func:`write_vtu` call; a frame's dict overrides them.
+        Passed to every :func:`write_vtu` call (``model`` too); a frame's dict overrides
+        them.
 
     Returns
     -------
@@ -371,9 +373,11 @@ def read_vtu(path):
     lattice : Lattice
         Built by :func:`springfem.lattices.from_mesh` at the reference positions
         ``x - displacement`` (equal to the written reference up to rounding), with
-        the file's springs, rest lengths, stiffnesses and kinds. Its ``point_data``
-        holds every point array except the derived ``displacement``, ``height``
-        and ``force`` (the lattice's own and any extras cannot be told apart).
+        the file's springs, rest lengths, stiffnesses and kinds, its spacing and (for a
+        file written with a model) ``saved_bending``. Its ``point_data`` holds every
+        point array except the derived ``displacement``, ``height`` and ``force`` (the
+        lattice's own and any extras cannot be told apart). To load the state itself
+        (the lattice at the stored positions), use :func:`springfem.lattices.from_mesh`.
     x : (N, 3) float array
         The positions stored in the file.
     point_data : dict of arrays

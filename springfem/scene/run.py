@@ -43,7 +43,8 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
     if series is not None:
         def write_pvd():
             path = io.write_series(series["path"], lattice, iter(series["frames"]),
-                                   times=series.get("times"), reference=series.get("reference"))
+                                   times=series.get("times"), reference=series.get("reference"),
+                                   model=model)
             pieces = io.series_files(path)
             files.update(pvd=str(path), pvd_files=[str(q) for q in pieces[1:]])
         attempt("pvd", write_pvd)

@@ -174,3 +174,22 @@ def test_a_clashing_field_name_is_refused(tmp_path, written):
     lat = written[0]
     with pytest.raises(ValueError, match="'lattice_a' is a name springfem writes itself"):
         io.write_vtu(tmp_path / "c.vtu", lat, field_data={"lattice_a": 2.0})
+
+
+def test_a_springs_file_of_another_write_is_refused(written, tmp_path):
+    lat, model, x, path = written
+    io.write_vtu(tmp_path / "s.vtu", lat, x + 0.5, model=model)
+    io.write_vtu(tmp_path / "t.vtu", lat, x, model=model)
+    (tmp_path / "t_springs.vtu").write_bytes((tmp_path / "s_springs.vtu").read_bytes())
+    with pytest.raises(ValueError, match="t_springs.vtu has other points than the surface"):
+        lattices.from_mesh(tmp_path / "t.vtu")
+
+
+def test_series_frames_load_back_as_states(tmp_path, written):
+    lat, model, x, _ = written
+    frames = [lat.points, x]
+    pvd = io.write_series(tmp_path / "run.pvd", lat, frames, model=model)
+    back = lattices.from_mesh(pvd.with_name("run_0001.vtu"))
+    assert spring_set(back) == spring_set(lat)
+    e = springfem.Model(back, **back.saved_bending).energy(back.points)
+    assert e == pytest.approx(model.energy(x), rel=RTOL)
