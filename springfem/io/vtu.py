@@ -92,9 +92,10 @@ def state_fields(lattice, model=None):
     ----------
     lattice : Lattice
     model : Model, optional
-        Its hinges: ``paper_C`` and ``paper_offset`` for paper bending; ``dihedral_k_theta``
-        (one value or one per hinge) and ``dihedral_theta0`` (one per hinge, in the order of
-        :meth:`Lattice.hinges`) for dihedral bending.
+        Its hinges: ``paper_C`` (one value or one per hinge, in the order of
+        :meth:`Lattice.hinges`) and ``paper_offset`` for paper bending;
+        ``dihedral_k_theta`` (one value or one per hinge) and ``dihedral_theta0`` (one per
+        hinge) for dihedral bending.
 
     Returns
     -------
@@ -116,13 +117,19 @@ def state_fields(lattice, model=None):
         raise ValueError(f"model has {model.n_nodes} nodes, the lattice {lattice.n_nodes}: "
                          "give the model of this lattice")
     if bending == "paper":
-        out.update(paper_C=float(model.C), paper_offset=float(getattr(model, "offset", 1.1)))
+        out.update(paper_C=_one_or_each(model.C),
+                   paper_offset=float(getattr(model, "offset", 1.1)))
         return out
-    n = model.n_hinges
-    k_theta = np.asarray(model.k_theta, dtype=float)
-    out["dihedral_k_theta"] = float(k_theta) if k_theta.ndim == 0 else k_theta.ravel()
-    out["dihedral_theta0"] = np.broadcast_to(np.asarray(model.theta0, dtype=float), (n,)).copy()
+    out["dihedral_k_theta"] = _one_or_each(model.k_theta)
+    out["dihedral_theta0"] = np.broadcast_to(np.asarray(model.theta0, dtype=float),
+                                             (model.n_hinges,)).copy()
     return out
+
+
+def _one_or_each(value):
+    """A hinge constant as a float (one for all hinges) or a flat array (one per hinge)."""
+    value = np.asarray(value, dtype=float)
+    return float(value) if value.ndim == 0 else value.ravel()
 
 
 def _with_state(lattice, model, field_data):

@@ -30,8 +30,8 @@ BOOL_SUFFIX = ":bool"
 #: Field data holding the lattice spacing ``a``.
 SPACING_FIELD = "lattice_a"
 #: Field data of the bending the state was written with -> the Model keyword it restores.
-#: ``paper_C`` marks paper hinges, ``dihedral_k_theta`` dihedral ones (one value, or one
-#: per hinge in the order of :meth:`Lattice.hinges`, as ``dihedral_theta0``).
+#: ``paper_C`` marks paper hinges, ``dihedral_k_theta`` dihedral ones (each one value, or
+#: one per hinge in the order of :meth:`Lattice.hinges`, as ``dihedral_theta0`` always is).
 HINGE_FIELDS = {"paper_C": "C", "paper_offset": "offset", "dihedral_k_theta": "k_theta",
                 "dihedral_theta0": "theta0"}
 
@@ -132,8 +132,9 @@ def saved_bending(field_data, n_hinges):
     Returns
     -------
     dict or None
-        ``{"bending": "paper", "C": float, "offset": float}`` or ``{"bending": "dihedral",
-        "k_theta": float or (H,) array, "theta0": (H,) array}``; None without hinge fields.
+        ``{"bending": "paper", "C": float or (H,) array, "offset": float}`` or
+        ``{"bending": "dihedral", "k_theta": float or (H,) array, "theta0": (H,) array}``;
+        None without hinge fields.
 
     Examples
     --------
@@ -145,19 +146,21 @@ def saved_bending(field_data, n_hinges):
     values = {kw: np.asarray(field_data[name], dtype=float).ravel()
               for name, kw in HINGE_FIELDS.items() if name in field_data}
     if "C" in values:
-        out = {"bending": "paper", "C": float(values["C"][0])}
-        if "offset" in values:
-            out["offset"] = float(values["offset"][0])
-        return out
-    if "k_theta" not in values:
+        out, keys = {"bending": "paper"}, ("C", "offset")
+    elif "k_theta" in values:
+        out, keys = {"bending": "dihedral"}, ("k_theta", "theta0")
+    else:
         return None
-    out = {"bending": "dihedral"}
-    for kw in ("k_theta", "theta0"):
+    for kw in keys:
         if kw not in values:
             continue
         v = values[kw]
-        if len(v) not in (1, n_hinges) or (kw == "theta0" and len(v) != n_hinges):
-            raise ValueError(f"field data dihedral_{kw} has {len(v)} values for "
+        per_hinge = kw == "theta0"
+        if len(v) != n_hinges and (per_hinge or len(v) != 1):
+            raise ValueError(f"field data {_FIELD_OF[kw]} has {len(v)} values for "
                              f"{n_hinges} hinges: the file does not match its mesh")
-        out[kw] = float(v[0]) if kw == "k_theta" and len(v) == 1 else v
+        out[kw] = float(v[0]) if len(v) == 1 and not per_hinge else v
     return out
+
+
+_FIELD_OF = {kw: name for name, kw in HINGE_FIELDS.items()}

@@ -175,14 +175,19 @@ def _resolve_energy(t, a, mesh=None):
     out = {"k": k, "edge_springs": ratio, "bending": bending}
     same = saved.get("bending") == bending
     if bending == "paper":
-        default = k * saved["C"] if same else C_DEFAULT * k * a**2
+        default = _saved_constant(saved, "C", same, k, C_DEFAULT * k * a**2)
         out["C"] = positive(f"{where} C", t.get("C", default))
     elif bending == "dihedral":
-        k_theta = np.asarray(saved.get("k_theta", 0.0))
-        default = (k * float(k_theta) if same and k_theta.ndim == 0
-                   else K_THETA_DEFAULT * k * a**2)
+        default = _saved_constant(saved, "k_theta", same, k, K_THETA_DEFAULT * k * a**2)
         out["k_theta"] = positive(f"{where} k_theta", t.get("k_theta", default))
     return out
+
+
+def _saved_constant(saved, name, same, k, default):
+    """The state's hinge constant times ``k`` when it is one value of the same bending (a
+    scene takes one value; the Python API takes one per hinge), else ``default``."""
+    value = np.asarray(saved.get(name, 0.0))
+    return k * float(value) if same and value.ndim == 0 else default
 
 
 def _spacing(key, v):

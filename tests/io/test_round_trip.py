@@ -193,3 +193,18 @@ def test_series_frames_load_back_as_states(tmp_path, written):
     assert spring_set(back) == spring_set(lat)
     e = springfem.Model(back, **back.saved_bending).energy(back.points)
     assert e == pytest.approx(model.energy(x), rel=RTOL)
+
+
+def test_per_hinge_paper_constants_survive(tmp_path):
+    """One C per hinge (weakened on a fold line, say) is written and read back as such."""
+    lat = lattices.puckered(5, 5)
+    C = np.random.default_rng(4).uniform(1e-4, 1e-3, len(lat.hinges()))
+    model = springfem.Model(lat, "paper", C=C)
+    x = lat.points + np.random.default_rng(5).normal(0, 0.05, lat.points.shape)
+    path = io.write_vtu(tmp_path / "c.vtu", lat, x, model=model)
+    back = lattices.from_mesh(path)
+    np.testing.assert_array_equal(back.saved_bending["C"], C)
+    e = springfem.Model(back, **back.saved_bending).energy(x)
+    assert e == pytest.approx(model.energy(x), rel=RTOL)
+    assert springfem.Model(back, "paper", C=float(C.mean())).energy(x) != pytest.approx(
+        model.energy(x), rel=1e-6)
