@@ -42,6 +42,9 @@ def _read_mesh(mesh_or_path):
         return mesh_or_path, None
     if _is_pyvista(mesh_or_path):
         return _from_pyvista(mesh_or_path), None
+    if type(mesh_or_path).__name__ == "MultiBlock" and _is_pyvista_class(mesh_or_path):
+        raise TypeError("a pyvista MultiBlock holds several meshes: pass one of its blocks "
+                        "(for a state springfem wrote, pass the path of its .vtm instead)")
     if not isinstance(mesh_or_path, str | bytes | os.PathLike):
         raise TypeError(f"expected a meshio.Mesh, a pyvista PolyData or UnstructuredGrid, or "
                         f"the path of a mesh file, got {type(mesh_or_path).__name__}")
@@ -97,10 +100,14 @@ def _read_file(path):
 _PYVISTA_SUFFIXES = (".vtp", ".vtk")
 
 
+def _is_pyvista_class(obj):
+    """Whether ``obj`` is of a pyvista class (told without importing pyvista)."""
+    return any(c.__module__.split(".")[0] == "pyvista" for c in type(obj).__mro__)
+
+
 def _is_pyvista(obj):
-    """A pyvista dataset (told by its class, so that pyvista need not be imported)."""
-    return any(c.__module__.split(".")[0] == "pyvista" for c in type(obj).__mro__) and hasattr(
-        obj, "cast_to_unstructured_grid")
+    """A pyvista dataset (a PolyData, an UnstructuredGrid, ...)."""
+    return _is_pyvista_class(obj) and hasattr(obj, "cast_to_unstructured_grid")
 
 
 def _from_pyvista(dataset):

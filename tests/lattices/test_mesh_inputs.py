@@ -122,6 +122,8 @@ def test_coincident_points_suggest_merge_points(tmp_path):
 def test_another_object_is_a_type_error():
     with pytest.raises(TypeError, match="a pyvista PolyData or UnstructuredGrid, or the path"):
         lattices.from_mesh(42)
+    with pytest.raises(TypeError, match="MultiBlock holds several meshes: pass one of its"):
+        lattices.from_mesh(pv.MultiBlock([grid_polydata()[0]]))
 
 
 _WARNING_MSH = """$MeshFormat
