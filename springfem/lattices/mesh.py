@@ -117,11 +117,16 @@ def _from_pyvista(dataset):
 
 
 def _read_with_pyvista(path):
-    """A .vtp or legacy .vtk file (polydata or unstructured grid), read by VTK."""
+    """A .vtp or legacy .vtk file (polydata or unstructured grid), read by VTK.
+
+    Without pyvista a legacy .vtk goes to meshio, which reads unstructured grids only.
+    """
     try:
         import pyvista as pv
         from vtkmodules.vtkCommonCore import vtkLogger, vtkObject
     except ImportError:
+        if path.suffix.lower() == ".vtk":
+            return _read_file(path)
         raise ValueError(f"reading {path.suffix} files needs pyvista (pip install pyvista), "
                          "or convert the mesh to .vtu, .msh or .obj") from None
     # VTK prints its reader's complaints to stderr, through two channels: the error is ours

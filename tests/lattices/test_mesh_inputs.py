@@ -4,6 +4,8 @@ Expected triangles and springs are derived by brute force from the cells (every 
 side, deduplicated), not by the lattice code.
 """
 
+import sys
+
 import numpy as np
 import pytest
 
@@ -167,3 +169,15 @@ def test_meshio_prints_nothing_on_a_failure_and_the_error_says_it(tmp_path, capf
         lattices.from_mesh(bad_vtk)
     out, err = capfd.readouterr()
     assert out == "" and err == ""
+
+
+def test_without_pyvista_a_vtk_file_goes_to_meshio(tmp_path, monkeypatch):
+    import meshio
+
+    points = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0]], dtype=float)
+    meshio.write(tmp_path / "m.vtk", meshio.Mesh(points, [("triangle", [[0, 1, 2], [1, 3, 2]])]))
+    (tmp_path / "m.vtp").write_text("<VTKFile/>")
+    monkeypatch.setitem(sys.modules, "pyvista", None)  # import now raises ImportError
+    assert lattices.from_mesh(tmp_path / "m.vtk").n_triangles == 2
+    with pytest.raises(ValueError, match=r"reading \.vtp files needs pyvista"):
+        lattices.from_mesh(tmp_path / "m.vtp")
