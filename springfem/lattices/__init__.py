@@ -42,9 +42,9 @@ from .grids import (
     puckered_symmetric,
     random,
 )
-from .superlattices import hierarchical, superlattice_factor
 from .lattice import EDGE_SPRING, MESH_EDGE, Lattice, spring_lengths
 from .mesh import from_mesh
+from .superlattices import hierarchical, superlattice_factor
 from .topology import boundary_nodes
 from .validation import LatticeWarning
 

@@ -43,14 +43,15 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
     if series is not None:
         def write_pvd():
             path = io.write_series(series["path"], lattice, iter(series["frames"]),
-                                   times=series.get("times"), reference=series.get("reference"))
+                                   times=series.get("times"), reference=series.get("reference"),
+                                   model=model)
             pieces = io.series_files(path)
             files.update(pvd=str(path), pvd_files=[str(q) for q in pieces[1:]])
         attempt("pvd", write_pvd)
     if output["vtu"] is not None:
         def write_vtu():
             path = io.write_vtu(out_dir / output["vtu"], lattice, x, gradient=model.gradient(x),
-                                point_data=point_data, field_data=meta)
+                                point_data=point_data, field_data=meta, model=model)
             surface, springs, vtm = io.vtu_files(path)
             files.update(vtu=str(surface), vtu_springs=str(springs), vtm=str(vtm))
         attempt("vtu", write_vtu)

@@ -20,10 +20,11 @@ import numpy as np
 
 from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
 from springfem.errors import InputError
+from springfem.lattices import MESH_EDGE
 from springfem.lattices.superlattices import BASES as HIERARCHICAL_BASES
 from springfem.lattices.superlattices import PATTERNS as HIERARCHICAL_PATTERNS
 from springfem.lattices.validation import SPACING_RANGE
-from springfem.protocols.base import Scene, mesh_lattice
+from springfem.protocols.base import Scene, builder_lattice, mesh_lattice
 from springfem.protocols.checks import (
     SceneError,
     boolean,
@@ -32,7 +33,6 @@ from springfem.protocols.checks import (
     integer,
     is_int,
     node,
-    node_list,
     nonnegative,
     number,
     positive,
@@ -43,6 +43,7 @@ from springfem.protocols.checks import (
 )
 from springfem.protocols.registry import PROTOCOLS, protocol, protocol_names, protocol_work
 from springfem.protocols.work import check_steps
+from springfem.scene.nodesets import node_set
 from springfem.solvers import linalg
 from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import GTOL
@@ -64,7 +65,7 @@ _LATTICE_KEYS = {"type": None, "rows": _GRID, "cols": _GRID, "size": _GRID, "a":
                  "amplitudes": ("hierarchical",), "base": ("hierarchical",),
                  "pattern": ("hierarchical",),
                  "a_l": ("puckered",), "rotate": ("puckered",), "file": ("mesh",),
-                 "degenerate": ("mesh",),
+                 "degenerate": ("mesh",), "merge_points": ("mesh",),
                  "periodic": ("equilateral", "puckered"), "cells": ("equilateral", "puckered")}
 _ENERGY_KEYS = {"k": None, "edge_springs": None, "bending": None, "C": ("paper",),
                 "k_theta": ("dihedral",)}
@@ -159,6 +160,9 @@ def _resolve_lattice(t, base_dir):
         out["file"] = str(path)
         out["degenerate"] = choice(f"{where} degenerate", t.get("degenerate", "error"),
                                    ("error", "drop"))
+        # unset: merged for .stl files only (from_mesh's default)
+        out["merge_points"] = (None if t.get("merge_points") is None
+                               else boolean(f"{where} merge_points", t["merge_points"]))
     return out
 
 
@@ -180,18 +184,35 @@ def _resolve_hierarchical(where, t):
     return out
 
 
-def _resolve_energy(t, a):
+def _resolve_energy(t, a, mesh=None):
+    """``[energy]``; for a state springfem wrote (``mesh.saved_bending``) its bending and
+    hinge constants are the defaults."""
     where = "[energy]"
-    bending = choice(f"{where} bending", t.get("bending", "none"), BENDINGS)
+    saved = getattr(mesh, "saved_bending", None) or {}
+    bending = choice(f"{where} bending", t.get("bending", saved.get("bending", "none")),
+                     BENDINGS)
     check_keys(where, t, _ENERGY_KEYS, bending, "bending")
     k = positive(f"{where} k", t.get("k", 1.0))
     ratio = nonnegative(f"{where} edge_springs", t.get("edge_springs", 0.0))
+    if ratio > 0 and mesh is not None and (mesh.spring_kind != MESH_EDGE).any():
+        raise SceneError(f"{where} edge_springs", "the mesh already has edge springs (a state "
+                                                  "springfem wrote): leave edge_springs out")
     out = {"k": k, "edge_springs": ratio, "bending": bending}
+    same = saved.get("bending") == bending
     if bending == "paper":
-        out["C"] = positive(f"{where} C", t.get("C", C_DEFAULT * k * a**2))
+        default = _saved_constant(saved, "C", same, k, C_DEFAULT * k * a**2)
+        out["C"] = positive(f"{where} C", t.get("C", default))
     elif bending == "dihedral":
-        out["k_theta"] = positive(f"{where} k_theta", t.get("k_theta", K_THETA_DEFAULT * k * a**2))
+        default = _saved_constant(saved, "k_theta", same, k, K_THETA_DEFAULT * k * a**2)
+        out["k_theta"] = positive(f"{where} k_theta", t.get("k_theta", default))
     return out
+
+
+def _saved_constant(saved, name, same, k, default):
+    """The state's hinge constant times ``k`` when it is one value of the same bending (a
+    scene takes one value; the Python API takes one per hinge), else ``default``."""
+    value = np.asarray(saved.get(name, 0.0))
+    return k * float(value) if same and value.ndim == 0 else default
 
 
 def _spacing(key, v):
@@ -293,10 +314,10 @@ def _records(where, v, n, vec_key, nonzero):
     return out
 
 
-def _resolve_constraints(t, n):
+def _resolve_constraints(t, n, lattice_of):
     where = "[constraints]"
     check_keys(where, t, _CONSTRAINT_KEYS)
-    out = {"fixed": node_list(f"{where} fixed", t.get("fixed", []), n)}
+    out = {"fixed": node_set(f"{where} fixed", t.get("fixed", []), n, lattice_of)}
     for name, vec_key, nonzero in (("lines", "direction", True), ("planes", "normal", True),
                                    ("prescribed", "position", False)):
         out[name] = _records(f"{where} {name}", t.get(name, []), n, vec_key, nonzero)
@@ -325,7 +346,7 @@ def _one_constraint_each(where, out):
                                             "takes at most one constraint")
 
 
-def _potential(where, t, n, radial):
+def _potential(where, t, n, radial, lattice_of):
     """A ``radial`` or ``wall`` table: strength (required), geometry vectors, nodes."""
     t = table(where, t)
     vectors = ({"point": [0.0, 0.0, 0.0], "axis": [1.0, 0.0, 0.0]} if radial
@@ -341,20 +362,36 @@ def _potential(where, t, n, radial):
         out["radius"] = nonnegative(f"{where}.radius", t.get("radius", 0.0))
     for name, default in vectors.items():
         out[name] = vector(f"{where}.{name}", t.get(name, default), nonzero=name != "point")
-    out["nodes"] = node_list(f"{where}.nodes", t.get("nodes", "all"), n, allow_all=True)
+    out["nodes"] = node_set(f"{where}.nodes", t.get("nodes", "all"), n, lattice_of,
+                            allow_all=True)
     return out
 
 
-def _resolve_loads(t, n):
+def _resolve_loads(t, n, lattice_of):
     where = "[loads]"
     check_keys(where, t, _LOAD_KEYS)
     out = {"forces": _records(f"{where} forces", t.get("forces", []), n, "force", False),
            "radial": None, "wall": None}
     if t.get("radial") is not None:
-        out["radial"] = _potential(f"{where} radial", t["radial"], n, radial=True)
+        out["radial"] = _potential(f"{where} radial", t["radial"], n, True, lattice_of)
     if t.get("wall") is not None:
-        out["wall"] = _potential(f"{where} wall", t["wall"], n, radial=False)
+        out["wall"] = _potential(f"{where} wall", t["wall"], n, False, lattice_of)
     return out
+
+
+class _SceneLattice:
+    """The scene's lattice, built when a named node set first needs its points."""
+
+    def __init__(self, spec, mesh):
+        self.spec, self.lattice = spec, mesh
+
+    def __call__(self, key):
+        if self.spec.get("periodic"):
+            raise SceneError(key, "named node sets and regions need a finite sheet: a "
+                                  "periodic lattice has no boundary; list node indices")
+        if self.lattice is None:
+            self.lattice = builder_lattice(self.spec)
+        return self.lattice
 
 
 def _resolve_output(t):
@@ -441,10 +478,11 @@ def load_scene(scene, *, base_dir=None):
         n_nodes = per_cell * lat["cells"][0] * lat["cells"][1]
     else:
         n_nodes = s["lattice"]["rows"] * s["lattice"]["cols"]
-    s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"])
+    s["energy"] = _resolve_energy(t["energy"], s["lattice"]["a"], mesh)
     s["start"] = _resolve_start(t["start"])
-    s["constraints"] = _resolve_constraints(t["constraints"], n_nodes)
-    s["loads"] = _resolve_loads(t["loads"], n_nodes)
+    lattice_of = _SceneLattice(s["lattice"], mesh)
+    s["constraints"] = _resolve_constraints(t["constraints"], n_nodes, lattice_of)
+    s["loads"] = _resolve_loads(t["loads"], n_nodes, lattice_of)
     s["solver"] = _resolve_solver(t["solver"], s["protocol"]["type"], n_nodes)
     s["output"] = _resolve_output(t["output"])
     _check_combination(s, n_nodes)
