@@ -55,6 +55,7 @@ MINIMAL = {
 VARIANTS = [
     {},
     {"lattice": {"type": "equilateral"}},
+    {"lattice": {"type": "hierarchical", "size": 6, "levels": 1}},
     {"lattice": {"type": "puckered", "rows": 5, "cols": 5},
      "energy": {"bending": "paper"}},
     {"lattice": {"type": "mesh", "file": str(DISK)}, "energy": {"bending": "dihedral"},
