@@ -54,6 +54,7 @@ class Problem:
             self.x_base[i] = p
         self._T = None
         self._free = None
+        self._gradient_at = None  # (u, full gradient) of the last evaluation with one
         if c.empty:
             self.n = 3 * N
         elif c.selection_only:
@@ -125,10 +126,24 @@ class Problem:
             return v[self._free]
         return self._T.T @ v if self._T is not None else v.copy()
 
+    def full_gradient(self, u):
+        """Gradient dE/dx (N, 3) over all node coordinates at unknowns ``u`` (units of k a).
+
+        Held coordinates included (there it is the force the constraint takes up). The one
+        of the last evaluation when that was at ``u``, else computed.
+        """
+        last = self._gradient_at
+        if last is not None and np.array_equal(last[0], u):
+            g = last[1]
+        else:
+            g = self.model.evaluate(self.full(u), 1)[1]
+        return np.array(g, dtype=float).reshape(-1, 3)
+
     def evaluate(self, u, order=2):
         """Energy, reduced gradient (n,) and reduced Hessian (CSR n x n) at unknowns ``u``."""
         E, g, H = self.model.evaluate(self.full(u), order)
         if g is not None:
+            self._gradient_at = (np.array(u, dtype=float), g)
             g = self.reduce(g)
         if self._free is not None:
             if H is not None:

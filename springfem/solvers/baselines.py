@@ -34,7 +34,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
-from springfem.solvers.record import GradientRun, Halt, NonFinite, Recorder, maxnorm
+from springfem.solvers.record import GradientRun, Halt, NonFinite, Recorder, counted, maxnorm
 
 __all__ = ["lbfgs", "fire"]
 
@@ -88,6 +88,7 @@ def lbfgs(problem, u0, *, gtol_abs=1e-10, maxiter=10000, callback=None, maxcor=2
     ValueError
         If ``u0`` or the energy or gradient at ``u0`` is not finite.
     """
+    problem = counted(problem)
     run = GradientRun(problem, u0, Recorder(problem, "lbfgs", "none", gtol_abs, callback,
                                               history=history))
     if maxnorm(run.g) <= gtol_abs or maxiter <= 0:
@@ -173,6 +174,7 @@ def fire(
     ValueError
         If ``u0`` or the energy or gradient at ``u0`` is not finite, or ``dt <= 0``.
     """
+    problem = counted(problem)
     run = GradientRun(problem, u0, Recorder(problem, "fire", "none", gtol_abs, callback,
                                               history=history))
     dt = _fire_dt(problem, run.u) if dt is None else float(dt)

@@ -40,7 +40,7 @@ from springfem.solvers.newton import (
     newton,
     stop_status,
 )
-from springfem.solvers.record import Recorder
+from springfem.solvers.record import Recorder, counted
 from springfem.solvers.result import History
 from springfem.solvers.rosenbrock import TABLEAUS, Rosenbrock, prepare
 
@@ -137,6 +137,7 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, schem
         extra_f, extra_s = (0, 0) if lagged is None else (lagged.nfactor, lagged.nsolve)
         return factor.nfactor + extra_f, getattr(factor, "nsolve", 0) + extra_s
 
+    problem = counted(problem)  # its Newton phase adds to the same counts
     rec = Recorder(problem, "flow", backend, gtol_abs, callback, counts=counts)
     solver = factor if lagged is None else lagged
     if scheme == "euler":

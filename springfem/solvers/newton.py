@@ -27,7 +27,7 @@ import numpy as np
 from scipy.sparse.linalg import lobpcg
 
 from springfem.solvers.linalg import NotPositiveDefinite
-from springfem.solvers.record import Recorder
+from springfem.solvers.record import Recorder, counted
 from springfem.solvers.spectrum import lowest_modes
 
 __all__ = ["newton", "DirectSubproblem"]
@@ -245,6 +245,7 @@ def newton(problem, u0, subproblem, *, gtol_abs=1e-10, maxiter=1000, radius=None
     -------
     RelaxResult
     """
+    problem = counted(problem)
     rec = Recorder(problem, method, backend, gtol_abs, callback,
                    counts=lambda: (subproblem.nfactor, _nsolve(subproblem)))
     norm = getattr(subproblem, "norm", np.linalg.norm)

@@ -21,7 +21,7 @@ from collections import deque
 import numpy as np
 
 from springfem.solvers.lagged import LaggedPreconditioner
-from springfem.solvers.record import GradientRun, Halt, NonFinite, Recorder, maxnorm
+from springfem.solvers.record import GradientRun, Halt, NonFinite, Recorder, counted, maxnorm
 
 __all__ = ["plbfgs"]
 
@@ -63,10 +63,12 @@ def plbfgs(problem, u0, factor, *, gtol_abs=1e-10, maxiter=100_000, callback=Non
     -------
     RelaxResult
         With ``nfactor`` (factorisations, failed rungs of the shift ladder included),
-        ``nsolve`` (preconditioner applications), ``nfev`` (energy and gradient
-        evaluations) and ``nhess`` (Hessian assemblies).
+        ``nsolve`` (preconditioner applications), ``nfev``, ``njev`` and ``nhev`` (energy,
+        gradient and Hessian evaluations) and ``nhess`` (Hessian assemblies, equal to
+        ``nhev``).
     """
     pre = LaggedPreconditioner(factor)
+    problem = counted(problem)
     run = GradientRun(problem, u0, Recorder(problem, "plbfgs", backend, gtol_abs, callback,
                                             counts=lambda: (pre.nfactor, pre.nsolve)))
     S, Y = deque(maxlen=int(maxcor)), deque(maxlen=int(maxcor))

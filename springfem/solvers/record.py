@@ -5,7 +5,9 @@ intermediate (for the callback) and final, with the same fields whatever the met
 applies one rule to the callback: it stops the run (status 3) by returning a true value or
 by raising :class:`StopIteration`, as scipy's ``minimize`` callbacks do.
 :class:`GradientRun` adds what the gradient-only methods share (checked evaluations and
-accepted iterates).
+accepted iterates). Every solver first wraps its problem with :func:`counted`, so the
+energy, gradient and Hessian evaluations it makes are counted (``nfev``, ``njev``,
+``nhev`` of every result) whatever the problem.
 
 Examples
 --------
@@ -24,6 +26,10 @@ Examples
 >>> res = rec.result(u, 1.0, 1.0, 2, 3)
 >>> res.status, res.message, res.converged, res.method
 (3, 'stopped by callback', False, 'toy')
+>>> bowl = counted(Bowl())
+>>> _ = bowl.evaluate(u, 0), bowl.evaluate(u, 1)
+>>> bowl.counts()
+{'nfev': 2, 'njev': 1, 'nhev': 0}
 """
 
 from __future__ import annotations
@@ -34,12 +40,73 @@ import numpy as np
 
 from springfem.solvers.result import History, RelaxResult
 
-__all__ = ["Recorder", "GradientRun", "NonFinite", "Halt", "maxnorm"]
+__all__ = ["Recorder", "GradientRun", "NonFinite", "Halt", "maxnorm", "Counted", "counted"]
 
 
 def maxnorm(g):
     """Max-norm of a gradient (0 for an empty one)."""
     return float(np.max(np.abs(g), initial=0.0))
+
+
+class Counted:
+    """A problem whose evaluations are counted; every other attribute is the problem's.
+
+    Parameters
+    ----------
+    problem : object
+        With ``evaluate(u, order) -> (E, g, H)``.
+
+    Attributes
+    ----------
+    nfev, njev, nhev : int
+        Calls of ``evaluate`` (each gives the energy), those with ``order >= 1`` (the
+        gradient too) and those with ``order >= 2`` (the Hessian too).
+    """
+
+    def __init__(self, problem):
+        self.problem = problem
+        self.nfev = self.njev = self.nhev = 0
+        self._last = None  # (u, g) of the last evaluation with a gradient
+
+    def __getattr__(self, name):
+        if name == "problem":  # not set yet (e.g. while copying): no recursion
+            raise AttributeError(name)
+        return getattr(self.problem, name)
+
+    def evaluate(self, u, order=2):
+        """The problem's ``evaluate(u, order)``, counted."""
+        out = self.problem.evaluate(u, order)
+        self.nfev += 1
+        self.njev += order >= 1
+        self.nhev += order >= 2
+        if order >= 1:
+            self._last = (np.array(u, dtype=float), out[1])
+        return out
+
+    def counts(self):
+        """``{"nfev": ..., "njev": ..., "nhev": ...}`` so far."""
+        return {"nfev": self.nfev, "njev": self.njev, "nhev": self.nhev}
+
+    def jac(self, u):
+        """The gradient at ``u`` a result reports (not counted: no solver asked for it).
+
+        A problem with ``full_gradient(u)``
+        (:meth:`springfem.energy.problem.Problem.full_gradient`) gives dE/dx over all node
+        coordinates, shape (N, 3); any other gives the gradient over its unknowns, shape
+        (n,). Either comes from the last evaluation when it was at ``u`` (no extra cost).
+        """
+        full = getattr(self.problem, "full_gradient", None)
+        if full is not None:
+            return full(u)
+        if self._last is not None and np.array_equal(self._last[0], u):
+            return np.array(self._last[1], dtype=float)
+        return np.asarray(self.problem.evaluate(u, 1)[1], dtype=float)
+
+
+def counted(problem):
+    """``problem`` wrapped in :class:`Counted`, or itself if it is counted already (a run
+    inside a run, as the flow's Newton phase, adds to the same counts)."""
+    return problem if isinstance(problem, Counted) else Counted(problem)
 
 
 class Recorder:
@@ -48,7 +115,9 @@ class Recorder:
     Parameters
     ----------
     problem : object
-        With ``full(u)``: the node positions (N, 3) of the unknowns ``u`` (n,).
+        With ``full(u)``: the node positions (N, 3) of the unknowns ``u`` (n,). When it is
+        :class:`Counted` (as every solver makes it), results carry its counts and final
+        ones its gradient ``jac``.
     method, backend : str
         What runs, recorded in every result.
     gtol_abs : float
@@ -95,7 +164,9 @@ class Recorder:
         """The :class:`RelaxResult` at ``u``; ``status`` None for an intermediate one.
 
         ``converged`` and ``success`` are ``status == 0``; ``detail`` is appended to the
-        status message in parentheses; ``extra`` adds fields (e.g. ``nfev``).
+        status message in parentheses; ``extra`` adds fields (e.g. ``nflow``). ``fun`` is
+        the energy; with a :class:`Counted` problem ``nfev``, ``njev`` and ``nhev`` are its
+        counts and a final result (``status`` not None) has ``jac``, the gradient at ``u``.
         """
         nfactor, nsolve = (0, 0) if self.counts is None else self.counts()
         if status is None:
@@ -106,7 +177,11 @@ class Recorder:
                           nit=nit, nfactor=int(nfactor), nsolve=int(nsolve),
                           converged=status == 0, status=status, message=message,
                           success=status == 0, method=self.method, backend=self.backend,
-                          history=self.history)
+                          history=self.history, fun=float(E))
+        if isinstance(self.problem, Counted):
+            res.update(self.problem.counts())
+            if status is not None:
+                res["jac"] = self.problem.jac(u)
         res.update(extra)
         return res
 
@@ -133,7 +208,6 @@ class GradientRun:
 
     def __init__(self, problem, u0, recorder):
         self.problem, self.recorder = problem, recorder
-        self.nfev = 0
         u = np.array(u0, dtype=np.float64)
         if u.shape != (problem.n,):
             raise ValueError(f"u0 has shape {u.shape}, expected ({problem.n},)")
@@ -150,7 +224,6 @@ class GradientRun:
     def evaluate(self, u):
         """Return ``(E, g)`` at ``u``, raising `NonFinite` if either is not finite."""
         E, g, _ = self.problem.evaluate(u, 1)
-        self.nfev += 1
         E, g = float(E), np.asarray(g, dtype=np.float64)
         if not np.isfinite(E):
             raise NonFinite(f"energy is non-finite ({E})")
@@ -172,5 +245,4 @@ class GradientRun:
         gn = maxnorm(self.g)
         if gn <= self.recorder.gtol_abs:
             status, detail = 0, ""
-        return self.recorder.result(self.u, self.E, gn, self.nit, status, detail,
-                                    nfev=self.nfev)
+        return self.recorder.result(self.u, self.E, gn, self.nit, status, detail)

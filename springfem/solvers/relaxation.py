@@ -11,6 +11,7 @@ from springfem.energy.model import force_unit
 from springfem.energy.problem import Problem
 from springfem.solvers import linalg
 from springfem.solvers.methods import MAXITER, METHODS, SUBPROBLEMS, get_method
+from springfem.solvers.record import counted
 from springfem.solvers.threads import blas_threads, threads_for
 
 __all__ = ["relax", "is_problem", "force_unit", "absolute_gtol", "METHODS", "MAXITER", "GTOL",
@@ -113,8 +114,9 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     Returns
     -------
     RelaxResult
-        ``x`` (N, 3), ``energy``, ``grad_norm``, ``nit``, ``nfactor``, ``converged``,
-        ``status``, ``message``, ``method``, ``backend``, ``history``.
+        ``x`` (N, 3), ``energy`` (also ``fun``), ``jac`` (N, 3), ``grad_norm``, ``nit``,
+        ``nfev``, ``njev``, ``nhev``, ``nfactor``, ``nsolve``, ``converged``, ``status``,
+        ``message``, ``method``, ``backend``, ``history``.
     """
     get_method(method)
     if is_problem(model):
@@ -152,7 +154,8 @@ def _solve(problem, name, backend, gtol_abs, maxiter, callback, options):
     given = m.check_options(options)
     opts = {o.name: o.default for o in m.all_options() if o.default is not None}
     opts.update(given)
-    return m.run(problem, np.zeros(problem.n), gtol_abs=gtol_abs, maxiter=maxiter,
+    # counted here too, so that a registered method's Recorder reports the counts as well
+    return m.run(counted(problem), np.zeros(problem.n), gtol_abs=gtol_abs, maxiter=maxiter,
                  callback=callback, backend=backend, **opts)
 
 

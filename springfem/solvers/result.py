@@ -49,12 +49,22 @@ class RelaxResult(OptimizeResult):
     ----------
     x : ndarray, shape (N, 3)
         Final node positions (constraints applied), in units of length.
-    energy : float
-        Energy at ``x`` (units of k a^2).
+    u : ndarray, shape (n,)
+        The unknowns at ``x`` (the free coordinates).
+    energy, fun : float
+        Energy at ``x`` (units of k a^2); ``fun`` is scipy's name for it.
+    jac : ndarray, shape (N, 3)
+        The gradient dE/dx at ``x`` over all node coordinates (units of k a), held ones
+        included (there it is the force the constraint takes up); for a prebuilt problem,
+        the gradient over its unknowns, shape (n,). Only in final results, not in the
+        intermediate ones a callback sees.
     grad_norm : float
         Max-norm of the gradient over the free coordinates (units of k a).
     nit : int
         Iterations taken.
+    nfev, njev, nhev : int
+        Evaluations of the energy, of its gradient and of its Hessian that the method made
+        (each evaluation gives the energy, so ``nfev >= njev >= nhev``).
     nfactor : int
         Sparse factorisations performed (0 for gradient-only methods), failed ones included.
     nsolve : int
