@@ -117,6 +117,13 @@ class FloppyResult:
     floppiness_null: np.ndarray
     method: str
 
+    def __repr__(self):
+        gap = "none" if self.gap is None else f"{self.gap:.3g}"
+        return (f"FloppyResult({self.n_zero} zero modes ({self.n_rigid} rigid, "
+                f"{self.n_floppy} floppy), {self.n_negative} negative; gap {gap}, threshold "
+                f"{self.threshold:.3g} k, lambda_max {self.lambda_max:.3g} k; modes "
+                f"{self.modes.shape}, floppiness {self.floppiness.shape}; {self.method})")
+
     def reading(self, rigid="remove"):
         """The floppiness of one reading.
 

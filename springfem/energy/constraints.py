@@ -25,6 +25,13 @@ class Constraints:
         Nodes that move only in the plane with the given normal through their start position.
     prescribed : dict {int: array_like (3,)}, optional
         Nodes held at the given positions (units of length).
+
+    Examples
+    --------
+    >>> Constraints(fixed=range(20), lines={20: [1, 0, 0]})
+    Constraints(20 fixed [0, 1, 2, 3, 4, 5, 6, 7, ...]; 1 on lines [20]: 62 coordinates held)
+    >>> Constraints()
+    Constraints(none)
     """
 
     def __init__(self, fixed=(), lines=None, planes=None, prescribed=None):
@@ -46,6 +53,16 @@ class Constraints:
             if p.shape != (3,) or not np.all(np.isfinite(p)):
                 raise ValueError(f"prescribed position of node {i} must be a finite 3-vector")
 
+    def __repr__(self):
+        groups = [(self.fixed, "fixed"), (sorted(self.lines), "on lines"),
+                  (sorted(self.planes), "on planes"), (sorted(self.prescribed), "prescribed")]
+        parts = [f"{len(nodes)} {what} {_first(nodes)}" for nodes, what in groups if nodes]
+        if not parts:
+            return "Constraints(none)"
+        held = 3 * (len(self.fixed) + len(self.prescribed)) + 2 * len(self.lines) + \
+            len(self.planes)
+        return f"Constraints({'; '.join(parts)}: {held} coordinates held)"
+
     @property
     def nodes(self):
         """All constrained nodes, sorted."""
@@ -60,6 +77,12 @@ class Constraints:
     def selection_only(self):
         """True when every constrained node is fully held (fixed or prescribed)."""
         return not self.lines and not self.planes
+
+
+def _first(nodes, k=8):
+    """``[0, 1, 2]``, or the first ``k`` nodes and an ellipsis."""
+    shown = ", ".join(str(i) for i in nodes[:k])
+    return f"[{shown}{', ...' if len(nodes) > k else ''}]"
 
 
 def unit_vector(v, name):
