@@ -5,6 +5,7 @@ import dataclasses
 import pytest
 
 from springfem.solvers.methods import METHODS, problem_force_unit
+from springfem.solvers.result import sum_counts
 
 
 class MethodCalls(list):
@@ -23,7 +24,8 @@ def method_calls(monkeypatch):
 
     Each entry holds what the method's ``run`` received: ``method``, ``gtol_abs``,
     ``maxiter``, ``backend``, its options, and ``gtol`` (``gtol_abs`` over the problem's
-    force unit), whichever module called ``relax``; ``result`` is the run's result.
+    force unit), whichever module called ``relax``; ``result`` is the run's result and
+    ``counts`` its counts as it returned them (a caller may add others to the result).
     """
     calls = MethodCalls()
     for name, m in list(METHODS.items()):
@@ -34,6 +36,7 @@ def method_calls(monkeypatch):
             if calls.before is not None:
                 calls.before(entry)
             entry["result"] = _real(problem, u0, **kw)
+            entry["counts"] = sum_counts(entry["result"])
             return entry["result"]
 
         monkeypatch.setitem(METHODS, name, dataclasses.replace(m, run=run))

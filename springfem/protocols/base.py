@@ -21,11 +21,12 @@ from springfem.errors import SceneError
 from springfem.lattices.validation import ZeroAreaError
 from springfem.solvers.methods import METHODS
 from springfem.solvers.relaxation import absolute_gtol, relax
+from springfem.solvers.result import COUNTS, sum_counts
 from springfem.solvers.starts import flat_start, relaxed_flat
 
 __all__ = ["Scene", "resolved", "mesh_lattice", "build", "build_lattice", "relax_options",
            "bending_options", "constraints", "build_parts", "run_relax", "relax_summary",
-           "Outcome", "Counter", "summary_head"]
+           "Outcome", "Counter", "summary_head", "COUNTS", "sum_counts"]
 
 
 class Scene(dict):
@@ -235,10 +236,12 @@ def build(scene):
 
 
 def relax_summary(res):
-    """The JSON-able numbers of a :class:`~springfem.solvers.result.RelaxResult` (with
-    ``nflow`` and ``nreject``, the accepted and rejected steps, for the flow)."""
-    out = {"energy": float(res.energy), "grad_norm": float(res.grad_norm), "nit": int(res.nit),
-           "nfactor": int(res.get("nfactor", 0)), "converged": bool(res.converged),
+    """The JSON-able numbers of a :class:`~springfem.solvers.result.RelaxResult`: its
+    :data:`~springfem.solvers.result.COUNTS` (``nit``, ``nfactor``, ``nsolve``, ``nfev``,
+    ``njev``, ``nhev``), and ``nflow`` and ``nreject``, the accepted and rejected steps,
+    for the flow."""
+    out = {"energy": float(res.energy), "grad_norm": float(res.grad_norm),
+           **sum_counts(res), "converged": bool(res.converged),
            "status": int(res.status), "message": str(res.message), "method": str(res.method),
            "backend": None if res.get("backend") is None else str(res.backend)}
     out.update({k: int(res[k]) for k in ("nflow", "nreject") if res.get(k) is not None})
@@ -276,8 +279,9 @@ def run_relax(scene, callback=None):
     -------
     tuple
         ``(summary, lattice, model, x)``: :func:`relax_summary` of the result (with edge
-        springs also ``reference_energy`` and ``reference_converged``), the lattice and
-        model of :func:`build`, the relaxed positions (N, 3).
+        springs also ``reference_energy`` and ``reference_converged``, and counts that sum
+        the reference relaxations too: every relaxation run here), the lattice and model of
+        :func:`build`, the relaxed positions (N, 3).
     """
     s = resolved(scene)
     lat, model, cons, x0, reference = build_parts(s, callback)
@@ -285,7 +289,7 @@ def run_relax(scene, callback=None):
     out = relax_summary(res)
     if reference is not None:
         out.update(reference_energy=float(reference.energy),
-                   reference_converged=bool(reference.converged))
+                   reference_converged=bool(reference.converged), **sum_counts(reference, res))
     return out, lat, model, res.x
 
 

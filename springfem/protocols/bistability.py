@@ -39,7 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from springfem.analysis import geometry
-from springfem.protocols.base import Counter, Outcome, relax_options, run_relax, summary_head
+from springfem.protocols.base import Outcome, relax_options, run_relax, sum_counts, summary_head
 from springfem.protocols.checks import SceneError, integer, positive
 from springfem.protocols.work import Work, count
 from springfem.solvers.relaxation import relax
@@ -332,7 +332,8 @@ def _end_position(x, y, node, ring):
 
 
 def _relax_trials(model, x, rings, nodes, starts, opts):
-    """Relax the whole sheet from each node moved to its start; (end, energy, converged) each.
+    """Relax the whole sheet from each node moved to its start; (end, energy, converged,
+    counts) each, ``counts`` those of :func:`springfem.solvers.result.sum_counts`.
 
     ``end`` is the node's ring-aligned end position (:func:`_end_position`). One task of
     :func:`survey` on an executor.
@@ -342,7 +343,8 @@ def _relax_trials(model, x, rings, nodes, starts, opts):
         start = x.copy()
         start[i] = p
         res = relax(model, start, **opts)
-        out.append((_end_position(x, res.x, i, rings[i]), float(res.energy), bool(res.converged)))
+        out.append((_end_position(x, res.x, i, rings[i]), float(res.energy), bool(res.converged),
+                    sum_counts(res)))
     return out
 
 
@@ -398,6 +400,8 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
           whole-sheet relaxation (units of length), NaN if none was run;
           ``relax_converged`` (N,) bool.
         - ``n_surveyed``, ``n_found``, ``n_bistable`` (int), ``nodes`` (surveyed, sorted).
+        - ``counts``: the whole-sheet relaxations' ``nit``, ``nfev``, ... summed
+          (:func:`springfem.solvers.result.sum_counts`).
 
     Examples
     --------
@@ -447,7 +451,7 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
                                 opts=dict(relax_options, method=method))
         ends = [t for batch in executor.map(run, [found[p] for p in parts],
                                             [starts[p] for p in parts]) for t in batch]
-    for i, (end, energy, converged) in zip(found, ends):
+    for i, (end, energy, converged, _) in zip(found, ends):
         d = float(np.linalg.norm(end - x[i]))
         out["displacement"][i] = d
         out["relax_converged"][i] = converged
@@ -457,7 +461,8 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
             out["other_position"][i] = end
     out["angular_deficit"] = geometry.angular_deficit(x, model.lattice.triangles)[0]
     out.update(energy=float(model.energy(x)), nodes=nodes, n_surveyed=len(nodes),
-               n_found=int(out["local_found"].sum()), n_bistable=int(out["bistable"].sum()))
+               n_found=int(out["local_found"].sum()), n_bistable=int(out["bistable"].sum()),
+               counts=sum_counts(*(t[3] for t in ends)))
     return out
 
 
@@ -489,7 +494,8 @@ def flip(model, x, node, *, flip_tol=0.05, method="flow", n_top=5, callback=None
     dict
         - ``x`` (N, 3): the relaxed flipped sheet, Kabsch-aligned onto ``x`` (all nodes).
         - ``flipped`` (bool), ``node_displacement`` (float, units of length, ring-aligned).
-        - ``energy_before``, ``energy_after`` (units of k a^2), ``converged``.
+        - ``energy_before``, ``energy_after`` (units of k a^2), ``converged``, ``counts``
+          (the relaxation's ``nit``, ``nfev``, ...: :func:`springfem.solvers.result.sum_counts`).
         - ``displacement`` (N,): per-node distance between the aligned result and ``x``
           (units of length); ``rmsd`` after alignment; ``moved_most``: the ``n_top`` node
           indices of largest displacement, largest first.
@@ -517,7 +523,8 @@ def flip(model, x, node, *, flip_tol=0.05, method="flow", n_top=5, callback=None
     return {
         "x": y, "flipped": d_node > flip_tol * model.lattice.a, "node_displacement": d_node,
         "energy_before": float(model.energy(x)), "energy_after": float(res.energy),
-        "converged": bool(res.converged), "displacement": disp, "rmsd": float(rmsd),
+        "converged": bool(res.converged), "counts": sum_counts(res), "displacement": disp,
+        "rmsd": float(rmsd),
         "moved_most": np.argsort(-disp, kind="stable")[:n_top],
         "deficit_before": k0, "deficit_after": k1, "total_deficit_before": float(np.nansum(k0)),
         "total_deficit_after": float(np.nansum(k1)),
@@ -565,17 +572,15 @@ def work(p, n_nodes):
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax, then survey every interior node: ``n_surveyed``, ``n_bistable``,
-    ``bistable_nodes`` (``nit``: the iterations of every relaxation); the VTU carries
+    ``bistable_nodes`` (``nit``, ``nfev`` and the other counts: every relaxation); the VTU carries
     ``bistable``, ``angular_deficit`` and ``other_energy``. Every relaxation takes the
     scene's ``[solver]`` table."""
-    counter = Counter(callback)
-    out, lat, model, x = run_relax(scene, counter)
+    out, lat, model, x = run_relax(scene, callback)
     p = scene["protocol"]
     opts = relax_options(scene)
     r = survey(model, x, flip_tol=p["flip_tol"], kick=p["kick"], trials=p["trials"],
-               seed=p["seed"], callback=counter, **opts)
-    # the survey's relaxations return no count of their own: those the callback saw
-    out.update(nit=counter.calls, n_surveyed=int(r["n_surveyed"]),
+               seed=p["seed"], callback=callback, **opts)
+    out.update(**sum_counts(out, r["counts"]), n_surveyed=int(r["n_surveyed"]),
                n_bistable=int(r["n_bistable"]),
                bistable_nodes=np.flatnonzero(r["bistable"]).tolist())
     point_data = {"bistable": r["bistable"].astype(float), "angular_deficit": r["angular_deficit"],

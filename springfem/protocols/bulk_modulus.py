@@ -33,7 +33,7 @@ from springfem.analysis.periodic import (
     relax_cell,
 )
 from springfem.lattices.cells import box_area, equilateral_cell, puckered_cell
-from springfem.protocols.base import Outcome, resolved
+from springfem.protocols.base import Outcome, resolved, sum_counts
 from springfem.protocols.checks import SceneError, boolean, choice, integer, number
 from springfem.protocols.work import Work, count
 from springfem.solvers import linalg
@@ -188,8 +188,9 @@ def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_onl
         ``strain_energies``, ``pressures``, ``pressure_areas``), ``K_strain_linear``,
         ``K_pressure_linear`` and ``elastic_constants`` (3 x 3 list) from
         :func:`elastic_constants` at the ground state, ``converged`` (every relaxation),
-        ``n_relax``, ``n_nodes``, ``n_springs``, ``cells``, and the ground state ``x``
-        (N, 3) and ``box`` (2, 3).
+        ``n_relax``, the counts of those relaxations summed (``nit``, ``nfactor``,
+        ``nsolve``, ``nfev``, ``njev``, ``nhev``), ``n_nodes``, ``n_springs``, ``cells``,
+        and the ground state ``x`` (N, 3) and ``box`` (2, 3).
 
     Examples
     --------
@@ -251,6 +252,7 @@ def bulk_modulus(cell, route="both", max_strain=3e-3, n_points=7, *, tension_onl
                ground_energy=float(ground.spring_energy), fit_residual=residual,
                max_strain_used=strain, strain_ranges=tried,
                converged=all(r.converged for r in runs), n_relax=len(runs),
+               **sum_counts(*runs),
                n_nodes=cell.n_nodes, n_springs=cell.n_springs, cells=list(cell.cells),
                x=ground.x, box=ground.box)
     return out
@@ -375,7 +377,9 @@ def run_bulk_modulus_scene(scene):
         reported, after any halving), ``strain_ranges`` (``[max_strain, fit_residual]`` of
         every range tried), ``tension_only``, ``box`` (2 x 3 list, the ground-state lattice
         vectors), ``area`` (of the whole box), ``K_strain_linear``, ``K_pressure_linear``
-        (the Hessian's linear response at the ground state, see :func:`elastic_constants`).
+        (the Hessian's linear response at the ground state, see :func:`elastic_constants`),
+        and ``nit``, ``nfactor``, ``nsolve``, ``nfev``, ``njev``, ``nhev``: the counts of
+        every cell relaxation, summed.
 
     Examples
     --------
@@ -403,7 +407,7 @@ def run_bulk_modulus_scene(scene):
             "converged", "n_nodes", "n_springs", "cells", "area", "K_strain_linear",
             "K_pressure_linear")
     out = {key: r[key] for key in keys}
-    out.update(route=route, max_strain=float(max_strain),
+    out.update(**sum_counts(r), route=route, max_strain=float(max_strain),
                max_strain_used=float(r["max_strain_used"]), strain_ranges=r["strain_ranges"],
                tension_only=bool(tension_only), box=r["box"].tolist())
     return out

@@ -3,7 +3,7 @@
 import numpy as np
 
 from springfem.protocols import eta
-from springfem.protocols.base import Counter, Outcome, relax_options, run_relax, summary_head
+from springfem.protocols.base import Outcome, relax_options, run_relax, sum_counts, summary_head
 from springfem.protocols.bistability import flip, interior_rings
 from springfem.protocols.checks import SceneError, node, positive
 
@@ -49,17 +49,16 @@ def flip_node(lat, x, i):
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax, flip the node, relax: ``node``, ``flipped``, ``node_displacement``, the energies,
     ``rmsd``, ``moved_most`` and their distances, the fitted curvatures and the changes of
-    deficit and mean curvature (``nit``: the iterations of both relaxations); the VTU
+    deficit and mean curvature (``nit``, ``nfev`` and the other counts: every relaxation); the VTU
     carries ``flip_displacement``, ``flip_distance`` and ``mean_curvature_change``. Both
     relaxations take the scene's ``[solver]`` table."""
-    counter = Counter(callback)
-    out, lat, model, x = run_relax(scene, counter)
+    out, lat, model, x = run_relax(scene, callback)
     p = scene["protocol"]
     i = flip_node(lat, lat.points, p["node"])
-    r = flip(model, x, i, flip_tol=p["flip_tol"], n_top=10, callback=counter,
+    r = flip(model, x, i, flip_tol=p["flip_tol"], n_top=10, callback=callback,
              **relax_options(scene))
     k0, k1 = (eta.quadric_curvatures(y)[0] for y in (x, r["x"]))
-    out.update(nit=counter.calls, node=i, flipped=bool(r["flipped"]),
+    out.update(**sum_counts(out, r["counts"]), node=i, flipped=bool(r["flipped"]),
                node_displacement=r["node_displacement"],
                energy_before=r["energy_before"], energy_after=r["energy_after"],
                rmsd=r["rmsd"], moved_most=[int(j) for j in r["moved_most"]],

@@ -24,7 +24,14 @@ import numpy as np
 
 from springfem.analysis.intersection import self_intersects
 from springfem.energy.constraints import Constraints
-from springfem.protocols.base import Outcome, relax_options, run_relax, summary_head
+from springfem.protocols.base import (
+    COUNTS,
+    Outcome,
+    relax_options,
+    run_relax,
+    sum_counts,
+    summary_head,
+)
 from springfem.protocols.checks import SceneError, integer, positive
 from springfem.protocols.stepwise import Steps, run_stepwise
 from springfem.protocols.work import Work, count
@@ -194,14 +201,16 @@ def _middle_node(x):
     return int(np.argmin(d))
 
 
-_SAVED = ("x", "energy", "converged", "nit")  # what a checkpoint keeps of each relaxation
+_SAVED = ("x", "energy", "converged", *COUNTS)  # what a checkpoint keeps of each relaxation
 
 
-class _Step:
-    """A relaxation of a step, read from the step's values: the fields of :data:`_SAVED`."""
+class _Step(dict):
+    """A relaxation of a step, read from the step's values: the fields of :data:`_SAVED`
+    as attributes, its counts as items (a count an older checkpoint lacks is 0)."""
 
     def __init__(self, values, name):
-        for f in _SAVED:
+        super().__init__({f: int(values.get(f"{name}_{f}", 0)) for f in COUNTS})
+        for f in ("x", "energy", "converged", "nit"):
             setattr(self, f, values[f"{name}_{f}"])
 
 
@@ -271,7 +280,8 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         |oint Z_avg dZ_mid| over the last cycle (units of length^2); ``loop_areas``: the same
         for every cycle; ``jumps``: record indices that jumped, ``n_jumps``; ``plateaus``:
         (start, stop) index ranges, ``n_plateaus``; ``converged``: every relaxation
-        converged; ``nit``: total iterations; ``self_intersecting``: some held or released
+        converged; ``nit``, ``nfactor``, ``nsolve``, ``nfev``, ``njev``, ``nhev``: the
+        counts of every relaxation, summed; ``self_intersecting``: some held or released
         surface passes through itself (:func:`springfem.analysis.intersection.self_intersects`);
         ``x_start`` (corner frame), ``x_held`` and
         ``x_released`` (M, N, 3); ``mid``, ``corners``, ``series`` (the path or None),
@@ -329,7 +339,8 @@ class _Cycles(Steps):
         self.current = self.x_start  # the start of the next step
         self.records = {k: [] for k in ("z_held", "z_avg", "z_mid_released", "energy_held",
                                         "energy")}
-        self.x_held, self.x_released, self.converged, self.nit = [], [], True, 0
+        self.x_held, self.x_released, self.converged = [], [], True
+        self.counts = sum_counts()
 
     def _held_constraints(self, start):
         """The corners, and the middle node at ``start``'s position or height (``hold``)."""
@@ -351,7 +362,7 @@ class _Cycles(Steps):
         """The heights and energies of the held and released states."""
         held, released = _Step(values, "held"), _Step(values, "released")
         self.converged &= bool(held.converged and released.converged)
-        self.nit += int(held.nit + released.nit)
+        self.counts = sum_counts(self.counts, held, released)
         self.x_held.append(held.x)
         self.x_released.append(released.x)
         rec = self.records
@@ -382,7 +393,7 @@ class _Cycles(Steps):
             z_mid=z_mid, cycle=np.r_[0, np.repeat(np.arange(1, cycles + 1), n)],
             loop_area=areas[-1], loop_areas=np.array(areas), jumps=jumps,
             n_jumps=int(len(jumps)), plateaus=plateaus, n_plateaus=len(plateaus),
-            converged=bool(self.converged), nit=self.nit,
+            converged=bool(self.converged), **self.counts,
             self_intersecting=any(self_intersects(xs, self.lattice.triangles)
                                   for xs in (*x_held, *x_released)),
             x_start=self.x_start, x_held=np.array(x_held), x_released=x_released, mid=self.mid,
@@ -428,8 +439,9 @@ def work(p, n_nodes):
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax, then cycle the imposed height: ``z_mid``, ``z_avg``, ``loop_area``,
-    ``loop_areas``, ``n_jumps``, ``n_plateaus``, ``self_intersecting`` (``nit``: every
-    relaxation, resumed ones too). Every relaxation takes the scene's ``[solver]`` table."""
+    ``loop_areas``, ``n_jumps``, ``n_plateaus``, ``self_intersecting`` (``nit``, ``nfev``
+    and the other counts: every relaxation, resumed ones too, the edge-spring reference's
+    included). Every relaxation takes the scene's ``[solver]`` table."""
     out, lat, model, x = run_relax(scene, callback)
     p, pvd = scene["protocol"], scene["output"]["pvd"]
     r = hysteresis(model, x, amplitude=p["amplitude"], step=p["step"], cycles=p["cycles"],
@@ -439,7 +451,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
                n_jumps=int(r["n_jumps"]), n_plateaus=int(r["n_plateaus"]),
                self_intersecting=bool(r["self_intersecting"]),
                converged=bool(out["converged"] and r["converged"]),
-               nit=int(out["nit"] + r["nit"]))
+               **sum_counts(out, r))
     series = None
     if pvd is not None:
         # the imposed height Z_mid goes up and down again: the PVD time is the record index,

@@ -3,7 +3,14 @@
 import numpy as np
 
 from springfem.analysis.modes import floppiness_by_class, floppy_modes, self_stress_count
-from springfem.protocols.base import Outcome, build_parts, gtol_abs, run_relax, summary_head
+from springfem.protocols.base import (
+    Outcome,
+    build_parts,
+    gtol_abs,
+    run_relax,
+    sum_counts,
+    summary_head,
+)
 from springfem.protocols.checks import SceneError, boolean, choice, integer, number
 
 NAME = "modes"
@@ -34,11 +41,12 @@ def check(scene, n_nodes):
 
 def _unrelaxed(scene, callback):
     """The summary of the start itself (``[protocol] relax = false``)."""
-    lat, model, _, x, _ = build_parts(scene, callback)
+    lat, model, _, x, reference = build_parts(scene, callback)
     energy, g = model.evaluate(x, 1)[:2]
     grad_norm = float(np.max(np.abs(g))) if len(g) else 0.0
     converged = grad_norm <= gtol_abs(scene, model)
-    out = {"energy": float(energy), "grad_norm": grad_norm, "nit": 0, "nfactor": 0,
+    out = {"energy": float(energy), "grad_norm": grad_norm,
+           **sum_counts(*[r for r in (reference,) if r is not None]),
            "converged": converged, "status": 0 if converged else 1,
            "message": "not relaxed ([protocol] relax = false)", "method": "none",
            "backend": None}

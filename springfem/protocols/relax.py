@@ -13,8 +13,8 @@ def resolve(table):
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Relax the scene's start; with edge springs also ``reference_energy`` and
-    ``reference_converged`` of the free sheet relaxed from flat (``nit`` counts only the
-    relaxation that follows)."""
+    ``reference_converged`` of the free sheet relaxed from flat (``nit``, ``nfev`` and the
+    other counts sum every relaxation: the two of the reference and the one that follows)."""
     out, lat, model, x = run_relax(scene, callback)
     return Outcome(out, lat, model, x)
 

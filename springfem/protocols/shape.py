@@ -60,6 +60,7 @@ from springfem.protocols.base import (
     build_lattice,
     relax_options,
     relax_summary,
+    sum_counts,
     summary_head,
 )
 from springfem.protocols.checks import SceneError, choice, number, positive, show
@@ -273,7 +274,8 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
     -------
     dict
         ``eta``, ``eta_distance``, ``eta_fit``, ``energy`` (shaped), ``energy_flat``, ``nit``
-        (both relaxations),
+        (both relaxations), ``counts`` (:func:`springfem.protocols.base.sum_counts` of every
+        relaxation: the flat one, with its edge-spring reference, and the shaped one),
         ``converged``, ``surface``, ``angle`` (None unless cylinder), ``curvature`` (1 / R for
         the cylinder), ``R`` (cylinder or sphere radius, None for the saddle), ``goal`` (see
         :func:`goal_start`), ``lattice`` (with edge springs), ``model``, ``x_flat``,
@@ -307,7 +309,8 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
     return {
         "eta": float(m["eta"]), "eta_distance": eta_distance, "eta_fit": eta_fit,
         "energy": shaped.energy, "energy_flat": flat.energy,
-        "nit": int(flat.nit + shaped.nit), "converged": bool(flat.converged and shaped.converged),
+        "nit": int(flat.nit + shaped.nit), "counts": sum_counts(flat, shaped),
+        "converged": bool(flat.converged and shaped.converged),
         "grad_norm": shaped.grad_norm, "surface": surface, "angle": goal["angle"],
         "curvature": float(goal["curvature"]),
         "R": None if goal["R"] is None else float(goal["R"]), "goal": goal, "lattice": lattice,
@@ -400,14 +403,14 @@ def shaped(scene, opts):
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape the sheet: ``eta``, ``eta_distance``, ``eta_fit``, ``R``, ``angle``, ``surface``,
-    ``curvature``, ``energy_flat``, the fitted curvatures (``nit`` and ``nfactor`` count both
-    relaxations)."""
+    ``curvature``, ``energy_flat``, the fitted curvatures (``nit``, ``nfactor``, ``nfev`` and
+    the other counts sum every relaxation: the flat one, its edge-spring reference, the
+    shaped one)."""
     r = shaped(scene, relax_options(scene, callback))
     flat, shaped_ = r["flat"], r["shaped"]
     out = relax_summary(shaped_ if flat.converged else flat)
     fit = {k: [float(c) for c in v] for k, v in r["fit_curvatures"].items()}
-    out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
-               nfactor=int(flat.get("nfactor", 0) + shaped_.get("nfactor", 0)),
+    out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), **r["counts"],
                **{k: int(flat.get(k, 0) + shaped_.get(k, 0)) for k in ("nflow", "nreject")
                   if k in out},
                converged=bool(r["converged"]), eta=float(r["eta"]),

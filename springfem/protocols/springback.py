@@ -31,7 +31,14 @@ from springfem.energy import potentials
 from springfem.energy.contact import Contact
 from springfem.lattices import spring_lengths
 from springfem.protocols import shape
-from springfem.protocols.base import Outcome, relax_options, relax_summary, summary_head
+from springfem.protocols.base import (
+    COUNTS,
+    Outcome,
+    relax_options,
+    relax_summary,
+    sum_counts,
+    summary_head,
+)
 from springfem.protocols.checks import SceneError, boolean, is_real, number, positive, show
 from springfem.protocols.stepwise import Steps, run_stepwise
 from springfem.protocols.work import Work
@@ -118,7 +125,8 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         against shaped), ``residual_strain`` (rms relative spring-length change, released
         against shaped), ``max_residual_strain`` (its largest spring), ``returned``,
         ``self_intersecting_squeezed``, ``self_intersecting_released``, ``converged``,
-        ``nit``: iterations of its two relaxations),
+        and the counts of its two relaxations, ``nit``, ``nfactor``, ``nsolve``, ``nfev``,
+        ``njev``, ``nhev``),
         ``self_intersecting`` (any step's surface passed through itself), ``contact``
         (None, or the range and stiffness used), ``max_recovered`` (largest deformation
         after which the sheet returned, before the first irreversible step; 0 if none),
@@ -172,7 +180,7 @@ class _Squeezes(Steps):
         if saved["strength"] != strength or not all(
                 f in saved for f in (*_STEP_FIELDS, "x_squeezed")):
             return None
-        step = {f: saved[f].item() for f in (*_STEP_FIELDS, "nit") if f in saved}
+        step = {f: saved[f].item() for f in (*_STEP_FIELDS, *COUNTS) if f in saved}
         return {"x_squeezed": saved["x_squeezed"], "x_released": saved["x_released"], **step}
 
     def compute(self, k, strength):
@@ -196,7 +204,7 @@ class _Squeezes(Steps):
                 "self_intersecting_squeezed": self_intersects(squeezed_x, lat.triangles),
                 "self_intersecting_released": self_intersects(released_x, lat.triangles),
                 "converged": bool(squeezed.converged and released.converged),
-                "nit": int(squeezed.nit + released.nit)}
+                **sum_counts(squeezed, released)}
         return {"x_squeezed": squeezed_x, "x_released": released_x, **step}
 
     def record(self, k, values):
@@ -276,8 +284,9 @@ def work(p, n_nodes):
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape onto the cylinder, then squeeze and release: ``eta``, ``R``, ``max_recovered``,
-    ``ipr``, ``steps``, ``moved_most``, ``self_intersecting``, ``contact`` (``nit``: every
-    relaxation, the flat and shaped ones, then two per squeeze step)."""
+    ``ipr``, ``steps``, ``moved_most``, ``self_intersecting``, ``contact`` (``nit``,
+    ``nfev`` and the other counts: every relaxation, the flat one with its edge-spring
+    reference and the shaped one, then two per squeeze step)."""
     p, pvd = scene["protocol"], scene["output"]["pvd"]
     opts = relax_options(scene, callback)
     r = shape.shaped(scene, opts)
@@ -285,9 +294,8 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
                     contact=p["contact"], contact_range=p["contact_range"],
                     checkpoint=checkpoint, **opts)
     out = relax_summary(r["shaped"])
-    nit = r["flat"].nit + r["shaped"].nit + sum(st.get("nit", 0) for st in sb["steps"])
     out.update(eta=float(r["eta"]), R=float(r["R"]), max_recovered=float(sb["max_recovered"]),
-               nit=int(nit),
+               **sum_counts(r["counts"], *sb["steps"]),
                ipr=None if sb["ipr"] is None else float(sb["ipr"]), steps=sb["steps"],
                moved_most=[int(i) for i in sb["moved_most"]],
                self_intersecting=bool(sb["self_intersecting"]), contact=sb["contact"],

@@ -5,7 +5,33 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import OptimizeResult
 
-__all__ = ["RelaxResult", "History"]
+__all__ = ["RelaxResult", "History", "COUNTS", "sum_counts"]
+
+#: The counts of a relaxation that a run of several relaxations adds up: iterations,
+#: factorisations, solves, and energy, gradient and Hessian evaluations.
+COUNTS = ("nit", "nfactor", "nsolve", "nfev", "njev", "nhev")
+
+
+def sum_counts(*results):
+    """The :data:`COUNTS` of several relaxations, summed.
+
+    Parameters
+    ----------
+    *results : RelaxResult or mapping
+        Relaxations (or dicts holding their counts, e.g. the summary of a protocol); a
+        count one of them lacks counts 0.
+
+    Returns
+    -------
+    dict
+        ``{"nit": ..., "nfactor": ..., ...}``, ints.
+
+    Examples
+    --------
+    >>> sum_counts({"nit": 3, "nfev": 5}, {"nit": 4, "nfactor": 1})["nit"]
+    7
+    """
+    return {k: int(sum(int(r.get(k) or 0) for r in results)) for k in COUNTS}
 
 
 class History:

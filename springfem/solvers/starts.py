@@ -12,6 +12,7 @@ import numpy as np
 from springfem.energy.model import Model
 from springfem.lattices import with_edge_springs
 from springfem.solvers.relaxation import relax
+from springfem.solvers.result import sum_counts
 
 __all__ = ["flat_start", "relaxed_flat"]
 
@@ -76,7 +77,8 @@ def relaxed_flat(lattice, *, bending="paper", C=None, k_theta=None, edge_springs
     result : RelaxResult
         The relaxation of the flat sheet (its ``x`` is the relaxed flat state). With edge
         springs, ``result.reference`` is the relaxation without them (whose end they are
-        relaxed in) and ``result.nit`` counts both.
+        relaxed in) and its counts (``nit``, ``nfactor``, ``nfev``, ...,
+        :data:`springfem.solvers.result.COUNTS`) are those of both relaxations.
     """
     opts = dict(relax_options or {})
     model = Model(lattice, bending=bending, C=C, k_theta=k_theta)
@@ -86,5 +88,5 @@ def relaxed_flat(lattice, *, bending="paper", C=None, k_theta=None, edge_springs
         model = Model(lattice, bending=bending, C=C, k_theta=k_theta)
         ref = res
         res = relax(model, ref.x, **opts)
-        res.update(reference=ref, nit=ref.nit + res.nit, nfactor=ref.nfactor + res.nfactor)
+        res.update(reference=ref, **sum_counts(ref, res))
     return lattice, model, res
