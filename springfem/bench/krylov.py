@@ -8,8 +8,8 @@ times with the translations and with the rigid-body modes as near-null space, an
 CHOLMOD analyse + factor + solve times.
 
 Usage: ``springfem bench krylov [--maxiter N] [--no-cholmod] [nodes ...]`` (default
-1e4 1e5). ``--maxiter`` caps CG (e.g. to time iterations at 1e6 nodes, where a full solve
-takes tens of minutes); ``--no-cholmod`` skips the direct factorisation (about 9 GB at 1e6
+1e4 1e5). ``--maxiter`` caps CG (e.g. to time a fixed number of iterations at 1e6 nodes
+rather than a whole solve); ``--no-cholmod`` skips the direct factorisation (about 9 GB at 1e6
 nodes). Print-only: nothing is written. Linear-algebra timings depend on the BLAS thread
 count: on a loaded machine run with ``OPENBLAS_NUM_THREADS=1``.
 """

@@ -144,8 +144,8 @@ def add_arguments(parser):
                         help="a run ending further than this (units of a) from x* is in a "
                              "different minimum (default 1e-3)")
     parser.add_argument("--quick", action="store_true",
-                        help="a 5 x 5 random sheet, by default with a 20 s budget (a smoke "
-                             "run)")
+                        help="one scene, a 5 x 5 random sheet (a smoke run); each run's "
+                             "--budget is then 20 s unless given")
     parser.add_argument("--no-plots", action="store_true", help="skip the PNGs")
     parser.add_argument("--quiet", action="store_true", help="no progress line")
 

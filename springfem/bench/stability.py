@@ -59,7 +59,8 @@ __all__ = ["Case", "Setup", "CASES", "AGREE_X", "RUNS", "run_case", "add_argumen
 #: Every (method, backend) pair tried.
 RUNS = (("newton", "cholmod"), ("newton", "krylov"), ("newton", "scipy"),
         ("flow", "cholmod"), ("flow", "krylov"), ("flow", "scipy"))
-#: Runs of ``--quick`` and of the tests: krylov costs seconds per run even on tiny sheets.
+#: Runs of ``--quick`` and of the tests: no krylov, whose AMG set-up outweighs the solves it
+#: serves on sheets this small.
 QUICK_RUNS = (("newton", "cholmod"), ("newton", "scipy"), ("flow", "cholmod"))
 #: Hessians with at most this many rows are diagonalised densely.
 DENSE_MAX = 3000
@@ -277,7 +278,7 @@ def add_arguments(parser):
     parser.add_argument("--out", metavar="DIR", default="benchmarks",
                         help="folder for STABILITY.md and stability.csv (default: benchmarks)")
     parser.add_argument("--quick", action="store_true",
-                        help="the fast cases only, 5 x 5 sheets, runs " +
+                        help="the cases marked quick only, 5 x 5 sheets, runs " +
                              ", ".join("/".join(r) for r in QUICK_RUNS))
     parser.add_argument("--cap", type=float, default=60.0, metavar="S",
                         help="wall-time cap per run in seconds (default 60)")

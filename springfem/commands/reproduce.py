@@ -63,7 +63,7 @@ def add_parser(subparsers):
                    help="output folder (default: reproduce-output); each experiment writes "
                         "into DIR/EXPERIMENT")
     p.add_argument("--quick", action="store_true",
-                   help="reduced versions (small sheets, few seeds), a few seconds each")
+                   help="reduced versions: smaller sheets, fewer seeds and steps")
     p.add_argument("--workers", metavar="N", type=int, default=1,
                    help="worker processes of a local Dask cluster for the ensembles "
                         "(default 1: serial, in this process)")

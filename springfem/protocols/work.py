@@ -24,7 +24,8 @@ from springfem.errors import SceneError
 __all__ = ["Work", "MAX_STEPS", "FEW", "check_steps", "count"]
 
 #: The most steps a protocol may take (imposed heights, points of a path, kicks, strengths):
-#: a million relaxations take hours even on the smallest sheet.
+#: a million is far beyond any study (the study's hysteresis has 193 imposed heights), so
+#: more is taken for a mistyped parameter.
 MAX_STEPS = 10**6
 
 

@@ -175,7 +175,7 @@ def _local_cluster(n, dashboard):
 
     SIGINT is ignored while the cluster starts: the worker processes inherit that (a
     signal mask would not survive their exec), so a Ctrl-C later reaches this process only,
-    which stops the cluster in order. A Ctrl-C during those few seconds is lost.
+    which stops the cluster in order. A Ctrl-C while the cluster starts is lost.
     """
     from distributed.security import Security
 
