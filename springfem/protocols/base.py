@@ -255,7 +255,9 @@ class Outcome:
     ``result`` holds the protocol's JSON-able numbers; ``lattice``, ``model`` and ``x`` the
     final state that ``[output]`` files show (None: the protocol writes no files),
     ``point_data`` extra VTU point arrays, ``series`` a PVD series (``path``, ``frames``,
-    optional ``times`` and ``reference``).
+    optional ``times`` and ``reference``), ``picture`` keyword arguments of
+    :func:`springfem.io.snapshot_png` for the ``[output] png`` (e.g. ``goal``, the goal
+    surface in the frame of ``x``, and a ``title``).
     """
 
     result: dict
@@ -264,6 +266,7 @@ class Outcome:
     x: np.ndarray = None
     point_data: dict = field(default=None)
     series: dict = field(default=None)
+    picture: dict = field(default=None)
 
 
 def run_relax(scene, callback=None):

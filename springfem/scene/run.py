@@ -23,14 +23,21 @@ from springfem.version import __version__
 __all__ = ["run_scene", "output_paths", "check_outputs", "check_output_names"]
 
 
+#: Scene PNGs draw the springs over the surface for sheets of at most this many nodes (on
+#: larger ones the lines would cover it).
+PNG_SPRINGS_MAX = 1000
+
+
 def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="oblique",
-                   series=None, meta=None):
+                   series=None, meta=None, picture=None):
     """Write the ``[output]`` files; return (files, errors).
 
     ``files``: output name -> path written (every file: ``vtu`` the surface, ``vtu_springs``
     and ``vtm`` beside it, ``pvd`` and its pieces ``pvd_files``); ``errors``: output name ->
     why it could not be written (an OSError: a full disk, say). Each file is written under a
     temporary name and renamed when complete, so a failed write leaves the old file.
+    ``picture``: keyword arguments of :func:`springfem.io.snapshot_png` for the PNG (a goal
+    surface, a title).
     """
     files, errors = {}, {}
 
@@ -56,7 +63,9 @@ def _write_outputs(output, out_dir, lattice, model, x, point_data=None, view="ob
         attempt("vtu", write_vtu)
     if output["png"] is not None:
         def write_png():
-            path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view)
+            path = io.snapshot_png(out_dir / output["png"], lattice, x, view=view,
+                                   springs=lattice.n_nodes <= PNG_SPRINGS_MAX,
+                                   **(picture or {}))
             files["png"] = None if path is None else str(path)
         attempt("png", write_png)
     return files, errors
@@ -216,6 +225,7 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
               "time_s": time.perf_counter() - t0}
     view = getattr(protocol(typ), "VIEW", "oblique")
     files, errors = _write_outputs(s["output"], out_dir, lat, model, run.x, run.point_data,
+                                   picture=run.picture,
                                    view=view, series=run.series, meta=_metadata(s, result))
     result["files"] = files
     if run.series is not None and "pvd" in files:
