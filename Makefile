@@ -1,7 +1,7 @@
 # springfem: two commands for a fresh Debian machine.
 #   make demo   set up what is missing, then shape a puckered sheet into a cylinder
 #   make test   set up what is missing, then run ruff and the test suite
-#   make test-fast  the same without the tests marked slow (about 2 minutes)
+#   make test-fast  the same without the tests marked slow (the long protocol runs)
 SHELL := /bin/bash
 PYTHON ?= python3
 VENV := .venv

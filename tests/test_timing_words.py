@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-FILES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md")),
+FILES = [ROOT / "README.md", ROOT / "Makefile", *sorted((ROOT / "docs").glob("*.md")),
          *sorted((ROOT / "examples").glob("*.toml")),
          *sorted((ROOT / "springfem").rglob("*.py"))]
 PROMISE = re.compile(r"a few seconds|several minutes|tens of minutes|\bin (about|under) \d"
@@ -26,5 +26,6 @@ def test_no_duration_is_promised(path):
 
 def test_the_pattern_finds_the_old_wordings():
     for old in ("a few seconds each", "a small, quick version (about 20 s)",
-                "with a 20 s budget", "in about 80 s on 2 cores", "takes tens of minutes"):
+                "with a 20 s budget", "in about 80 s on 2 cores", "takes tens of minutes",
+                "slow (about 2 minutes)"):
         assert PROMISE.search(old), old

@@ -33,6 +33,7 @@ __all__ = [
     "wrap_on_saddle",
     "sphere_cap_foot",
     "saddle_foot",
+    "goal_mesh",
 ]
 
 
@@ -310,3 +311,62 @@ def saddle_foot(x, c, half_widths, iters=60):
         if moved <= 1e-14 * max(U, V):
             break
     return np.column_stack([q, c * (q[:, 0] ** 2 - q[:, 1] ** 2)])
+
+
+def _grid(f, s, t):
+    """Triangles over the parameter grid ``s`` x ``t`` of ``f(S, T) -> (..., 3)``."""
+    S, T = np.meshgrid(s, t, indexing="ij")
+    points = f(S, T).reshape(-1, 3)
+    m, n = len(s), len(t)
+    k = np.arange(m * n).reshape(m, n)
+    a, b, c, d = k[:-1, :-1], k[1:, :-1], k[1:, 1:], k[:-1, 1:]
+    triangles = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3),
+                                np.stack([a, c, d], -1).reshape(-1, 3)])
+    return points, triangles
+
+
+def goal_mesh(goal, x_start, n=32):
+    """A triangulation of the bounded goal surface, in the placement of this module.
+
+    Parameters
+    ----------
+    goal : dict
+        ``surface`` (``"cylinder"``, ``"sphere"`` or ``"saddle"``) and its sizes, as
+        :func:`springfem.protocols.shape.goal_start` gives them: ``R`` and ``angle``
+        (cylinder), ``R`` and ``theta_max`` (sphere), ``curvature`` and ``half_widths``
+        (saddle).
+    x_start : ndarray, shape (N, 3)
+        The sheet placed on the goal; the cylinder spans its x range.
+    n : int
+        Grid points along each parameter direction.
+
+    Returns
+    -------
+    points : ndarray, shape (M, 3)
+        On the goal (units of length).
+    triangles : ndarray, shape (T, 3)
+        Indices into ``points``.
+
+    Examples
+    --------
+    >>> x = np.array([[0.0, 0.0, -1.0], [2.0, 0.0, -1.0]])
+    >>> p, t = goal_mesh({"surface": "cylinder", "R": 1.0, "angle": np.pi}, x, n=5)
+    >>> p.shape, t.shape, bool(np.allclose(np.hypot(p[:, 1], p[:, 2]), 1.0))
+    ((25, 3), (32, 3), True)
+    """
+    surface = goal["surface"]
+    if surface == "cylinder":
+        R, half = goal["R"], goal["angle"] / 2.0
+        x = np.asarray(x_start, dtype=float)[:, 0]
+        return _grid(lambda u, phi: np.stack([u, R * np.sin(phi), -R * np.cos(phi)], -1),
+                     np.linspace(x.min(), x.max(), n), np.linspace(-half, half, n))
+    if surface == "sphere":
+        R = goal["R"]
+        return _grid(lambda th, ps: R * np.stack([np.sin(th) * np.cos(ps),
+                                                  np.sin(th) * np.sin(ps), -np.cos(th)], -1),
+                     np.linspace(0.0, goal["theta_max"], n), np.linspace(0.0, 2 * np.pi, n))
+    if surface == "saddle":
+        c, (U, V) = goal["curvature"], goal["half_widths"]
+        return _grid(lambda u, v: np.stack([u, v, c * (u * u - v * v)], -1),
+                     np.linspace(-U, U, n), np.linspace(-V, V, n))
+    raise ValueError(f"unknown goal surface {surface!r}")

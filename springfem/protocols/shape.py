@@ -332,7 +332,7 @@ NAME = "shape"
 KEYS = {"surface": "cylinder", "angle": 1.5 * np.pi, "curvature": None, "eta": "nearest",
         "fit": "least-squares"}
 METHOD = "flow"  # which minimum is found matters: the flow unless [solver] method says
-VIEW = "x"  # a shaped cylinder is seen end-on, along its generator (the x axis)
+VIEW = "x-oblique"  # a shaped cylinder nearly end-on, along its generator (the x axis)
 
 
 def resolve(t, keys=KEYS):
@@ -405,7 +405,7 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape the sheet: ``eta``, ``eta_distance``, ``eta_fit``, ``R``, ``angle``, ``surface``,
     ``curvature``, ``energy_flat``, the fitted curvatures (``nit``, ``nfactor``, ``nfev`` and
     the other counts sum every relaxation: the flat one, its edge-spring reference, the
-    shaped one)."""
+    shaped one). The PNG shows the goal surface too (:func:`picture`)."""
     r = shaped(scene, relax_options(scene, callback))
     flat, shaped_ = r["flat"], r["shaped"]
     out = relax_summary(shaped_ if flat.converged else flat)
@@ -421,7 +421,34 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
                energy_flat=float(r["energy_flat"]), fit_curvatures=fit["shaped"],
                fit_curvatures_flat=fit["flat"], fit_curvatures_goal=fit["goal"],
                self_intersecting=bool(r["self_intersecting"]))
-    return Outcome(out, r["lattice"], r["model"], r["x"])
+    return Outcome(out, r["lattice"], r["model"], r["x"], picture=picture(r))
+
+
+def picture(r):
+    """The PNG's goal surface, moved with the sheet, and its title.
+
+    The goal (:func:`springfem.protocols.goals.goal_mesh`) is where the start was placed,
+    moved by the rigid motion that best takes the start onto the relaxed sheet
+    (:func:`springfem.analysis.geometry.kabsch`): the free sheet may drift and turn while
+    it relaxes, and eta is measured after the same kind of alignment.
+
+    Parameters
+    ----------
+    r : dict
+        What :func:`shape` returns (``goal``, ``x_start``, ``x``, ``eta``).
+
+    Returns
+    -------
+    dict
+        ``goal`` (points (M, 3), triangles (T, 3)) and ``title``: keyword arguments of
+        :func:`springfem.io.snapshot_png`.
+    """
+    points, triangles = goals.goal_mesh(r["goal"], r["x_start"])
+    R, t, _ = geometry.kabsch(r["x_start"], r["x"])
+    surface = r["goal"]["surface"]
+    return {"goal": (points @ R.T + t, triangles),
+            "title": f"eta = {r['eta']:.3g}: the relaxed sheet, its springs and the goal "
+                     f"{surface} (translucent)"}
 
 
 def summary(scene, result):
