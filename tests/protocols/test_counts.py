@@ -54,3 +54,12 @@ def test_the_relax_example_reports_the_iterations_of_its_reference_too(method_ca
     assert main(["run", str(ROOT / "examples" / "relax-random.toml")]) == 0
     out = capsys.readouterr().out
     assert f"converged after {sums['nit']} iterations" in out
+
+
+def test_a_hysteresis_step_saved_before_the_counts_were_kept_counts_its_iterations():
+    from springfem.protocols.hysteresis import _Step
+
+    old = {"held_x": [[0.0, 0.0, 0.0]], "held_energy": 1.0, "held_converged": True,
+           "held_nit": 4}
+    step = _Step(old, "held")
+    assert step.nit == 4 and dict(step) == {k: 4 if k == "nit" else 0 for k in COUNTS}
