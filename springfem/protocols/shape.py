@@ -60,6 +60,7 @@ from springfem.protocols.base import (
     build_lattice,
     relax_options,
     relax_summary,
+    sum_counts,
     summary_head,
 )
 from springfem.protocols.checks import SceneError, choice, number, positive, show
@@ -273,7 +274,8 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
     -------
     dict
         ``eta``, ``eta_distance``, ``eta_fit``, ``energy`` (shaped), ``energy_flat``, ``nit``
-        (both relaxations),
+        (both relaxations), ``counts`` (:func:`springfem.protocols.base.sum_counts` of every
+        relaxation: the flat one, with its edge-spring reference, and the shaped one),
         ``converged``, ``surface``, ``angle`` (None unless cylinder), ``curvature`` (1 / R for
         the cylinder), ``R`` (cylinder or sphere radius, None for the saddle), ``goal`` (see
         :func:`goal_start`), ``lattice`` (with edge springs), ``model``, ``x_flat``,
@@ -307,7 +309,8 @@ def shape(lattice, *, angle=None, surface="cylinder", curvature=None, bending="p
     return {
         "eta": float(m["eta"]), "eta_distance": eta_distance, "eta_fit": eta_fit,
         "energy": shaped.energy, "energy_flat": flat.energy,
-        "nit": int(flat.nit + shaped.nit), "converged": bool(flat.converged and shaped.converged),
+        "nit": int(flat.nit + shaped.nit), "counts": sum_counts(flat, shaped),
+        "converged": bool(flat.converged and shaped.converged),
         "grad_norm": shaped.grad_norm, "surface": surface, "angle": goal["angle"],
         "curvature": float(goal["curvature"]),
         "R": None if goal["R"] is None else float(goal["R"]), "goal": goal, "lattice": lattice,
@@ -329,7 +332,7 @@ NAME = "shape"
 KEYS = {"surface": "cylinder", "angle": 1.5 * np.pi, "curvature": None, "eta": "nearest",
         "fit": "least-squares"}
 METHOD = "flow"  # which minimum is found matters: the flow unless [solver] method says
-VIEW = "x"  # a shaped cylinder is seen end-on, along its generator (the x axis)
+VIEW = "x-oblique"  # a shaped cylinder nearly end-on, along its generator (the x axis)
 
 
 def resolve(t, keys=KEYS):
@@ -400,14 +403,14 @@ def shaped(scene, opts):
 
 def run(scene, callback=None, out_dir=None, checkpoint=None):
     """Shape the sheet: ``eta``, ``eta_distance``, ``eta_fit``, ``R``, ``angle``, ``surface``,
-    ``curvature``, ``energy_flat``, the fitted curvatures (``nit`` and ``nfactor`` count both
-    relaxations)."""
+    ``curvature``, ``energy_flat``, the fitted curvatures (``nit``, ``nfactor``, ``nfev`` and
+    the other counts sum every relaxation: the flat one, its edge-spring reference, the
+    shaped one). The PNG shows the goal surface too (:func:`picture`)."""
     r = shaped(scene, relax_options(scene, callback))
     flat, shaped_ = r["flat"], r["shaped"]
     out = relax_summary(shaped_ if flat.converged else flat)
     fit = {k: [float(c) for c in v] for k, v in r["fit_curvatures"].items()}
-    out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), nit=int(r["nit"]),
-               nfactor=int(flat.get("nfactor", 0) + shaped_.get("nfactor", 0)),
+    out.update(energy=float(r["energy"]), grad_norm=float(r["grad_norm"]), **r["counts"],
                **{k: int(flat.get(k, 0) + shaped_.get(k, 0)) for k in ("nflow", "nreject")
                   if k in out},
                converged=bool(r["converged"]), eta=float(r["eta"]),
@@ -418,7 +421,34 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
                energy_flat=float(r["energy_flat"]), fit_curvatures=fit["shaped"],
                fit_curvatures_flat=fit["flat"], fit_curvatures_goal=fit["goal"],
                self_intersecting=bool(r["self_intersecting"]))
-    return Outcome(out, r["lattice"], r["model"], r["x"])
+    return Outcome(out, r["lattice"], r["model"], r["x"], picture=picture(r))
+
+
+def picture(r):
+    """The PNG's goal surface, moved with the sheet, and its title.
+
+    The goal (:func:`springfem.protocols.goals.goal_mesh`) is where the start was placed,
+    moved by the rigid motion that best takes the start onto the relaxed sheet
+    (:func:`springfem.analysis.geometry.kabsch`): the free sheet may drift and turn while
+    it relaxes, and eta is measured after the same kind of alignment.
+
+    Parameters
+    ----------
+    r : dict
+        What :func:`shape` returns (``goal``, ``x_start``, ``x``, ``eta``).
+
+    Returns
+    -------
+    dict
+        ``goal`` (points (M, 3), triangles (T, 3)) and ``title``: keyword arguments of
+        :func:`springfem.io.snapshot_png`.
+    """
+    points, triangles = goals.goal_mesh(r["goal"], r["x_start"])
+    R, t, _ = geometry.kabsch(r["x_start"], r["x"])
+    surface = r["goal"]["surface"]
+    return {"goal": (points @ R.T + t, triangles),
+            "title": f"eta = {r['eta']:.3g}: the relaxed sheet, its springs and the goal "
+                     f"{surface} (translucent)"}
 
 
 def summary(scene, result):

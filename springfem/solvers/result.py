@@ -5,7 +5,33 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import OptimizeResult
 
-__all__ = ["RelaxResult", "History"]
+__all__ = ["RelaxResult", "History", "COUNTS", "sum_counts"]
+
+#: The counts of a relaxation that a run of several relaxations adds up: iterations,
+#: factorisations, solves, and energy, gradient and Hessian evaluations.
+COUNTS = ("nit", "nfactor", "nsolve", "nfev", "njev", "nhev")
+
+
+def sum_counts(*results):
+    """The :data:`COUNTS` of several relaxations, summed.
+
+    Parameters
+    ----------
+    *results : RelaxResult or mapping
+        Relaxations (or dicts holding their counts, e.g. the summary of a protocol); a
+        count one of them lacks counts 0.
+
+    Returns
+    -------
+    dict
+        ``{"nit": ..., "nfactor": ..., ...}``, ints.
+
+    Examples
+    --------
+    >>> sum_counts({"nit": 3, "nfev": 5}, {"nit": 4, "nfactor": 1})["nit"]
+    7
+    """
+    return {k: int(sum(int(r.get(k) or 0) for r in results)) for k in COUNTS}
 
 
 class History:
@@ -49,12 +75,22 @@ class RelaxResult(OptimizeResult):
     ----------
     x : ndarray, shape (N, 3)
         Final node positions (constraints applied), in units of length.
-    energy : float
-        Energy at ``x`` (units of k a^2).
+    u : ndarray, shape (n,)
+        The unknowns at ``x`` (the free coordinates).
+    energy, fun : float
+        Energy at ``x`` (units of k a^2); ``fun`` is scipy's name for it.
+    jac : ndarray, shape (N, 3)
+        The gradient dE/dx at ``x`` over all node coordinates (units of k a), held ones
+        included (there it is the force the constraint takes up); for a prebuilt problem,
+        the gradient over its unknowns, shape (n,). Only in final results, not in the
+        intermediate ones a callback sees.
     grad_norm : float
         Max-norm of the gradient over the free coordinates (units of k a).
     nit : int
         Iterations taken.
+    nfev, njev, nhev : int
+        Evaluations of the energy, of its gradient and of its Hessian that the method made
+        (each evaluation gives the energy, so ``nfev >= njev >= nhev``).
     nfactor : int
         Sparse factorisations performed (0 for gradient-only methods), failed ones included.
     nsolve : int
