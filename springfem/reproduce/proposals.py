@@ -299,7 +299,7 @@ def _compound_params(quick):
                       folds=[False, True])
                 + _grid(["puckered"], 1, n=[7], surface=["saddle"], curvature=[0.05],
                         folds=[False, True]))
-    return (_grid(["puckered"], 8, n=[10], surface=["sphere"], curvature=[0.1, 0.2, 0.28],
+    return (_grid(["puckered"], 8, n=[10], surface=["sphere"], curvature=[0.08, 0.16, 0.24],
                   folds=[False, True])
             + _grid(["puckered"], 8, n=[10], surface=["saddle"], curvature=[0.02, 0.05, 0.1],
                     folds=[False, True]))
