@@ -62,8 +62,12 @@ SHEETS = {
 #: Fold patterns of the compound experiment, per goal surface.
 FOLDS = {"sphere": "radial", "saddle": "cross"}
 
-#: Stiffness factor of the hinges on fold lines.
+#: Stiffness factor of the hinges (or springs) on fold lines.
 WEAKENING = 0.1
+
+#: What the compound experiment's fold lines weaken (option ``folds`` of
+#: :func:`proposal_task`).
+FOLD_KINDS = ("none", "hinges", "springs")
 
 
 def cylinder_width(n):
@@ -81,7 +85,8 @@ def proposal_task(params):
         ``sheet`` (a key of :data:`SHEETS`), ``n``, ``seed`` (start noise), optional
         ``lattice_seed`` (default 0), ``surface`` (default ``"cylinder"``), ``angle`` (rad,
         cylinder; default 3 pi / 2), ``curvature`` (1 / a; sphere and saddle), ``folds``
-        (default False: fold lines of weak hinges, :data:`FOLDS`, :data:`WEAKENING`),
+        (:data:`FOLD_KINDS`, default ``"none"``: fold lines of weak hinges or weak springs,
+        :data:`FOLDS`, :data:`WEAKENING`),
         ``survey`` (default False: also survey the relaxed flat sheet's interior nodes for
         bistability, :func:`springfem.protocols.bistability.survey`).
 
@@ -101,9 +106,15 @@ def proposal_task(params):
     goal = ({"angle": params.get("angle", ANGLE)} if surface == "cylinder"
             else {"curvature": params["curvature"]})
     C = None
-    if params.get("folds"):
-        C = default_C(1.0, lat.a) * lattices.fold_lines(lat, FOLDS[surface]).hinge_factor(
-            WEAKENING)
+    folds = params.get("folds") or "none"
+    if folds not in FOLD_KINDS:
+        raise ValueError(f"folds must be one of {FOLD_KINDS}, got {folds!r}")
+    if folds != "none":
+        lines = lattices.fold_lines(lat, FOLDS[surface])
+        if folds == "hinges":
+            C = default_C(1.0, lat.a) * lines.hinge_factor(WEAKENING)
+        else:
+            lat = lines.weaken_springs(lat, WEAKENING)
     r = shape(lat, surface=surface, edge_springs=EDGE, seed=int(params["seed"]), C=C, **goal)
     height = float("nan")
     if "apex" in lat.point_data and lat.point_data["apex"].any():
@@ -296,13 +307,13 @@ def weak_curvature(out_dir, *, quick=False, executor=None, callback=None):
 def _compound_params(quick):
     if quick:
         return (_grid(["puckered"], 1, n=[7], surface=["sphere"], curvature=[0.2],
-                      folds=[False, True])
+                      folds=list(FOLD_KINDS))
                 + _grid(["puckered"], 1, n=[7], surface=["saddle"], curvature=[0.05],
-                        folds=[False, True]))
+                        folds=list(FOLD_KINDS)))
     return (_grid(["puckered"], 8, n=[10], surface=["sphere"], curvature=[0.08, 0.16, 0.24],
-                  folds=[False, True])
+                  folds=list(FOLD_KINDS))
             + _grid(["puckered"], 8, n=[10], surface=["saddle"], curvature=[0.02, 0.05, 0.1],
-                    folds=[False, True]))
+                    folds=list(FOLD_KINDS)))
 
 
 @figure
@@ -310,7 +321,8 @@ def _plot_compound(plt, summary):
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, surface in zip(axes, ("sphere", "saddle")):
         _errorbars(ax, [s for s in summary if s["surface"] == surface], "curvature",
-                   ("folds",), lambda s: "fold lines" if s["folds"] else "no fold lines")
+                   ("folds",), lambda s: {"none": "no fold lines", "hinges": "weak hinges",
+                                          "springs": "weak springs"}[s["folds"]])
         ax.set_yscale("log")
         label_axes(ax, "goal curvature (1 / a)", "eta: mean +- SE", f"{surface}")
         ax.legend(fontsize=8)
@@ -330,8 +342,9 @@ def compound(out_dir, *, quick=False, executor=None, callback=None):
         ("fold lines", "folds"), ("runs", "count"), ("eta mean (SE)", _cell("eta")),
         ("converged", "converged")])
     notes = convergence_notes(rows, "relaxations did not converge") + [
-        f"fold lines: hinges a factor {WEAKENING} as stiff along six radial rays from the "
-        "central node (sphere) or three full lines through it (saddle)"]
+        f"fold lines: hinges (weak hinges) or springs (weak springs) a factor {WEAKENING} as "
+        "stiff along six radial rays from the central node (sphere) or three full lines "
+        "through it (saddle)"]
     return Report("compound", "sphere caps and saddles with and without fold lines, "
                   "puckered sheets, edge springs 0.1, paper bending, gradient flow", rows,
                   summary, table, files, notes)

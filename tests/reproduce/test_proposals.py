@@ -25,24 +25,32 @@ def test_fixed_curvature_reading_holds_the_radius_at_every_size(tmp_path):
 
 
 def test_fold_lines_reach_the_hinges_of_both_relaxations(monkeypatch):
-    seen = []
+    seen, seen_lattices = [], []
     real = proposals.shape
 
     def recording(lattice, **kw):
         seen.append(kw.get("C"))
+        seen_lattices.append(lattice)
         return real(lattice, **kw)
 
     monkeypatch.setattr(proposals, "shape", recording)
     plain = proposal_task({"sheet": "puckered", "n": 7, "seed": 0, "surface": "sphere",
                            "curvature": 0.2})
     folded = proposal_task({"sheet": "puckered", "n": 7, "seed": 0, "surface": "sphere",
-                            "curvature": 0.2, "folds": True})
-    assert seen[0] is None
+                            "curvature": 0.2, "folds": "hinges"})
+    soft = proposal_task({"sheet": "puckered", "n": 7, "seed": 0, "surface": "sphere",
+                          "curvature": 0.2, "folds": "springs"})
+    assert seen[0] is None and seen[2] is None
     C = np.asarray(seen[1])
     base = C.max()
     weak = np.isclose(C, WEAKENING * base)
     assert 0 < weak.sum() < len(C) and np.all(weak | np.isclose(C, base))
-    assert folded["eta"] != plain["eta"]
+    k = seen_lattices[2].stiffness
+    assert 0 < np.isclose(k, WEAKENING).sum() < len(k) and np.all(np.isclose(k, WEAKENING)
+                                                                   | np.isclose(k, 1.0))
+    assert len({plain["eta"], folded["eta"], soft["eta"]}) == 3
+    with pytest.raises(ValueError, match="folds"):
+        proposal_task({"sheet": "puckered", "n": 7, "seed": 0, "folds": "creases"})
 
 
 def test_sizes_and_realisations_reach_the_scalability_runs(tmp_path):
