@@ -119,6 +119,21 @@ class Problem:
         (None when nothing is constrained, or lines / planes mix coordinates)."""
         return self._free
 
+    def basis(self):
+        """The matrix T of ``x = x_base + T u``: sparse CSR (3N, n), orthonormal columns.
+
+        A coordinate selection when constraints only hold whole nodes, the identity when
+        nothing is constrained; a full-length vector ``v`` (3N,) of an allowed motion is
+        ``T (T^T v)``.
+        """
+        if self._T is not None:
+            return self._T
+        N3 = 3 * self.model.n_nodes
+        if self._free is None:
+            return sp.identity(N3, format="csr")
+        return sp.csr_matrix((np.ones(self.n), (self._free, np.arange(self.n))),
+                             shape=(N3, self.n))
+
     def reduce(self, v):
         """Reduced form ``T^T v`` (n,) of a full-length vector v (3N,), e.g. a force."""
         v = np.asarray(v, dtype=float).ravel()
