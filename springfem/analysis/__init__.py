@@ -4,10 +4,12 @@
 - :mod:`~springfem.analysis.perimeter`: corners, boundary and interior node classes;
 - :mod:`~springfem.analysis.intersection`: whether a sheet passes through itself;
 - :mod:`~springfem.analysis.modes`: floppy modes, floppiness, states of self-stress;
+- :mod:`~springfem.analysis.eigenmodes`: the k lowest modes of a state (eigenvalues, shapes,
+  frequencies with node masses, rigid and floppy counts, gap);
 - :mod:`~springfem.analysis.periodic`: a periodic cell's energy, relaxation and linear
   response (elastic constants).
 """
 
-from springfem.analysis import geometry, intersection, modes, perimeter, periodic
+from springfem.analysis import eigenmodes, geometry, intersection, modes, perimeter, periodic
 
-__all__ = ["geometry", "intersection", "modes", "perimeter", "periodic"]
+__all__ = ["eigenmodes", "geometry", "intersection", "modes", "perimeter", "periodic"]

@@ -14,6 +14,9 @@ other than the six rigid motions. This module computes
 - :func:`floppiness_by_class`: mean floppiness per node class (acute corners, obtuse
   corners, other boundary nodes, interior; :mod:`springfem.analysis.perimeter`) and every corner
   alone;
+- :func:`eigenmodes` (from :mod:`springfem.analysis.eigenmodes`, re-exported here): the k
+  lowest modes of a state, free or constrained, with the rigid motions projected out or
+  kept, optional node masses, eigenvalues, frequencies, counts and gap;
 - :func:`compatibility_matrix` and :func:`self_stress_count`: the rigidity matrix of the
   springs and its number of states of self-stress, for the Maxwell-Calladine count
   ``n_floppy = 3N - S - 6 + n_self_stress`` (springs only, a generic non-planar sheet at
@@ -31,13 +34,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from springfem.analysis.eigenmodes import ModesResult, eigenmodes, node_masses
 from springfem.analysis.perimeter import NODE_CLASSES, node_classes
 from springfem.solvers.linalg import rigid_modes
 from springfem.solvers.spectrum import DENSE_MAX, largest_eigenvalue, lowest_modes
 
 __all__ = ["rigid_modes", "lowest_modes", "largest_eigenvalue", "FloppyResult",
            "floppy_modes", "floppiness_by_class", "compatibility_matrix", "self_stress_count",
-           "DENSE_MAX", "RIGID_READINGS"]
+           "DENSE_MAX", "RIGID_READINGS", "eigenmodes", "ModesResult", "node_masses"]
 
 #: Readings of the floppiness: onto the floppy subspace (rigid motions removed) or onto the
 #: whole null space (rigid motions included).

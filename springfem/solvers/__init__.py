@@ -7,6 +7,8 @@ first:
 - :mod:`~springfem.solvers.result`: :class:`RelaxResult` and the per-iteration history;
 - :mod:`~springfem.solvers.linalg`: sparse symmetric factorisations (CHOLMOD, scipy);
 - :mod:`~springfem.solvers.spectrum`: the lowest eigenpairs and largest eigenvalue;
+- :mod:`~springfem.solvers.modal`: the lowest eigenpairs in the complement of a deflation
+  basis (shift-invert, LOBPCG, dense);
 - :mod:`~springfem.solvers.steihaug`: the Steihaug-Toint truncated-CG subproblem;
 - :mod:`~springfem.solvers.lagged`: a lagged factor as preconditioner, and Newton-CG on it;
 - :mod:`~springfem.solvers.krylov`: AMG-preconditioned Krylov solvers for large Hessians;
