@@ -279,7 +279,9 @@ class Outcome:
     ``point_data`` extra VTU point arrays, ``series`` a PVD series (``path``, ``frames``,
     optional ``times`` and ``reference``), ``picture`` keyword arguments of
     :func:`springfem.io.snapshot_png` for the ``[output] png`` (e.g. ``goal``, the goal
-    surface in the frame of ``x``, and a ``title``).
+    surface in the frame of ``x``, and a ``title``),
+    ``field_data`` extra VTU field data (numbers and lists of numbers, beside the run
+    metadata).
     """
 
     result: dict
@@ -289,6 +291,7 @@ class Outcome:
     point_data: dict = field(default=None)
     series: dict = field(default=None)
     picture: dict = field(default=None)
+    field_data: dict = field(default=None)
 
 
 def run_relax(scene, callback=None):

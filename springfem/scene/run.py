@@ -227,7 +227,8 @@ def run_scene(scene, out_dir=None, callback=None, checkpoint=None):
     view = getattr(protocol(typ), "VIEW", "oblique")
     files, errors = _write_outputs(s["output"], out_dir, lat, model, run.x, run.point_data,
                                    picture=run.picture,
-                                   view=view, series=run.series, meta=_metadata(s, result))
+                                   view=view, series=run.series,
+                                   meta={**_metadata(s, result), **(run.field_data or {})})
     result["files"] = files
     if run.series is not None and "pvd" in files:
         result["series"] = files["pvd"]

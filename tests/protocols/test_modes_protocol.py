@@ -110,4 +110,6 @@ def test_modes_protocol_validation(protocol, constraints, message):
 def test_modes_protocol_defaults():
     p = load_scene({"protocol": {"type": "modes"}})["protocol"]
     assert p == {"type": "modes", "relax": True, "rel_tol": 1e-8, "write_modes": False,
-                 "max_modes": 10, "rigid": "remove"}
+                 "max_modes": 10, "rigid": "remove", "k": 0, "masses": "none", "density": 1.0,
+                 "sigma": "auto", "eigensolver": "auto", "animate": 0,
+                 "animate_amplitude": 0.2, "animate_frames": 24}
