@@ -160,3 +160,16 @@ def test_a_sigma_inside_the_spectrum_gives_the_modes_nearest_it(tmp_path):
     near = run_scene(scene(k=2, sigma=sigma), out_dir=tmp_path)
     np.testing.assert_allclose(near["eigenvalues"], low[8:10], rtol=1e-8)
     assert near["spectrum"]["sigma"] == sigma
+
+
+def test_lowest_modes_example_through_the_cli(tmp_path, capsys):
+    path = ROOT / "examples" / "modes-lowest-random.toml"
+    assert main(["run", str(path), "--json", "--quiet", "--out", str(tmp_path)]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["converged"] and len(result["eigenvalues"]) == 20
+    assert result["spectrum"]["n_rigid"] == 6 and result["spectrum"]["masses"]
+    np.testing.assert_allclose(result["frequencies"], np.sqrt(result["eigenvalues"]), rtol=1e-12)
+    mesh = meshio.read(result["files"]["vtu"])
+    assert sorted(k for k in mesh.point_data if k.startswith("mode_")) == [
+        f"mode_{j:03d}" for j in range(20)]
+    assert len(result["files"]["pvd_files"]) == 2 * 24
