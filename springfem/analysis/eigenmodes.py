@@ -90,6 +90,8 @@ class ModesResult:
         The shift of shift-invert.
     n_unknowns : int
         Size of the (reduced) problem.
+    iterations : int
+        LOBPCG iterations (0 for the other methods).
     """
 
     eigenvalues: np.ndarray
@@ -108,6 +110,7 @@ class ModesResult:
     backend: str | None
     sigma: float | None
     n_unknowns: int
+    iterations: int = 0
 
     @property
     def k(self):
@@ -121,6 +124,7 @@ class ModesResult:
                 "lambda_max": self.lambda_max, "rigid": self.rigid,
                 "masses": self.masses is not None, "method": self.method,
                 "backend": self.backend, "sigma": self.sigma, "n_unknowns": self.n_unknowns,
+                "iterations": self.iterations,
                 "max_residual": float(np.max(self.residuals)) if self.k else 0.0,
                 "eigenvalue_unit": "k / m" if self.masses is not None else "k",
                 "frequency_unit": "sqrt(k / m)" if self.masses is not None else None}
@@ -298,4 +302,5 @@ def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None,
                        modes=modes, n_rigid=n_rigid, n_floppy=n_floppy, n_negative=n_neg,
                        gap=gap, threshold=float(threshold), lambda_max=float(lam_max),
                        residuals=residuals, rigid=rigid, masses=m, method=solved.method,
-                       backend=solved.backend, sigma=solved.sigma, n_unknowns=problem.n)
+                       backend=solved.backend, sigma=solved.sigma, n_unknowns=problem.n,
+                       iterations=solved.iterations)

@@ -1,0 +1,218 @@
+"""The k lowest modes of relaxed random sheets by each eigen-solver: time, memory, residuals.
+
+``springfem bench modes [nodes ...] [--k 20] [--methods shift-invert lobpcg] --out DIR
+[--timeout S] [--mem-gb G]`` (default sizes 1e3 1e4 1e5 nodes).
+
+The sheet is ``random(n, n, seed=0)`` with paper bending (n the nearest integer to the square
+root of the node count), relaxed by Newton from flat plus 1e-2 a of seeded noise to
+``gtol = 1e-10`` in a first process of its own. Each method then runs in a fresh process,
+limited to ``--mem-gb`` of address space and ``--timeout`` seconds, so that its peak memory is
+its own: :func:`springfem.analysis.eigenmodes.eigenmodes` with ``k`` modes, the six rigid
+motions projected out, no masses. Each row reports
+
+- ``hessian_s``: the first Hessian evaluation (with the model's one-off pattern set-up),
+  ``modes_s``: the whole :func:`eigenmodes` call (largest eigenvalue, rigid motions, the
+  solve, residuals), ``peak_rss_GB`` of the process;
+- ``n_rigid``, ``n_floppy``, the first and last of the k eigenvalues (units of k);
+- ``max_residual``: ``max_j ||H v_j - lambda_j v_j|| / ||H||``, ``||H||`` the largest
+  eigenvalue; ``iterations`` (LOBPCG);
+- ``rel_diff``: the largest relative difference of the eigenvalues from those of
+  shift-invert at the same size (when both ran).
+
+Outputs: ``modes.csv``, ``modes.json`` and ``modes.md`` (the table) in DIR. Linear-algebra
+timings depend on the BLAS thread count and on the machine's load (``load_1min`` is
+recorded per row).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import springfem
+from springfem.analysis.eigenmodes import eigenmodes
+from springfem.solvers.starts import flat_start
+
+__all__ = ["add_arguments", "run", "sheet", "prepare", "measure", "COLUMNS"]
+
+COLUMNS = ("nodes", "unknowns", "method", "backend", "status", "hessian_s", "modes_s",
+           "peak_rss_GB", "n_rigid", "n_floppy", "lambda_first", "lambda_last", "max_residual",
+           "iterations", "rel_diff", "load_1min")
+METHODS = ("shift-invert", "lobpcg")
+
+
+def add_arguments(parser):
+    """Add the options of ``springfem bench modes`` to ``parser``."""
+    parser.add_argument("nodes", nargs="*", type=lambda s: int(float(s)),
+                        default=[1_000, 10_000, 100_000],
+                        help="sheet sizes in nodes (default 1e3 1e4 1e5)")
+    parser.add_argument("--k", type=int, default=20, help="modes per sheet (default 20)")
+    parser.add_argument("--methods", nargs="+", choices=METHODS, default=list(METHODS),
+                        help="eigen-solvers (default both)")
+    parser.add_argument("--out", default=".", help="output folder (default .)")
+    parser.add_argument("--timeout", type=float, default=1800.0,
+                        help="seconds per process (default 1800)")
+    parser.add_argument("--mem-gb", type=float, default=16.0,
+                        help="address-space limit per process, GB (default 16)")
+    parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+
+
+def sheet(nodes):
+    """The benchmark's random sheet with paper bending of about ``nodes`` nodes: (lat, model)."""
+    side = max(2, int(round(np.sqrt(nodes))))
+    lat = springfem.lattices.random(side, side, seed=0)
+    return lat, springfem.Model(lat, bending="paper")
+
+
+def _peak_gb():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # KB on Linux
+
+
+def prepare(nodes, cache):
+    """Relax the sheet of ``nodes`` and save it in ``cache``; returns its numbers."""
+    lat, model = sheet(nodes)
+    t = time.perf_counter()
+    res = springfem.relax(model, flat_start(lat, 1e-2, 0), method="newton", gtol=1e-10)
+    np.save(Path(cache) / f"x-{lat.n_nodes}.npy", res.x)
+    return {"nodes": lat.n_nodes, "relax_s": time.perf_counter() - t,
+            "converged": bool(res.converged), "nit": int(res.nit), "energy": float(res.energy),
+            "peak_rss_GB": _peak_gb()}
+
+
+def measure(nodes, method, k, cache):
+    """One eigen-solver on the cached relaxed sheet, in this process; returns a row."""
+    lat, model = sheet(nodes)
+    x = np.load(Path(cache) / f"x-{lat.n_nodes}.npy")
+    t = time.perf_counter()
+    model.hessian(x)
+    hessian_s = time.perf_counter() - t
+    t = time.perf_counter()
+    r = eigenmodes(model, x, k=k, method=method)
+    modes_s = time.perf_counter() - t
+    return {"nodes": lat.n_nodes, "unknowns": r.n_unknowns, "method": r.method,
+            "backend": r.backend, "status": "ok", "hessian_s": hessian_s, "modes_s": modes_s,
+            "peak_rss_GB": _peak_gb(), "n_rigid": r.n_rigid, "n_floppy": r.n_floppy,
+            "lambda_first": float(r.eigenvalues[0]), "lambda_last": float(r.eigenvalues[-1]),
+            "max_residual": float(np.max(r.residuals)),
+            "iterations": r.iterations if r.method == "lobpcg" else None,
+            "eigenvalues": r.eigenvalues.tolist()}
+
+
+def _limit(mem_gb):
+    def set_limit():
+        lim = int(mem_gb * 1e9)
+        resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
+        os.nice(5)
+    return set_limit
+
+
+def _spawn(spec, timeout, mem_gb):
+    """Run a worker in a limited subprocess; returns its dict, or one with ``status``."""
+    cmd = [sys.executable, "-m", "springfem.bench.modes", "--worker", json.dumps(spec)]
+    try:
+        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout,
+                           preexec_fn=_limit(mem_gb))
+    except subprocess.TimeoutExpired:
+        return {"status": f"timeout (> {timeout:g} s)"}
+    if p.returncode != 0:
+        err = (p.stderr.strip().splitlines() or ["?"])[-1]
+        kind = "out of memory" if "emory" in err else "failed"
+        return {"status": f"{kind} (< {mem_gb:g} GB): {err[:120]}"}
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def _rel_diff(rows):
+    """Fill ``rel_diff`` against shift-invert at the same size."""
+    ref = {r["nodes"]: np.array(r["eigenvalues"]) for r in rows
+           if r.get("method") == "shift-invert" and r.get("eigenvalues")}
+    for r in rows:
+        w, w0 = np.array(r.get("eigenvalues") or []), ref.get(r.get("nodes"))
+        if w0 is not None and len(w) == len(w0):
+            r["rel_diff"] = float(np.max(np.abs(w - w0) / np.abs(w0)))
+
+
+def _fmt(v):
+    if v is None:
+        return ""
+    if isinstance(v, float):
+        return f"{v:.3g}" if abs(v) < 1e4 else f"{v:.3e}"
+    return str(v)
+
+
+def table(rows, prepared):
+    """The Markdown table of the rows, and the relaxations that preceded them."""
+    cols = [c for c in COLUMNS if c != "load_1min"] + ["load_1min"]
+    lines = ["| " + " | ".join(cols) + " |", "|" + " --- |" * len(cols)]
+    lines += ["| " + " | ".join(_fmt(r.get(c)) for c in cols) + " |" for r in rows]
+    lines += ["", "| nodes | relax_s | nit | converged | energy | peak_rss_GB |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    lines += [f"| {p.get('nodes')} | {_fmt(p.get('relax_s'))} | {p.get('nit')} | "
+              f"{p.get('converged')} | {_fmt(p.get('energy'))} | {_fmt(p.get('peak_rss_GB'))} |"
+              for p in prepared]
+    return "\n".join(lines) + "\n"
+
+
+def _write(out, rows, prepared):
+    with open(out / "modes.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+    (out / "modes.json").write_text(json.dumps({"rows": rows, "relax": prepared}, indent=1))
+    (out / "modes.md").write_text(table(rows, prepared))
+
+
+def run(args):
+    """``springfem bench modes``: returns 0 (ok) or 2 (bad input)."""
+    if args.worker:
+        spec = json.loads(args.worker)
+        if spec["job"] == "prepare":
+            print(json.dumps(prepare(spec["nodes"], spec["cache"])))
+        else:
+            print(json.dumps(measure(spec["nodes"], spec["method"], spec["k"], spec["cache"])))
+        return 0
+    if any(n < 16 for n in args.nodes) or args.k < 1 or args.timeout <= 0 or args.mem_gb <= 0:
+        print("springfem: error: nodes must be >= 16, --k >= 1, --timeout and --mem-gb > 0",
+              file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    rows, prepared = [], []
+    with tempfile.TemporaryDirectory(prefix="springfem-modes-") as cache:
+        for nodes in args.nodes:
+            p = _spawn({"job": "prepare", "nodes": nodes, "cache": cache}, args.timeout,
+                       args.mem_gb)
+            prepared.append({"nodes": nodes, **p})
+            print(f"{nodes} nodes: relaxed in {_fmt(p.get('relax_s'))} s "
+                  f"({p.get('status', 'ok')})", flush=True)
+            if p.get("status", "ok") != "ok":
+                continue
+            for method in args.methods:
+                spec = {"job": "measure", "nodes": nodes, "method": method, "k": args.k,
+                        "cache": cache}
+                r = {"nodes": p["nodes"], "method": method, **_spawn(spec, args.timeout,
+                                                                     args.mem_gb)}
+                r["load_1min"] = os.getloadavg()[0]
+                rows.append(r)
+                _rel_diff(rows)
+                print("  " + ", ".join(f"{c} {_fmt(r.get(c))}" for c in COLUMNS[2:]
+                                       if r.get(c) is not None), flush=True)
+                _write(out, rows, prepared)
+    _write(out, rows, prepared)
+    print(table(rows, prepared))
+    return 0
+
+
+if __name__ == "__main__":
+    from springfem.bench import script
+
+    sys.exit(script(sys.modules[__name__]))
