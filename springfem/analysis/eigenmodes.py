@@ -60,8 +60,9 @@ class ModesResult:
         Signs are arbitrary, and so is the basis within a repeated eigenvalue.
     n_rigid : int
         Rigid zero modes: rigid motions (3 translations, 3 rotations) the constraints allow
-        and whose energy is within the threshold (6 for a free sheet at a minimum, 3 with one
-        node fixed, 0 with three non-collinear nodes fixed or a load that pins the sheet).
+        (6 for a free sheet, 3 with one node fixed, 1 with two, 0 with three non-collinear
+        ones) and, when the model has external potentials (``Model(terms=...)``), whose
+        energy is within the threshold (a load can pin some of them).
         With ``rigid="remove"`` they are projected out of the problem; with ``"include"``
         they are among the k modes (the first ones).
     n_floppy : int
@@ -90,6 +91,10 @@ class ModesResult:
         The shift of shift-invert.
     n_unknowns : int
         Size of the (reduced) problem.
+    rigid_energy : float
+        Largest ``|v^T H v| / lambda_max`` over the unit rigid motions the constraints allow
+        (mass-scaled): about round-off at a minimum without loads; larger away from a
+        minimum, where the rotations are not exact zero modes of H.
     iterations : int
         LOBPCG iterations (0 for the other methods).
     """
@@ -110,6 +115,7 @@ class ModesResult:
     backend: str | None
     sigma: float | None
     n_unknowns: int
+    rigid_energy: float = 0.0
     iterations: int = 0
 
     @property
@@ -124,7 +130,7 @@ class ModesResult:
                 "lambda_max": self.lambda_max, "rigid": self.rigid,
                 "masses": self.masses is not None, "method": self.method,
                 "backend": self.backend, "sigma": self.sigma, "n_unknowns": self.n_unknowns,
-                "iterations": self.iterations,
+                "iterations": self.iterations, "rigid_energy": self.rigid_energy,
                 "max_residual": float(np.max(self.residuals)) if self.k else 0.0,
                 "eigenvalue_unit": "k / m" if self.masses is not None else "k",
                 "frequency_unit": "sqrt(k / m)" if self.masses is not None else None}
@@ -196,12 +202,22 @@ def _allowed_rigid(x, T):
     return R @ Wt[s <= _ALLOWED].T
 
 
-def _rigid_zero(Hs, Rs, threshold):
-    """The part of span(Rs) (orthonormal, scaled space) within the threshold: (n, r)."""
+def _rigid_zero(Hs, Rs, threshold, invariant):
+    """The rigid zero modes in span(Rs) (orthonormal, scaled space): (basis (n, r), mu).
+
+    ``mu`` are the eigenvalues of ``Rs^T Hs Rs``, the Hessian's energies along the allowed
+    rigid motions. Without external potentials (``invariant``) the energy does not change
+    under a rigid motion, so all of span(Rs) is rigid, whatever ``mu`` (which is ``O(|g|)``
+    away from a minimum, or with residual stress after a loose relaxation); a load can
+    make some of them stiff, and then only the part within the threshold is rigid.
+    """
     if Rs.shape[1] == 0:
-        return Rs
+        return Rs, np.zeros(0)
     mu, Y = np.linalg.eigh(Rs.T @ (Hs @ Rs))
-    return Rs @ Y[:, np.abs(mu) <= threshold]
+    if invariant:
+        return Rs, mu
+    keep = np.abs(mu) <= threshold
+    return Rs @ Y[:, keep], mu
 
 
 def _counts(w, threshold, n_rigid, rigid):
@@ -288,7 +304,7 @@ def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None,
     threshold = rel_tol * max(lam_max, 0.0)
     Rs = (T.T @ _allowed_rigid(x, T)) / d[:, None]  # M^1/2 T^T R: the rigid motions, scaled
     Rs = np.linalg.qr(Rs)[0] if Rs.shape[1] else Rs
-    Rz = _rigid_zero(Hs, Rs, threshold)
+    Rz, mu = _rigid_zero(Hs, Rs, threshold, invariant=not model.extra_terms)
     n_rigid = Rz.shape[1]
     deflate = Rz if rigid == "remove" else None
     solved = deflated_lowest(Hs, int(k), deflate, method=method, sigma=sigma, backend=backend,
@@ -303,4 +319,5 @@ def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None,
                        gap=gap, threshold=float(threshold), lambda_max=float(lam_max),
                        residuals=residuals, rigid=rigid, masses=m, method=solved.method,
                        backend=solved.backend, sigma=solved.sigma, n_unknowns=problem.n,
-                       iterations=solved.iterations)
+                       iterations=solved.iterations,
+                       rigid_energy=float(np.max(np.abs(mu)) / norm) if len(mu) else 0.0)

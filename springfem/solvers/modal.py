@@ -41,6 +41,7 @@ ITERATIVE_ABOVE = 3_000_000
 _SHIFT0 = 1e-8  # first automatic shift, relative to the Gershgorin bound
 _SHIFT_GROWTH = 100.0
 _N_CHECK = 4  # eigenpairs of each search for copies Lanczos missed
+_AMG_SHIFT = 1e-8  # shift of the matrix AMG preconditions, relative to the Gershgorin bound
 
 
 @dataclass
@@ -183,11 +184,11 @@ def _shift_invert(H, k, R, sigma, backend):
 
 
 def _amg(H, R):
-    """Smoothed-aggregation AMG of ``H + 1e-6 g I`` as a preconditioner (or None)."""
+    """Smoothed-aggregation AMG of ``H + 1e-8 g I`` as a preconditioner."""
     import pyamg  # an optional speed-up of LOBPCG only
 
     n = H.shape[0]
-    A = (H + 1e-6 * _gershgorin(H) * sp.identity(n, format="csr")).tocsr()
+    A = (H + _AMG_SHIFT * _gershgorin(H) * sp.identity(n, format="csr")).tocsr()
     B = np.ones((n, 1)) if R.shape[1] == 0 else np.concatenate([R, np.ones((n, 1))], axis=1)
     ml = pyamg.smoothed_aggregation_solver(A, B=np.linalg.qr(B)[0], max_coarse=500)
     return ml.aspreconditioner(cycle="V")
@@ -248,7 +249,7 @@ def deflated_lowest(H, k, R=None, *, method="auto", sigma=None, backend=None, to
     maxiter : int, optional
         LOBPCG only: iteration cap (default 2000).
     preconditioner : {"amg", "none"} or LinearOperator
-        LOBPCG only: smoothed-aggregation AMG of ``H + 1e-6 g I`` (pyamg), none, or an
+        LOBPCG only: smoothed-aggregation AMG of ``H + 1e-8 g I`` (pyamg), none, or an
         approximate inverse of H given by the caller (a lagged factor, say).
 
     Returns

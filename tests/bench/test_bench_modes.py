@@ -1,0 +1,29 @@
+"""``springfem bench modes`` on a tiny sheet: both methods run, agree and write their table."""
+
+import csv
+import json
+from argparse import Namespace
+
+from springfem.bench import modes
+
+
+def test_bench_modes_runs_both_methods_and_writes_the_table(tmp_path):
+    args = Namespace(nodes=[64], k=4, methods=["shift-invert", "lobpcg"], out=str(tmp_path),
+                     timeout=300.0, mem_gb=8.0, worker=None)
+    assert modes.run(args) == 0
+    rows = json.loads((tmp_path / "modes.json").read_text())["rows"]
+    assert [r["method"] for r in rows] == ["shift-invert", "lobpcg"]
+    assert all(r["status"] == "ok" and r["n_rigid"] == 6 for r in rows)
+    assert all(r["max_residual"] < 1e-8 for r in rows)
+    assert rows[0]["rel_diff"] == 0.0 and rows[1]["rel_diff"] < 1e-8
+    assert rows[1]["iterations"] >= 1 and rows[0]["iterations"] is None
+    with open(tmp_path / "modes.csv") as f:
+        assert len(list(csv.DictReader(f))) == 2
+    assert "| 64 | 192 | lobpcg | pyamg | ok |" in (tmp_path / "modes.md").read_text()
+
+
+def test_bench_modes_rejects_bad_sizes(tmp_path, capsys):
+    args = Namespace(nodes=[4], k=4, methods=["lobpcg"], out=str(tmp_path), timeout=1.0,
+                     mem_gb=1.0, worker=None)
+    assert modes.run(args) == 2
+    assert "nodes must be >= 16" in capsys.readouterr().err
