@@ -189,6 +189,11 @@ def lowest_modes(H, k=None, tol=None, *, n_above=0, dense_max=DENSE_MAX, backend
     eigenpairs up to the last one returned, and adds them (Rayleigh-Ritz) until it finds
     none. The tests compare both paths on clusters of 23 and 67 equal eigenvalues.
 
+    The rigid motions are not told apart here: at a loosely relaxed state, or under stress,
+    they need not be the first eigenpairs. To leave them out, project them out with
+    :func:`springfem.solvers.modal.deflated_lowest` (or
+    :func:`springfem.analysis.eigenmodes.eigenmodes` for a model and a state).
+
     Examples
     --------
     >>> H = sp.diags([3.0, 0.0, 1.0, 0.0, 2.0]).tocsr()

@@ -151,3 +151,37 @@ def test_bad_input_is_a_clear_error(kwargs, message):
     with pytest.raises(ValueError, match=message):
         eigenmodes(springfem.Model(lat), lat.points, **{"k": 3, **kwargs})
 
+
+
+def test_a_loosely_relaxed_sheet_still_has_its_six_rigid_motions_projected_out():
+    # gtol 1e-3: the rotations are no longer zero modes of H (their energy exceeds the
+    # threshold), yet they are rigid motions of a load-free model and are projected out
+    lat = lattices.random(7, 7, seed=1)
+    model = springfem.Model(lat, bending="paper")
+    x = springfem.relax(model, flat_start(lat, 1e-2, 0), gtol=1e-3).x
+    r = eigenmodes(model, x, k=6)
+    assert r.n_rigid == 6 and r.rigid_energy > 100 * 1e-8
+    R = analytic_rigid(x)
+    assert np.max(np.abs(R.T @ flat(r))) < 1e-8 * np.linalg.norm(R, axis=0).max()
+    Q = la.null_space(R.T)
+    w = np.linalg.eigvalsh(Q.T @ model.hessian(x).toarray() @ Q)
+    np.testing.assert_allclose(r.eigenvalues, w[:6], rtol=1e-8)
+
+
+def test_a_load_leaves_only_the_rigid_motions_it_does_not_resist():
+    # a harmonic pull onto the x axis through the centroid: at equilibrium only the
+    # translation along x and the rotation about that axis cost nothing
+    lat = lattices.random(7, 7, seed=1)
+    c = lat.points.mean(axis=0)
+    pull = springfem.potentials.radial(np.arange(lat.n_nodes), 1e-3, point=c)
+    model = springfem.Model(lat, bending="paper", terms=[pull])
+    res = springfem.relax(model, flat_start(lat, 1e-2, 0), gtol=1e-10)
+    assert res.converged
+    kept = eigenmodes(model, res.x, k=4, rigid="include")
+    assert kept.n_rigid == 2
+    free = np.stack([np.tile([1.0, 0.0, 0.0], lat.n_nodes),
+                     np.cross([1.0, 0.0, 0.0], res.x - c).ravel()], axis=1)
+    assert np.max(la.subspace_angles(flat(kept)[:, :2], free)) < 1e-6
+    removed = eigenmodes(model, res.x, k=2)
+    assert removed.n_rigid == 2
+    np.testing.assert_allclose(removed.eigenvalues, kept.eigenvalues[2:], rtol=1e-8)
