@@ -230,7 +230,8 @@ def _counts(w, threshold, n_rigid, rigid):
 
 
 def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None, density=1.0,
-               method="auto", sigma=None, rel_tol=1e-8, backend=None, tol=None, maxiter=None):
+               method="auto", sigma=None, rel_tol=1e-8, backend=None, tol=None, maxiter=None,
+               preconditioner="amg"):
     """The k lowest modes of the state x: eigenvalues, shapes, rigid and floppy counts, gap.
 
     Parameters
@@ -268,6 +269,9 @@ def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None,
         Factorisation of shift-invert.
     tol, maxiter : optional
         LOBPCG's residual tolerance and iteration cap.
+    preconditioner : {"amg", "none"} or LinearOperator
+        LOBPCG's preconditioner: AMG (pyamg), none, or an approximate inverse of the
+        (reduced, mass-scaled) Hessian, such as the factor of an earlier Hessian.
 
     Returns
     -------
@@ -308,7 +312,7 @@ def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None,
     n_rigid = Rz.shape[1]
     deflate = Rz if rigid == "remove" else None
     solved = deflated_lowest(Hs, int(k), deflate, method=method, sigma=sigma, backend=backend,
-                             tol=tol, maxiter=maxiter)
+                             tol=tol, maxiter=maxiter, preconditioner=preconditioner)
     w, U = solved.eigenvalues, solved.vectors
     norm = max(lam_max, -float(w[0]) if len(w) else 0.0, np.finfo(float).tiny)
     residuals = np.linalg.norm(Hs @ U - U * w, axis=0) / norm

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import scipy.linalg as la
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 import springfem
 from springfem import lattices
@@ -120,3 +121,17 @@ def test_dense_method_and_bad_input():
         deflated_lowest(H, 2, R, method="arnoldi")
     with pytest.raises(ValueError, match="use method='dense'"):
         deflated_lowest(H, 7, R, method="shift-invert")
+
+
+def test_lobpcg_takes_a_factor_as_preconditioner():
+    # the factor of H + 1e-8 g I (what a lagged factor of an earlier Hessian approximates)
+    # preconditions LOBPCG at least as well as AMG, and gives the same eigenpairs
+    H, R = relaxed_hessian("paper")
+    n = H.shape[0]
+    lu = spla.splu((H + 1e-8 * abs(H).sum(axis=1).max() * sp.identity(n)).tocsc())
+    factor = spla.LinearOperator((n, n), matvec=lu.solve, matmat=lu.solve, dtype=float)
+    w_ref, V_ref = projected_reference(H, R, 8)
+    amg = deflated_lowest(H, 8, R, method="lobpcg", tol=1e-10)
+    r = deflated_lowest(H, 8, R, method="lobpcg", tol=1e-10, preconditioner=factor)
+    assert r.backend == "given" and r.iterations <= amg.iterations
+    assert_matches(r, w_ref, V_ref)
