@@ -134,7 +134,9 @@ def _lowest(p, model, x, cons):
     out = {"eigenvalues": r.eigenvalues.tolist(), "frequencies": freq,
            "spectrum": {**r.summary(), "residuals": r.residuals.tolist()}}
     point_data = {mode_name(j): r.modes[j] for j in range(r.k)}
-    field = {"eigenvalues": r.eigenvalues.tolist()}
+    field = {"eigenvalues": r.eigenvalues.tolist(), "spectrum_n_rigid": r.n_rigid,
+             "spectrum_n_floppy": r.n_floppy, "spectrum_gap": r.gap,
+             "spectrum_threshold": r.threshold}
     field.update({f"eigenvalue_{j:0{MODE_DIGITS}d}": float(w) for j, w in enumerate(r.eigenvalues)})
     if freq is not None:
         field["frequencies"] = freq
@@ -165,7 +167,9 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     ``eigenvalues``, ``frequencies`` and ``spectrum``
     (:meth:`springfem.analysis.eigenmodes.ModesResult.summary` and the residuals), the VTU
     carrying ``mode_000``, ... and the eigenvalues as field data, and ``[output] pvd`` one
-    mode animated."""
+    mode animated. The VTU field data holds the counts too: ``n_zero``, ``n_rigid``,
+    ``n_floppy``, ``gap`` (free sheet) and ``spectrum_n_rigid``, ``spectrum_n_floppy``,
+    ``spectrum_gap``, ``spectrum_threshold`` (k lowest)."""
     p = scene["protocol"]
     out, lat, model, x = (run_relax if p["relax"] else _unrelaxed)(scene, callback)
     cons = constraints(scene)
@@ -174,10 +178,12 @@ def run(scene, callback=None, out_dir=None, checkpoint=None):
     if cons is None:
         floppy, point_data = _floppy(p, lat, model, x)
         out.update(floppy)
+        field = {key: floppy[key] for key in ("n_zero", "n_rigid", "n_floppy", "gap")}
     if p["k"] > 0:
-        lowest, arrays, field, r = _lowest(p, model, x, cons)
+        lowest, arrays, more, r = _lowest(p, model, x, cons)
         out.update(lowest)
         point_data.update(arrays)
+        field = {**(field or {}), **more}
         pvd = scene["output"]["pvd"]
         if pvd is not None:
             series = _animation(p, lat, x, r, out_dir / pvd)

@@ -65,6 +65,10 @@ def test_twenty_lowest_modes_in_json_and_vtu(tmp_path):
     field = read_field_data(result["files"]["vtu"])
     np.testing.assert_allclose(field["eigenvalues"], result["eigenvalues"], rtol=1e-15)
     assert field["eigenvalue_007"] == pytest.approx(result["eigenvalues"][7], rel=1e-15)
+    assert (field["n_floppy"], field["n_rigid"], field["spectrum_n_rigid"],
+            field["spectrum_n_floppy"]) == (result["n_floppy"], 6, 6, s["n_floppy"])
+    assert field["spectrum_gap"] == pytest.approx(s["gap"], rel=1e-15)
+    assert field["gap"] == pytest.approx(result["gap"], rel=1e-15)
     assert read_field_data(result["files"]["vtm"])["eigenvalue_019"] == pytest.approx(
         result["eigenvalues"][19], rel=1e-15)
 
