@@ -177,3 +177,19 @@ def test_lowest_modes_example_through_the_cli(tmp_path, capsys):
     assert sorted(k for k in mesh.point_data if k.startswith("mode_")) == [
         f"mode_{j:03d}" for j in range(20)]
     assert len(result["files"]["pvd_files"]) == 2 * 24
+
+
+def test_vtk_reads_the_modes_as_vectors_ready_for_warp_by_vector(tmp_path):
+    # VTK's own reader (what ParaView runs): every mode a 3-component point vector, the
+    # eigenvalues field data, and Warp By Vector moves each node by scale * mode
+    pv = pytest.importorskip("pyvista")
+    result = run_scene(scene(k=3), out_dir=tmp_path)
+    grid = pv.read(result["files"]["vtu"])
+    assert grid.point_data["mode_002"].shape == (36, 3)
+    np.testing.assert_allclose(grid.field_data["eigenvalues"], result["eigenvalues"],
+                               rtol=1e-15)
+    warped = grid.warp_by_vector("mode_001", factor=2.0)
+    np.testing.assert_allclose(warped.points - grid.points,
+                               2.0 * grid.point_data["mode_001"], atol=1e-12)
+    blocks = pv.read(result["files"]["vtm"])
+    assert "mode_000" in blocks["surface"].point_data
