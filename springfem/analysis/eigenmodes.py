@@ -118,6 +118,14 @@ class ModesResult:
     rigid_energy: float = 0.0
     iterations: int = 0
 
+    def __repr__(self):
+        gap = "none" if self.gap is None else f"{self.gap:.3g}"
+        unit = "k / m" if self.masses is not None else "k"
+        low = f"{self.eigenvalues[0]:.3g}" if self.k else "-"
+        return (f"ModesResult({self.k} modes from {low} {unit}; {self.n_rigid} rigid "
+                f"({self.rigid}), {self.n_floppy} floppy, gap {gap}; modes {self.modes.shape}; "
+                f"{self.method}" + (f"/{self.backend})" if self.backend else ")"))
+
     @property
     def k(self):
         """Number of modes."""

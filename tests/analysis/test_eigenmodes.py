@@ -185,3 +185,12 @@ def test_a_load_leaves_only_the_rigid_motions_it_does_not_resist():
     removed = eigenmodes(model, res.x, k=2)
     assert removed.n_rigid == 2
     np.testing.assert_allclose(removed.eigenvalues, kept.eigenvalues[2:], rtol=1e-8)
+
+
+def test_modes_result_repr_is_one_line_with_its_counts():
+    lat = lattices.equilateral(4, 4)
+    r = eigenmodes(springfem.Model(lat), lat.points, k=15)
+    text = repr(r)
+    assert "\n" not in text and len(text) < 200
+    assert "15 modes from" in text and "6 rigid (remove), 13 floppy" in text
+    assert "modes (15, 16, 3)" in text and r.method in text
