@@ -165,6 +165,13 @@ CASES = {
                                                   "curvature": 0.1, "fit": "sum"}})], 2,
         "[protocol] fit: 'sum' is implemented for the cylinder only; surface 'sphere' takes "
         "'least-squares'"),
+    "modes-k-too-large": (lambda t: ["run", _scene(t, {"protocol": {"type": "modes",
+                                                                  "k": 200}})], 2,
+                          "[protocol] k: expected at most 186 modes"),
+    "modes-pvd-without-k": (lambda t: ["run", _scene(t, {"protocol": {"type": "modes"},
+                                                         "output": {"pvd": "m.pvd"}})], 2,
+                            "[output] pvd: protocol 'modes' writes a PVD series (one mode "
+                            "animated) only with [protocol] k >= 1"),
     "node-out-of-range": (lambda t: ["run", _scene(t, {"constraints": {"fixed": [64]}})], 2,
                           "[constraints] fixed[0]: expected a node index in [0, 64)"),
     "missing-mesh": (lambda t: ["run", _scene(t, {"lattice": {"type": "mesh",
