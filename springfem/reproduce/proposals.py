@@ -157,6 +157,8 @@ def _summary(rows, by):
 
 def _cell(key, digits=3):
     def text(s):
+        if not np.isfinite(s[f"{key}_mean"]):
+            return "-"
         se = s[f"{key}_se"]
         se_text = f"{se:.2g}" if np.isfinite(se) else "-"
         return f"{s[f'{key}_mean']:.{digits}g} ({se_text})"
@@ -197,9 +199,12 @@ def _scalability_params(quick, sizes, realisations):
 
 
 def _both_readings(rows):
-    """The rows, with those of the largest size also as the fixed-curvature reading."""
+    """The rows, with those of the largest size also as the fixed-curvature reading, in the
+    order sheet, goal, n."""
     n_max = max(r["n"] for r in rows)
-    return rows + [{**r, "goal": "curvature"} for r in rows if r["n"] == n_max]
+    rows = rows + [{**r, "goal": "curvature"} for r in rows if r["n"] == n_max]
+    sheets = list(SHEETS)
+    return sorted(rows, key=lambda r: (sheets.index(r["sheet"]), r["goal"] != "angle", r["n"]))
 
 
 @figure
