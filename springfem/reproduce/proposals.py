@@ -209,7 +209,7 @@ def _both_readings(rows):
 
 @figure
 def _plot_scalability(plt, summary, kappa):
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.5), layout="constrained")
     for ax, goal, title in ((axes[0], "angle", "fixed angle 3 pi / 2"),
                             (axes[1], "curvature", f"fixed curvature {kappa:.3g} / a")):
         _errorbars(ax, [s for s in summary if s["goal"] == goal], "n", ("sheet",), _label)
@@ -227,7 +227,10 @@ def _plot_scalability(plt, summary, kappa):
     ax.set_yscale("log")
     label_axes(ax, "n (n x n sheet)", "rms thickness / sqrt(projected area)",
                "relaxed flat sheets: thickness over width")
-    axes[0].legend(fontsize=7)
+    handles, labels = axes[0].get_legend_handles_labels()
+    for a in axes:
+        a.get_legend().remove()
+    fig.legend(handles, labels, loc="outside lower center", ncol=4, fontsize=8)
     return fig
 
 
