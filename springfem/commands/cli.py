@@ -43,6 +43,7 @@ COMMANDS = {
     "bench": "springfem.commands.bench",
     "sweep": "springfem.commands.sweep",
     "results": "springfem.commands.results",
+    "design": "springfem.commands.design",
 }
 
 
