@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-import springfem.design as design_module
+import springfem.reproduce.design as design_module
 from springfem.commands.cli import main
-from springfem.design import FAMILIES, VALIDATION_SEED, candidates, design
+from springfem.reproduce.design import FAMILIES, VALIDATION_SEED, candidates, design
 from springfem.runs.store import StoreError
 
 

@@ -1,11 +1,11 @@
 """``springfem design FAMILY --n N [goal] [--budget B --realisations K --workers W --out DIR]``.
 
 Searches a lattice family's parameters for the lowest mean eta on a goal
-(:func:`springfem.design.design`): prints every candidate's mean eta with its standard error,
-then the best candidate and the best plain lattice measured again on new seeds, and their
-difference in standard errors. With ``--out`` every evaluation is a record of the results
-directory DIR (``springfem results DIR`` lists them), resumed when run again, and
-``DIR/design.json`` holds the summary.
+(:func:`springfem.reproduce.design.design`): prints every candidate's mean eta with its
+standard error, then the best candidate and the best plain lattice measured again on new
+seeds, and their difference in standard errors. With ``--out`` every evaluation is a record
+of the results directory DIR (``springfem results DIR`` lists them), resumed when run again,
+and ``DIR/design.json`` holds the summary.
 """
 
 from __future__ import annotations
@@ -15,10 +15,10 @@ import math
 from pathlib import Path
 
 from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
-from springfem.design import FAMILIES, design
 from springfem.errors import SchedulerError
 from springfem.io.atomic import write_atomic
 from springfem.reproduce._report import markdown_table
+from springfem.reproduce.design import FAMILIES, design
 from springfem.runs.executor import DaskExecutor
 from springfem.runs.progress import Progress
 
