@@ -155,6 +155,19 @@ def _summary(rows, by):
     return out
 
 
+def _ensemble_report(out_dir, name, title, rows, by, columns, plot, notes=(), decorate=None):
+    """Summary by ``by`` (then ``decorate(summary)``), files, table and Report of an ensemble;
+    ``plot(path, summary)`` draws its figure."""
+    summary = _summary(rows, by)
+    if decorate is not None:
+        decorate(summary)
+    files = write_outputs(out_dir, name, rows, summary,
+                          plot=lambda path: plot(path, summary))
+    table = markdown_table(summary, columns)
+    notes = convergence_notes(rows, "relaxations did not converge") + list(notes)
+    return Report(name, title, rows, summary, table, files, notes)
+
+
 def _cell(key, digits=3):
     def text(s):
         if not np.isfinite(s[f"{key}_mean"]):
@@ -245,28 +258,28 @@ def scalability(out_dir, *, quick=False, executor=None, callback=None, sizes=Non
     params, kappa = _scalability_params(quick, sizes, realisations)
     rows = _both_readings(ensemble.run(proposal_task, params, executor=executor,
                                        callback=callback))
-    summary = _summary(rows, ("sheet", "goal", "n"))
-    for s in summary:
-        s["angle"] = next(r["angle"] for r in rows if (r["sheet"], r["goal"], r["n"])
-                          == (s["sheet"], s["goal"], s["n"]))
-    files = write_outputs(out_dir, "scalability", rows, summary,
-                          plot=lambda path: _plot_scalability(path, summary, kappa))
-    table = markdown_table(summary, [
-        ("sheet", _label), ("goal", "goal"), ("n", "n"), ("angle (rad)", "angle"),
-        ("runs", "count"), ("eta mean (SE)", _cell("eta")),
-        ("thickness / width mean (SE)", _cell("thickness")),
-        ("apex height / a (SE)", _cell("apex_height")),
-        ("bistable fraction (SE)", _cell("bistable_fraction")), ("converged", "converged")])
-    notes = convergence_notes(rows, "relaxations did not converge") + [
-        "bistable fraction: of the interior nodes of the relaxed flat sheet "
-        "(springfem.protocols.bistability.survey), at the smallest size",
-        f"goal 'angle': the 3 pi / 2 cylinder; goal 'curvature': 1 / R = {kappa:.4g} / a at "
-        "every n (the angle is that curvature times the sheet's width (n - 1) sqrt(3) / 2 a)",
-        "thickness: the relaxed flat sheet's rms distance from its mid-plane over the square "
-        "root of its projected area"]
-    return Report("scalability", "eta vs n for plain, hierarchical and lower-pyramid sheets, "
-                  "edge springs 0.1, paper bending, gradient flow", rows, summary, table,
-                  files, notes)
+
+    def angles(summary):
+        for s in summary:
+            s["angle"] = next(r["angle"] for r in rows
+                              if (r["sheet"], r["goal"], r["n"]) == (s["sheet"], s["goal"], s["n"]))
+
+    return _ensemble_report(
+        out_dir, "scalability", "eta vs n for plain, hierarchical and lower-pyramid sheets, "
+        "edge springs 0.1, paper bending, gradient flow", rows, ("sheet", "goal", "n"), [
+            ("sheet", _label), ("goal", "goal"), ("n", "n"), ("angle (rad)", "angle"),
+            ("runs", "count"), ("eta mean (SE)", _cell("eta")),
+            ("thickness / width mean (SE)", _cell("thickness")),
+            ("apex height / a (SE)", _cell("apex_height")),
+            ("bistable fraction (SE)", _cell("bistable_fraction")), ("converged", "converged")],
+        lambda path, summary: _plot_scalability(path, summary, kappa), notes=[
+            "bistable fraction: of the interior nodes of the relaxed flat sheet "
+            "(springfem.protocols.bistability.survey), at the smallest size",
+            f"goal 'angle': the 3 pi / 2 cylinder; goal 'curvature': 1 / R = {kappa:.4g} / a "
+            "at every n (the angle is that curvature times the sheet's width "
+            "(n - 1) sqrt(3) / 2 a)",
+            "thickness: the relaxed flat sheet's rms distance from its mid-plane over the "
+            "square root of its projected area"], decorate=angles)
 
 
 # -- weak-curvature ------------------------------------------------------------------------
@@ -296,17 +309,13 @@ def weak_curvature(out_dir, *, quick=False, executor=None, callback=None):
     """eta against the cylinder's angle for pyramids of three heights."""
     rows = ensemble.run(proposal_task, _weak_params(quick), executor=executor,
                         callback=callback)
-    summary = _summary(rows, ("sheet", "n", "angle"))
-    files = write_outputs(out_dir, "weak-curvature", rows, summary,
-                          plot=lambda path: _plot_weak(path, summary))
-    table = markdown_table(summary, [
-        ("sheet", _label), ("n", "n"), ("angle (rad)", "angle"), ("runs", "count"),
-        ("eta mean (SE)", _cell("eta")), ("apex height / a (SE)", _cell("apex_height")),
-        ("converged", "converged")])
-    return Report("weak-curvature", "eta vs cylinder angle, puckered sheets with the default "
-                  "and lowered pyramids, edge springs 0.1, paper bending, gradient flow", rows,
-                  summary, table, files,
-                  convergence_notes(rows, "relaxations did not converge"))
+    return _ensemble_report(
+        out_dir, "weak-curvature", "eta vs cylinder angle, puckered sheets with the default "
+        "and lowered pyramids, edge springs 0.1, paper bending, gradient flow", rows,
+        ("sheet", "n", "angle"), [
+            ("sheet", _label), ("n", "n"), ("angle (rad)", "angle"), ("runs", "count"),
+            ("eta mean (SE)", _cell("eta")), ("apex height / a (SE)", _cell("apex_height")),
+            ("converged", "converged")], _plot_weak)
 
 
 # -- compound ------------------------------------------------------------------------------
@@ -342,17 +351,13 @@ def compound(out_dir, *, quick=False, executor=None, callback=None):
     """Sphere caps and saddles of several curvatures, with and without fold lines."""
     rows = ensemble.run(proposal_task, _compound_params(quick), executor=executor,
                         callback=callback)
-    summary = _summary(rows, ("sheet", "n", "surface", "curvature", "folds"))
-    files = write_outputs(out_dir, "compound", rows, summary,
-                          plot=lambda path: _plot_compound(path, summary))
-    table = markdown_table(summary, [
-        ("sheet", _label), ("n", "n"), ("surface", "surface"), ("curvature (1/a)", "curvature"),
-        ("fold lines", "folds"), ("runs", "count"), ("eta mean (SE)", _cell("eta")),
-        ("converged", "converged")])
-    notes = convergence_notes(rows, "relaxations did not converge") + [
-        f"fold lines: hinges (weak hinges) or springs (weak springs) a factor {WEAKENING} as "
-        "stiff along six radial rays from the central node (sphere) or three full lines "
-        "through it (saddle)"]
-    return Report("compound", "sphere caps and saddles with and without fold lines, "
-                  "puckered sheets, edge springs 0.1, paper bending, gradient flow", rows,
-                  summary, table, files, notes)
+    return _ensemble_report(
+        out_dir, "compound", "sphere caps and saddles with and without fold lines, puckered "
+        "sheets, edge springs 0.1, paper bending, gradient flow", rows,
+        ("sheet", "n", "surface", "curvature", "folds"), [
+            ("sheet", _label), ("n", "n"), ("surface", "surface"),
+            ("curvature (1/a)", "curvature"), ("fold lines", "folds"), ("runs", "count"),
+            ("eta mean (SE)", _cell("eta")), ("converged", "converged")], _plot_compound,
+        notes=[f"fold lines: hinges (weak hinges) or springs (weak springs) a factor "
+               f"{WEAKENING} as stiff along six radial rays from the central node (sphere) or "
+               "three full lines through it (saddle)"])
