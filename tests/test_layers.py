@@ -26,8 +26,8 @@ PACKAGE = ROOT / "springfem"
 #: The layers, lowest first: each a list of folders (packages) or top-level modules. A module
 #: may import modules of its own layer or of lower ones, never of a higher one.
 LAYERS = [
-    ("base", ["springfem.errors", "springfem.version", "springfem.lattices",
-              "springfem.elements"]),
+    ("base", ["springfem.errors", "springfem.version", "springfem.progress",
+              "springfem.lattices", "springfem.elements"]),
     ("energy", ["springfem.energy"]),
     ("io", ["springfem.io"]),
     ("solvers", ["springfem.solvers"]),
@@ -41,7 +41,8 @@ LAYERS = [
 ]
 
 #: The only modules at the top of the package; everything else lives in a layer's folder.
-TOP_LEVEL = {"springfem", "springfem.__main__", "springfem.errors", "springfem.version"}
+TOP_LEVEL = {"springfem", "springfem.__main__", "springfem.errors", "springfem.version",
+             "springfem.progress"}
 
 
 def _modules():

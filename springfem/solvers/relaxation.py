@@ -9,6 +9,7 @@ import numpy as np
 from springfem.energy.constraints import Constraints
 from springfem.energy.model import force_unit
 from springfem.energy.problem import Problem
+from springfem.progress import stage
 from springfem.solvers import linalg
 from springfem.solvers.methods import MAXITER, METHODS, SUBPROBLEMS, get_method
 from springfem.solvers.record import counted
@@ -61,7 +62,7 @@ def is_problem(obj):
 
 
 def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gtol=GTOL,
-          gtol_abs=None, maxiter=None, callback=None, **options):
+          gtol_abs=None, maxiter=None, callback=None, progress=None, **options):
     """Relax a model (or a prebuilt problem) to a nearby local minimum of its energy.
 
     Parameters
@@ -102,6 +103,11 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     callback : callable, optional
         Called with an intermediate :class:`~springfem.solvers.result.RelaxResult` after each
         iteration; a true return value, or raising StopIteration, stops the run (status 3).
+    progress : None, bool or file-like
+        Show the stage ``relax``: iteration, energy and gradient max-norm, live
+        (:mod:`springfem.progress`). None (default): as the code around it, which is off
+        unless :func:`springfem.progress.showing` or an enclosing call turned it on; True:
+        on ``sys.stderr``; a stream: there.
     **options
         The method's options, with their defaults, checks and units in
         :data:`springfem.solvers.methods.METHODS` (``METHODS[method].options``; the
@@ -125,7 +131,7 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
                              "x0=None and constraints=None")
         gtol = _absolute(model.force_unit, gtol, gtol_abs)
         with blas_threads(threads_for(model.n)):
-            return _solve(model, method, backend, gtol, maxiter, callback, options)
+            return _shown(model, method, backend, gtol, maxiter, callback, progress, options)
     gtol = absolute_gtol(model, gtol, gtol_abs)  # what the solvers receive: absolute
     if x0 is None:
         x0 = model.lattice.points
@@ -134,7 +140,21 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     problem = Problem(model, x0, constraints)
     _check_gtol(model, problem.x_base, gtol, absolute=gtol_abs is not None)
     with blas_threads(threads_for(problem.n)):
-        return _solve(problem, method, backend, gtol, maxiter, callback, options)
+        return _shown(problem, method, backend, gtol, maxiter, callback, progress, options)
+
+
+def _shown(problem, name, backend, gtol_abs, maxiter, callback, progress, options):
+    """:func:`_solve` inside the progress stage ``relax``, which sees every iteration."""
+    limit = get_method(name).maxiter if maxiter is None else maxiter
+    with stage("relax", progress=progress, limit=limit) as shown:
+        if not shown.shown:
+            return _solve(problem, name, backend, gtol_abs, maxiter, callback, options)
+
+        def both(result):
+            shown.callback(result)
+            return None if callback is None else callback(result)
+
+        return _solve(problem, name, backend, gtol_abs, maxiter, both, options)
 
 
 def _solve(problem, name, backend, gtol_abs, maxiter, callback, options):

@@ -1,0 +1,263 @@
+"""Progress of long runs: named stages, with a bar and ETA when the count is known.
+
+A *stage* is one named piece of work ("relax", "modes", "hysteresis", "sweep"). Open one
+with :func:`stage`; it shows
+
+- a bar with its total and ETA when the number of steps is known (protocol steps,
+  strengths, kicks, sweep tasks);
+- a live line with the iteration, energy and gradient max-norm when it is not (a
+  relaxation: :meth:`Stage.callback` is a ``relax`` callback).
+
+Where it is shown depends on the stream (``sys.stderr`` by default):
+
+- a terminal: a `tqdm <https://tqdm.github.io>`_ bar rewritten in place; stages opened
+  inside another one get their own line below it, cleared when they end;
+- a Jupyter notebook: tqdm's notebook widget;
+- anything else (a pipe, a log file, ``io.StringIO``): plain lines, one every
+  :data:`LINES` tenth of a known total, or every :data:`EVERY` iterations of a count
+  without a total, and one when the stage ends. Only the outermost stage writes there, so
+  that a log holds one line per protocol step, not one per Newton iteration. Lines are
+  counted in steps, never in seconds: the same run writes the same lines.
+
+Nothing is shown unless asked: every library function takes ``progress=None`` (the
+setting of the code around it, off by default), ``False`` (off), ``True`` (on, on
+``sys.stderr``) or a stream. :func:`showing` sets it for a block of code; the ``springfem``
+command sets it on unless ``--quiet``.
+
+Examples
+--------
+>>> import io
+>>> from springfem import progress
+>>> log = io.StringIO()
+>>> with progress.stage("steps", total=4, progress=log) as bar:
+...     for _ in range(4):
+...         bar.update()
+>>> print(log.getvalue().splitlines()[-1].split("  ")[0])
+steps: 4/4 (100%)
+>>> with progress.stage("silent", total=4) as bar:   # nothing asked: nothing shown
+...     bar.update(4)
+>>> bar.n, bar.shown
+(4, False)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import contextvars
+import math
+import sys
+import time
+
+__all__ = ["stage", "showing", "Stage", "EVERY", "LINES"]
+
+#: Plain lines: one every this many iterations of a stage without a total.
+EVERY = 50
+#: Plain lines: a stage with a total writes about this many lines (one per 1/LINES of it).
+LINES = 10
+
+# None (off), or the stream that stages opened without progress= write to
+_SETTING = contextvars.ContextVar("springfem_progress", default=None)
+# how many stages are open around the current code (their depth)
+_DEPTH = contextvars.ContextVar("springfem_progress_depth", default=0)
+
+
+def _stream(progress):
+    """The stream that ``progress`` (None, bool or a stream) asks for, or None for none."""
+    if progress is None:
+        return _SETTING.get()
+    if progress is True:
+        return sys.stderr
+    if progress is False:
+        return None
+    if not callable(getattr(progress, "write", None)):
+        raise TypeError(f"progress must be None, True, False or a stream, got {progress!r}")
+    return progress
+
+
+@contextlib.contextmanager
+def showing(progress=True):
+    """Show (or hide) the stages opened inside this block without their own ``progress=``.
+
+    Parameters
+    ----------
+    progress : bool or file-like
+        True: on ``sys.stderr``; False: nothing; a stream: there.
+
+    Examples
+    --------
+    >>> import io, springfem
+    >>> log = io.StringIO()
+    >>> lat = springfem.lattices.random(4, 4)
+    >>> with showing(log):
+    ...     res = springfem.relax(springfem.Model(lat), lat.points)
+    >>> log.getvalue().startswith("relax: ")
+    True
+    """
+    token = _SETTING.set(_stream(progress))
+    try:
+        yield
+    finally:
+        _SETTING.reset(token)
+
+
+def _in_notebook(stream):
+    """True in a Jupyter kernel, for its own stdout / stderr (what tqdm.auto checks)."""
+    if stream not in (sys.stdout, sys.stderr) or "ipykernel" not in sys.modules:
+        return False
+    ipython = sys.modules.get("IPython")
+    shell = ipython.get_ipython() if ipython is not None else None
+    return shell is not None and "IPKernelApp" in getattr(shell, "config", {})
+
+
+def _mode(stream, depth):
+    """How a stage at ``depth`` writes to ``stream``: None, "plain", "tty" or "notebook"."""
+    if stream is None:
+        return None
+    if _in_notebook(stream):
+        return "notebook"
+    isatty = getattr(stream, "isatty", None)
+    if isatty is not None and isatty():
+        return "tty"
+    return "plain" if depth == 0 else None
+
+
+@contextlib.contextmanager
+def stage(name, total=None, *, progress=None, unit="it", limit=None):
+    """Open a named stage of work; yield its :class:`Stage`.
+
+    Parameters
+    ----------
+    name : str
+        What runs, e.g. ``"relax"``, ``"modes"``, ``"hysteresis"``.
+    total : int, optional
+        The number of steps when it is known: a bar with ETA. None: a live count.
+    progress : None, bool or file-like
+        None: as the code around it (:func:`showing`; off by default); False: off;
+        True: on ``sys.stderr``; a stream: there.
+    unit : str
+        What a step is (``"it"``, ``"step"``, ``"task"``), shown with the counts.
+    limit : int, optional
+        An upper bound that is not a total (a relaxation's ``maxiter``), shown as such.
+
+    Yields
+    ------
+    Stage
+        Call :meth:`Stage.update` per step (or :meth:`Stage.callback` per iteration).
+        Stages opened inside the block (the relaxations of a protocol step) are shown
+        as this one is, unless they say otherwise.
+    """
+    stream = _stream(progress)
+    depth = _DEPTH.get()
+    s = Stage(name, total, stream, _mode(stream, depth), depth, unit, limit)
+    setting, deeper = _SETTING.set(stream), _DEPTH.set(depth + 1)
+    try:
+        yield s
+    finally:
+        _DEPTH.reset(deeper)
+        _SETTING.reset(setting)
+        s.close()
+
+
+class Stage:
+    """One named stage on the way: counts steps and shows them (see :func:`stage`).
+
+    Attributes
+    ----------
+    name : str
+    total : int or None
+    n : int
+        Steps done so far.
+    values : dict
+        The last numbers given to :meth:`status` (name -> float).
+    mode : {None, "plain", "tty", "notebook"}
+        How it is shown (None: not at all).
+    lines : int
+        Plain lines written.
+    """
+
+    def __init__(self, name, total, stream, mode, depth, unit="it", limit=None):
+        self.name, self.unit, self.limit = str(name), unit, limit
+        self.total = None if total is None else int(total)
+        self.stream, self.mode, self.n, self.values, self.lines = stream, mode, 0, {}, 0
+        self._t0, self._written, self._bar = time.perf_counter(), -1, None
+        if mode in ("tty", "notebook"):
+            self._bar = _tqdm(mode)(total=self.total, desc=self.name, unit=unit,
+                                    file=stream if mode == "tty" else None, position=depth,
+                                    leave=depth == 0, dynamic_ncols=True)
+
+    @property
+    def shown(self):
+        """Whether this stage writes anything."""
+        return self.mode is not None
+
+    def update(self, n=1, **values):
+        """Count ``n`` more steps; ``values`` (name -> number) are shown beside the count."""
+        self.n += int(n)
+        self.values.update({k: float(v) for k, v in values.items()})
+        if self._bar is not None:
+            if values:
+                self._bar.set_postfix_str(self._postfix(), refresh=False)
+            self._bar.update(int(n))
+        elif self.mode == "plain" and self._due():
+            self._line()
+
+    def status(self, nit, **values):
+        """Set the count to ``nit`` (an iteration number) and show ``values`` beside it."""
+        self.update(int(nit) - self.n, **values)
+
+    def callback(self, result):
+        """A ``relax`` callback: show the iteration, energy and gradient max-norm."""
+        self.status(getattr(result, "nit", self.n + 1),
+                    E=getattr(result, "energy", math.nan),
+                    g=getattr(result, "grad_norm", math.nan))
+
+    def write(self, text):
+        """Write one line of text without breaking the bar."""
+        if self._bar is not None:
+            self._bar.write(text, file=self.stream)
+        elif self.stream is not None:
+            print(text, file=self.stream, flush=True)
+
+    def close(self):
+        """End the stage: the last plain line, or the bar closed."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+        elif self.mode == "plain" and self._written != self.n:
+            self._line(done=True)
+
+    def _due(self):
+        if self.total:
+            every = max(1, math.ceil(self.total / LINES))
+            return self.n // every > max(self._written, 0) // every or self.n == self.total
+        return self.n // EVERY > max(self._written, 0) // EVERY
+
+    def _postfix(self):
+        names = {"E": "E", "g": "|g|max"}
+        fmt = {"E": ".10e", "g": ".3e"}
+        return "  ".join(f"{names.get(k, k)} = {v:{fmt.get(k, '.6g')}}"
+                         for k, v in self.values.items())
+
+    def _line(self, done=False):
+        elapsed = time.perf_counter() - self._t0
+        if self.total:
+            head = f"{self.name}: {self.n}/{self.total} ({100 * self.n / self.total:.0f}%)"
+            left = elapsed / self.n * (self.total - self.n) if self.n else math.nan
+            tail = f"{elapsed:.1f} s" if done or self.n >= self.total else \
+                f"{elapsed:.1f} s, ETA {left:.0f} s"
+        else:
+            of = f" (max {self.limit})" if self.limit is not None else ""
+            head = f"{self.name}: {self.unit} {self.n}{of}" + (", done" if done else "")
+            tail = f"{elapsed:.1f} s"
+        parts = [head, self._postfix(), tail]
+        print("  ".join(p for p in parts if p), file=self.stream, flush=True)
+        self._written, self.lines = self.n, self.lines + 1
+
+
+def _tqdm(mode):
+    """tqdm's console bar, or its notebook widget (tqdm.auto picks it in a kernel)."""
+    if mode == "notebook":
+        from tqdm.auto import tqdm
+    else:
+        from tqdm.std import tqdm
+    return tqdm
