@@ -168,7 +168,9 @@ class Stage:
     n : int
         Steps done so far.
     values : dict
-        The last numbers given to :meth:`status` (name -> float).
+        The last numbers given to :meth:`update` or :meth:`status` (name -> float).
+    note : str
+        What runs now (:meth:`phase`).
     mode : {None, "plain", "tty", "notebook"}
         How it is shown (None: not at all).
     lines : int
@@ -179,9 +181,11 @@ class Stage:
         self.name, self.unit, self.limit = str(name), unit, limit
         self.total = None if total is None else int(total)
         self.stream, self.mode, self.n, self.values, self.lines = stream, mode, 0, {}, 0
+        self.note, self._phased = "", False
         self._t0, self._written, self._bar = time.perf_counter(), -1, None
         if mode in ("tty", "notebook"):
-            self._bar = _tqdm(mode)(total=self.total, desc=self.name, unit=unit,
+            desc = self.name if limit is None else f"{self.name} (max {limit} {unit})"
+            self._bar = _tqdm(mode)(total=self.total, desc=desc, unit=unit,
                                     file=stream if mode == "tty" else None, position=depth,
                                     leave=depth == 0, dynamic_ncols=True)
 
@@ -193,10 +197,10 @@ class Stage:
     def update(self, n=1, **values):
         """Count ``n`` more steps; ``values`` (name -> number) are shown beside the count."""
         self.n += int(n)
+        self.note = ""  # the phase that ran is over
         self.values.update({k: float(v) for k, v in values.items()})
         if self._bar is not None:
-            if values:
-                self._bar.set_postfix_str(self._postfix(), refresh=False)
+            self._bar.set_postfix_str(self._postfix(), refresh=False)
             self._bar.update(int(n))
         elif self.mode == "plain" and self._due():
             self._line()
@@ -210,6 +214,17 @@ class Stage:
         self.status(getattr(result, "nit", self.n + 1),
                     E=getattr(result, "energy", math.nan),
                     g=getattr(result, "grad_norm", math.nan))
+
+    def phase(self, text):
+        """Say what runs now (a part of a stage with no count of its own, e.g. an eigensolve).
+
+        A plain stream gets one line per phase, a bar shows it beside its count.
+        """
+        self.note, self._phased = str(text), True
+        if self._bar is not None:
+            self._bar.set_postfix_str(self._postfix(), refresh=True)
+        elif self.mode == "plain":
+            self._line()
 
     def write(self, text):
         """Write one line of text without breaking the bar."""
@@ -227,6 +242,8 @@ class Stage:
             self._line(done=True)
 
     def _due(self):
+        if self._phased:  # each phase had its line when it began: only the end now
+            return self.n == self.total
         if self.total:
             every = max(1, math.ceil(self.total / LINES))
             return self.n // every > max(self._written, 0) // every or self.n == self.total
@@ -235,16 +252,16 @@ class Stage:
     def _postfix(self):
         names = {"E": "E", "g": "|g|max"}
         fmt = {"E": ".10e", "g": ".3e"}
-        return "  ".join(f"{names.get(k, k)} = {v:{fmt.get(k, '.6g')}}"
-                         for k, v in self.values.items())
+        shown = [f"{names.get(k, k)} = {v:{fmt.get(k, '.6g')}}" for k, v in self.values.items()]
+        return "  ".join([self.note] + shown if self.note else shown)
 
     def _line(self, done=False):
         elapsed = time.perf_counter() - self._t0
         if self.total:
             head = f"{self.name}: {self.n}/{self.total} ({100 * self.n / self.total:.0f}%)"
             left = elapsed / self.n * (self.total - self.n) if self.n else math.nan
-            tail = f"{elapsed:.1f} s" if done or self.n >= self.total else \
-                f"{elapsed:.1f} s, ETA {left:.0f} s"
+            estimate = self.n and not self.note and self.n < self.total and not done
+            tail = f"{elapsed:.1f} s" + (f", ETA {left:.0f} s" if estimate else "")
         else:
             of = f" (max {self.limit})" if self.limit is not None else ""
             head = f"{self.name}: {self.unit} {self.n}{of}" + (", done" if done else "")

@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from springfem.energy.problem import Problem
+from springfem.progress import stage
 from springfem.solvers.linalg import rigid_modes
 from springfem.solvers.modal import MODAL_METHODS, deflated_lowest
 from springfem.solvers.spectrum import largest_eigenvalue
@@ -239,7 +240,7 @@ def _counts(w, threshold, n_rigid, rigid):
 
 def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None, density=1.0,
                method="auto", sigma=None, rel_tol=1e-8, backend=None, tol=None, maxiter=None,
-               preconditioner="amg"):
+               preconditioner="amg", progress=None):
     """The k lowest modes of the state x: eigenvalues, shapes, rigid and floppy counts, gap.
 
     Parameters
@@ -280,6 +281,11 @@ def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None,
     preconditioner : {"amg", "none"} or LinearOperator
         LOBPCG's preconditioner: AMG (pyamg), none, or an approximate inverse of the
         (reduced, mass-scaled) Hessian, such as the factor of an earlier Hessian.
+    progress : None, bool or file-like
+        Show the stage ``modes`` with its four phases (Hessian, largest eigenvalue, rigid
+        motions, the k lowest eigenpairs) as each starts (:mod:`springfem.progress`).
+        None (default): as the code around it (off unless turned on); True: on
+        ``sys.stderr``; a stream: there.
 
     Returns
     -------
@@ -304,23 +310,32 @@ def eigenmodes(model, x, k=20, *, constraints=None, rigid="remove", masses=None,
         raise ValueError(f"rel_tol must lie in (0, 1), got {rel_tol!r}")
     if not isinstance(k, (int, np.integer)) or isinstance(k, bool) or k < 1:
         raise ValueError(f"k must be an integer >= 1, got {k!r}")
-    lattice = model.lattice
-    problem = Problem(model, x, constraints)
-    x = problem.x_base
-    T = problem.basis()
-    H = problem.evaluate(np.zeros(problem.n), 2)[2]
-    m = _masses(lattice, masses, density)
-    d = np.ones(problem.n) if m is None else 1.0 / np.sqrt(T.T @ np.repeat(m, 3))
-    Hs = (sp.diags(d) @ H @ sp.diags(d)).tocsr()  # M^-1/2 H M^-1/2, M diagonal
-    lam_max = largest_eigenvalue(Hs)
-    threshold = rel_tol * max(lam_max, 0.0)
-    Rs = (T.T @ _allowed_rigid(x, T)) / d[:, None]  # M^1/2 T^T R: the rigid motions, scaled
-    Rs = np.linalg.qr(Rs)[0] if Rs.shape[1] else Rs
-    Rz, mu = _rigid_zero(Hs, Rs, threshold, invariant=not model.extra_terms)
-    n_rigid = Rz.shape[1]
-    deflate = Rz if rigid == "remove" else None
-    solved = deflated_lowest(Hs, int(k), deflate, method=method, sigma=sigma, backend=backend,
-                             tol=tol, maxiter=maxiter, preconditioner=preconditioner)
+    with stage("modes", total=4, progress=progress, unit="phase") as shown:
+        shown.phase(f"Hessian of {model.lattice.n_nodes} nodes")
+        problem = Problem(model, x, constraints)
+        T = problem.basis()
+        H = problem.evaluate(np.zeros(problem.n), 2)[2]
+        m = _masses(model.lattice, masses, density)
+        d = np.ones(problem.n) if m is None else 1.0 / np.sqrt(T.T @ np.repeat(m, 3))
+        Hs = (sp.diags(d) @ H @ sp.diags(d)).tocsr()  # M^-1/2 H M^-1/2, M diagonal
+        shown.update()
+        shown.phase("largest eigenvalue")
+        lam_max = largest_eigenvalue(Hs)
+        threshold = rel_tol * max(lam_max, 0.0)
+        shown.update()
+        shown.phase("rigid motions")
+        # M^1/2 T^T R: the rigid motions, scaled
+        Rs = (T.T @ _allowed_rigid(problem.x_base, T)) / d[:, None]
+        Rs = np.linalg.qr(Rs)[0] if Rs.shape[1] else Rs
+        Rz, mu = _rigid_zero(Hs, Rs, threshold, invariant=not model.extra_terms)
+        n_rigid = Rz.shape[1]
+        deflate = Rz if rigid == "remove" else None
+        shown.update()
+        shown.phase(f"{int(k)} lowest eigenpairs of {problem.n} unknowns")
+        solved = deflated_lowest(Hs, int(k), deflate, method=method, sigma=sigma,
+                                 backend=backend, tol=tol, maxiter=maxiter,
+                                 preconditioner=preconditioner)
+        shown.update()
     w, U = solved.eigenvalues, solved.vectors
     norm = max(lam_max, -float(w[0]) if len(w) else 0.0, np.finfo(float).tiny)
     residuals = np.linalg.norm(Hs @ U - U * w, axis=0) / norm

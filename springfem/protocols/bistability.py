@@ -39,6 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from springfem.analysis import geometry
+from springfem.progress import stage
 from springfem.protocols.base import Outcome, relax_options, run_relax, sum_counts, summary_head
 from springfem.protocols.checks import SceneError, integer, positive
 from springfem.protocols.work import Work, count
@@ -331,12 +332,13 @@ def _end_position(x, y, node, ring):
     return R @ y[node] + t
 
 
-def _relax_trials(model, x, rings, nodes, starts, opts):
+def _relax_trials(model, x, rings, nodes, starts, opts, bar=None):
     """Relax the whole sheet from each node moved to its start; (end, energy, converged,
     counts) each, ``counts`` those of :func:`springfem.solvers.result.sum_counts`.
 
     ``end`` is the node's ring-aligned end position (:func:`_end_position`). One task of
-    :func:`survey` on an executor.
+    :func:`survey` on an executor. ``bar``, a :class:`springfem.progress.Stage`, counts
+    the relaxations done.
     """
     out = []
     for i, p in zip(nodes, starts):
@@ -345,11 +347,13 @@ def _relax_trials(model, x, rings, nodes, starts, opts):
         res = relax(model, start, **opts)
         out.append((_end_position(x, res.x, i, rings[i]), float(res.energy), bool(res.converged),
                     sum_counts(res)))
+        if bar is not None:
+            bar.update()
     return out
 
 
 def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, method="flow",
-           callback=None, executor=None, **relax_options):
+           callback=None, executor=None, progress=None, **relax_options):
     """Survey interior nodes for a second stable state (docs/model.md).
 
     Parameters
@@ -377,6 +381,10 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
         Runs the whole-sheet relaxations (the costly part), one task per batch of nodes,
         e.g. a :class:`springfem.runs.executor.DaskExecutor`; its ``map`` must return results in
         input order. Default: serially here. The results are the same either way.
+    progress : None, bool or file-like
+        A bar named ``bistability`` over the whole-sheet relaxations (one per node with a
+        second stationary point), with ETA (:mod:`springfem.progress`). None (default): as
+        the code around it, off unless turned on; True: on ``sys.stderr``; a stream: there.
     **relax_options
         Passed to :func:`springfem.relax` (backend, gtol, maxiter, the flow's ``tol``, ...).
 
@@ -441,16 +449,21 @@ def survey(model, x, nodes=None, *, flip_tol=0.05, kick=0.3, trials=30, seed=0, 
         out["trials_used"][group] = used
     found = np.flatnonzero(out["local_found"])
     starts = out["local_position"][found]
-    if executor is None:
-        ends = _relax_trials(model, x, rings, found, starts,
-                             dict(relax_options, method=method, callback=callback))
-    else:
-        n = getattr(executor, "n_workers", None) or 8
-        parts = np.array_split(np.arange(len(found)), min(len(found), 4 * n)) if len(found) else []
-        run = functools.partial(_relax_trials, model, x, rings,
-                                opts=dict(relax_options, method=method))
-        ends = [t for batch in executor.map(run, [found[p] for p in parts],
-                                            [starts[p] for p in parts]) for t in batch]
+    with stage("bistability", total=len(found), progress=progress, unit="node") as bar:
+        if executor is None:
+            ends = _relax_trials(model, x, rings, found, starts,
+                                 dict(relax_options, method=method, callback=callback), bar)
+        else:
+            n = getattr(executor, "n_workers", None) or 8
+            parts = (np.array_split(np.arange(len(found)), min(len(found), 4 * n))
+                     if len(found) else [])
+            run = functools.partial(_relax_trials, model, x, rings,
+                                    opts=dict(relax_options, method=method))
+            ends = []
+            for batch in executor.map(run, [found[p] for p in parts],
+                                      [starts[p] for p in parts]):
+                ends += batch
+                bar.update(len(batch))
     for i, (end, energy, converged, _) in zip(found, ends):
         d = float(np.linalg.norm(end - x[i]))
         out["displacement"][i] = d

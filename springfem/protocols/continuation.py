@@ -35,7 +35,7 @@ __all__ = ["continuation"]
 
 def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, steps=200,
                  max_load=None, max_displacement=None, tol=1e-10, max_newton=25,
-                 series=None, callback=None, checkpoint=None):
+                 series=None, callback=None, checkpoint=None, progress=None):
     """Trace the equilibrium path of ``model`` under point loads ``lambda * direction``.
 
     Parameters
@@ -76,6 +76,10 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the path is the same as one uninterrupted
         run. Default: no checkpoints.
+    progress : None, bool or file-like
+        A bar over the ``steps`` (the most the path may take: it may stop earlier), with
+        the load beside it (:mod:`springfem.progress`). None (default): as the code around
+        it, off unless turned on; True: on ``sys.stderr``; a stream: there.
 
     Returns
     -------
@@ -92,7 +96,8 @@ def continuation(model, x0, nodes, direction, *, constraints=None, ds=0.05, step
     # steps, max_load and max_displacement only say where the path stops: not part of the
     # fingerprint, so that a longer run continues a shorter one
     return run_stepwise(path, model, path.x_start, path.F, path.problem.n, ds, tol, max_newton,
-                        checkpoint=checkpoint, series=series, callback=callback)
+                        checkpoint=checkpoint, series=series, callback=callback,
+                        progress=progress)
 
 
 class _Path(Steps):
@@ -102,6 +107,8 @@ class _Path(Steps):
     there; a step is a predictor along ``t`` and the corrector, with the arc-length step
     halved until the corrector converges (the step fails below ``1e-6 ds``).
     """
+
+    name = "continuation"
 
     def __init__(self, model, x0, nodes, direction, *, constraints, ds, steps, max_load,
                  max_displacement, tol, max_newton):

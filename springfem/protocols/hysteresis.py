@@ -222,7 +222,8 @@ def _step_values(held, released):
 
 def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", mid=None,
                corners=None, hold="point", carry="held", jump_factor=3.0, jump_tol=1e-3,
-               plateau_tol=1e-3, series=None, callback=None, checkpoint=None, **relax_options):
+               plateau_tol=1e-3, series=None, callback=None, checkpoint=None, progress=None,
+               **relax_options):
     """Run the hysteresis protocol: step the middle node, release, record Z_avg.
 
     Parameters
@@ -265,6 +266,10 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
         Save every step there, and continue from the saved steps of an earlier run with the
         same inputs (a run that was killed): the result is the same as one uninterrupted
         run. Default: no checkpoints.
+    progress : None, bool or file-like
+        A bar over the steps (4 n cycles, n = amplitude / step) with ETA, the relaxations of
+        each step below it (:mod:`springfem.progress`). None (default): as the code
+        around it, off unless turned on; True: on ``sys.stderr``; a stream: there.
     **relax_options
         Passed to :func:`springfem.relax` (``gtol``, ``maxiter``, ``backend``, ...).
 
@@ -304,7 +309,7 @@ def hysteresis(model, x, *, amplitude=3.0, step=0.25, cycles=4, method="flow", m
                     relax_options=dict(relax_options, method=method, callback=callback))
     return run_stepwise(steps, model, steps.x_start, steps.parameters, steps.mid, steps.corners,
                         hold, carry, method, relax_options, checkpoint=checkpoint,
-                        series=series)
+                        series=series, progress=progress)
 
 
 class _Cycles(Steps):
@@ -314,6 +319,8 @@ class _Cycles(Steps):
     releases it and relaxes again (the released state); ``carry`` says which of the two the
     next step starts from.
     """
+
+    name = "hysteresis"
 
     def __init__(self, model, x, *, amplitude, step, cycles, mid, corners, hold, carry,
                  jump_factor, jump_tol, plateau_tol, relax_options):

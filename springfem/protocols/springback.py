@@ -83,7 +83,7 @@ def _strains(springs, x, L0):
 
 def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow",
                contact=True, contact_range=CONTACT_RANGE, contact_stiffness=CONTACT_STIFFNESS,
-               series=None, callback=None, checkpoint=None, **relax_options):
+               series=None, callback=None, checkpoint=None, progress=None, **relax_options):
     """Squeeze-and-release steps of growing strength on a shaped sheet.
 
     Parameters
@@ -114,6 +114,10 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
     callback, checkpoint : optional
         As for :func:`springfem.protocols.hysteresis.hysteresis`: passed to every
         relaxation, and the per-step checkpoints that let a killed run continue.
+    progress : None, bool or file-like
+        A bar over the strengths (one squeeze and release each) with ETA, the relaxations of
+        each step below it (:mod:`springfem.progress`). None (default): as the code
+        around it, off unless turned on; True: on ``sys.stderr``; a stream: there.
     **relax_options
         Passed to :func:`springfem.relax`.
 
@@ -149,7 +153,7 @@ def springback(model, x_shaped, *, strengths=None, return_tol=1e-3, method="flow
         opts["callback"] = callback
     steps = _Squeezes(model, x_shaped, strengths, return_tol, touch, used, opts)
     return run_stepwise(steps, model, x_shaped, return_tol, method, relax_options, str(used),
-                        checkpoint=checkpoint, series=series)
+                        checkpoint=checkpoint, series=series, progress=progress)
 
 
 class _Squeezes(Steps):
@@ -158,6 +162,8 @@ class _Squeezes(Steps):
     Every squeeze starts from the shaped state, so the steps are independent: nothing is
     carried from one to the next.
     """
+
+    name = "springback"
 
     def __init__(self, model, x_shaped, strengths, return_tol, touch, contact, relax_options):
         self.model, self.lattice, self.x_shaped = model, model.lattice, x_shaped

@@ -27,6 +27,7 @@ import numpy as np
 
 from springfem import io
 from springfem.io.checkpoint import resume
+from springfem.progress import stage
 
 __all__ = ["Steps", "StepReport", "run_stepwise"]
 
@@ -69,9 +70,13 @@ class Steps:
     parameters : sequence
         The parameter of every step, in order (an imposed offset, a strength, a step
         number): step ``k`` gets ``parameters[k]``.
+    name : str
+        What the progress bar of the steps is called (the protocol's name).
     """
 
     parameters = ()
+    #: The progress stage's name (:mod:`springfem.progress`).
+    name = "steps"
 
     def restore(self, saved, parameter):
         """The values of a step read back from the checkpoint, or None to compute it again.
@@ -119,7 +124,8 @@ class Steps:
         raise NotImplementedError
 
 
-def run_stepwise(steps, model, start, *inputs, checkpoint=None, series=None, callback=None):
+def run_stepwise(steps, model, start, *inputs, checkpoint=None, series=None, callback=None,
+                 progress=None):
     """Run a stepwise protocol: resume, every step, the series, the summary.
 
     Parameters
@@ -140,13 +146,19 @@ def run_stepwise(steps, model, start, *inputs, checkpoint=None, series=None, cal
     callback : callable, optional
         Called after every step (resumed ones too) with :meth:`Steps.report`; returning True
         ends the run there. Protocols whose callback goes to their relaxations leave it out.
+    progress : None, bool or file-like
+        A bar named :attr:`Steps.name` over the ``len(steps.parameters)`` steps, with
+        ETA, each step's ``quantities`` beside it (:mod:`springfem.progress`; None: as the
+        code around it, off by default). The relaxations inside a step show below it.
 
     Returns
     -------
     The result of :meth:`Steps.summary`.
     """
     checkpoint, saved = resume(checkpoint, model, start, *inputs)
-    failed = _run_steps(steps, checkpoint, saved, callback)
+    with stage(steps.name, total=len(steps.parameters), progress=progress,
+               unit="step") as bar:
+        failed = _run_steps(steps, checkpoint, saved, callback, bar)
     written = None
     if series is not None:
         frames, options = steps.frames()
@@ -154,7 +166,7 @@ def run_stepwise(steps, model, start, *inputs, checkpoint=None, series=None, cal
     return steps.summary(written, failed)
 
 
-def _run_steps(steps, checkpoint, saved, callback):
+def _run_steps(steps, checkpoint, saved, callback, bar):
     """Every step in turn, restored or computed (and saved); True if one failed.
 
     A saved step that :meth:`Steps.restore` refuses is computed again, and so is every step
@@ -170,7 +182,9 @@ def _run_steps(steps, checkpoint, saved, callback):
             if checkpoint is not None:
                 checkpoint.save(k, **values)
         done = steps.record(k, values)
-        if callback is not None and callback(steps.report(k, values)) is True:
+        report = steps.report(k, values)
+        bar.update(1, **report.quantities)
+        if callback is not None and callback(report) is True:
             done = True
         if done:
             break
