@@ -48,7 +48,7 @@ import math
 import sys
 import time
 
-__all__ = ["stage", "showing", "Stage", "EVERY", "LINES"]
+__all__ = ["stage", "showing", "display", "Stage", "EVERY", "LINES"]
 
 #: Plain lines: one every this many iterations of a stage without a total.
 EVERY = 50
@@ -109,8 +109,9 @@ def _in_notebook(stream):
     return shell is not None and "IPKernelApp" in getattr(shell, "config", {})
 
 
-def _mode(stream, depth):
-    """How a stage at ``depth`` writes to ``stream``: None, "plain", "tty" or "notebook"."""
+def display(stream, depth=0):
+    """How a stage ``depth`` stages deep writes to ``stream``: None, "plain", "tty" or
+    "notebook" (see the module notes)."""
     if stream is None:
         return None
     if _in_notebook(stream):
@@ -148,7 +149,7 @@ def stage(name, total=None, *, progress=None, unit="it", limit=None):
     """
     stream = _stream(progress)
     depth = _DEPTH.get()
-    s = Stage(name, total, stream, _mode(stream, depth), depth, unit, limit)
+    s = Stage(name, total, stream, display(stream, depth), depth, unit, limit)
     setting, deeper = _SETTING.set(stream), _DEPTH.set(depth + 1)
     try:
         yield s
@@ -175,13 +176,15 @@ class Stage:
         How it is shown (None: not at all).
     lines : int
         Plain lines written.
+    every : int
+        Without a total: a plain line every this many steps (default :data:`EVERY`).
     """
 
     def __init__(self, name, total, stream, mode, depth, unit="it", limit=None):
         self.name, self.unit, self.limit = str(name), unit, limit
         self.total = None if total is None else int(total)
         self.stream, self.mode, self.n, self.values, self.lines = stream, mode, 0, {}, 0
-        self.note, self._phased = "", False
+        self.note, self._phased, self.every = "", False, EVERY
         self._t0, self._written, self._bar = time.perf_counter(), -1, None
         if mode in ("tty", "notebook"):
             desc = self.name if limit is None else f"{self.name} (max {limit} {unit})"
@@ -204,6 +207,13 @@ class Stage:
             self._bar.update(int(n))
         elif self.mode == "plain" and self._due():
             self._line()
+
+    def set_total(self, total):
+        """Give (or change) the number of steps, once it is known."""
+        self.total = None if total is None else int(total)
+        if self._bar is not None:
+            self._bar.total = self.total
+            self._bar.refresh()
 
     def status(self, nit, **values):
         """Set the count to ``nit`` (an iteration number) and show ``values`` beside it."""
@@ -247,7 +257,7 @@ class Stage:
         if self.total:
             every = max(1, math.ceil(self.total / LINES))
             return self.n // every > max(self._written, 0) // every or self.n == self.total
-        return self.n // EVERY > max(self._written, 0) // EVERY
+        return self.n // self.every > max(self._written, 0) // self.every
 
     def _postfix(self):
         names = {"E": "E", "g": "|g|max"}

@@ -36,6 +36,7 @@ import scipy.sparse as sp
 
 from springfem.analysis.eigenmodes import ModesResult, eigenmodes, node_masses
 from springfem.analysis.perimeter import NODE_CLASSES, node_classes
+from springfem.progress import stage
 from springfem.solvers.linalg import rigid_modes
 from springfem.solvers.spectrum import DENSE_MAX, largest_eigenvalue, lowest_modes
 
@@ -169,7 +170,8 @@ def _gap(w, zero, lam_max):
     return float(w[zero.stop] / last)
 
 
-def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, backend=None):
+def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, backend=None,
+                 progress=None):
     """Zero, rigid and floppy modes of the Hessian at x, and the floppiness of every coordinate.
 
     Parameters
@@ -188,6 +190,10 @@ def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, back
         (see :func:`lowest_modes`).
     backend : {"cholmod", "scipy"}, optional
         Factorisation of the sparse path.
+    progress : None, bool or file-like
+        Show the stage ``floppy modes`` with its two phases (largest eigenvalue, zero
+        modes) as each starts (:mod:`springfem.progress`). None (default): as the code
+        around it, off unless turned on; True: on ``sys.stderr``; a stream: there.
 
     Returns
     -------
@@ -214,12 +220,17 @@ def floppy_modes(model, x, *, rel_tol=1e-8, n_above=1, dense_max=DENSE_MAX, back
     if not (np.isfinite(rel_tol) and 0 < rel_tol < 1):
         raise ValueError(f"rel_tol must lie in (0, 1), got {rel_tol!r}")
     x = np.asarray(x, dtype=float).reshape(-1, 3)
-    H = model.hessian(x)
-    n = H.shape[0]
-    lam_max = largest_eigenvalue(H)
-    threshold = rel_tol * max(lam_max, 0.0)
-    w, V = lowest_modes(H, tol=threshold, n_above=max(int(n_above), 1), dense_max=dense_max,
-                        backend=backend)
+    with stage("floppy modes", total=2, progress=progress, unit="phase") as shown:
+        shown.phase("largest eigenvalue")
+        H = model.hessian(x)
+        n = H.shape[0]
+        lam_max = largest_eigenvalue(H)
+        threshold = rel_tol * max(lam_max, 0.0)
+        shown.update()
+        shown.phase(f"zero modes of {n} unknowns ({'dense' if n <= dense_max else 'sparse'})")
+        w, V = lowest_modes(H, tol=threshold, n_above=max(int(n_above), 1),
+                            dense_max=dense_max, backend=backend)
+        shown.update()
     zero = slice(int(np.searchsorted(w, -threshold, side="left")),
                  int(np.searchsorted(w, threshold, side="right")))
     n_zero = zero.stop - zero.start

@@ -467,8 +467,8 @@ def run(args):
     _warm_up()
     results, status = [], 0
 
-    def factory(label):
-        return Progress(quiet=args.quiet, label=label)
+    def factory(label):  # a live line on a terminal only: no lines in a benchmark's log
+        return Progress(quiet=args.quiet or not sys.stderr.isatty(), label=label)
 
     for name, scene in scenes.items():
         r = bench_scene(name, scene, args, out, factory)

@@ -1,12 +1,19 @@
-"""What the command line shares: the error and warning lines on stderr, and the exit status.
+"""What the command line shares: the error and warning lines on stderr, the exit status, and
+where the library's log records and progress go.
 
 The exit statuses and the exceptions they stand for are defined once, in
-:mod:`springfem.errors` (listed for users in ``docs/errors.md``).
+:mod:`springfem.errors` (listed for users in ``docs/errors.md``). The library speaks through
+the ``springfem`` logger (:mod:`logging`); :func:`messages` shows its records on stderr as
+``springfem: <message>`` (``springfem: warning: <message>`` from WARNING up).
 """
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import sys
+
+from tqdm.std import tqdm
 
 from springfem.errors import (
     EXIT_FAILED,
@@ -18,17 +25,55 @@ from springfem.errors import (
 )
 
 __all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED", "error", "warning",
-           "fail"]
+           "fail", "messages", "say"]
+
+
+def say(line):
+    """One line on stderr, above any progress bar there (which is drawn again below it)."""
+    tqdm.write(line, file=sys.stderr)
 
 
 def error(message):
     """Print ``springfem: error: <message>`` on stderr (no traceback)."""
-    print(f"springfem: error: {message}", file=sys.stderr)
+    say(f"springfem: error: {message}")
 
 
 def warning(message):
     """Print ``springfem: warning: <message>`` on stderr."""
-    print(f"springfem: warning: {message}", file=sys.stderr)
+    say(f"springfem: warning: {message}")
+
+
+class _Lines(logging.Handler):
+    """The ``springfem`` logger's records as the command's own lines on stderr."""
+
+    def emit(self, record):
+        try:
+            text = record.getMessage()
+            say(f"springfem: warning: {text}" if record.levelno >= logging.WARNING
+                 else f"springfem: {text}")
+        except Exception:  # a broken record must not end the run
+            self.handleError(record)
+
+
+@contextlib.contextmanager
+def messages(quiet=False):
+    """Show the library's log records on stderr while the command runs.
+
+    Parameters
+    ----------
+    quiet : bool
+        Warnings and errors only (``--quiet``); otherwise INFO too (e.g. "already done").
+    """
+    logger = logging.getLogger("springfem")
+    handler, before = _Lines(), (logger.level, logger.propagate)
+    logger.addHandler(handler)
+    logger.setLevel(logging.WARNING if quiet else logging.INFO)
+    logger.propagate = False  # the command's lines only, not those of a root handler too
+    try:
+        yield logger
+    finally:
+        logger.removeHandler(handler)
+        logger.level, logger.propagate = before
 
 
 def fail(err, what="run", interrupted="interrupted"):

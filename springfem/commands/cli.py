@@ -11,7 +11,9 @@
 - ``springfem --version``.
 
 Exit statuses: :mod:`springfem.errors`, listed in ``docs/errors.md``. A failure prints one
-line on stderr, no traceback. Warnings and the progress line go to stderr.
+line on stderr, no traceback. Warnings, the library's messages (:func:`messages`) and the
+progress (:mod:`springfem.progress`: bars on a terminal, plain lines elsewhere) go to stderr;
+``--quiet`` keeps only warnings and errors there.
 """
 
 from __future__ import annotations
@@ -25,11 +27,19 @@ import os
 import sys
 import warnings
 
-from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail, warning
+from springfem.commands._common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_USAGE,
+    error,
+    fail,
+    messages,
+    warning,
+)
 from springfem.errors import InputError
 from springfem.io.atomic import writable_dir
+from springfem.progress import showing
 from springfem.runs.memory import check_scene
-from springfem.runs.progress import Progress
 from springfem.runs.sweep import stored_run
 from springfem.scene import dumps_scene, load_scene, protocol, run_scene
 from springfem.version import __version__
@@ -44,6 +54,10 @@ COMMANDS = {
     "sweep": "springfem.commands.sweep",
     "results": "springfem.commands.results",
 }
+
+
+#: The commands that show their progress on stderr (unless ``--quiet``).
+PROGRESS = ("run", "demo", "reproduce", "sweep")
 
 
 def _command_modules():
@@ -76,7 +90,8 @@ def _parser():
                      help="folder for the files of [output] (default: the current directory)")
     run.add_argument("--json", action="store_true",
                      help="print one JSON object with the result on stdout, nothing else")
-    run.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    run.add_argument("--quiet", "-q", action="store_true",
+                     help="no progress and no messages on stderr, only warnings and errors")
     run.add_argument("--print-scene", action="store_true",
                      help="print the fully resolved scene as TOML (JSON with --json) and exit")
     run.add_argument("--max-memory", metavar="GB", type=float, default=None,
@@ -93,7 +108,8 @@ def _parser():
                                       "flow), print eta, write demo.vtu and demo.png.")
     demo.add_argument("--out", metavar="DIR", default="demo-output",
                       help="output folder (default: demo-output)")
-    demo.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    demo.add_argument("--quiet", "-q", action="store_true",
+                      help="no progress and no messages on stderr, only warnings and errors")
     for module in _command_modules().values():
         module.add_parser(sub).set_defaults(_main=module.main)
     return parser
@@ -104,14 +120,14 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
     warning(f"{message} ({category.__name__})")
 
 
-def _run(scene, out_dir, quiet, to_stderr, runner=run_scene):
-    """Run a scene with a progress line; return (result, None) or (None, exit status)."""
+def _run(scene, out_dir, to_stderr, runner=run_scene):
+    """Run a scene with its progress on stderr; return (result, None) or (None, exit status)."""
     redirect = contextlib.redirect_stdout(sys.stderr) if to_stderr else contextlib.nullcontext()
     try:
-        with redirect, Progress(quiet=quiet) as progress:
+        with redirect:
             if out_dir is not None and any(scene["output"].values()):
                 writable_dir(out_dir)  # fail before the run, not after it
-            return runner(scene, out_dir=out_dir, callback=progress), None
+            return runner(scene, out_dir=out_dir), None
     except (Exception, KeyboardInterrupt) as err:  # bad input or a failed run: no traceback
         return None, fail(err)
 
@@ -161,7 +177,7 @@ def _cmd_run(args):
         warning("--fresh applies to --results DIR only (ignored)")
     runner = (run_scene if args.results is None
               else stored_run(args.results, args.scene, fresh=args.fresh))
-    result, status = _run(scene, args.out, args.quiet, args.json, runner)
+    result, status = _run(scene, args.out, args.json, runner)
     if result is None:
         return status
     result = {"scene": str(args.scene), **result}
@@ -182,7 +198,7 @@ def _cmd_demo(args):
     scene = load_scene(DEMO_SCENE)
     print("springfem demo: a 7 x 7 puckered sheet (edge springs 0.1, paper bending) shaped onto "
           "a cylinder of angle 3 pi / 2 by the gradient flow", flush=True)
-    result, status = _run(scene, args.out, args.quiet, False)
+    result, status = _run(scene, args.out, False)
     if result is None:
         return status
     state = "converged" if result["converged"] else f"not converged: {result['message']}"
@@ -219,7 +235,10 @@ def main(argv=None):
     if args.command is None:
         parser.print_help(sys.stderr)
         return EXIT_USAGE
-    with warnings.catch_warnings():
+    quiet = getattr(args, "quiet", False)
+    # the benchmarks time their runs: no progress there
+    shown = not quiet and args.command in PROGRESS
+    with warnings.catch_warnings(), messages(quiet=quiet), showing(shown):
         warnings.showwarning = _show_warning
         try:
             if args.command == "run":

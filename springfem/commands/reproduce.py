@@ -25,26 +25,22 @@ from pathlib import Path
 from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
 from springfem.errors import SchedulerError
 from springfem.io.atomic import write_atomic
+from springfem.progress import stage
 from springfem.reproduce import EXPERIMENTS, OPTIONS, STUDY, run_experiment
 from springfem.reproduce._report import markdown_table, write_csv
 from springfem.runs import host
 from springfem.runs.executor import DaskExecutor
-from springfem.runs.progress import Progress
 
 __all__ = ["add_parser", "main"]
 
 
-class _TaskProgress(Progress):
-    """Progress line counting finished realisations of an ensemble."""
-
-    done = total = 0
-
-    def update(self, done, total):
-        self.done, self.total = done, total
-        self(None)
-
-    def format(self, result, elapsed):
-        return f"{self.label}: {self.done}/{self.total} runs  {elapsed:7.1f} s"
+def _counted(bar):
+    """The ``callback(done, total)`` of an experiment: the realisations done, on ``bar``."""
+    def update(done, total):
+        if total != bar.total:
+            bar.set_total(total)
+        bar.status(done)
+    return update
 
 
 def add_parser(subparsers):
@@ -81,7 +77,8 @@ def add_parser(subparsers):
                    help="scalability only: the sheet sides n (default 8 16 32 64)")
     p.add_argument("--realisations", metavar="K", type=int, default=None,
                    help="scalability only: realisations per sheet and size (default 8)")
-    p.add_argument("--quiet", "-q", action="store_true", help="no progress line")
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no progress and no messages on stderr, only warnings and errors")
     return p
 
 
@@ -111,10 +108,12 @@ def _document(path, reports, args, started):
 
 
 def _run_one(name, args, executor):
-    with _TaskProgress(quiet=args.quiet, label=name) as progress:
+    # a bar over the realisations, once the experiment says how many; the runs inside it
+    # show below it on a terminal
+    with stage(name, unit="run") as bar:
         options = {k: getattr(args, k) for k in OPTIONS.get(name, ())}
         report = run_experiment(name, args.out, quick=args.quick, executor=executor,
-                                callback=progress.update, **options)
+                                callback=_counted(bar), **options)
     text = report.text()
     md = Path(args.out) / name / f"{name}.md"
     write_atomic(md, (text + "\n").encode())

@@ -17,7 +17,15 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
-from springfem.commands._common import EXIT_FAILED, EXIT_OK, EXIT_USAGE, error, fail, warning
+from springfem.commands._common import (
+    EXIT_FAILED,
+    EXIT_OK,
+    EXIT_USAGE,
+    error,
+    fail,
+    say,
+    warning,
+)
 from springfem.errors import InputError, SceneError
 from springfem.runs import sweep as sw
 
@@ -82,7 +90,7 @@ def main(args):
     if args.workers is not None and args.scheduler != "local":
         warning(f"--workers applies to --scheduler local only (ignored for "
                 f"{args.scheduler!r})")
-    log = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
+    log = None if args.quiet else say
     executor = None
     try:
         limit = None if args.max_memory is None else args.max_memory * 1e9
@@ -98,7 +106,9 @@ def main(args):
             if executor.dashboard_link:
                 print(f"springfem: Dask dashboard at {executor.dashboard_link}",
                       file=sys.stderr, flush=True)
-        summary = sw.execute(prepared, executor=executor, log=log)
+        # a bar with ETA on a terminal; elsewhere the line per task is the progress
+        bar = not args.quiet and sys.stderr.isatty()
+        summary = sw.execute(prepared, executor=executor, log=log, progress=bar)
     except InputError as err:  # scene, --param, results directory, scheduler
         return fail(err)
     except OSError as err:

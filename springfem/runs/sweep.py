@@ -24,6 +24,7 @@ from __future__ import annotations
 import copy
 import itertools
 import json
+import logging
 import math
 import os
 import socket
@@ -36,6 +37,7 @@ from pathlib import Path
 
 from springfem.errors import SceneError, SchedulerError
 from springfem.io.atomic import write_atomic
+from springfem.progress import showing, stage
 from springfem.runs.ensemble import grid
 from springfem.runs.executor import CONNECT_TIMEOUT, DaskExecutor
 from springfem.runs.fingerprint import Fingerprint
@@ -43,6 +45,9 @@ from springfem.runs.memory import check_scene
 from springfem.runs.store import Store, task_id, timestamp
 from springfem.scene import TABLES, load_scene, read_toml, run_scene
 from springfem.scene.run import check_output_names
+
+#: The library's messages (a re-run that finds its record, a damaged record moved aside).
+_log = logging.getLogger(__name__)
 
 __all__ = ["parse_param", "count_tasks", "expand", "apply_params", "plan", "run_task",
            "prepare", "execute", "sweep", "DaskExecutor", "SchedulerError", "CONNECT_TIMEOUT",
@@ -388,7 +393,7 @@ def prepare(scene, params, out, *, max_memory=None, max_tasks=MAX_TASKS, fresh=F
             "quarantined": quarantined, "t0": t0, "started": started}
 
 
-def sweep(scene, params, out, *, executor=None, log=None):
+def sweep(scene, params, out, *, executor=None, log=None, progress=None):
     """Run a sweep into a results directory, skipping the tasks it already holds.
 
     ``sweep(scene, params, out)`` is ``execute(prepare(scene, params, out))``.
@@ -397,7 +402,7 @@ def sweep(scene, params, out, *, executor=None, log=None):
     ----------
     scene, params, out
         As :func:`prepare` takes them.
-    executor, log
+    executor, log, progress
         As :func:`execute` takes them.
 
     Returns
@@ -405,10 +410,10 @@ def sweep(scene, params, out, *, executor=None, log=None):
     dict
         As :func:`execute` returns it.
     """
-    return execute(prepare(scene, params, out), executor=executor, log=log)
+    return execute(prepare(scene, params, out), executor=executor, log=log, progress=progress)
 
 
-def execute(prepared, *, executor=None, log=None):
+def execute(prepared, *, executor=None, log=None, progress=None):
     """Run the tasks of a prepared sweep that have no record; write each record.
 
     Parameters
@@ -419,6 +424,10 @@ def execute(prepared, *, executor=None, log=None):
         Where the tasks run; default serially in this process.
     log : callable, optional
         Called with one line of text per finished task.
+    progress : None, bool or file-like
+        A bar named ``sweep`` over the tasks to run, with ETA (:mod:`springfem.progress`).
+        None (default): as the code around it, off unless turned on; True: on
+        ``sys.stderr``; a stream: there. The tasks' own relaxations are not shown.
 
     Returns
     -------
@@ -445,40 +454,23 @@ def execute(prepared, *, executor=None, log=None):
             failed({"params": out["params"]}, OSError(f"files not written: {errors}"))
             return
         _commit(store, out)
+        bar.update()
         summary["n_done"] += 1
         summary["not_converged"] += not out["result"].get("converged", True)
         _log_task(log, summary["n_done"] + summary["n_failed"], len(todo), out)
 
     def failed(task, err):
         summary["n_failed"] += 1
+        bar.update()
         message = f"{type(err).__name__}: {err}"
         summary["failures"].append((task["params"], message))
         log(f"[{summary['n_done'] + summary['n_failed']}/{len(todo)}] "
             f"{_describe(task['params'])}: FAILED ({message})")
 
     try:
-        if executor is None:
-            for task in todo:
-                try:
-                    out_ = run_task(task, ckpt[task["task"]])
-                except OSError:
-                    raise  # a full disk or an unwritable folder: stop, keep what is done
-                except Exception as err:  # a failed run: report it, go on with the others
-                    failed(task, err)
-                    continue
-                finished(out_)
-        else:
-            futures = {executor.submit(run_task, t, ckpt[t["task"]]): t for t in todo}
-            for future in executor.as_completed(list(futures)):
-                task = futures[future]
-                try:
-                    out_ = future.result()
-                except Exception as err:
-                    failed(task, err)
-                    continue
-                finally:
-                    future.release()
-                finished(out_)
+        with stage("sweep", total=len(todo), progress=progress, unit="task") as bar, \
+                showing(False):
+            _run_tasks(todo, ckpt, executor, finished, failed)
     finally:
         summary["wall_s"] = time.perf_counter() - t0
         try:
@@ -491,6 +483,33 @@ def execute(prepared, *, executor=None, log=None):
         except (OSError, AttributeError):
             pass  # the manifest is a log here: a failed update must not hide the real error
     return summary
+
+
+def _run_tasks(todo, ckpt, executor, finished, failed):
+    """Run every task of ``todo``, serially or on ``executor``; report each to ``finished``
+    (its output) or ``failed`` (the task and the exception)."""
+    if executor is None:
+        for task in todo:
+            try:
+                out = run_task(task, ckpt[task["task"]])
+            except OSError:
+                raise  # a full disk or an unwritable folder: stop, keep what is done
+            except Exception as err:  # a failed run: report it, go on with the others
+                failed(task, err)
+                continue
+            finished(out)
+        return
+    futures = {executor.submit(run_task, t, ckpt[t["task"]]): t for t in todo}
+    for future in executor.as_completed(list(futures)):
+        task = futures[future]
+        try:
+            out = future.result()
+        except Exception as err:
+            failed(task, err)
+            continue
+        finally:
+            future.release()
+        finished(out)
 
 
 def _scheduler_name(executor):
@@ -530,13 +549,12 @@ def stored_run(results, scene_file, fresh=False):
         store = Store.open(results, raw, scene_file=name, params={}, tasks=[{}],
                            fingerprint=Fingerprint([task]), fresh=fresh)
         for where, why in store.verify():
-            print(f"springfem: warning: damaged record ({why}) moved to {where}; running the "
-                  "scene again", file=sys.stderr)
+            _log.warning("damaged record (%s) moved to %s; running the scene again", why, where)
         tid = task_id({})
         done = store.record(tid)
         if done is not None:
-            print(f"springfem: {results}: already done (finished {done['finished']}); "
-                  "showing the stored result", file=sys.stderr)
+            _log.info("%s: already done (finished %s); showing the stored result", results,
+                     done["finished"])
             return {**json.loads(done["result_json"]), "time_s": done["time_s"]}
         t0, started = time.perf_counter(), timestamp()
         folder = store.task_dir(tid) if out_dir is None else Path(out_dir)

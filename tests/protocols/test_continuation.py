@@ -61,11 +61,6 @@ def test_rejects_a_start_that_is_not_an_equilibrium():
         continuation(springfem.Model(lat), x, [2], [0, 0, -1], constraints=c)
 
 
-class _TTY(io.StringIO):
-    def isatty(self):
-        return True
-
-
 def _read_series(path):
     """(points, displacement, applied_force) of every frame of a PVD series, read by VTK."""
     reader = pv.get_reader(path)
@@ -105,11 +100,11 @@ def test_series_has_every_path_point_and_a_resumed_run_writes_it_whole(tmp_path)
 def test_progress_shows_step_and_load_and_a_callback_can_stop_the_path():
     lat, c, _ = _truss()
     args = (springfem.Model(lat), lat.points, [2], [0.0, 0.0, -1.0])
-    tty = _TTY()
-    with Progress(stream=tty, delay=0, interval=0) as progress:
+    log = io.StringIO()
+    with Progress(stream=log, every=4) as progress:
         out = continuation(*args, constraints=c, ds=0.05, steps=12, callback=progress)
     assert progress.calls == 12
-    assert f"step    12  load = {out['load'][-1]: .6e}" in tty.getvalue()
+    assert f"step: step 12  load = {out['load'][-1]:.6g}" in log.getvalue()
     stopped = continuation(*args, constraints=c, ds=0.05, steps=12,
                            callback=lambda step: step.nit == 5)
     np.testing.assert_array_equal(stopped["load"], out["load"][:6])

@@ -398,28 +398,37 @@ class FakeTTY(_io.StringIO):
         return True
 
 
-def test_progress_only_on_a_tty_and_not_quiet():
+def test_progress_is_a_live_line_on_a_tty_plain_lines_elsewhere_and_nothing_quiet():
     res = springfem.solvers.result.RelaxResult(nit=7, energy=1.5, grad_norm=2e-3)
     tty = FakeTTY()
-    with Progress(stream=tty, delay=0, interval=0) as progress:
+    with Progress(stream=tty) as progress:
         progress(res)
         progress(res)
-    text = tty.getvalue()
-    assert text.count("\r") >= 3 and "\n" not in text
-    assert "it      7" in text and "1.5000000000e+00" in text and "2.000e-03" in text
-    assert text.endswith("\r")
-    for stream, quiet in ((FakeTTY(), True), (_io.StringIO(), False)):
-        with Progress(stream=stream, quiet=quiet, delay=0, interval=0) as progress:
+    text = tty.getvalue()  # tqdm rewrites one line in place, then ends it
+    assert text.startswith("\rrelax: ") and text.count("\n") == 1
+    assert "7it" in text and "E = 1.5000000000e+00" in text and "|g|max = 2.000e-03" in text
+    log = _io.StringIO()
+    with Progress(stream=log, every=5) as progress:
+        for nit in range(1, 13):
+            progress(springfem.solvers.result.RelaxResult(nit=nit, energy=1.0, grad_norm=1.0))
+    lines = log.getvalue().splitlines()  # at 5 and 10, then the end at 12
+    assert [line.split("  ")[0] for line in lines] == ["relax: it 5", "relax: it 10",
+                                                        "relax: it 12, done"]
+    for stream in (FakeTTY(), _io.StringIO()):
+        with Progress(stream=stream, quiet=True) as progress:
             assert progress(res) is None
         assert stream.getvalue() == "" and progress.calls == 1
 
 
 def test_progress_counts_the_relaxations_of_a_protocol():
-    tty = FakeTTY()
-    progress = Progress(stream=tty, delay=0, interval=0)
+    log = _io.StringIO()
+    progress = Progress(stream=log, every=2)
     for nit in (1, 2, 3, 1, 2):
         progress(springfem.solvers.result.RelaxResult(nit=nit, energy=1.0, grad_norm=1.0))
-    assert progress.stage == 2 and "run 2, it      2" in tty.getvalue()
+    progress.close()
+    assert progress.stage == 2
+    assert [line.split("  ")[0] for line in log.getvalue().splitlines()] == [
+        "relax: it 2", "relax: it 3, done", "relax 2: it 2"]
 
 
 @pytest.mark.slow
