@@ -56,8 +56,8 @@ def test_nan_parameter_names_its_key_once(tmp_path, capsys):
 def test_json_into_a_closed_pipe_exits_quietly(tmp_path):
     path = _scene(tmp_path, SMALL)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen([sys.executable, "-m", "springfem", "run", path, "--json"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+    proc = subprocess.Popen([sys.executable, "-m", "springfem", "run", path, "--json",
+                             "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
     proc.stdout.close()  # the reader is gone before anything is written
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 0
