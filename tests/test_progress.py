@@ -23,6 +23,7 @@ from springfem.commands._common import messages
 from springfem.commands.cli import main
 from springfem.protocols.bistability import survey
 from springfem.protocols.hysteresis import hysteresis
+from springfem.protocols.springback import springback
 from springfem.runs.sweep import stored_run
 from springfem.scene import dumps_toml
 from springfem.solvers.starts import relaxed_flat
@@ -161,6 +162,20 @@ def test_the_hysteresis_bar_counts_the_protocols_steps(bars):
     # docs: M = 4 n cycles + 1 records, n = amplitude / step; one step each
     (name, total, done), = [b for b in bars if b[0] == "hysteresis"]
     assert total == done == 4 * 2 * 1 + 1 == len(r["z_mid"])
+
+
+def test_the_springback_bar_counts_its_strengths_and_shows_each(bars):
+    lat = springfem.lattices.equilateral(5, 5)
+    p, R = lat.points, 2.0  # the sheet rolled onto a cylinder about x
+    x = np.column_stack([p[:, 0], R * np.sin(p[:, 1] / R), R * np.cos(p[:, 1] / R)])
+    log = io.StringIO()
+    out = springback(springfem.Model(lat, bending="paper"), x, strengths=[1e-4, 1e-3, 1e-2],
+                     method="newton", progress=log)
+    (name, total, done), = [b for b in bars if b[0] == "springback"]
+    assert total == done == 3 == len(out["steps"])
+    assert _heads(log.getvalue()) == ["springback: 1/3 (33%)", "springback: 2/3 (67%)",
+                                      "springback: 3/3 (100%)"]
+    assert "strength = 0.001  residual = " in log.getvalue()
 
 
 def test_the_survey_bar_counts_its_whole_sheet_relaxations(bars):

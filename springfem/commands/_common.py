@@ -30,7 +30,10 @@ __all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED", "error", 
 
 def say(line):
     """One line on stderr, above any progress bar there (which is drawn again below it)."""
-    tqdm.write(line, file=sys.stderr)
+    if getattr(tqdm, "_instances", None):  # a bar is drawn: tqdm clears and redraws it
+        tqdm.write(line, file=sys.stderr)
+    else:
+        print(line, file=sys.stderr, flush=True)
 
 
 def error(message):

@@ -33,7 +33,7 @@ from springfem.protocols.base import (
     summary_head,
 )
 from springfem.protocols.checks import SceneError, integer, positive
-from springfem.protocols.stepwise import Steps, run_stepwise
+from springfem.protocols.stepwise import StepReport, Steps, run_stepwise
 from springfem.protocols.work import Work, count
 from springfem.solvers.relaxation import relax
 
@@ -380,6 +380,11 @@ class _Cycles(Steps):
         rec["energy"].append(released.energy)
         self.current = held.x if self.carry == "held" else released.x
         return False
+
+    def report(self, k, values):
+        """The step number, the imposed Z_mid and the released Z_avg (units of length)."""
+        return StepReport(k + 1, {"Z_mid": self.z_mid0 + float(self.parameters[k]),
+                                  "Z_avg": float(self.records["z_avg"][-1])})
 
     def frames(self):
         """The released states, one frame per record."""

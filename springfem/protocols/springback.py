@@ -40,7 +40,7 @@ from springfem.protocols.base import (
     summary_head,
 )
 from springfem.protocols.checks import SceneError, boolean, is_real, number, positive, show
-from springfem.protocols.stepwise import Steps, run_stepwise
+from springfem.protocols.stepwise import StepReport, Steps, run_stepwise
 from springfem.protocols.work import Work
 from springfem.solvers.relaxation import relax
 
@@ -223,6 +223,12 @@ class _Squeezes(Steps):
         elif self.first is None:
             self.first = values["x_released"]
         return False
+
+    def report(self, k, values):
+        """The step number, its strength and the residual strain after release."""
+        step = self.steps[-1]
+        return StepReport(k + 1, {"strength": float(step["strength"]),
+                                  "residual": float(step["residual_strain"])})
 
     def frames(self):
         """The squeezed and the released state of every step, in turn."""
