@@ -236,3 +236,16 @@ def test_the_cli_shows_the_loggers_records_as_its_own_lines(capsys):
         "springfem: a note", "springfem: warning: a doubt", "springfem: warning: still said"]
     assert not any(isinstance(h, logging.Handler) and type(h).__name__ == "_Lines"
                    for h in logging.getLogger("springfem").handlers)  # removed after
+
+
+def test_in_a_jupyter_kernel_its_own_streams_get_the_notebook_widget(monkeypatch):
+    import types
+
+    shell = types.SimpleNamespace(config={"IPKernelApp": {}})
+    monkeypatch.setitem(sys.modules, "ipykernel", types.ModuleType("ipykernel"))
+    monkeypatch.setitem(sys.modules, "IPython",
+                        types.SimpleNamespace(get_ipython=lambda: shell))
+    assert progress.display(sys.stderr) == "notebook"
+    assert progress.display(io.StringIO()) == "plain"  # a stream of the caller's: lines
+    shell.config = {}  # IPython in a terminal: no kernel
+    assert progress.display(sys.stderr) != "notebook"
