@@ -310,7 +310,11 @@ def test_failure_message_and_exit_status(tmp_path, capsys, case):
             holder.stdout.close()
     out, err = capsys.readouterr()
     assert message in err
-    assert err.startswith("springfem: error: ") and "Traceback" not in err
+    # the error is the first thing said; only the run's progress lines may come before it
+    progress, _, said = err.partition("springfem: error: ")
+    assert said and "Traceback" not in err
+    assert all(re.match(r"[a-z][a-z ]*( \d+)?: (it \d+|\d+/\d+)", line)
+               for line in progress.splitlines()), progress
     if argv[0] == "run":
         assert out == "" or status == 1
 
