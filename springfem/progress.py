@@ -57,7 +57,7 @@ LINES = 10
 
 # None (off), or the stream that stages opened without progress= write to
 _SETTING = contextvars.ContextVar("springfem_progress", default=None)
-# how many stages are open around the current code (their depth)
+# how many shown stages are open around the current code (their depth)
 _DEPTH = contextvars.ContextVar("springfem_progress_depth", default=0)
 
 
@@ -150,7 +150,8 @@ def stage(name, total=None, *, progress=None, unit="it", limit=None):
     stream = _stream(progress)
     depth = _DEPTH.get()
     s = Stage(name, total, stream, display(stream, depth), depth, unit, limit)
-    setting, deeper = _SETTING.set(stream), _DEPTH.set(depth + 1)
+    # only a shown stage makes those inside it nested: a silent one leaves them outermost
+    setting, deeper = _SETTING.set(stream), _DEPTH.set(depth + s.shown)
     try:
         yield s
     finally:

@@ -107,6 +107,10 @@ def test_off_a_terminal_only_the_outermost_stage_writes():
             springfem.relax(springfem.Model(lat), lat.points * 1.02)  # inherits: at depth 1
             bar.update()
     assert _heads(log.getvalue()) == ["outer: 1/2 (50%)", "outer: 2/2 (100%)"]
+    log = io.StringIO()
+    with progress.stage("silent", total=1):  # not shown: what is inside is outermost
+        springfem.relax(springfem.Model(lat), lat.points * 1.02, progress=log)
+    assert _heads(log.getvalue())[-1].startswith("relax: it ")
 
 
 def test_on_a_terminal_a_tqdm_bar_shows_the_name_the_total_and_the_eta():

@@ -66,7 +66,9 @@ def add_parser(subparsers):
     p.add_argument("--fresh", action="store_true",
                    help="discard what the results directory holds (records, task files, "
                         "checkpoints) and start it again, e.g. after its inputs changed")
-    p.add_argument("--quiet", "-q", action="store_true", help="no line per finished task")
+    p.add_argument("--quiet", "-q", action="store_true",
+                   help="no line per finished task, no progress bar, no notes: only warnings "
+                        "and errors on stderr")
     return p
 
 
