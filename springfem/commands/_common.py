@@ -24,8 +24,8 @@ from springfem.errors import (
     exit_status,
 )
 
-__all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED", "error", "warning",
-           "fail", "messages", "say"]
+__all__ = ["EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED", "counted", "error",
+           "warning", "fail", "messages", "say"]
 
 
 def say(line):
@@ -105,3 +105,13 @@ def fail(err, what="run", interrupted="interrupted"):
     else:
         error(f"{what} failed: {type(err).__name__}: {err}")
     return exit_status(err)
+
+
+def counted(bar):
+    """A ``callback(done, total)`` (an experiment's, a design search's) shown on ``bar``, a
+    :func:`springfem.progress.stage`: its total set on the first call, then the count done."""
+    def update(done, total):
+        if total != bar.total:
+            bar.set_total(total)
+        bar.status(done)
+    return update

@@ -58,7 +58,7 @@ COMMANDS = {
 
 
 #: The commands that show their progress on stderr (unless ``--quiet``).
-PROGRESS = ("run", "demo", "reproduce", "sweep")
+PROGRESS = ("run", "demo", "reproduce", "sweep", "design")
 
 
 def _command_modules():

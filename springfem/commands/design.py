@@ -14,26 +14,15 @@ import json
 import math
 from pathlib import Path
 
-from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
+from springfem.commands._common import EXIT_OK, EXIT_USAGE, counted, error, fail
 from springfem.errors import SchedulerError
 from springfem.io.atomic import write_atomic
+from springfem.progress import stage
 from springfem.reproduce._report import markdown_table
 from springfem.reproduce.design import FAMILIES, design
 from springfem.runs.executor import DaskExecutor
-from springfem.runs.progress import Progress
 
 __all__ = ["add_parser", "main"]
-
-
-class _Candidates(Progress):
-    done = total = 0
-
-    def update(self, done, total):
-        self.done, self.total = done, total
-        self(None)
-
-    def format(self, result, elapsed):
-        return f"{self.label}: {self.done}/{self.total} candidates  {elapsed:7.1f} s"
 
 
 def add_parser(subparsers):
@@ -88,11 +77,11 @@ def main(args):
     try:
         if args.workers > 1:
             executor = DaskExecutor("local", workers=args.workers)
-        with _Candidates(quiet=args.quiet, label=f"design {args.family}") as progress:
+        with stage(f"design {args.family}", unit="candidate") as bar:
             result = design(args.family, args.n, surface=args.surface, angle=args.angle,
                             curvature=args.curvature, realisations=args.realisations,
                             budget=args.budget, seed=args.seed, executor=executor,
-                            out=args.out, fresh=args.fresh, callback=progress.update)
+                            out=args.out, fresh=args.fresh, callback=counted(bar))
     except SchedulerError as err:
         return fail(err)
     except (Exception, KeyboardInterrupt) as err:
@@ -108,8 +97,9 @@ def main(args):
           f" on {args.realisations} new seeds")
     print(f"best plain {_name(plain)}: eta "
           f"{_mean_se(plain['validated_mean'], plain['validated_se'])} on the same seeds")
-    print(f"difference: {result['difference_se']:.2f} combined SE "
-          f"({'the design is better' if result['difference_se'] > 0 else 'no gain'})")
+    gain = plain["validated_mean"] - best["validated_mean"]
+    print(f"difference (plain - best): {gain:.4g}, {result['difference_se']:.3g} combined SE "
+          f"({'the design is better' if gain > 0 else 'no gain'})")
     if args.out is not None:
         write_atomic(Path(args.out) / "design.json",
                      (json.dumps(result, indent=1, default=float) + "\n").encode())

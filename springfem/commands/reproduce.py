@@ -22,7 +22,7 @@ import shutil
 import sys
 from pathlib import Path
 
-from springfem.commands._common import EXIT_OK, EXIT_USAGE, error, fail
+from springfem.commands._common import EXIT_OK, EXIT_USAGE, counted, error, fail
 from springfem.errors import SchedulerError
 from springfem.io.atomic import write_atomic
 from springfem.progress import stage
@@ -32,15 +32,6 @@ from springfem.runs import host
 from springfem.runs.executor import DaskExecutor
 
 __all__ = ["add_parser", "main"]
-
-
-def _counted(bar):
-    """The ``callback(done, total)`` of an experiment: the realisations done, on ``bar``."""
-    def update(done, total):
-        if total != bar.total:
-            bar.set_total(total)
-        bar.status(done)
-    return update
 
 
 def add_parser(subparsers):
@@ -113,7 +104,7 @@ def _run_one(name, args, executor):
     with stage(name, unit="run") as bar:
         options = {k: getattr(args, k) for k in OPTIONS.get(name, ())}
         report = run_experiment(name, args.out, quick=args.quick, executor=executor,
-                                callback=_counted(bar), **options)
+                                callback=counted(bar), **options)
     text = report.text()
     md = Path(args.out) / name / f"{name}.md"
     write_atomic(md, (text + "\n").encode())
