@@ -236,3 +236,10 @@ def test_the_readme_layout_lists_every_package_in_layer_order():
     assert set(listed) == top
     order = [layer_of(name)[0] for name in listed]
     assert order == sorted(order), list(zip(listed, order))
+
+
+def test_test_files_have_distinct_basenames():
+    # tests/ has no packages: pytest imports each test file by its basename, so two files of
+    # the same name in different folders stop the collection of the whole suite
+    names = [p.name for p in (ROOT / "tests").rglob("test_*.py")]
+    assert sorted({n for n in names if names.count(n) > 1}) == []
