@@ -9,8 +9,8 @@ reduced version (smaller sheets, fewer seeds) for tests.
 
 Examples
 --------
->>> sorted(EXPERIMENTS)[:3]
-['bistability', 'bulk-modulus', 'eta-size']
+>>> STUDY[:3], len(EXPERIMENTS) - len(STUDY)   # what ``all`` runs first; the proposals' three
+(('eta-size', 'puckered-variants', 'random-ensemble'), 3)
 """
 
 from __future__ import annotations
