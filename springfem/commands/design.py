@@ -98,8 +98,10 @@ def main(args):
     print(f"best plain {_name(plain)}: eta "
           f"{_mean_se(plain['validated_mean'], plain['validated_se'])} on the same seeds")
     gain = plain["validated_mean"] - best["validated_mean"]
-    print(f"difference (plain - best): {gain:.4g}, {result['difference_se']:.3g} combined SE "
-          f"({'the design is better' if gain > 0 else 'no gain'})")
+    z = result["difference_se"]
+    verdict = ("the design is better" if z > 2 else "the plain sheet is better" if z < -2
+               else "undecided at this ensemble size")
+    print(f"difference (plain - best): {gain:.4g}, {z:.3g} combined SE ({verdict})")
     if args.out is not None:
         write_atomic(Path(args.out) / "design.json",
                      (json.dumps(result, indent=1, default=float) + "\n").encode())
