@@ -41,6 +41,7 @@ import numpy as np
 
 import springfem
 from springfem.analysis.eigenmodes import eigenmodes
+from springfem.bench.scaling import _limit
 from springfem.solvers.starts import flat_start
 
 __all__ = ["add_arguments", "run", "sheet", "prepare", "measure", "COLUMNS"]
@@ -106,14 +107,6 @@ def measure(nodes, method, k, cache):
             "max_residual": float(np.max(r.residuals)),
             "iterations": r.iterations if r.method == "lobpcg" else None,
             "eigenvalues": r.eigenvalues.tolist()}
-
-
-def _limit(mem_gb):
-    def set_limit():
-        lim = int(mem_gb * 1e9)
-        resource.setrlimit(resource.RLIMIT_AS, (lim, lim))
-        os.nice(5)
-    return set_limit
 
 
 def _spawn(spec, timeout, mem_gb):

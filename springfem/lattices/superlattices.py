@@ -25,7 +25,7 @@ from numbers import Integral, Real
 
 import numpy as np
 
-from .grids import _grid, colour, puckered, random
+from .grids import PUCKERED_EXCESS, _grid, colour, puckered, random
 from .lattice import Lattice
 from .validation import _positive
 
@@ -37,9 +37,6 @@ PATTERNS = ("puckered", "random")
 #: Lattice-scale patterns a hierarchical sheet starts from (option ``base``).
 BASES = ("puckered", "random", "equilateral")
 
-#: Relative excesses of the puckered rule at amplitude 1: the centre-to-colour-1 and
-#: centre-to-colour-2 springs of :func:`springfem.lattices.puckered` (a_m = 1.05, a_l = 1.15).
-PUCKERED_EXCESS = (0.05, 0.15)
 
 #: Spread of the random excess per coarse cell at amplitude 1 (that of
 #: :func:`springfem.lattices.random`: uniform on [-0.05, 0.05]).
@@ -145,8 +142,10 @@ def superlattice_factor(points, springs, spacing, pattern="puckered", amplitude=
         Coarse lattice spacing (units of length).
     pattern : {"puckered", "random"}
         ``puckered``: the puckered rule at the coarse scale (unrotated), relative excesses
-        :data:`PUCKERED_EXCESS` times ``amplitude``; ``random``: an isotropic excess per
-        coarse cell, uniform of spread :data:`RANDOM_SPREAD` times ``amplitude``.
+        those of the default puckered sheet
+        (:data:`~springfem.lattices.grids.PUCKERED_EXCESS`) times ``amplitude``; ``random``:
+        an isotropic excess per coarse cell, uniform of spread :data:`RANDOM_SPREAD` times
+        ``amplitude``.
     amplitude : float
         Scale of the excess (0: none).
     seed : int

@@ -65,10 +65,6 @@ def _lattice(family, params, n, lattice_seed):
     raise ValueError(f"family must be one of {(*FAMILIES, *PLAIN)}, got {family!r}")
 
 
-def _random_family(family):
-    return family == "random"
-
-
 def design_task(params):
     """Shape one sheet of a candidate and return its eta (an ensemble task).
 
@@ -86,7 +82,7 @@ def design_task(params):
     """
     seed = int(params["seed"])
     lat = _lattice(params["family"], params, int(params["n"]),
-                   seed if _random_family(params["family"]) else 0)
+                   seed if params["family"] == "random" else 0)
     goal = ({"angle": params["angle"]} if params["surface"] == "cylinder"
             else {"curvature": params["curvature"]})
     r = shape(lat, surface=params["surface"], edge_springs=0.1, seed=seed, **goal)
