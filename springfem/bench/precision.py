@@ -62,7 +62,8 @@ from springfem.solvers.linalg import have_cholmod
 from springfem.solvers.starts import relaxed_flat
 
 __all__ = ["add_arguments", "run", "DEFAULT_SCENES", "SCENES", "packaged_scene", "RUNS",
-           "TARGETS", "Recorder", "reference_minimum", "measure", "time_to", "prepare"]
+           "TARGETS", "STYLES", "style", "Recorder", "reference_minimum", "measure", "time_to",
+           "prepare"]
 
 def _direct():
     """The reference's factorisation: CHOLMOD, or scipy's where CHOLMOD is missing."""
@@ -93,6 +94,37 @@ def run_options(run):
     elif method.endswith("-euler"):
         method, kw["scheme"] = method[:-len("-euler")], "euler"
     return method, kw
+
+
+#: Look of each run in every diagram: (colour, marker), fixed per run name so that a run
+#: looks the same in every figure; colours are tab20's, markers all different.
+STYLES = {
+    "newton/cholmod": ("tab:blue", "o"),
+    "newton-exact/cholmod": ("#aec7e8", "s"),
+    "newton/krylov": ("tab:cyan", "^"),
+    "newton-exact/krylov": ("#9edae5", "v"),
+    "newton/scipy": ("tab:purple", "D"),
+    "plbfgs/cholmod": ("tab:pink", "P"),
+    "flow/cholmod": ("tab:red", "X"),
+    "flow-direct/cholmod": ("#ff9896", "*"),
+    "flow/krylov": ("tab:orange", "<"),
+    "flow/scipy": ("tab:brown", ">"),
+    "lbfgs": ("tab:green", "h"),
+    "fire": ("tab:olive", "p"),
+}
+
+
+def style(run):
+    """``(colour, marker)`` of a run in the diagrams (:data:`STYLES`).
+
+    Examples
+    --------
+    >>> style("flow/cholmod")
+    ('tab:red', 'X')
+    """
+    return STYLES[run]
+
+
 #: Position errors (units of a) of the table.
 TARGETS = (1e-4, 1e-8, 1e-12)
 CSV_COLUMNS = ("scene", "run", "sample", "iteration", "time_s", "energy", "energy_error",
@@ -322,9 +354,11 @@ def _plots(out, scene_name, curves, ref):
             t = np.maximum(m["time_s"], 1e-4)
             ok = y > 0
             other = not (against.startswith("A") or against.startswith("none"))
-            style = "--" if other else "-"
+            ls = "--" if other else "-"
             name = f"{run} (minimum {against[0]})" if other else run
-            ax.loglog(t[ok], y[ok], style, marker=".", markersize=3, label=name)
+            colour, marker = style(run)
+            ax.loglog(t[ok], y[ok], ls, color=colour, marker=marker, markersize=4,
+                      markevery=max(1, int(ok.sum()) // 12), label=name)
         if key == "position_error" and ref["floor"] > 0:
             ax.axhline(ref["floor"], color="grey", lw=0.8, ls=":", label="reference floor")
         ax.set_xlabel("wall time (s)")

@@ -177,3 +177,13 @@ def test_bad_input(tmp_path, capsys):
     assert main(["bench", "precision", str(tmp_path / "missing.toml"), "--out",
                  str(tmp_path)]) == 2
     assert "error" in capsys.readouterr().err
+
+
+def test_every_run_has_its_own_colour_and_marker():
+    from matplotlib.colors import to_rgb
+
+    looks = [precision.style(run) for run in precision.RUNS]
+    assert set(precision.STYLES) == set(precision.RUNS)
+    colours = [to_rgb(c) for c, _ in looks]  # "tab:blue" and "#1f77b4" are the same colour
+    assert len(set(colours)) == len(precision.RUNS)
+    assert len({m for _, m in looks}) == len(precision.RUNS)
