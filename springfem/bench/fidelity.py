@@ -34,13 +34,19 @@ Schemes (``--schemes``): the flow's ``rodas4`` (default) and ``euler`` side by s
 its own ladder of tolerances (:data:`TOLERANCES`). ``--refs DIR`` keeps the reference
 integrations (the bulk of the run's time) in DIR and reuses them.
 
+Besides FIDELITY.md and fidelity.csv a run draws ``fidelity.png``, the flow's cost against
+its fidelity: per ensemble and scheme, the fraction of realisations that end in the
+reference's minimum and the mean factorisations per run, against ``tol``. ``--plot CSV``
+draws that diagram from an existing fidelity.csv without running anything.
+
 Run: ``springfem bench fidelity [--out DIR] [--quick] [--jobs J] [--only TEXT]
-[--schemes S,...] [--tols T,...] [--refs DIR]``.
+[--schemes S,...] [--tols T,...] [--refs DIR] [--plot CSV]``.
 """
 
 from __future__ import annotations
 
 import csv
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -54,11 +60,12 @@ from springfem.analysis.geometry import kabsch
 from springfem.energy.model import Model
 from springfem.protocols.shape import wrapped_start
 from springfem.runs import ensemble, host
+from springfem.solvers.flow import SCHEMES
 from springfem.solvers.relaxation import relax
 from springfem.solvers.starts import flat_start
 
 __all__ = ["ENSEMBLES", "TOLERANCES", "reference", "flow_run", "realisation", "setup",
-           "add_arguments", "run"]
+           "read_rows", "cost_curves", "plot_cost", "add_arguments", "run"]
 
 #: Ensemble name -> (lattice, bending, start): lattice "random" (8 x 8) or "puckered"
 #: (7 x 7), bending None or "paper", start "flat" or "shaped".
@@ -217,6 +224,9 @@ def add_arguments(parser):
     parser.add_argument("--refs", metavar="DIR", default=None,
                         help="keep the reference integrations in DIR (one .npz per "
                              "realisation) and reuse those found there")
+    parser.add_argument("--plot", metavar="CSV", default=None,
+                        help="only draw the cost-fidelity diagram (fidelity.png in --out) "
+                             "from an existing fidelity.csv; runs nothing")
 
 
 def _summary(rows):
@@ -233,6 +243,102 @@ def _summary(rows):
                         **{k: float(np.mean([r.get(k, 0) for r in g]))
                            for k in ("nfactor", "nflow", "nreject", "nit", "time_s")}})
     return out
+
+
+def read_rows(path):
+    """The rows of a ``fidelity.csv`` (:data:`COLUMNS`) as dicts of numbers and booleans."""
+    ints = ("seed", "nfactor", "nflow", "nreject", "nit", "ref_nlu")
+    rows = []
+    with open(path, newline="") as fh:
+        for r in csv.DictReader(fh):
+            missing = [c for c in ("ensemble", "tol", "same", "nfactor") if r.get(c) is None]
+            if missing:
+                raise ValueError(f"{path}: not a fidelity.csv (no column {missing[0]!r})")
+            row = {k: (v == "True" if k in ("same", "ref_minimum") else
+                       int(v) if k in ints else v if k in ("ensemble", "scheme") else float(v))
+                   for k, v in r.items() if v not in (None, "")}
+            rows.append(row)
+    return rows
+
+
+def cost_curves(summary):
+    """The flow's fidelity and cost against its tolerance, per ensemble and scheme.
+
+    Parameters
+    ----------
+    summary : list of dict
+        Rows of :func:`_summary` (per ensemble, scheme and tol: ``count``, ``same``,
+        ``nfactor``, ``time_s``).
+
+    Returns
+    -------
+    dict
+        ``(ensemble, scheme)`` -> dict of arrays over the tolerances tried, loose to tight:
+        ``tol`` (units of a), ``same`` (fraction of realisations ending in the reference's
+        minimum), ``count``, ``nfactor`` (mean factorisations per run), ``time_s`` (mean CPU
+        seconds per run).
+    """
+    out = {}
+    for s in summary:
+        c = out.setdefault((s["ensemble"], s.get("scheme", DEFAULT_SCHEME)),
+                           {k: [] for k in ("tol", "same", "count", "nfactor", "time_s")})
+        c["tol"].append(s["tol"])
+        c["same"].append(s["same"] / s["count"])
+        c["count"].append(s["count"])
+        c["nfactor"].append(s["nfactor"])
+        c["time_s"].append(s["time_s"])
+    for c in out.values():
+        order = np.argsort(c["tol"])[::-1]
+        for k in c:
+            c[k] = np.asarray(c[k])[order]
+    return out
+
+
+def plot_cost(summary, path):
+    """Draw :func:`cost_curves` to the PNG ``path``: fraction in the reference's minimum
+    (top) and factorisations per run (bottom) against ``tol``, tighter to the right; one
+    colour and marker per ensemble, one line style per scheme, the schemes' default ``tol``
+    dotted. Returns ``path`` as a string."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = cost_curves(summary)
+    # one colour and marker per ensemble, the markers shrinking so that coinciding points
+    # (several ensembles at 30/30) stay visible as nested shapes; line style per scheme
+    looks = {name: (f"C{i}", "osD^v"[i % 5], 10 - 1.5 * i) for i, name in enumerate(ENSEMBLES)}
+    lines = {"rodas4": "-", "euler": "--"}
+    fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8.4, 6.4))
+    for (name, scheme), c in curves.items():
+        colour, marker, size = looks.get(name, ("k", "x", 6))
+        kw = {"color": colour, "ls": lines.get(scheme, ":"), "marker": marker, "ms": size,
+              "mfc": colour if scheme == DEFAULT_SCHEME else "none", "mew": 1.2}
+        floppy = " (no isolated minimum)" if name in FLOPPY else ""
+        top.semilogx(c["tol"], c["same"], label=f"{name}{floppy}, {scheme}", **kw)
+        bottom.loglog(c["tol"], c["nfactor"], **kw)
+    for scheme, tol in SCHEMES.items():
+        if any(s == scheme for _, s in curves):
+            for ax in (top, bottom):
+                ax.axvline(tol, color="grey", lw=0.8, ls=":")
+            top.annotate(f"{scheme} default", (tol, 0.5), rotation=90, fontsize=7,
+                         color="grey", xytext=(3, 0), textcoords="offset points")
+    n = sorted({int(k) for c in curves.values() for k in c["count"]})
+    top.set_ylabel("fraction in the reference minimum")
+    top.set_ylim(-0.03, 1.03)
+    top.set_title("flow: fidelity and cost against tol (" + "/".join(map(str, n))
+                  + " realisations each)", fontsize=10)
+    bottom.set_ylabel("factorisations per run")
+    bottom.set_xlabel("step-error tolerance tol (a), tighter to the right")
+    bottom.invert_xaxis()  # shared: inverts both
+    for ax in (top, bottom):
+        ax.grid(True, which="major", lw=0.3)
+    fig.legend(*top.get_legend_handles_labels(), loc="center right", fontsize=7,
+               title=f"ensemble, scheme ({DEFAULT_SCHEME}: filled)", title_fontsize=7)
+    fig.tight_layout(rect=(0, 0, 0.72, 1))
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
 
 
 def chosen_tol(summary, scheme=None):
@@ -288,8 +394,27 @@ def _markdown(argv, summary, refs, elapsed, where, tols):
     return "\n".join(lines) + "\n"
 
 
+def _plot_only(args):
+    """``--plot CSV``: fidelity.png in ``--out`` from an existing fidelity.csv."""
+    try:
+        rows = read_rows(args.plot)
+    except (OSError, ValueError) as err:
+        print(f"springfem: error: --plot: {err}", file=sys.stderr)
+        return 2
+    if not rows:
+        print(f"springfem: error: --plot: {args.plot} has no rows", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    print(f"wrote {plot_cost(_summary(rows), out / 'fidelity.png')}")
+    return 0
+
+
 def run(args):
-    """Run the benchmark; write FIDELITY.md and fidelity.csv (rows as they come)."""
+    """Run the benchmark; write FIDELITY.md and fidelity.csv (rows as they come) and
+    fidelity.png; with ``--plot CSV`` only the diagram, from that file."""
+    if args.plot is not None:
+        return _plot_only(args)
     argv = ([f"--out {args.out}"] + (["--quick"] if args.quick else [])
             + ([f"--jobs {args.jobs}"] if args.jobs != 1 else [])
             + ([f"--only {args.only!r}"] if args.only else [])
@@ -345,6 +470,7 @@ def run(args):
     tols = {x: chosen_tol(summary, x) for x in schemes}
     (out / "FIDELITY.md").write_text(_markdown(argv, summary, refs, time.perf_counter() - t0,
                                                load, tols))
+    plot_cost(summary, out / "fidelity.png")
     print("; ".join(f"default tol of {x}: {t}" for x, t in tols.items())
-          + f"; wrote {out / 'FIDELITY.md'} and {out / 'fidelity.csv'}")
+          + f"; wrote {out / 'FIDELITY.md'}, {out / 'fidelity.csv'} and {out / 'fidelity.png'}")
     return 0

@@ -77,3 +77,42 @@ def test_references_are_kept_and_reused(tmp_path, monkeypatch):
     second = F.cached_reference(model, x0, path)
     assert len(computed) == 1 and path.exists()
     assert np.array_equal(first["x"], second["x"]) and second["nlu"] == 3
+
+
+def _rows():
+    """Rows as a run writes them: ensemble "a" at two tolerances, seeds 0..2."""
+    same = {1e-2: (True, False, False), 1e-3: (True, True, True)}
+    return [{"ensemble": "a", "scheme": "rodas4", "seed": k, "tol": tol, "rmsd": 0.0,
+             "same": same[tol][k], "nfactor": 10 * k + (5 if tol == 1e-3 else 1), "nflow": 1,
+             "nreject": 0, "nit": 1, "time_s": 0.5 * k, "ref_minimum": True,
+             "ref_time_s": 1.0, "ref_nlu": 3}
+            for tol in (1e-2, 1e-3) for k in range(3)]
+
+
+def test_cost_curves_give_fraction_and_mean_cost_loose_to_tight():
+    c = F.cost_curves(F._summary(_rows()))[("a", "rodas4")]
+    assert np.array_equal(c["tol"], [1e-2, 1e-3])
+    assert np.allclose(c["same"], [1 / 3, 1.0])
+    assert np.allclose(c["nfactor"], [(1 + 11 + 21) / 3, (5 + 15 + 25) / 3])
+    assert np.allclose(c["time_s"], [0.5, 0.5]) and np.array_equal(c["count"], [3, 3])
+
+
+def test_plot_reads_a_written_csv_and_rejects_a_missing_one(tmp_path, capsys):
+    import csv
+
+    from springfem.commands.cli import main
+
+    path = tmp_path / "fidelity.csv"
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, F.COLUMNS, extrasaction="ignore")
+        w.writeheader()
+        w.writerows(_rows())
+    back = F.read_rows(path)
+    assert back[1]["same"] is False and back[3]["same"] is True
+    assert back[4]["nfactor"] == 15 and back[4]["tol"] == 1e-3
+    assert F._summary(back) == F._summary(_rows())
+    assert main(["bench", "fidelity", "--plot", str(path), "--out", str(tmp_path)]) == 0
+    assert (tmp_path / "fidelity.png").stat().st_size > 0
+    assert main(["bench", "fidelity", "--plot", str(tmp_path / "none.csv"),
+                 "--out", str(tmp_path)]) == 2
+    assert "--plot" in capsys.readouterr().err
