@@ -27,7 +27,8 @@ Ratios to the fastest are taken among the runs of one minimum.
 Outputs in DIR: ``precision.csv`` (one row per sample), ``precision.json`` (per run summary),
 ``precision.md`` (the time each run needs to reach position error 1e-4, 1e-8 and 1e-12, and
 its ratio to the fastest) and per scene ``<scene>-position.png``, ``<scene>-energy.png``,
-``<scene>-gradient.png`` (log-log, one line per run).
+``<scene>-gradient.png`` (log-log, one line per run, each run with its own colour and marker,
+the same in every figure: :data:`STYLES`).
 """
 
 from __future__ import annotations
