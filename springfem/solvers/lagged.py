@@ -170,6 +170,9 @@ class LaggedNewtonCG:
         Preconditioner applications so far.
     last_iterations : int
         PCG iterations of the last call.
+    last_exit : str
+        How the last call ended: ``"interior"``, ``"boundary"``, ``"negative curvature"``
+        or ``"iteration cap"``.
     last_norm : float
         ``|p|_M`` of the last step returned (from the recurrences).
     """
@@ -185,6 +188,7 @@ class LaggedNewtonCG:
         self.maxiter = int(maxiter)
         self.eta_max = float(eta_max)
         self.last_iterations = 0
+        self.last_exit = None
         self.last_norm = 0.0
         self._last_p = None
         self._ref_iterations = None
@@ -220,7 +224,7 @@ class LaggedNewtonCG:
             bump = True  # M^{-1} not positive definite: a larger shift
         else:
             raise NotPositiveDefinite("no shift gave a positive definite preconditioner")
-        p, hits, its, pMp, converged = out
+        p, hits, its, pMp, converged, self.last_exit = out
         self.last_iterations = its
         if self._ref_iterations is None:
             self._ref_iterations = max(its, 10)
@@ -256,13 +260,14 @@ def steihaug(H, g, radius, Minv, maxiter, eta_max=0.1, force_unit=1.0):
     Returns
     -------
     tuple or None
-        ``(p, hits_boundary, iterations, p.M.p, converged)``; None when ``r.M^{-1}r <= 0``
-        (``M^{-1}`` is not positive definite).
+        ``(p, hits_boundary, iterations, p.M.p, converged, exit)``, ``exit`` one of
+        ``"interior"``, ``"boundary"``, ``"negative curvature"``, ``"iteration cap"``; None
+        when ``r.M^{-1}r <= 0`` (``M^{-1}`` is not positive definite).
     """
     gn = float(np.linalg.norm(g))
     p = np.zeros_like(g)
     if gn == 0:
-        return p, False, 0, 0.0, True
+        return p, False, 0, 0.0, True, "interior"
     tol = min(eta_max, np.sqrt(gn / force_unit)) * gn
     r = g.copy()  # model gradient g + H p
     z = Minv(r)
@@ -280,17 +285,17 @@ def steihaug(H, g, radius, Minv, maxiter, eta_max=0.1, force_unit=1.0):
             rd = float(r @ d)
             tau = min(taus, key=lambda t: t * rd + 0.5 * t * t * dHd)
             return (p + tau * d, True, k + 1, pMp + 2 * tau * pMd + tau * tau * dMd,
-                    False)
+                    False, "negative curvature")
         alpha = rz / dHd
         pMp_next = pMp + 2 * alpha * pMd + alpha * alpha * dMd
         if pMp_next >= r2:  # leaves the region: stop on its boundary
             tau = _boundary_roots(pMp, pMd, dMd, r2)[0]
-            return p + tau * d, True, k + 1, r2, False
+            return p + tau * d, True, k + 1, r2, False, "boundary"
         p = p + alpha * d
         r = r + alpha * Hd
         pMp = pMp_next
         if np.linalg.norm(r) <= tol:
-            return p, False, k + 1, pMp, True
+            return p, False, k + 1, pMp, True, "interior"
         z = Minv(r)
         rz_new = float(r @ z)
         beta = rz_new / rz
@@ -298,7 +303,7 @@ def steihaug(H, g, radius, Minv, maxiter, eta_max=0.1, force_unit=1.0):
         dMd = rz_new + beta * beta * dMd
         d = -z + beta * d
         rz = rz_new
-    return p, False, maxiter, pMp, False
+    return p, False, maxiter, pMp, False, "iteration cap"
 
 
 def _boundary_roots(pp, pd, dd, r2):

@@ -60,6 +60,8 @@ class DirectSubproblem:
         self.max_factor = max_factor
         self.tol = tol
         self._hint = None  # shift to start from after an indefinite iteration
+        self.last_iterations = 0  # factorisations of the last call
+        self.last_exit = None
 
     @property
     def nfactor(self):
@@ -79,7 +81,7 @@ class DirectSubproblem:
         lam = floor if self._hint is None else max(floor, self._hint)
         lo, hi = 0.0, np.inf
         inside = outside = None
-        tries = 0
+        tries, start = 0, self.factor.nfactor
         for _ in range(self.max_factor + 60):
             if tries >= self.max_factor and (inside or outside):
                 break
@@ -123,6 +125,8 @@ class DirectSubproblem:
         else:
             raise NotPositiveDefinite("no shift tried made the Hessian factorisable")
         self._hint = lam / 2 if lam > floor else None
+        self.last_iterations = self.factor.nfactor - start
+        self.last_exit = "boundary" if hits else "interior"
         return p, hits, lam
 
     def norm(self, p):
@@ -277,9 +281,12 @@ def newton(problem, u0, subproblem, *, gtol_abs=1e-10, maxiter=1000, radius=None
             break
         if v is None:
             p, hits, lam = subproblem.solve(H, g, radius)
+            step = {"inner": getattr(subproblem, "last_iterations", np.nan),
+                    "exit": getattr(subproblem, "last_exit", None) or np.nan}
         else:  # a saddle: step onto the boundary along the negative-curvature direction
             v = v / norm(v)
             p, hits, lam = radius * (v if g @ v <= 0 else -v), True, 0.0
+            step = {"exit": "saddle"}
         pn = norm(p)
         pred = _pred(g, H, p)
         E1, g1, _ = problem.evaluate(u + p, 1)  # the Hessian only once the step is taken
@@ -313,7 +320,7 @@ def newton(problem, u0, subproblem, *, gtol_abs=1e-10, maxiter=1000, radius=None
             rejected = 0
         else:
             rejected += 1
-        rec.row(E, gn, radius, lam)
+        rec.row(E, gn, radius, lam, rho=rho, **step)
         if rejected >= 30 or radius <= 1e-15 * (problem.scale + np.linalg.norm(u)):
             status = 2
         elif rec.stop_requested(u, E, gn, nit):

@@ -142,9 +142,10 @@ class Recorder:
         """Record the starting point (row 0, time 0)."""
         self.history.append(0.0, E, gn, radius, shift)
 
-    def row(self, E, gn, radius=np.nan, shift=np.nan):
-        """Record one iteration, timed from the start of the run."""
-        self.history.append(self.elapsed(), E, gn, radius, shift)
+    def row(self, E, gn, radius=np.nan, shift=np.nan, **step):
+        """Record one iteration, timed from the start of the run; ``step`` the columns
+        ``rho``, ``inner`` and ``exit`` of :class:`~springfem.solvers.result.History`."""
+        self.history.append(self.elapsed(), E, gn, radius, shift, **step)
 
     def elapsed(self):
         """Seconds since the recorder was made."""

@@ -39,19 +39,33 @@ class History:
 
     Columns (all 1-D float arrays of length ``nit + 1`` once frozen):
     ``time`` (s since start), ``energy``, ``grad_norm`` (max-norm),
-    ``radius`` (trust radius, NaN where not applicable) and ``shift``
-    (the lambda or 1/dt added to the Hessian diagonal, NaN where not applicable).
+    ``radius`` (trust radius after the iteration, NaN where not applicable), ``shift``
+    (the lambda or 1/dt added to the Hessian diagonal, NaN where not applicable), and for
+    trust-region Newton ``rho`` (actual over predicted decrease of the step tried),
+    ``inner`` (PCG iterations, or factorisations of the exact subproblem, of that step)
+    and ``exit`` (how the subproblem ended: an index into :attr:`EXITS`), NaN elsewhere.
     """
 
-    columns = ("time", "energy", "grad_norm", "radius", "shift")
+    columns = ("time", "energy", "grad_norm", "radius", "shift", "rho", "inner", "exit")
+    #: Names of the subproblem's ways to end, indexed by the ``exit`` column: inside the
+    #: region (PCG met its tolerance, or the shift is at its floor), on its boundary,
+    #: along negative curvature, at the PCG iteration cap, or a step off a saddle.
+    EXITS = ("interior", "boundary", "negative curvature", "iteration cap", "saddle")
 
     def __init__(self):
         self._rows = []
 
-    def append(self, time, energy, grad_norm, radius=np.nan, shift=np.nan):
-        """Record one iteration."""
-        row = (time, energy, grad_norm, radius, shift)
+    def append(self, time, energy, grad_norm, radius=np.nan, shift=np.nan, rho=np.nan,
+               inner=np.nan, exit=np.nan):
+        """Record one iteration (``exit`` an index into :attr:`EXITS`, or its name)."""
+        if isinstance(exit, str):
+            exit = self.EXITS.index(exit)
+        row = (time, energy, grad_norm, radius, shift, rho, inner, exit)
         self._rows.append(tuple(float(v) for v in row))
+
+    def exits(self):
+        """The ``exit`` column as names (None where not applicable), e.g. to count them."""
+        return [None if np.isnan(v) else self.EXITS[int(v)] for v in self["exit"]]
 
     def __len__(self):
         return len(self._rows)

@@ -71,6 +71,8 @@ class SteihaugSubproblem:
         Preconditioner setups so far (those of the shared factor).
     last_iterations : int
         CG iterations of the last call.
+    last_exit : str
+        How the last call ended (a name of :attr:`springfem.solvers.result.History.EXITS`).
     ncauchy : int
         Calls answered by the Cauchy point.
     """
@@ -89,6 +91,7 @@ class SteihaugSubproblem:
         self.maxiter = maxiter
         self.cauchy_safeguard = cauchy_safeguard
         self.last_iterations = 0
+        self.last_exit = None
         self.ncauchy = 0
         self._hint = None
 
@@ -102,7 +105,7 @@ class SteihaugSubproblem:
         g = np.asarray(g, dtype=float)
         gn = float(np.linalg.norm(g))
         if gn == 0:
-            self.last_iterations = 0
+            self.last_iterations, self.last_exit = 0, "interior"
             return np.zeros_like(g), False, 0.0
         scale = float(np.max(np.abs(H.diagonal()), initial=0.0)) or 1.0
         sigma = self._first_shift(H, scale)
@@ -125,6 +128,7 @@ class SteihaugSubproblem:
             if _model(H, g, pc) < _model(H, g, p):
                 self.ncauchy += 1
                 p, hits = pc, hits_c
+                self.last_exit = "boundary" if hits else "interior"
         return p, hits, float(sigma)
 
     def _first_shift(self, H, scale):
@@ -155,21 +159,23 @@ class SteihaugSubproblem:
             Hd = H @ d
             dHd = float(d @ Hd)
             if dHd <= 0:  # negative curvature: to the boundary along d (Alg. 7.2)
+                self.last_exit = "negative curvature"
                 return p + _best_boundary_step(p, d, r, dHd, radius) * d, True
             alpha = rz / dHd
             p_next = p + alpha * d
             if np.linalg.norm(p_next) >= radius:  # leaves the region: stop on the boundary
+                self.last_exit = "boundary"
                 return p + _boundary_step(p, d, radius) * d, True
             p = p_next
             r = r + alpha * Hd
             if np.linalg.norm(r) <= tol:
-                self.last_iterations = k + 1
+                self.last_iterations, self.last_exit = k + 1, "interior"
                 return p, False
             z = M(r)
             rz_new = float(r @ z)
             d = -z + (rz_new / rz) * d
             rz = rz_new
-        self.last_iterations = maxiter
+        self.last_iterations, self.last_exit = maxiter, "iteration cap"
         return p, False
 
 

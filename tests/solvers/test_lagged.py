@@ -69,7 +69,7 @@ def test_m_norm_recurrences_match_direct_computation(lowest, maxiter):
     pre.refresh(H0)
     M = _M(pre)
     g = np.random.default_rng(6).standard_normal(50)
-    p, hits, its, pMp, _ = steihaug(H, g, 1e6, pre.apply, maxiter, eta_max=1e-14)
+    p, hits, its, pMp, _, _ = steihaug(H, g, 1e6, pre.apply, maxiter, eta_max=1e-14)
     assert its <= maxiter
     assert pMp == pytest.approx(p @ M @ p, rel=1e-9)
 
