@@ -21,8 +21,8 @@ Examples
 
 from __future__ import annotations
 
-__all__ = ["InputError", "SceneError", "StoreError", "SchedulerError", "exit_status",
-           "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED"]
+__all__ = ["InputError", "ConvergenceWarning", "SceneError", "StoreError", "SchedulerError",
+           "exit_status", "EXIT_OK", "EXIT_FAILED", "EXIT_USAGE", "EXIT_INTERRUPTED"]
 
 #: Success.
 EXIT_OK = 0
@@ -34,6 +34,10 @@ EXIT_FAILED = 1
 EXIT_USAGE = 2
 #: Interrupted (Ctrl-C): 128 + SIGINT, as shells report it.
 EXIT_INTERRUPTED = 130
+
+
+class ConvergenceWarning(RuntimeWarning):
+    """A relaxation stopped at its iteration limit before it converged."""
 
 
 class InputError(ValueError):

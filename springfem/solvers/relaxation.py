@@ -9,6 +9,7 @@ import numpy as np
 from springfem.energy.constraints import Constraints
 from springfem.energy.model import force_unit
 from springfem.energy.problem import Problem
+from springfem.errors import ConvergenceWarning
 from springfem.progress import stage
 from springfem.solvers import linalg
 from springfem.solvers.methods import MAXITER, METHODS, SUBPROBLEMS, get_method
@@ -123,15 +124,22 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
         ``x`` (N, 3), ``energy`` (also ``fun``), ``jac`` (N, 3), ``grad_norm``, ``nit``,
         ``nfev``, ``njev``, ``nhev``, ``nfactor``, ``nsolve``, ``converged``, ``status``,
         ``message``, ``method``, ``backend``, ``history``.
+
+    Warns
+    -----
+    springfem.errors.ConvergenceWarning
+        When the run stopped at ``maxiter`` before converging (``status == 1``).
     """
     get_method(method)
     if is_problem(model):
         if x0 is not None or constraints is not None:
             raise ValueError("a prebuilt problem carries its start and constraints: pass "
                              "x0=None and constraints=None")
-        gtol = _absolute(model.force_unit, gtol, gtol_abs)
+        unit = model.force_unit
+        gtol = _absolute(unit, gtol, gtol_abs)
         with blas_threads(threads_for(model.n)):
-            return _shown(model, method, backend, gtol, maxiter, callback, progress, options)
+            res = _shown(model, method, backend, gtol, maxiter, callback, progress, options)
+        return _warn_at_maxiter(res, gtol, unit)
     gtol = absolute_gtol(model, gtol, gtol_abs)  # what the solvers receive: absolute
     if x0 is None:
         x0 = model.lattice.points
@@ -140,7 +148,20 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     problem = Problem(model, x0, constraints)
     _check_gtol(model, problem.x_base, gtol, absolute=gtol_abs is not None)
     with blas_threads(threads_for(problem.n)):
-        return _shown(problem, method, backend, gtol, maxiter, callback, progress, options)
+        res = _shown(problem, method, backend, gtol, maxiter, callback, progress, options)
+    return _warn_at_maxiter(res, gtol, force_unit(model))
+
+
+def _warn_at_maxiter(res, gtol_abs, unit):
+    """``res``, with a :class:`ConvergenceWarning` when it stopped at its iteration limit."""
+    if res.status == 1:
+        warnings.warn(f"{res.method} stopped at maxiter = {res.nit} iterations before "
+                      f"converging: gradient max-norm {res.grad_norm / unit:.2g} k a, above "
+                      f"gtol = {gtol_abs / unit:.2g} k a; raise maxiter, or for a prestrained "
+                      "sheet from flat use the multilevel start (multilevel=True; in a scene "
+                      "[solver] multilevel = true)",
+                      ConvergenceWarning, stacklevel=3)
+    return res
 
 
 def _shown(problem, name, backend, gtol_abs, maxiter, callback, progress, options):
