@@ -31,12 +31,15 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from numbers import Integral, Real
 
+import numpy as np
+
 from springfem.energy.model import force_unit
 from springfem.errors import InputError
 from springfem.solvers import linalg
 from springfem.solvers.baselines import fire, lbfgs
 from springfem.solvers.flow import SCHEMES, STEPS, flow
 from springfem.solvers.lagged import LaggedNewtonCG
+from springfem.solvers.multilevel import multilevel_start
 from springfem.solvers.newton import DirectSubproblem, newton
 from springfem.solvers.plbfgs import plbfgs
 from springfem.solvers.steihaug import SteihaugSubproblem
@@ -202,11 +205,20 @@ class Method:
 
 
 def _newton(problem, u0, *, gtol_abs, maxiter, callback, backend, radius=None,
-            max_radius=None, escape_saddles=True, **linear_algebra):
-    _, sub = factor_and_subproblem(backend, linear_algebra, problem)
-    return newton(problem, u0, sub, gtol_abs=gtol_abs, maxiter=maxiter, callback=callback,
-                  backend=backend, radius=radius, max_radius=max_radius,
-                  escape_saddles=escape_saddles)
+            max_radius=None, escape_saddles=True, multilevel=None, **linear_algebra):
+    def run(p, u, gtol, cb):
+        _, sub = factor_and_subproblem(backend, linear_algebra, p)
+        return newton(p, u, sub, gtol_abs=gtol, maxiter=maxiter, callback=cb,
+                      backend=backend, radius=radius, max_radius=max_radius,
+                      escape_saddles=escape_saddles)
+
+    if not multilevel:
+        return run(problem, u0, gtol_abs, callback)
+    u0, levels = multilevel_start(problem, u0, lambda p, gtol, cb: run(p, np.zeros(p.n), gtol, cb),
+                                  gtol_abs)
+    res = run(problem, u0, gtol_abs, callback)
+    res["levels"] = levels
+    return res
 
 
 def _flow(problem, u0, *, gtol_abs, maxiter, callback, backend, radius=None, max_radius=None,
@@ -376,7 +388,12 @@ register(Method(
     options=_NEWTON_OPTIONS + (
         Option("escape_saddles", boolean, True,
                "at a stationary point, step off a saddle along its negative curvature; "
-               "false accepts any stationary point"),)))
+               "false accepts any stationary point"),
+        Option("multilevel", boolean, None,
+               "start from the shape that coarser copies of the sheet relax to (coarsest "
+               "first): for prestrained sheets from flat, which otherwise take many "
+               "iterations to find their large-scale shape; through `relax` and scenes "
+               "only", "`false`"),)))
 register(Method(
     "flow", _flow, 20_000,
     "implicit overdamped gradient flow, then Newton in the minimum's basin: the physical "

@@ -3,7 +3,7 @@
 Each protocol runs a tiny scene with a non-default ``[solver]`` table while every ``relax``
 call (and the ``newton`` calls of the periodic cells, the corrector tolerance of the
 continuation) is recorded: each must carry the scene's gtol, maxiter, backend, method, trust
-radius and subproblem (newton), and tol, subproblem and steps (flow).
+radius, subproblem and multilevel start (newton), and tol, subproblem and steps (flow).
 """
 
 from pathlib import Path
@@ -24,7 +24,7 @@ TRUSS = ROOT / "meshes" / "truss.vtu"
 DISK_SCENE = ROOT / "examples" / "relax-mesh-disk.toml"
 
 NEWTON = {"method": "newton", "gtol": 3e-9, "maxiter": 321, "backend": "scipy", "radius": 0.7,
-          "subproblem": "exact"}
+          "subproblem": "exact", "multilevel": True}
 FLOW = {"method": "flow", "gtol": 2e-9, "maxiter": 4321, "backend": "scipy", "tol": 2e-5,
         "scheme": "euler", "subproblem": "exact", "steps": "direct"}
 SHEET = {"type": "puckered", "rows": 5, "cols": 5}
