@@ -12,7 +12,11 @@ Where it is shown depends on the stream (``sys.stderr`` by default):
 
 - a terminal: a `tqdm <https://tqdm.github.io>`_ bar rewritten in place; stages opened
   inside another one get their own line below it, cleared when they end;
-- a Jupyter notebook: tqdm's notebook widget;
+- a Jupyter notebook (a kernel's own ``sys.stdout`` / ``sys.stderr``): tqdm's widget, one
+  per stage, those inside another one removed when they end; it needs ``ipywidgets``.
+  Without it (or in a Qt console or Spyder, which show no widgets), one text bar rewritten
+  in place, of the outermost stage only: a notebook cannot move back up a line, so a
+  bar below another would add lines;
 - anything else (a pipe, a log file, ``io.StringIO``): plain lines, one every
   :data:`LINES` tenth of a known total, or every :data:`EVERY` iterations of a count
   without a total, and one when the stage ends. Only the outermost stage writes there, so
@@ -45,6 +49,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import math
+import os
 import sys
 import time
 
@@ -104,18 +109,38 @@ def _in_notebook(stream):
     """True in a Jupyter kernel, for its own stdout / stderr (what tqdm.auto checks)."""
     if stream not in (sys.stdout, sys.stderr) or "ipykernel" not in sys.modules:
         return False
+    return "IPKernelApp" in getattr(_shell(), "config", {})
+
+
+def _shell():
     ipython = sys.modules.get("IPython")
-    shell = ipython.get_ipython() if ipython is not None else None
-    return shell is not None and "IPKernelApp" in getattr(shell, "config", {})
+    return ipython.get_ipython() if ipython is not None else None
+
+
+def _widgets():
+    """Whether the kernel's front end can show tqdm's widget: ipywidgets is there and the
+    kernel is no Qt console or Spyder (the test of tqdm.autonotebook)."""
+    if any(k == "QT_API" or k.startswith("SPYDER") for k in os.environ):
+        return False
+    kind = type(_shell()).__name__.lower()
+    if "qt" in kind or "spyder" in kind:
+        return False
+    try:
+        from tqdm.notebook import IProgress  # None when ipywidgets is missing
+    except ImportError:
+        return False
+    return IProgress is not None
 
 
 def display(stream, depth=0):
-    """How a stage ``depth`` stages deep writes to ``stream``: None, "plain", "tty" or
-    "notebook" (see the module notes)."""
+    """How a stage ``depth`` stages deep writes to ``stream``: None, "plain", "tty",
+    "notebook" (a widget) or "text" (a notebook's one text bar; see the module notes)."""
     if stream is None:
         return None
     if _in_notebook(stream):
-        return "notebook"
+        if _widgets():
+            return "notebook"
+        return "text" if depth == 0 else None
     isatty = getattr(stream, "isatty", None)
     if isatty is not None and isatty():
         return "tty"
@@ -173,8 +198,8 @@ class Stage:
         The last numbers given to :meth:`update` or :meth:`status` (name -> float).
     note : str
         What runs now (:meth:`phase`).
-    mode : {None, "plain", "tty", "notebook"}
-        How it is shown (None: not at all).
+    mode : {None, "plain", "tty", "notebook", "text"}
+        How it is shown (None: not at all; see :func:`display`).
     lines : int
         Plain lines written.
     every : int
@@ -187,10 +212,10 @@ class Stage:
         self.stream, self.mode, self.n, self.values, self.lines = stream, mode, 0, {}, 0
         self.note, self._phased, self.every = "", False, EVERY
         self._t0, self._written, self._bar = time.perf_counter(), -1, None
-        if mode in ("tty", "notebook"):
+        if mode in ("tty", "notebook", "text"):
             desc = self.name if limit is None else f"{self.name} (max {limit} {unit})"
             self._bar = _tqdm(mode)(total=self.total, desc=desc, unit=unit,
-                                    file=stream if mode == "tty" else None, position=depth,
+                                    file=None if mode == "notebook" else stream, position=depth,
                                     leave=depth == 0, dynamic_ncols=True)
 
     @property
@@ -283,9 +308,9 @@ class Stage:
 
 
 def _tqdm(mode):
-    """tqdm's console bar, or its notebook widget (tqdm.auto picks it in a kernel)."""
+    """tqdm's notebook widget for "notebook", its console bar for the others."""
     if mode == "notebook":
-        from tqdm.auto import tqdm
+        from tqdm.notebook import tqdm
     else:
         from tqdm.std import tqdm
     return tqdm

@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import logging
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -242,14 +243,63 @@ def test_the_cli_shows_the_loggers_records_as_its_own_lines(capsys):
                    for h in logging.getLogger("springfem").handlers)  # removed after
 
 
-def test_in_a_jupyter_kernel_its_own_streams_get_the_notebook_widget(monkeypatch):
+@pytest.fixture
+def kernel(monkeypatch):
+    """A Jupyter kernel as springfem and tqdm see one (its shell's config names the app)."""
     import types
 
     shell = types.SimpleNamespace(config={"IPKernelApp": {}})
     monkeypatch.setitem(sys.modules, "ipykernel", types.ModuleType("ipykernel"))
     monkeypatch.setitem(sys.modules, "IPython",
                         types.SimpleNamespace(get_ipython=lambda: shell))
+    return shell
+
+
+def test_in_a_jupyter_kernel_with_ipywidgets_its_own_streams_get_the_widget(kernel,
+                                                                            monkeypatch):
+    import tqdm.notebook
+
+    monkeypatch.setattr(progress, "_widgets", lambda: True)
     assert progress.display(sys.stderr) == "notebook"
+    assert progress.display(sys.stderr, depth=1) == "notebook"  # a widget of its own
+    assert progress._tqdm("notebook") is tqdm.notebook.tqdm  # not a console fallback
     assert progress.display(io.StringIO()) == "plain"  # a stream of the caller's: lines
-    shell.config = {}  # IPython in a terminal: no kernel
+    kernel.config = {}  # IPython in a terminal: no kernel
     assert progress.display(sys.stderr) != "notebook"
+
+
+def test_the_widget_needs_ipywidgets_and_a_front_end_other_than_a_qt_console(kernel,
+                                                                              monkeypatch):
+    import types
+
+    for name in [k for k in os.environ if k == "QT_API" or k.startswith("SPYDER")]:
+        monkeypatch.delenv(name)
+    fake = types.ModuleType("tqdm.notebook")
+    monkeypatch.setitem(sys.modules, "tqdm.notebook", fake)
+    fake.IProgress = None  # what tqdm.notebook holds when ipywidgets is missing
+    assert not progress._widgets()
+    fake.IProgress = object
+    assert progress._widgets()
+    monkeypatch.setenv("QT_API", "pyqt5")
+    assert not progress._widgets()
+
+
+def test_in_a_kernel_without_ipywidgets_one_text_bar_shows_the_outermost_stage(
+        kernel, monkeypatch, capsys):
+    import warnings
+
+    monkeypatch.setattr(progress, "_widgets", lambda: False)
+    assert progress.display(sys.stderr) == "text" and progress.display(sys.stderr, 1) is None
+    lat = springfem.lattices.random(4, 4)
+    capsys.readouterr()
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", module="tqdm")  # no "IProgress not found"
+        with progress.stage("outer", total=2, progress=True, unit="step") as bar:
+            for _ in range(2):
+                springfem.relax(springfem.Model(lat), lat.points * 1.02)  # inherits
+                bar.update()
+    err = capsys.readouterr().err
+    # a notebook cannot move the cursor up: a nested bar would pile up lines there
+    assert "\x1b[" not in err and "relax" not in err
+    assert "\r" in err and "outer: 100%" in err and "2/2 [" in err
+    assert err.count("\n") == 1  # the one line, ended when the stage closes
