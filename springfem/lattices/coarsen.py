@@ -40,6 +40,9 @@ __all__ = ["Coarsening", "coarsen", "independent_nodes", "mean_plane"]
 
 #: Samples per new edge of the metric integral (midpoint rule).
 SAMPLES = 8
+#: New triangles of lower quality (1 equilateral, 0 degenerate) are left out: the slivers
+#: Delaunay makes along a straight rim.
+MIN_QUALITY = 0.1
 #: Kept nodes are at least this many median edge lengths apart in the mean plane (below
 #: the sqrt(3) of a triangular lattice's second neighbours, so a regular mesh is thinned
 #: by its edges alone).
@@ -181,9 +184,14 @@ def _triangulate(Y, keep, lattice, orientation):
     ``keep`` without the nodes no triangle uses."""
     d = Delaunay(Y[keep]).simplices
     inside = cKDTree(Y).query(Y[keep][d].mean(axis=1))[0] < 0.75 * lattice.a
-    d = d[inside]
-    e1, e2 = Y[keep][d[:, 1]] - Y[keep][d[:, 0]], Y[keep][d[:, 2]] - Y[keep][d[:, 0]]
-    flip = np.sign(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]) != orientation
+    p = Y[keep][d]
+    e1, e2, e3 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0], p[:, 2] - p[:, 1]
+    signed = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    # slivers along a straight rim (its collinear nodes): quality 2 sqrt(3) |A| / sum l^2
+    quality = 2 * np.sqrt(3) * np.abs(signed) / np.sum(e1 ** 2 + e2 ** 2 + e3 ** 2, axis=1)
+    ok = inside & (quality > MIN_QUALITY)
+    d, signed = d[ok], signed[ok]
+    flip = np.sign(signed) != orientation
     d[flip] = d[flip][:, [0, 2, 1]]
     used = np.unique(d)
     renumber = np.full(len(keep), -1)

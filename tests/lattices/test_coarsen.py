@@ -123,3 +123,18 @@ def test_a_sheet_folded_over_its_plane_is_refused():
                      validate=False)
     with pytest.raises(ValueError, match="folds over its mean plane"):
         coarsen(folded)
+
+
+def test_straight_rims_give_no_slivers_at_any_level():
+    import warnings
+
+    lat = random(40, 40, seed=0)  # straight rims of collinear nodes
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no re-oriented triangles, no bad rest lengths
+        for _ in range(3):
+            lat = coarsen(lat).lattice
+            p = lat.points[lat.triangles]
+            e = [p[:, 1] - p[:, 0], p[:, 2] - p[:, 1], p[:, 0] - p[:, 2]]
+            area = 0.5 * np.linalg.norm(np.cross(e[0], -e[2]), axis=1)
+            quality = 4 * np.sqrt(3) * area / sum(np.sum(v ** 2, axis=1) for v in e)
+            assert quality.min() > 0.1
