@@ -128,7 +128,7 @@ def test_a_sheet_folded_over_its_plane_is_refused():
 def test_straight_rims_give_no_slivers_at_any_level():
     import warnings
 
-    lat = random(40, 40, seed=0)  # straight rims of collinear nodes
+    lat = random(100, 100, seed=0)  # straight rims of collinear nodes
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no re-oriented triangles, no bad rest lengths
         for _ in range(3):
