@@ -123,7 +123,8 @@ def relax(model, x0=None, method="newton", *, backend=None, constraints=None, gt
     RelaxResult
         ``x`` (N, 3), ``energy`` (also ``fun``), ``jac`` (N, 3), ``grad_norm``, ``nit``,
         ``nfev``, ``njev``, ``nhev``, ``nfactor``, ``nsolve``, ``converged``, ``status``,
-        ``message``, ``method``, ``backend``, ``history``.
+        ``message``, ``method``, ``backend``, ``history`` (and ``levels`` with
+        ``multilevel=True``).
 
     Warns
     -----

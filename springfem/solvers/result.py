@@ -119,7 +119,12 @@ class RelaxResult(OptimizeResult):
     method, backend : str
         What ran.
     history : History
-        Per-iteration time, energy, gradient max-norm, trust radius and shift.
+        Per-iteration time, energy, gradient max-norm, trust radius and shift, and for
+        Newton each step's rho, inner iterations and exit.
+    levels : list of dict
+        Only with ``multilevel=True``: per coarse level, coarsest first, its ``nodes``,
+        ``nit``, ``nfactor`` and ``converged`` (``nit`` and the other counts of the result
+        are those of the sheet itself).
     """
 
     STATUS_MESSAGES = {
