@@ -119,7 +119,7 @@ def one(side, run, cap, gtol=1e-8):
     if lat.n_nodes <= 1100:
         minimum = bool(lowest > -NOISE)
     elif lat.n_nodes <= CHECK_MAX_NODES:
-        minimum = _factorises(model, res.x)
+        minimum = factorises(model, res.x)
     else:  # a factorisation of 1e6 nodes takes minutes and 15 GB: not checked
         minimum = None
     return {"nodes": lat.n_nodes, "run": run, "time_s": total, "nit": int(res.nit),
@@ -142,7 +142,7 @@ NOISE = 1e-6
 CHECK_MAX_NODES = 200_000
 
 
-def _factorises(model, x):
+def factorises(model, x):
     """Whether H(x) + NOISE I has a Cholesky factor (no eigenvalue below -NOISE)."""
     try:
         linalg.make_factor(linalg.direct_backend()).factor(model.hessian(x), NOISE)

@@ -24,6 +24,8 @@ BENCHMARKS = {
                    "flow steps by lagged-factor PCG against direct factorisations"),
     "kernels": ("springfem.bench.kernels", "elements per second of the element kernels"),
     "krylov": ("springfem.bench.krylov", "the Krylov backend against CHOLMOD on sheet Hessians"),
+    "prestrained": ("springfem.bench.prestrained", "prestrained sheets from flat: Newton "
+                    "with and without the multilevel start"),
     "modes": ("springfem.bench.modes", "the k lowest modes of relaxed sheets by each "
               "eigen-solver: time, memory, residuals"),
 }
