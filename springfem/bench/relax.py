@@ -277,7 +277,10 @@ def _measure(side, run, cap, workers):
 
 
 def run(args):
-    """Print the table, one fresh process per (size, run), ``--workers`` at once; returns 0.
+    """Print the table, one fresh process per (size, run), ``--workers`` at once.
+
+    Returns 0, or 1 when a run failed (its process ended without a record: an error, a
+    timeout or the memory limit), so that a benchmark where every run failed is no success.
 
     Each row is printed (and appended to ``--jsonl``) as its run ends, with the ratios to
     the base runs of its size that ended before it; the whole table follows, in the order
@@ -295,13 +298,14 @@ def run(args):
         print(f"springfem: error: {err}", file=sys.stderr)
         return 2
     _print_table([])
-    records, bases = [], {}
+    records, bases, failed = [], {}, 0
     with concurrent.futures.ThreadPoolExecutor(args.workers) as pool:
         futures = [pool.submit(_measure, *job, args.workers) for job in jobs]
         for future in concurrent.futures.as_completed(futures):
             r = future.result()
             if isinstance(r, str):
                 print(r, flush=True)
+                failed += 1
                 continue
             base = bases.setdefault(r["nodes"], {})
             if r["run"] in BASES:
@@ -314,7 +318,7 @@ def run(args):
             print(_row(r), flush=True)
     print()
     _print_table(records)
-    return 0
+    return 1 if failed else 0
 
 
 COLUMNS = ["nodes", "run", "nit", "nfactor", "nsolve", "nfev", "nhess", "time_s", "assembly_s",

@@ -80,6 +80,21 @@ def test_only_and_cap_at_reach_each_child_and_workers_limit_its_threads(monkeypa
     assert "SPRINGFEM_THREADS" not in env  # one worker: the child's own thread counts
 
 
+def test_a_benchmark_whose_runs_failed_exits_1(monkeypatch, capsys):
+    def fake_run(cmd, env=None, **kw):
+        run = cmd[cmd.index("--one") + 2]
+        if run == "fire":
+            return subprocess.CompletedProcess(cmd, 1, "", "MemoryError\n")
+        rec = {"nodes": 9, "run": run, "time_s": 1.0, "capped": False}
+        return subprocess.CompletedProcess(cmd, 0, json.dumps(rec), "")
+
+    monkeypatch.setattr(bench.subprocess, "run", fake_run)
+    assert main(["bench", "relax", "--sizes", "3", "--runs", "lbfgs", "fire"]) == 1
+    assert "failed: MemoryError" in capsys.readouterr().out
+    assert main(["bench", "relax", "--sizes", "3", "--runs", "fire"]) == 1
+    assert main(["bench", "relax", "--sizes", "3", "--runs", "lbfgs"]) == 0
+
+
 def test_the_table_of_records_from_before_workers(tmp_path, capsys):
     # records without "workers" (all ran one at a time); the newton run was capped
     path = tmp_path / "old.jsonl"
