@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from springfem.protocols.registry import PROTOCOLS
+from springfem.scene.schema import MAX_ITERATIONS
 from springfem.scene.toml import toml_value
 from springfem.solvers.methods import BACKEND_OPTIONS, METHODS
 from springfem.solvers.relaxation import GTOL
@@ -84,7 +85,8 @@ def solver_table():
         _row("gtol_abs", "number > 0", "not set",
              "an absolute tolerance instead of `gtol`, in the gradient's own unit "
              "(energy / length)"),
-        _row("maxiter", "integer >= 0", maxiter, "iteration limit"),
+        _row("maxiter", f"integer, 0 to {MAX_ITERATIONS:.0e}".replace("e+0", "e"), maxiter,
+             "iteration limit of every relaxation"),
         *_option_rows(),
         _row("require_converged", "boolean", "`false`",
              "when true, a run that stops without converging is a failure (exit status 1); "

@@ -56,6 +56,9 @@ TABLES = ("lattice", "energy", "start", "constraints", "loads", "solver", "proto
 #: Values of ``[lattice] type``.
 LATTICE_TYPES = ("equilateral", "random", "puckered", "hierarchical", "mesh")
 BENDINGS = ("none", "paper", "dihedral")
+#: Largest ``[solver] maxiter``: ten times the largest default (FIRE's), so that a typo of
+#: a few zeros cannot keep a run going for days.
+MAX_ITERATIONS = 10**7
 
 _GRID = ("equilateral", "random", "puckered", "hierarchical")
 # key -> the variants it applies to (None: all). A key of another variant is an error.
@@ -266,6 +269,10 @@ def _resolve_solver(t, typ, n_nodes):
     out["gtol_abs"] = (None if t.get("gtol_abs") is None
                        else positive(f"{where} gtol_abs", t["gtol_abs"]))
     out["maxiter"] = integer(f"{where} maxiter", t.get("maxiter", m.maxiter), 0)
+    if out["maxiter"] > MAX_ITERATIONS:
+        raise SceneError(f"{where} maxiter", f"{out['maxiter']} iterations per relaxation, more "
+                         f"than the {MAX_ITERATIONS} a run may take (the largest default, "
+                         f"FIRE's, is {max(x.maxiter for x in METHODS.values())})")
     # unset: the method table's default (None where the method chooses)
     for o in m.all_options():
         out[o.name] = o.default if t.get(o.name) is None else _option(where, o, t[o.name])

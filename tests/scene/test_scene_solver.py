@@ -198,3 +198,12 @@ def test_every_protocol_module_describes_itself():
             else {})})
         # every key it resolves is declared (shape: angle or curvature, by the surface)
         assert set(resolved["protocol"]) <= {"type", *module.KEYS}, name
+
+
+@pytest.mark.parametrize("maxiter", [10**7 + 1, 10**12])
+def test_maxiter_is_bounded(maxiter):
+    scene = {"lattice": {"type": "random", "rows": 4, "cols": 4},
+             "solver": {"method": "fire", "maxiter": maxiter}}
+    with pytest.raises(SceneError, match=r"\[solver\] maxiter: .* more than the 10000000"):
+        load_scene(scene)
+    assert load_scene({**scene, "solver": {"method": "fire", "maxiter": 10**7}})
