@@ -36,7 +36,7 @@ from springfem.commands._common import (
     messages,
     warning,
 )
-from springfem.errors import InputError
+from springfem.errors import ConvergenceWarning, InputError
 from springfem.io.atomic import writable_dir
 from springfem.progress import showing
 from springfem.runs.memory import check_scene
@@ -241,6 +241,9 @@ def main(argv=None):
     shown = not quiet and args.command in PROGRESS
     with warnings.catch_warnings(), messages(quiet=quiet), showing(shown):
         warnings.showwarning = _show_warning
+        # a command says itself whether its run converged (a warning, or an error with
+        # require_converged), and its records and JSON carry it: not once per relaxation
+        warnings.simplefilter("ignore", ConvergenceWarning)
         try:
             if args.command == "run":
                 return _cmd_run(args)

@@ -395,3 +395,12 @@ def test_every_input_error_exits_2_and_others_1():
     assert errors.exit_status(RuntimeError("solver")) == 1
     assert errors.exit_status(ValueError("a bad model")) == 1  # not an input error
     assert errors.exit_status(KeyboardInterrupt()) == 130
+
+
+def test_a_run_that_stops_at_maxiter_says_so_once(tmp_path, capsys):
+    argv = ["run", _scene(tmp_path, {"lattice": {"type": "random", "size": 5},
+                                      "energy": {"bending": "paper"}, "solver": {"maxiter": 1}})]
+    capsys.readouterr()
+    assert main(argv) == 0
+    err = capsys.readouterr().err
+    assert err.count("did not converge") == 1 and "ConvergenceWarning" not in err
