@@ -27,6 +27,7 @@ recorded per row).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import json
 import os
@@ -65,6 +66,9 @@ def add_arguments(parser):
                         help="seconds per process (default 1800)")
     parser.add_argument("--mem-gb", type=float, default=16.0,
                         help="address-space limit per process, GB (default 16)")
+    parser.add_argument("--cache", default=None,
+                        help="folder that keeps the relaxed sheets (x-N.npy, relax-N.json) and "
+                             "reuses those already there (default: a temporary folder)")
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
 
 
@@ -107,6 +111,19 @@ def measure(nodes, method, k, cache):
             "max_residual": float(np.max(r.residuals)),
             "iterations": r.iterations if r.method == "lobpcg" else None,
             "eigenvalues": r.eigenvalues.tolist()}
+
+
+def _prepared(nodes, cache, timeout, mem_gb):
+    """The relaxed sheet of ``nodes`` in ``cache``: reused when a finished relaxation left it
+    there, else relaxed in a process of its own (and its numbers kept beside it)."""
+    side = max(2, int(round(np.sqrt(nodes))))
+    record = Path(cache) / f"relax-{side * side}.json"
+    if record.exists() and (Path(cache) / f"x-{side * side}.npy").exists():
+        return {**json.loads(record.read_text()), "reused": True}
+    p = _spawn({"job": "prepare", "nodes": nodes, "cache": cache}, timeout, mem_gb)
+    if p.get("status", "ok") == "ok":
+        record.write_text(json.dumps(p))
+    return p
 
 
 def _spawn(spec, timeout, mem_gb):
@@ -180,10 +197,13 @@ def run(args):
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     rows, prepared = [], []
-    with tempfile.TemporaryDirectory(prefix="springfem-modes-") as cache:
+    given = getattr(args, "cache", None)
+    kept = contextlib.nullcontext(given) if given else \
+        tempfile.TemporaryDirectory(prefix="springfem-modes-")
+    with kept as cache:
+        Path(cache).mkdir(parents=True, exist_ok=True)
         for nodes in args.nodes:
-            p = _spawn({"job": "prepare", "nodes": nodes, "cache": cache}, args.timeout,
-                       args.mem_gb)
+            p = _prepared(nodes, cache, args.timeout, args.mem_gb)
             prepared.append({"nodes": nodes, **p})
             print(f"{nodes} nodes: relaxed in {_fmt(p.get('relax_s'))} s "
                   f"({p.get('status', 'ok')})", flush=True)

@@ -27,3 +27,17 @@ def test_bench_modes_rejects_bad_sizes(tmp_path, capsys):
                      mem_gb=1.0, worker=None)
     assert modes.run(args) == 2
     assert "nodes must be >= 16" in capsys.readouterr().err
+
+
+def test_bench_modes_reuses_the_relaxed_sheets_of_its_cache(tmp_path):
+    cache = tmp_path / "cache"
+    first, second = tmp_path / "a", tmp_path / "b"
+    for out in (first, second):
+        args = Namespace(nodes=[64], k=4, methods=["shift-invert"], out=str(out),
+                         timeout=300.0, mem_gb=8.0, worker=None, cache=str(cache))
+        assert modes.run(args) == 0
+    a, b = (json.loads((d / "modes.json").read_text()) for d in (first, second))
+    assert "reused" not in a["relax"][0] and b["relax"][0]["reused"] is True
+    assert b["relax"][0]["nit"] == a["relax"][0]["nit"]  # the first relaxation's own numbers
+    assert b["rows"][0]["eigenvalues"] == a["rows"][0]["eigenvalues"]
+    assert sorted(p.name for p in cache.iterdir()) == ["relax-64.json", "x-64.npy"]
