@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from springfem.elements.hinges import dihedral_angle
 from springfem.energy.constraints import Constraints
 from springfem.energy.model import Model, force_unit
 from springfem.energy.problem import Problem
@@ -78,8 +79,6 @@ def coarse_model(model, lattice):
     if model.bending == "paper":
         return Model(lattice, "paper", C=model.C * scale, offset=model.offset)
     if model.bending == "dihedral":
-        from springfem.elements.hinges import dihedral_angle
-
         fine = model.lattice
         own = dihedral_angle(fine.points[fine.hinges()]) if fine.n_triangles > 1 else 0.0
         theta0 = None if np.allclose(model.theta0, own) else float(np.mean(model.theta0))

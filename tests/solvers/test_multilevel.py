@@ -121,3 +121,23 @@ def test_the_history_records_each_step(runs):
     assert np.all(inner[1:][np.array(exits[1:]) != "saddle"] >= 1)
     # the exits are those PCG can have on this sheet: both inside and on the boundary
     assert {"interior", "boundary"} <= set(exits[1:])
+
+
+def test_coarse_models_keep_the_bending_kind_scaled_with_the_spacing():
+    from springfem.lattices.coarsen import coarsen
+    from springfem.solvers.multilevel import coarse_model
+
+    model, _ = prestrained(n=12)
+    c = coarsen(model.lattice).lattice
+    scale = (c.a / model.lattice.a) ** 2
+    assert scale > 2  # the coarse spacing is about twice the fine one
+    paper = coarse_model(model, c)
+    assert paper.bending == "paper" and paper.C == pytest.approx(model.C * scale, rel=1e-12)
+    dihedral = springfem.Model(model.lattice, "dihedral", k_theta=0.02)
+    cd = coarse_model(dihedral, c)
+    assert cd.bending == "dihedral" and cd.n_hinges == len(c.hinges())
+    np.testing.assert_allclose(cd.k_theta, 0.02 * scale, rtol=1e-12)
+    np.testing.assert_allclose(cd.theta0, 0.0, atol=1e-12)  # its own flat rest angles
+    bent = springfem.Model(model.lattice, "dihedral", k_theta=0.02, theta0=0.3)
+    np.testing.assert_allclose(coarse_model(bent, c).theta0, 0.3)
+    assert coarse_model(springfem.Model(model.lattice), c).n_hinges == 0
