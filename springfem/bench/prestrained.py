@@ -21,7 +21,6 @@ newton-multilevel] [--jsonl FILE]``
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import time
@@ -106,7 +105,7 @@ def add_arguments(p):
                    help="cases to run (default: all)")
     p.add_argument("--runs", nargs="+", choices=RUNS, default=list(RUNS),
                    help="runs per case (default: both)")
-    p.add_argument("--jsonl", type=argparse.FileType("a"), default=None,
+    p.add_argument("--jsonl", default=None, metavar="FILE",
                    help="append one JSON record per run to this file")
 
 
@@ -134,7 +133,7 @@ def run(args):
             print(f"{case} {name}: {rec['nit']} fine iterations, {rec['cpu_s']:.1f} s CPU, "
                   f"converged {rec['converged']}", flush=True)
             if args.jsonl is not None:
-                args.jsonl.write(json.dumps(rec) + "\n")
-                args.jsonl.flush()
+                with open(args.jsonl, "a") as fh:
+                    fh.write(json.dumps(rec) + "\n")
     print(table(records))
     return 0 if all(r["converged"] and r["minimum"] for r in records) else 1
