@@ -229,10 +229,7 @@ def _metric_ratio(Y, tri, fields, a, b):
     t = (np.arange(SAMPLES) + 0.5) / SAMPLES
     d = Y[b] - Y[a]
     s = (Y[a][:, None, :] + t[None, :, None] * d[:, None, :]).reshape(-1, 2)
-    where = _locate(Y, tri, s)
-    outside = where < 0  # on the rim, outside by round-off: the nearest triangle
-    if np.any(outside):
-        where[outside] = cKDTree(Y[tri].mean(axis=1)).query(s[outside])[1]
+    where, _ = _locate(Y, tri, s)  # on the rim, outside by round-off: the nearest triangle
     dd = np.repeat(d / SAMPLES, SAMPLES, axis=0)
     lengths = []
     for F in fields:
@@ -245,22 +242,16 @@ def _metric_ratio(Y, tri, fields, a, b):
 def _prolongation(Y, keep, ct):
     """Barycentric weights (N, Nc) of every fine node in its coarse triangle; outside every
     triangle, those of the nearest triangle (by centroid), extrapolated."""
-    Yc = Y[keep]
+    which, w = _locate(Y[keep], ct, Y)
     n = len(Y)
-    inside = _locate(Yc, ct, Y)
-    near = cKDTree(Yc[ct].mean(axis=1)).query(Y)[1]
-    which = np.where(inside >= 0, inside, near)
-    A = Yc[ct[which]]
-    M = np.stack([A[:, 0] - A[:, 2], A[:, 1] - A[:, 2]], axis=2)
-    l12 = np.linalg.solve(M, (Y - A[:, 2])[..., None])[..., 0]
-    w = np.c_[l12, 1.0 - l12.sum(axis=1)]
     return sp.csr_matrix((w.ravel(), (np.repeat(np.arange(n), 3), ct[which].ravel())),
                          shape=(n, len(keep)))
 
 
 def _locate(Yc, ct, points):
-    """Index of the triangle of ``ct`` containing each point, or -1 (checked against the
-    few triangles nearest by centroid)."""
+    """The triangle of ``ct`` holding each point, and the point's barycentric weights (n, 3)
+    in it; for a point in none of the few triangles nearest by centroid, the nearest one
+    and its extrapolated weights."""
     cen = Yc[ct].mean(axis=1)
     _, cand = cKDTree(cen).query(points, k=min(8, len(ct)))
     cand = cand.reshape(len(points), -1)
@@ -269,5 +260,6 @@ def _locate(Yc, ct, points):
     l12 = np.linalg.solve(M, (points[:, None, :] - A[..., 2, :])[..., None])[..., 0]
     w = np.concatenate([l12, 1.0 - l12.sum(axis=-1, keepdims=True)], axis=-1)
     ok = w.min(axis=-1) >= -1e-9
-    first = np.argmax(ok, axis=1)
-    return np.where(ok.any(axis=1), cand[np.arange(len(points)), first], -1)
+    pick = np.where(ok.any(axis=1), np.argmax(ok, axis=1), 0)  # candidate 0: the nearest
+    rows = np.arange(len(points))
+    return cand[rows, pick], w[rows, pick]
