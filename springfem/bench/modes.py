@@ -72,9 +72,14 @@ def add_arguments(parser):
     parser.add_argument("--worker", default=None, help=argparse.SUPPRESS)
 
 
+def _side(nodes):
+    """Side of the square sheet of about ``nodes`` nodes."""
+    return max(2, int(round(np.sqrt(nodes))))
+
+
 def sheet(nodes):
     """The benchmark's random sheet with paper bending of about ``nodes`` nodes: (lat, model)."""
-    side = max(2, int(round(np.sqrt(nodes))))
+    side = _side(nodes)
     lat = springfem.lattices.random(side, side, seed=0)
     return lat, springfem.Model(lat, bending="paper")
 
@@ -116,9 +121,9 @@ def measure(nodes, method, k, cache):
 def _prepared(nodes, cache, timeout, mem_gb):
     """The relaxed sheet of ``nodes`` in ``cache``: reused when a finished relaxation left it
     there, else relaxed in a process of its own (and its numbers kept beside it)."""
-    side = max(2, int(round(np.sqrt(nodes))))
-    record = Path(cache) / f"relax-{side * side}.json"
-    if record.exists() and (Path(cache) / f"x-{side * side}.npy").exists():
+    n = _side(nodes) ** 2
+    record = Path(cache) / f"relax-{n}.json"
+    if record.exists() and (Path(cache) / f"x-{n}.npy").exists():
         return {**json.loads(record.read_text()), "reused": True}
     p = _spawn({"job": "prepare", "nodes": nodes, "cache": cache}, timeout, mem_gb)
     if p.get("status", "ok") == "ok":
