@@ -206,17 +206,16 @@ class Method:
 
 def _newton(problem, u0, *, gtol_abs, maxiter, callback, backend, radius=None,
             max_radius=None, escape_saddles=True, multilevel=None, **linear_algebra):
-    def run(p, u, gtol, cb):
+    def run(p, gtol, cb, u=None):  # every level with the same settings, from its base state
         _, sub = factor_and_subproblem(backend, linear_algebra, p)
-        return newton(p, u, sub, gtol_abs=gtol, maxiter=maxiter, callback=cb,
-                      backend=backend, radius=radius, max_radius=max_radius,
-                      escape_saddles=escape_saddles)
+        return newton(p, np.zeros(p.n) if u is None else u, sub, gtol_abs=gtol,
+                      maxiter=maxiter, callback=cb, backend=backend, radius=radius,
+                      max_radius=max_radius, escape_saddles=escape_saddles)
 
     if not multilevel:
-        return run(problem, u0, gtol_abs, callback)
-    u0, levels = multilevel_start(problem, u0, lambda p, gtol, cb: run(p, np.zeros(p.n), gtol, cb),
-                                  gtol_abs)
-    res = run(problem, u0, gtol_abs, callback)
+        return run(problem, gtol_abs, callback, u0)
+    u0, levels = multilevel_start(problem, u0, run, gtol_abs)
+    res = run(problem, gtol_abs, callback, u0)
     res["levels"] = levels
     return res
 
