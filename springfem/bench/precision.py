@@ -94,6 +94,8 @@ def run_options(run):
         method, kw["steps"] = method[:-len("-direct")], "direct"
     elif method.endswith("-euler"):
         method, kw["scheme"] = method[:-len("-euler")], "euler"
+    elif method.endswith("-projected"):
+        method, kw["preconditioner"] = method[:-len("-projected")], "projected"
     return method, kw
 
 
@@ -102,12 +104,14 @@ def run_options(run):
 STYLES = {
     "newton/cholmod": ("tab:blue", "o"),
     "newton-exact/cholmod": ("#aec7e8", "s"),
+    "newton-projected/cholmod": ("tab:gray", "d"),
     "newton/krylov": ("tab:cyan", "^"),
     "newton-exact/krylov": ("#9edae5", "v"),
     "newton/scipy": ("tab:purple", "D"),
     "plbfgs/cholmod": ("tab:pink", "P"),
     "flow/cholmod": ("tab:red", "X"),
     "flow-direct/cholmod": ("#ff9896", "*"),
+    "flow-euler/cholmod": ("#c5b0d5", "8"),
     "flow/krylov": ("tab:orange", "<"),
     "flow/scipy": ("tab:brown", ">"),
     "lbfgs": ("tab:green", "h"),

@@ -7,7 +7,9 @@ gradient it reached, and its time ratios are then bounds (shown with ">" or "<")
 Each (size, solver) runs in a fresh process so its peak resident memory is its own.
 
 Runs are ``method/backend``; ``newton`` is the default trust-region Newton-CG with the lagged
-preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation subproblem;
+preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation subproblem,
+``newton-projected`` Newton-CG whose lagged factor is of the projected-element Hessian
+(``preconditioner="projected"``);
 ``flow`` solves its steps by PCG with a lagged factor, ``flow-direct`` factorises each;
 ``flow-euler`` is the flow with ``scheme="euler"`` (linearly implicit Euler steps).
 Per run: iterations, factorisations (failed rungs of the shift ladders included), linear
@@ -53,7 +55,8 @@ from springfem.solvers import krylov, linalg
 from springfem.solvers.relaxation import METHODS
 from springfem.solvers.starts import flat_start
 
-RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton/krylov",
+RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton-projected/cholmod",
+        "newton/krylov",
         "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow-euler/cholmod",
         "newton/scipy"]
 #: Runs whose times are the denominators of the ratio columns.
@@ -184,8 +187,9 @@ def _run_name(text):
     elif backend is not None and (method in ("lbfgs", "fire") or backend not in linalg.BACKENDS):
         why = (f"{method} takes no backend" if method in ("lbfgs", "fire") else
                f"unknown backend {backend!r} (one of {', '.join(linalg.BACKENDS)})")
-    elif "subproblem" in kw and method not in ("newton", "flow"):
-        why = "'-exact' applies only to newton and flow"
+    elif ("subproblem" in kw or "preconditioner" in kw) and method not in ("newton", "flow"):
+        why = (f"'-{'exact' if 'subproblem' in kw else 'projected'}' applies only to newton "
+               "and flow")
     elif ("steps" in kw or "scheme" in kw) and method != "flow":
         why = f"'-{kw.get('steps') or kw.get('scheme')}' applies only to flow"
     else:

@@ -20,7 +20,7 @@ ZERO_LENGTH = 1e-12
 _SIGNS = np.array([[1.0, -1.0], [-1.0, 1.0]])[:, None, :, None]
 
 
-def evaluate(x, k, l, order=2):
+def evaluate(x, k, l, order=2, psd=False):
     """Energy of a batch of bars and, up to ``order``, its gradient and Hessian.
 
     Parameters
@@ -33,6 +33,11 @@ def evaluate(x, k, l, order=2):
         Rest lengths (length).
     order : {0, 1, 2}, optional
         Highest derivative to compute.
+    psd : bool, optional
+        Return, in place of the Hessian, its projection onto the positive semidefinite
+        cone (:mod:`springfem.elements.projection`), in closed form: the transverse
+        stiffness ``k (1 - l/L)`` of a compressed bar is clipped at zero, the axial ``k``
+        kept.
 
     Returns
     -------
@@ -83,7 +88,7 @@ def evaluate(x, k, l, order=2):
     if order < 2:
         return e, g, None
     # K = k [(1 - l/L) I + (l/L) u u^T]: the same matrix as in the docstring, fewer flops.
-    ratio = l / L
+    ratio = np.minimum(l / L, 1.0) if psd else l / L
     K = (k * ratio)[:, None, None] * u[:, :, None] * u[:, None, :]
     diagonal = k * (1.0 - ratio)
     for i in range(3):

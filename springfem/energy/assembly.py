@@ -26,6 +26,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from springfem.elements import DegenerateElementError
+from springfem.elements.projection import project_psd
 
 __all__ = ["Term", "Assembler"]
 
@@ -59,6 +60,10 @@ class Term:
     hessian : bool
         False for terms whose Hessian is identically zero (linear loads); they then add
         nothing to the sparsity pattern.
+    psd_kernel : callable, optional
+        A kernel of the same signature whose Hessians are the projections of ``kernel``'s
+        onto the positive semidefinite cone (a closed form); when None, the projection is
+        computed from ``kernel``'s Hessians (:func:`springfem.elements.projection.project_psd`).
     """
 
     name: str
@@ -67,6 +72,7 @@ class Term:
     args: tuple = ()
     kwargs: dict = field(default_factory=dict)
     hessian: bool = True
+    psd_kernel: Callable | None = None
 
     def __post_init__(self):
         self.nodes = np.ascontiguousarray(self.nodes, dtype=np.int64)
@@ -99,11 +105,17 @@ class Term:
         """The per-element parameters of the elements ``sel``."""
         return [a if a.ndim == 0 else a[sel] for a in self.args]
 
-    def call_gathered(self, xe, args, sel, order):
+    def call_gathered(self, xe, args, sel, order, psd=False):
         """Run the kernel on the node positions ``xe`` (n, m, 3) of the elements ``sel``,
-        with their parameters ``args`` (:meth:`chunk_args`)."""
+        with their parameters ``args`` (:meth:`chunk_args`); with ``psd``, the Hessians
+        are projected onto the positive semidefinite cone."""
         try:
-            return self.kernel(xe, *args, order=order, **self.kwargs)
+            if not (psd and order >= 2 and self.hessian):
+                return self.kernel(xe, *args, order=order, **self.kwargs)
+            if self.psd_kernel is not None:
+                return self.psd_kernel(xe, *args, order=order, **self.kwargs)
+            e, g, H = self.kernel(xe, *args, order=order, **self.kwargs)
+            return e, g, project_psd(H)
         except DegenerateElementError as err:
             glob = np.arange(self.n_elem)[sel][err.indices]
             shown = ", ".join(str(i) for i in glob[:10]) + (", ..." if len(glob) > 10 else "")
@@ -209,7 +221,7 @@ class Assembler:
         return max(1, CHUNK_ENTRIES // (9 * term.m * term.m))
 
     # --------------------------------------------------------------- evaluation
-    def evaluate(self, x, order=2):
+    def evaluate(self, x, order=2, psd=False):
         """Energy, gradient and Hessian of all terms at positions x.
 
         Parameters
@@ -218,6 +230,11 @@ class Assembler:
             Node positions.
         order : {0, 1, 2}
             0: energy only; 1: energy and gradient; 2: energy, gradient and Hessian.
+        psd : bool
+            Sum, in place of the Hessian, every element's Hessian projected onto the positive
+            semidefinite cone (:class:`Term` ``psd_kernel``): a positive semidefinite matrix
+            on the same pattern, the projected-element preconditioner of
+            :class:`springfem.solvers.lagged.LaggedNewtonCG`.
 
         Returns
         -------
@@ -233,7 +250,7 @@ class Assembler:
                 for s in range(0, t.n_elem, self.chunk_size(t))]
 
         def work(job):
-            return self._chunk(x, order, *job)
+            return self._chunk(x, order, *job, psd=psd)
 
         n_threads = min(threads(), len(jobs))
         if n_threads > 1 and sum(t.n_elem for t in self.terms) >= THREADED_MIN_ELEMENTS:
@@ -248,7 +265,7 @@ class Assembler:
             H = sp.csr_matrix((data, self.indices, self.indptr), shape=self.shape, copy=False)
         return E, g, H
 
-    def _chunk(self, x, order, i, s):
+    def _chunk(self, x, order, i, s, psd=False):
         """Evaluate chunk ``s`` of term ``i``: (energy, gradient window, Hessian window)."""
         t = self.terms[i]
         blocks = self._maps[i][1]
@@ -258,7 +275,7 @@ class Assembler:
             gather = self._gather(i, s, step)
             if self._cache_scatter:
                 self._gathers[(i, s, step)] = gather
-        e, ge, He = t.call_gathered(x[gather.nodes], gather.args, gather.sel, order)
+        e, ge, He = t.call_gathered(x[gather.nodes], gather.args, gather.sel, order, psd)
         gw = hw = None
         if order >= 1:
             gw = gather.lo, np.bincount(gather.dofs, weights=ge.ravel(), minlength=gather.width)

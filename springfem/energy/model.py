@@ -124,12 +124,14 @@ class Model:
             raise ValueError(f"non-finite positions at nodes {bad[:10].tolist()}")
         return x
 
-    def evaluate(self, x, order=2):
-        """Energy, gradient (3N,) and Hessian (CSR, 3N x 3N) up to ``order`` (0, 1 or 2)."""
+    def evaluate(self, x, order=2, psd=False):
+        """Energy, gradient (3N,) and Hessian (CSR, 3N x 3N) up to ``order`` (0, 1 or 2);
+        with ``psd``, the sum of the element Hessians projected onto the positive
+        semidefinite cone in place of the Hessian (:meth:`projected_hessian`)."""
         x = self._x(x)
         if self.contact is not None:
             self._update_contact(x)
-        return self.assembler.evaluate(x, order)
+        return self.assembler.evaluate(x, order, psd=psd)
 
     def energy(self, x):
         """Total energy at positions ``x`` (N, 3) or (3N,), in units of k a^2."""
@@ -142,6 +144,20 @@ class Model:
     def hessian(self, x):
         """Hessian (tangent stiffness), ``scipy.sparse.csr_matrix`` of shape (3N, 3N)."""
         return self.evaluate(x, 2)[2]
+
+    def projected_hessian(self, x):
+        """Sum of the element Hessians, each projected onto the positive semidefinite cone.
+
+        Positive semidefinite, on the Hessian's pattern, equal to the Hessian where every
+        element's is semidefinite (e.g. a sheet of stretched bars without hinges); a
+        compressed bar keeps its axial stiffness and loses its negative transverse one, a
+        hinge its negative curvatures (:mod:`springfem.elements.projection`). Units of k.
+
+        Returns
+        -------
+        scipy.sparse.csr_matrix, shape (3N, 3N)
+        """
+        return self.evaluate(x, 2, psd=True)[2]
 
     def __repr__(self):
         names = ", ".join(f"{t.name} ({t.n_elem})" for t in self.terms)

@@ -160,14 +160,23 @@ class Problem:
         if g is not None:
             self._gradient_at = (np.array(u, dtype=float), g)
             g = self.reduce(g)
+        return E, g, self._reduce_matrix(H)
+
+    def projected_hessian(self, u):
+        """The reduced ``T^T P T`` of the model's projected Hessian ``P`` at unknowns ``u``
+        (:meth:`springfem.Model.projected_hessian`): CSR (n, n), positive semidefinite."""
+        return self._reduce_matrix(self.model.projected_hessian(self.full(u)))
+
+    def _reduce_matrix(self, H):
+        """``T^T H T`` of a matrix on the model's Hessian pattern (None stays None)."""
+        if H is None:
+            return None
         if self._free is not None:
-            if H is not None:
-                if self._hmap_for is not self.model.assembler:  # the pattern grew (contact)
-                    self._hmap = self._selection_map()
-                H = sp.csr_matrix((H.data[self._hmap], self._sub_indices, self._sub_indptr),
-                                  shape=(self.n, self.n))
-        elif self._T is not None:
-            if H is not None:
-                H = (self._T.T @ H @ self._T).tocsr()
-                H.sort_indices()
-        return E, g, H
+            if self._hmap_for is not self.model.assembler:  # the pattern grew (contact)
+                self._hmap = self._selection_map()
+            return sp.csr_matrix((H.data[self._hmap], self._sub_indices, self._sub_indptr),
+                                 shape=(self.n, self.n))
+        if self._T is not None:
+            H = (self._T.T @ H @ self._T).tocsr()
+            H.sort_indices()
+        return H

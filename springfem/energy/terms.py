@@ -6,7 +6,9 @@
 
 Examples
 --------
->>> import numpy as np
+>>> import functools
+
+import numpy as np
 >>> terms, hinge = sheet_terms(np.array([[0, 1]]), 1.0, 1.0, bending="paper",
 ...                            hinge_nodes=np.zeros((0, 4), int), k_ref=2.0, a=1.0)
 >>> [t.name for t in terms], hinge["C"] == 2.0 * C_DEFAULT
@@ -14,6 +16,8 @@ Examples
 """
 
 from __future__ import annotations
+
+import functools
 
 import numpy as np
 
@@ -85,7 +89,8 @@ def sheet_terms(springs, stiffness, rest_length, *, bending=None, hinge_nodes=No
         The hinge parameters used: ``C``, ``k_theta``, ``theta0`` (None where not used;
         ``theta0`` broadcast to shape (H,)).
     """
-    terms = [Term("bars", springs, bars.evaluate, (stiffness, rest_length))]
+    terms = [Term("bars", springs, bars.evaluate, (stiffness, rest_length),
+                  psd_kernel=functools.partial(bars.evaluate, psd=True))]
     hinge = {"C": None, "k_theta": None, "theta0": None}
     if bending == "paper":
         hinge["C"] = positive("C", default_C(k_ref, a) if C is None else C)

@@ -161,6 +161,13 @@ class LaggedNewtonCG:
         The unit ``k a`` the gradient is measured in for the forcing term
         ``min(eta_max, sqrt(|g| / force_unit))``, so that the same sheet at any scale takes the
         same steps.
+    matrix : callable, optional
+        ``matrix(u) -> A`` (sparse, n x n, symmetric positive semidefinite): the matrix the
+        preconditioner factorises (with its shift ladder) at the unknowns ``u`` of the
+        refresh, in place of the Hessian; e.g. the projected-element Hessian
+        (:meth:`springfem.energy.problem.Problem.projected_hessian`), which gives each
+        region of the sheet its own curvature where ``H + sigma I`` shifts them all by the
+        most negative one. :meth:`solve` then needs ``u``.
 
     Attributes
     ----------
@@ -177,8 +184,10 @@ class LaggedNewtonCG:
         ``|p|_M`` of the last step returned (from the recurrences).
     """
 
-    def __init__(self, factor, refresh=None, maxiter=None, eta_max=0.1, force_unit=1.0):
+    def __init__(self, factor, refresh=None, maxiter=None, eta_max=0.1, force_unit=1.0,
+                 matrix=None):
         self.precond = LaggedPreconditioner(factor)
+        self.matrix = matrix
         self.force_unit = float(force_unit)
         self.factor = factor
         self.direct = direct = self.precond.direct
@@ -203,19 +212,33 @@ class LaggedNewtonCG:
         """Preconditioner applications so far."""
         return self.precond.nsolve
 
+    @property
+    def needs_point(self):
+        """Whether :meth:`solve` needs the unknowns ``u`` (a ``matrix`` was given)."""
+        return self.matrix is not None
+
     def norm(self, p):
         """The trust-region norm ``|p|_M`` (from the recurrences for the last step returned)."""
         if p is self._last_p:
             return self.last_norm
         return self.precond.norm(p)
 
-    def solve(self, H, g, radius):
-        """Return ``(p, hits_boundary, sigma)`` for ``min g.p + 1/2 p.H.p``, ``|p|_M <= radius``."""
+    def solve(self, H, g, radius, u=None):
+        """Return ``(p, hits_boundary, sigma)`` for ``min g.p + 1/2 p.H.p``, ``|p|_M <= radius``.
+
+        ``u``, the unknowns ``H`` and ``g`` belong to, is needed with a ``matrix``.
+        """
         g = np.asarray(g, dtype=float)
+        if self.matrix is not None and u is None:
+            raise ValueError("a LaggedNewtonCG with a preconditioning matrix needs the "
+                             "unknowns u of every solve")
         bump = False
+        A = None
         for _ in range(MAX_RUNGS):
             if bump or not self.precond.valid():
-                self.precond.refresh(H, bump=bump)
+                if A is None:
+                    A = H if self.matrix is None else self.matrix(u)
+                self.precond.refresh(A, bump=bump)
                 self._ref_iterations = None
             out = steihaug(H, g, radius, self.precond.apply, self.maxiter, self.eta_max,
                            self.force_unit)

@@ -44,13 +44,16 @@ from springfem.solvers.newton import DirectSubproblem, newton
 from springfem.solvers.plbfgs import plbfgs
 from springfem.solvers.steihaug import SteihaugSubproblem
 
-__all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "register",
+__all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "PRECONDITIONERS", "register",
            "unregister", "get_method", "factor_and_subproblem", "problem_force_unit",
            "BACKEND_OPTIONS", "positive", "nonnegative", "integer", "boolean", "one_of"]
 
 #: Trust-region subproblems of ``newton`` and of the flow's final Newton phase (option
 #: ``subproblem``); the first is the default.
 SUBPROBLEMS = ("cg", "exact")
+#: What the lagged factor of the ``"cg"`` subproblem factorises (option ``preconditioner``);
+#: the first is the default.
+PRECONDITIONERS = ("shifted", "projected")
 
 
 # --------------------------------------------------------------------------------------
@@ -223,7 +226,8 @@ def _newton(problem, u0, *, gtol_abs, maxiter, callback, backend, radius=None,
 def _flow(problem, u0, *, gtol_abs, maxiter, callback, backend, radius=None, max_radius=None,
           subproblem=None, refresh=None, cg_iterations=None, **options):
     la = {k: options.pop(k) for k in [o.name for o in BACKEND_OPTIONS] if k in options}
-    la.update(subproblem=subproblem, refresh=refresh, cg_iterations=cg_iterations)
+    la.update(subproblem=subproblem, refresh=refresh, cg_iterations=cg_iterations,
+              preconditioner=options.pop("preconditioner", None))
     factor, sub = factor_and_subproblem(backend, la, problem)
     return flow(problem, u0, factor, sub, gtol_abs=gtol_abs, maxiter=maxiter,
                 callback=callback, backend=backend, radius=radius, max_radius=max_radius,
@@ -264,10 +268,20 @@ def factor_and_subproblem(backend, options, problem):
     """
     options = dict(options)
     kind = options.pop("subproblem", None) or SUBPROBLEMS[0]
+    preconditioner = options.pop("preconditioner", None) or PRECONDITIONERS[0]
     lagged = {"refresh": options.pop("refresh", None),
               "maxiter": options.pop("cg_iterations", None)}
     lagged = {k: v for k, v in lagged.items() if v is not None}
     lagged["force_unit"] = problem_force_unit(problem)
+    if preconditioner == "projected":
+        if kind == "exact":
+            raise ValueError("preconditioner 'projected' is the lagged CG subproblem's: it "
+                             "does not combine with subproblem 'exact'")
+        if not hasattr(problem, "projected_hessian"):
+            raise ValueError(f"preconditioner 'projected' needs element Hessians, which "
+                             f"{type(problem).__name__} does not give: use the default "
+                             f"preconditioner 'shifted'")
+        lagged["matrix"] = problem.projected_hessian
     factor = _factor(backend, options, problem)
     if kind == "exact":
         if backend == "krylov":
@@ -317,7 +331,16 @@ _REFRESH = Option("refresh", integer(1), None,
                   "20 on the direct backends")
 _CG_ITERATIONS = Option("cg_iterations", integer(1), None,
                         "PCG iterations per trust-region subproblem", "40")
-_NEWTON_OPTIONS = (_RADIUS, _MAX_RADIUS, _SUBPROBLEM, _REFRESH, _CG_ITERATIONS)
+_PRECONDITIONER = Option("preconditioner", one_of(*PRECONDITIONERS), None,
+                         "what the lagged factor of the `\"cg\"` subproblem factorises. "
+                         "`\"shifted\"`: the Hessian plus the smallest shift of a ladder "
+                         "that makes it positive definite; `\"projected\"`: the sum of "
+                         "the element Hessians, each projected onto the positive "
+                         "semidefinite cone (plus a small shift), so that one soft or "
+                         "indefinite region does not shift the whole sheet "
+                         "(benchmarks/RELAX.md)", "`\"shifted\"`")
+_NEWTON_OPTIONS = (_RADIUS, _MAX_RADIUS, _SUBPROBLEM, _REFRESH, _CG_ITERATIONS,
+                   _PRECONDITIONER)
 
 #: Options of the linear-algebra backends, taken by every method that has backends (each
 #: applies to one backend and is ignored by the others).

@@ -280,7 +280,8 @@ def newton(problem, u0, subproblem, *, gtol_abs=1e-10, maxiter=1000, radius=None
         elif status is not None:
             break
         if v is None:
-            p, hits, lam = subproblem.solve(H, g, radius)
+            at = {"u": u} if getattr(subproblem, "needs_point", False) else {}
+            p, hits, lam = subproblem.solve(H, g, radius, **at)
             step = {"inner": getattr(subproblem, "last_iterations", np.nan),
                     "exit": getattr(subproblem, "last_exit", None) or np.nan}
         else:  # a saddle: step onto the boundary along the negative-curvature direction

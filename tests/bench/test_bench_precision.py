@@ -182,8 +182,10 @@ def test_bad_input(tmp_path, capsys):
 def test_every_run_has_its_own_colour_and_marker():
     from matplotlib.colors import to_rgb
 
-    looks = [precision.style(run) for run in precision.RUNS]
-    assert set(precision.STYLES) == set(precision.RUNS)
+    from springfem.bench import relax
+
+    assert set(precision.RUNS) | set(relax.RUNS) <= set(precision.STYLES)
+    looks = [precision.style(run) for run in precision.STYLES]
     colours = [to_rgb(c) for c, _ in looks]  # "tab:blue" and "#1f77b4" are the same colour
-    assert len(set(colours)) == len(precision.RUNS)
-    assert len({m for _, m in looks}) == len(precision.RUNS)
+    assert len(set(colours)) == len(looks)
+    assert len({m for _, m in looks}) == len(looks)

@@ -45,7 +45,7 @@ MINIMAL = {
     "solver": {"method": "newton", "backend": BACKEND, "gtol": 1e-10, "gtol_abs": None,
                "maxiter": 1000, "radius": None, "max_radius": None, "subproblem": None,
                "refresh": None, "cg_iterations": None, "escape_saddles": True,
-               "multilevel": None,
+               "multilevel": None, "preconditioner": None,
                "ordering": None, "cg_tol": None, "cg_maxiter": None,
                "require_converged": False},
     "protocol": {"type": "relax"},

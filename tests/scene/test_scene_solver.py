@@ -3,7 +3,8 @@
 Each protocol runs a tiny scene with a non-default ``[solver]`` table while every ``relax``
 call (and the ``newton`` calls of the periodic cells, the corrector tolerance of the
 continuation) is recorded: each must carry the scene's gtol, maxiter, backend, method, trust
-radius, subproblem and multilevel start (newton), and tol, subproblem and steps (flow).
+radius, subproblem, preconditioner and multilevel start (newton), and tol, subproblem,
+preconditioner and steps (flow).
 """
 
 from pathlib import Path
@@ -25,14 +26,17 @@ DISK_SCENE = ROOT / "examples" / "relax-mesh-disk.toml"
 
 NEWTON = {"method": "newton", "gtol": 3e-9, "maxiter": 321, "backend": "scipy", "radius": 0.7,
           "subproblem": "exact", "multilevel": True}
+# the lagged CG subproblem with the projected-element preconditioner, on every relaxation
+NEWTON_CG = {**NEWTON, "subproblem": "cg", "preconditioner": "projected"}
 FLOW = {"method": "flow", "gtol": 2e-9, "maxiter": 4321, "backend": "scipy", "tol": 2e-5,
         "scheme": "euler", "subproblem": "exact", "steps": "direct"}
+FLOW_CG = {**FLOW, "subproblem": "cg", "preconditioner": "projected"}
 SHEET = {"type": "puckered", "rows": 5, "cols": 5}
 PAPER = {"bending": "paper"}
 
 SCENES = {
     "relax": {"lattice": {"type": "random", "rows": 4, "cols": 4},
-              "energy": {"edge_springs": 0.1}, "solver": NEWTON},
+              "energy": {"edge_springs": 0.1, "bending": "paper"}, "solver": NEWTON_CG},
     "modes": {"lattice": {"type": "random", "rows": 4, "cols": 4}, "solver": NEWTON,
               "protocol": {"type": "modes"}},
     "shape": {"lattice": SHEET, "energy": PAPER, "solver": FLOW,
@@ -40,7 +44,7 @@ SCENES = {
     "springback": {"lattice": SHEET, "energy": PAPER, "solver": FLOW,
                    "protocol": {"type": "springback", "angle": 1.0, "strengths": [1e-3]}},
     "hysteresis": {"lattice": {"type": "random", "rows": 4, "cols": 4}, "energy": PAPER,
-                   "solver": FLOW, "protocol": {"type": "hysteresis", "amplitude": 0.5,
+                   "solver": FLOW_CG, "protocol": {"type": "hysteresis", "amplitude": 0.5,
                                                 "step": 0.5, "cycles": 1}},
     "bistability": {"lattice": SHEET, "energy": PAPER, "solver": FLOW,
                     "protocol": {"type": "bistability", "trials": 1}},

@@ -246,3 +246,61 @@ def test_flow_pcg_steps_land_where_direct_steps_do(seed):
     assert (auto.nfactor, auto.nflow) == (direct.nfactor, direct.nflow)
     with pytest.raises(ValueError, match="steps"):
         springfem.relax(model, x0, method="flow", steps="exact")
+
+
+# -- the projected-element preconditioner ---------------------------------------------------
+
+
+def test_projected_preconditioner_factorises_the_projected_hessian_at_each_refresh(
+        sheet, monkeypatch, method_calls):
+    from springfem.energy.problem import Problem
+
+    _, model, x0 = sheet
+    seen = []
+    real = Problem.projected_hessian
+
+    def recording(self, u):
+        P = real(self, u)
+        seen.append((np.array(u), P))
+        return P
+
+    monkeypatch.setattr(Problem, "projected_hessian", recording)
+    refreshed = []
+    real_refresh = LaggedPreconditioner.refresh
+
+    def refresh(self, H, shift=0.0, bump=False):
+        refreshed.append(H)
+        return real_refresh(self, H, shift, bump)
+
+    monkeypatch.setattr(LaggedPreconditioner, "refresh", refresh)
+    res = springfem.relax(model, x0, gtol=1e-9, preconditioner="projected")
+    assert method_calls[0]["preconditioner"] == "projected"
+    assert res.converged
+    lowest = np.linalg.eigvalsh(model.hessian(res.x).toarray())[0]
+    assert lowest > -1e-7 and np.ptp(res.x[:, 2]) > 1e-2  # a buckled minimum
+    # every factor the preconditioner made is a projected Hessian, at the iterate of its refresh
+    assert len(seen) >= 1 and all(any(A is P for _, P in seen) for A in refreshed)
+    for _, P in seen:
+        assert np.linalg.eigvalsh(P.toarray())[0] > -1e-12
+    seen.clear()
+    springfem.relax(model, x0, gtol=1e-9)
+    assert seen == []  # the default factorises the shifted Hessian itself
+
+
+def test_projected_preconditioner_refuses_what_it_cannot_serve(sheet):
+    from springfem.analysis import periodic
+    from springfem.energy.problem import Problem
+    from springfem.lattices import cells
+    from springfem.solvers.methods import factor_and_subproblem
+
+    _, model, x0 = sheet
+    with pytest.raises(ValueError, match="does not combine with subproblem 'exact'"):
+        springfem.relax(model, x0, subproblem="exact", preconditioner="projected")
+    with pytest.raises(ValueError, match="preconditioner"):
+        springfem.relax(model, x0, preconditioner="abs")
+    _, sub = factor_and_subproblem(DIRECT, {"preconditioner": "projected"}, Problem(model, x0))
+    with pytest.raises(ValueError, match="needs the unknowns u"):
+        sub.solve(model.hessian(x0), model.gradient(x0), 1.0)
+    cell = periodic.PeriodicProblem(cells.equilateral_cell((2, 2)))
+    with pytest.raises(ValueError, match="PeriodicProblem does not give"):
+        factor_and_subproblem(DIRECT, {"preconditioner": "projected"}, cell)
