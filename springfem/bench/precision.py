@@ -94,8 +94,9 @@ def run_options(run):
         method, kw["steps"] = method[:-len("-direct")], "direct"
     elif method.endswith("-euler"):
         method, kw["scheme"] = method[:-len("-euler")], "euler"
-    elif method.endswith("-projected"):
-        method, kw["preconditioner"] = method[:-len("-projected")], "projected"
+    elif method.endswith(("-projected", "-projected-bars")):
+        method, _, kind = method.partition("-")
+        kw["preconditioner"] = kind
     return method, kw
 
 
@@ -105,6 +106,7 @@ STYLES = {
     "newton/cholmod": ("tab:blue", "o"),
     "newton-exact/cholmod": ("#aec7e8", "s"),
     "newton-projected/cholmod": ("tab:gray", "d"),
+    "newton-projected-bars/cholmod": ("#c7c7c7", "H"),
     "newton/krylov": ("tab:cyan", "^"),
     "newton-exact/krylov": ("#9edae5", "v"),
     "newton/scipy": ("tab:purple", "D"),

@@ -9,7 +9,8 @@ Each (size, solver) runs in a fresh process so its peak resident memory is its o
 Runs are ``method/backend``; ``newton`` is the default trust-region Newton-CG with the lagged
 preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation subproblem,
 ``newton-projected`` Newton-CG whose lagged factor is of the projected-element Hessian
-(``preconditioner="projected"``);
+(``preconditioner="projected"``), ``newton-projected-bars`` of the Hessian with only its
+bars projected (``"projected-bars"``);
 ``flow`` solves its steps by PCG with a lagged factor, ``flow-direct`` factorises each;
 ``flow-euler`` is the flow with ``scheme="euler"`` (linearly implicit Euler steps).
 Per run: iterations, factorisations (failed rungs of the shift ladders included), linear
@@ -17,7 +18,8 @@ solves (applications of a factor, or AMG V-cycles), evaluations (energy and grad
 the Hessian assemblies among them), whether the end is a minimum (no Hessian eigenvalue
 below -1e-6 k: dense eigenvalues up to 1100 nodes, a Cholesky factorisation of H + 1e-6 k I
 up to 2e5 nodes, not checked above), the wall time split into assembly (energy, gradient and
-Hessian evaluations), factorisation, solves and the rest, and the ratio of its time to
+Hessian evaluations), projection (the projected-element Hessians of ``newton-projected*``),
+factorisation, solves and the rest, and the ratio of its time to
 L-BFGS, FIRE and newton-exact on the same sheet in the same run.
 
 ``--workers N`` runs N measurements at once (each in its own process, on one assembly and
@@ -56,7 +58,7 @@ from springfem.solvers.relaxation import METHODS
 from springfem.solvers.starts import flat_start
 
 RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton-projected/cholmod",
-        "newton/krylov",
+        "newton-projected-bars/cholmod", "newton/krylov",
         "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow-euler/cholmod",
         "newton/scipy"]
 #: Runs whose times are the denominators of the ratio columns.
@@ -67,7 +69,7 @@ class _Meter:
     """Wall time and calls of the methods that assemble, factorise and solve."""
 
     def __init__(self):
-        self.time = {"assembly": 0.0, "factor": 0.0, "solve": 0.0}
+        self.time = {"assembly": 0.0, "projection": 0.0, "factor": 0.0, "solve": 0.0}
         self.calls = {"evaluate": 0, "hessian": 0}
         self._depth = 0
 
@@ -96,6 +98,7 @@ class _Meter:
 def _install_meter():
     m = _Meter()
     m.wrap(problem.Problem, "evaluate", "assembly")
+    m.wrap(problem.Problem, "projected_hessian", "projection")
     for cls in (linalg.CholmodFactor, linalg.ScipyFactor, krylov.KrylovFactor):
         m.wrap(cls, "factor", "factor")
         m.wrap(cls, "solve", "solve")
@@ -128,7 +131,8 @@ def one(side, run, cap, gtol=1e-8):
     return {"nodes": lat.n_nodes, "run": run, "time_s": total, "nit": int(res.nit),
             "nfactor": int(res.get("nfactor", 0)), "nsolve": int(res.get("nsolve", 0)),
             "nfev": meter.calls["evaluate"], "nhess": meter.calls["hessian"],
-            "assembly_s": t["assembly"], "factor_s": t["factor"], "solve_s": t["solve"],
+            "assembly_s": t["assembly"], "projection_s": t["projection"],
+            "factor_s": t["factor"], "solve_s": t["solve"],
             "rest_s": total - sum(t.values()), "grad_norm": float(res.grad_norm),
             "energy": float(res.energy), "converged": bool(res.converged),
             "capped": res.status == 3, "lowest_eig": lowest, "minimum": minimum,
@@ -326,8 +330,8 @@ def run(args):
 
 
 COLUMNS = ["nodes", "run", "nit", "nfactor", "nsolve", "nfev", "nhess", "time_s", "assembly_s",
-           "factor_s", "solve_s", "rest_s", "grad_norm", "converged", "lowest_eig", "minimum",
-           "peak_rss_GB", "load_1min", "workers", *BASES.values()]
+           "projection_s", "factor_s", "solve_s", "rest_s", "grad_norm", "converged",
+           "lowest_eig", "minimum", "peak_rss_GB", "load_1min", "workers", *BASES.values()]
 
 
 def _read(paths):

@@ -108,9 +108,11 @@ class Term:
     def call_gathered(self, xe, args, sel, order, psd=False):
         """Run the kernel on the node positions ``xe`` (n, m, 3) of the elements ``sel``,
         with their parameters ``args`` (:meth:`chunk_args`); with ``psd``, the Hessians
-        are projected onto the positive semidefinite cone."""
+        are projected onto the positive semidefinite cone (``"closed-form"``: only where
+        the term has a ``psd_kernel``)."""
         try:
-            if not (psd and order >= 2 and self.hessian):
+            project = psd and order >= 2 and self.hessian
+            if not project or (psd == "closed-form" and self.psd_kernel is None):
                 return self.kernel(xe, *args, order=order, **self.kwargs)
             if self.psd_kernel is not None:
                 return self.psd_kernel(xe, *args, order=order, **self.kwargs)
@@ -230,11 +232,12 @@ class Assembler:
             Node positions.
         order : {0, 1, 2}
             0: energy only; 1: energy and gradient; 2: energy, gradient and Hessian.
-        psd : bool
-            Sum, in place of the Hessian, every element's Hessian projected onto the positive
-            semidefinite cone (:class:`Term` ``psd_kernel``): a positive semidefinite matrix
-            on the same pattern, the projected-element preconditioner of
-            :class:`springfem.solvers.lagged.LaggedNewtonCG`.
+        psd : bool or "closed-form"
+            True: sum, in place of the Hessian, every element's Hessian projected onto the
+            positive semidefinite cone (:class:`Term` ``psd_kernel``): a positive
+            semidefinite matrix on the same pattern, the projected-element preconditioner of
+            :class:`springfem.solvers.lagged.LaggedNewtonCG`. ``"closed-form"``: project
+            only the terms with a ``psd_kernel`` (the bars), keep the others' Hessians.
 
         Returns
         -------

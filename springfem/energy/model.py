@@ -145,19 +145,30 @@ class Model:
         """Hessian (tangent stiffness), ``scipy.sparse.csr_matrix`` of shape (3N, 3N)."""
         return self.evaluate(x, 2)[2]
 
-    def projected_hessian(self, x):
+    def projected_hessian(self, x, which="all"):
         """Sum of the element Hessians, each projected onto the positive semidefinite cone.
 
-        Positive semidefinite, on the Hessian's pattern, equal to the Hessian where every
-        element's is semidefinite (e.g. a sheet of stretched bars without hinges); a
-        compressed bar keeps its axial stiffness and loses its negative transverse one, a
-        hinge its negative curvatures (:mod:`springfem.elements.projection`). Units of k.
+        On the Hessian's pattern, equal to the Hessian where every element's is semidefinite
+        (e.g. a sheet of stretched bars without hinges); a compressed bar keeps its axial
+        stiffness and loses its negative transverse one, a hinge its negative curvatures
+        (:mod:`springfem.elements.projection`). Units of k.
+
+        Parameters
+        ----------
+        x : array_like, shape (N, 3) or (3N,)
+        which : {"all", "bars"}
+            ``"all"``: every element projected (hinges by a 12 x 12 eigendecomposition
+            each), a positive semidefinite sum. ``"bars"``: only the bars (in closed form),
+            every other term's Hessian as it is, so the sum may keep the hinges' (small)
+            negative curvatures.
 
         Returns
         -------
         scipy.sparse.csr_matrix, shape (3N, 3N)
         """
-        return self.evaluate(x, 2, psd=True)[2]
+        if which not in ("all", "bars"):
+            raise ValueError(f"which must be 'all' or 'bars', got {which!r}")
+        return self.evaluate(x, 2, psd=True if which == "all" else "closed-form")[2]
 
     def __repr__(self):
         names = ", ".join(f"{t.name} ({t.n_elem})" for t in self.terms)

@@ -162,10 +162,10 @@ class Problem:
             g = self.reduce(g)
         return E, g, self._reduce_matrix(H)
 
-    def projected_hessian(self, u):
+    def projected_hessian(self, u, which="all"):
         """The reduced ``T^T P T`` of the model's projected Hessian ``P`` at unknowns ``u``
-        (:meth:`springfem.Model.projected_hessian`): CSR (n, n), positive semidefinite."""
-        return self._reduce_matrix(self.model.projected_hessian(self.full(u)))
+        (:meth:`springfem.Model.projected_hessian`, with its ``which``): CSR (n, n)."""
+        return self._reduce_matrix(self.model.projected_hessian(self.full(u), which))
 
     def _reduce_matrix(self, H):
         """``T^T H T`` of a matrix on the model's Hessian pattern (None stays None)."""

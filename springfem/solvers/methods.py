@@ -26,6 +26,7 @@ springfem.errors.InputError: radius: expected a number > 0, got -1.0
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -53,7 +54,7 @@ __all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "PRECONDITIO
 SUBPROBLEMS = ("cg", "exact")
 #: What the lagged factor of the ``"cg"`` subproblem factorises (option ``preconditioner``);
 #: the first is the default.
-PRECONDITIONERS = ("shifted", "projected")
+PRECONDITIONERS = ("shifted", "projected", "projected-bars")
 
 
 # --------------------------------------------------------------------------------------
@@ -273,15 +274,17 @@ def factor_and_subproblem(backend, options, problem):
               "maxiter": options.pop("cg_iterations", None)}
     lagged = {k: v for k, v in lagged.items() if v is not None}
     lagged["force_unit"] = problem_force_unit(problem)
-    if preconditioner == "projected":
+    if preconditioner != "shifted":
         if kind == "exact":
-            raise ValueError("preconditioner 'projected' is the lagged CG subproblem's: it "
-                             "does not combine with subproblem 'exact'")
+            raise ValueError(f"preconditioner {preconditioner!r} is the lagged CG "
+                             "subproblem's: it does not combine with subproblem 'exact'")
         if not hasattr(problem, "projected_hessian"):
-            raise ValueError(f"preconditioner 'projected' needs element Hessians, which "
-                             f"{type(problem).__name__} does not give: use the default "
-                             f"preconditioner 'shifted'")
-        lagged["matrix"] = problem.projected_hessian
+            raise ValueError(f"preconditioner {preconditioner!r} needs element Hessians, "
+                             f"which {type(problem).__name__} does not give: use the "
+                             f"default preconditioner 'shifted'")
+        lagged["matrix"] = functools.partial(
+            problem.projected_hessian, which="bars" if preconditioner == "projected-bars"
+            else "all")
     factor = _factor(backend, options, problem)
     if kind == "exact":
         if backend == "krylov":
@@ -337,7 +340,9 @@ _PRECONDITIONER = Option("preconditioner", one_of(*PRECONDITIONERS), None,
                          "that makes it positive definite; `\"projected\"`: the sum of "
                          "the element Hessians, each projected onto the positive "
                          "semidefinite cone (plus a small shift), so that one soft or "
-                         "indefinite region does not shift the whole sheet "
+                         "indefinite region does not shift the whole sheet; "
+                         "`\"projected-bars\"`: only the bars projected (in closed form, "
+                         "at no cost), the hinges' Hessians kept, plus the ladder's shift "
                          "(benchmarks/RELAX.md)", "`\"shifted\"`")
 _NEWTON_OPTIONS = (_RADIUS, _MAX_RADIUS, _SUBPROBLEM, _REFRESH, _CG_ITERATIONS,
                    _PRECONDITIONER)

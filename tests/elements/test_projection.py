@@ -57,9 +57,9 @@ def test_bar_closed_form_is_the_projection(stretch):
         np.testing.assert_allclose(P, H, atol=1e-14)
 
 
-def _dense_projected(model, x):
+def _dense_projected(model, x, hinges_too=True):
     """The projected Hessian by a loop over elements: each one's dense Hessian, Higham's
-    projection, added into a dense matrix."""
+    projection (of the hinges too, or not), added into a dense matrix."""
     N = model.n_nodes
     P = np.zeros((3 * N, 3 * N))
     lat = model.lattice
@@ -70,7 +70,7 @@ def _dense_projected(model, x):
     for h in lat.hinges():
         He = hinges.paper_evaluate(x[h][None], model.C)[2][0]
         dofs = (3 * h[:, None] + np.arange(3)).ravel()
-        P[np.ix_(dofs, dofs)] += _nearest_psd(He)
+        P[np.ix_(dofs, dofs)] += _nearest_psd(He) if hinges_too else He
     return P
 
 
@@ -81,6 +81,10 @@ def test_model_projected_hessian_against_an_element_loop():
     x = lat.points + 0.2 * rng.standard_normal(lat.points.shape)  # bars compressed and stretched
     P = model.projected_hessian(x).toarray()
     np.testing.assert_allclose(P, _dense_projected(model, x), atol=1e-12)
+    np.testing.assert_allclose(model.projected_hessian(x, "bars").toarray(),
+                               _dense_projected(model, x, hinges_too=False), atol=1e-12)
+    with pytest.raises(ValueError, match="which"):
+        model.projected_hessian(x, "hinges")
     H = model.hessian(x).toarray()
     assert np.linalg.eigvalsh(H)[0] < -1e-3  # the true Hessian is indefinite there
     assert np.linalg.eigvalsh(P)[0] > -1e-12  # the projected one is not

@@ -259,9 +259,9 @@ def test_projected_preconditioner_factorises_the_projected_hessian_at_each_refre
     seen = []
     real = Problem.projected_hessian
 
-    def recording(self, u):
-        P = real(self, u)
-        seen.append((np.array(u), P))
+    def recording(self, u, which="all"):
+        P = real(self, u, which)
+        seen.append((which, P))
         return P
 
     monkeypatch.setattr(Problem, "projected_hessian", recording)
@@ -273,15 +273,20 @@ def test_projected_preconditioner_factorises_the_projected_hessian_at_each_refre
         return real_refresh(self, H, shift, bump)
 
     monkeypatch.setattr(LaggedPreconditioner, "refresh", refresh)
-    res = springfem.relax(model, x0, gtol=1e-9, preconditioner="projected")
-    assert method_calls[0]["preconditioner"] == "projected"
-    assert res.converged
-    lowest = np.linalg.eigvalsh(model.hessian(res.x).toarray())[0]
-    assert lowest > -1e-7 and np.ptp(res.x[:, 2]) > 1e-2  # a buckled minimum
-    # every factor the preconditioner made is a projected Hessian, at the iterate of its refresh
-    assert len(seen) >= 1 and all(any(A is P for _, P in seen) for A in refreshed)
-    for _, P in seen:
-        assert np.linalg.eigvalsh(P.toarray())[0] > -1e-12
+    for kind, which in (("projected", "all"), ("projected-bars", "bars")):
+        seen.clear()
+        refreshed.clear()
+        res = springfem.relax(model, x0, gtol=1e-9, preconditioner=kind)
+        assert method_calls[-1]["preconditioner"] == kind
+        assert res.converged
+        lowest = np.linalg.eigvalsh(model.hessian(res.x).toarray())[0]
+        assert lowest > -1e-7 and np.ptp(res.x[:, 2]) > 1e-2  # a buckled minimum
+        # every factor the preconditioner made is a projected Hessian of its kind
+        assert len(seen) >= 1 and all(any(A is P for _, P in seen) for A in refreshed)
+        assert {w for w, _ in seen} == {which}
+        if which == "all":
+            for _, P in seen:
+                assert np.linalg.eigvalsh(P.toarray())[0] > -1e-12
     seen.clear()
     springfem.relax(model, x0, gtol=1e-9)
     assert seen == []  # the default factorises the shifted Hessian itself
