@@ -4,8 +4,10 @@
 [--timeout S] [--mem-gb G]`` (default sizes 1e3 1e4 1e5 nodes).
 
 The sheet is ``random(n, n, seed=0)`` with paper bending (n the nearest integer to the square
-root of the node count), relaxed by Newton from flat plus 1e-2 a of seeded noise to
-``gtol = 1e-10`` in a first process of its own. Each method then runs in a fresh process,
+root of the node count), relaxed by Newton (its options :data:`RELAX`) from flat plus
+1e-2 a of seeded noise to ``gtol = 1e-10`` in a first process of its own; with ``--cache``,
+a relaxation that stopped at ``maxiter`` is continued from where it stopped at the next
+run. Each method then runs in a fresh process,
 limited to ``--mem-gb`` of address space and ``--timeout`` seconds, so that its peak memory is
 its own: :func:`springfem.analysis.eigenmodes.eigenmodes` with ``k`` modes, the six rigid
 motions projected out, no masses. Each row reports
@@ -51,6 +53,8 @@ COLUMNS = ("nodes", "unknowns", "method", "backend", "status", "hessian_s", "mod
            "peak_rss_GB", "n_rigid", "n_floppy", "lambda_first", "lambda_last", "max_residual",
            "iterations", "rel_diff", "load_1min")
 METHODS = ("shift-invert", "lobpcg")
+#: Options of the relaxation that makes each sheet.
+RELAX = {"preconditioner": "projected-bars"}
 
 
 def add_arguments(parser):
@@ -88,15 +92,26 @@ def _peak_gb():
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # KB on Linux
 
 
-def prepare(nodes, cache):
-    """Relax the sheet of ``nodes`` and save it in ``cache``; returns its numbers."""
+def prepare(nodes, cache, before=None):
+    """Relax the sheet of ``nodes`` and save it in ``cache``; returns its numbers.
+
+    ``before``: the numbers of an earlier relaxation of the same sheet that stopped at
+    ``maxiter``; this one then starts where it stopped (the state in ``cache``), and the
+    numbers returned add up both (``legs`` lists each).
+    """
     lat, model = sheet(nodes)
+    path = Path(cache) / f"x-{lat.n_nodes}.npy"
+    x0 = np.load(path) if before else flat_start(lat, 1e-2, 0)
     t = time.perf_counter()
-    res = springfem.relax(model, flat_start(lat, 1e-2, 0), method="newton", gtol=1e-10)
-    np.save(Path(cache) / f"x-{lat.n_nodes}.npy", res.x)
-    return {"nodes": lat.n_nodes, "relax_s": time.perf_counter() - t,
-            "converged": bool(res.converged), "nit": int(res.nit), "energy": float(res.energy),
-            "peak_rss_GB": _peak_gb()}
+    res = springfem.relax(model, x0, method="newton", gtol=1e-10, **RELAX)
+    np.save(path, res.x)
+    leg = {"relax_s": time.perf_counter() - t, "nit": int(res.nit), **RELAX}
+    legs = (before or {}).get("legs") or ([] if not before else [
+        {"relax_s": before["relax_s"], "nit": before["nit"]}])
+    legs = legs + [leg]
+    return {"nodes": lat.n_nodes, "relax_s": sum(g["relax_s"] for g in legs),
+            "converged": bool(res.converged), "nit": sum(g["nit"] for g in legs),
+            "energy": float(res.energy), "peak_rss_GB": _peak_gb(), "legs": legs}
 
 
 def measure(nodes, method, k, cache):
@@ -123,9 +138,13 @@ def _prepared(nodes, cache, timeout, mem_gb):
     there, else relaxed in a process of its own (and its numbers kept beside it)."""
     n = _side(nodes) ** 2
     record = Path(cache) / f"relax-{n}.json"
+    before = None
     if record.exists() and (Path(cache) / f"x-{n}.npy").exists():
-        return {**json.loads(record.read_text()), "reused": True}
-    p = _spawn({"job": "prepare", "nodes": nodes, "cache": cache}, timeout, mem_gb)
+        before = json.loads(record.read_text())
+        if before.get("converged"):
+            return {**before, "reused": True}
+    p = _spawn({"job": "prepare", "nodes": nodes, "cache": cache, "before": before}, timeout,
+               mem_gb)
     if p.get("status", "ok") == "ok":
         record.write_text(json.dumps(p))
     return p
@@ -191,7 +210,7 @@ def run(args):
     if args.worker:
         spec = json.loads(args.worker)
         if spec["job"] == "prepare":
-            print(json.dumps(prepare(spec["nodes"], spec["cache"])))
+            print(json.dumps(prepare(spec["nodes"], spec["cache"], spec.get("before"))))
         else:
             print(json.dumps(measure(spec["nodes"], spec["method"], spec["k"], spec["cache"])))
         return 0

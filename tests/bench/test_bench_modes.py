@@ -41,3 +41,30 @@ def test_bench_modes_reuses_the_relaxed_sheets_of_its_cache(tmp_path):
     assert b["relax"][0]["nit"] == a["relax"][0]["nit"]  # the first relaxation's own numbers
     assert b["rows"][0]["eigenvalues"] == a["rows"][0]["eigenvalues"]
     assert sorted(p.name for p in cache.iterdir()) == ["relax-64.json", "x-64.npy"]
+
+
+def test_a_relaxation_stopped_at_maxiter_is_continued_from_its_state(tmp_path):
+    import warnings
+
+    import numpy as np
+
+    import springfem
+    from springfem.solvers.starts import flat_start
+
+    lat, model = modes.sheet(64)
+    fresh = springfem.relax(model, flat_start(lat, 1e-2, 0), gtol=1e-10, **modes.RELAX)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        stopped = springfem.relax(model, flat_start(lat, 1e-2, 0), gtol=1e-10,
+                                  maxiter=fresh.nit - 3, **modes.RELAX)
+    assert not stopped.converged
+    np.save(tmp_path / "x-64.npy", stopped.x)
+    before = {"nodes": 64, "relax_s": 1.5, "nit": int(stopped.nit), "converged": False}
+    p = modes.prepare(64, tmp_path, before)
+    assert p["converged"] and len(p["legs"]) == 2
+    assert p["legs"][0] == {"relax_s": 1.5, "nit": stopped.nit}
+    # started where the first leg stopped: a few iterations, not a relaxation from flat
+    assert 1 <= p["legs"][1]["nit"] <= 10 < fresh.nit
+    assert p["nit"] == stopped.nit + p["legs"][1]["nit"]
+    assert p["relax_s"] == 1.5 + p["legs"][1]["relax_s"]
+    assert np.max(np.abs(model.gradient(np.load(tmp_path / "x-64.npy")))) <= 1e-10 * 1.01
