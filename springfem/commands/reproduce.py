@@ -26,7 +26,7 @@ from springfem.commands._common import EXIT_OK, EXIT_USAGE, counted, error, fail
 from springfem.errors import SchedulerError
 from springfem.io.atomic import write_atomic
 from springfem.progress import stage
-from springfem.reproduce import EXPERIMENTS, OPTIONS, STUDY, run_experiment
+from springfem.reproduce import EXPERIMENTS, OPTIONS, RESUMABLE, RUNS, STUDY, run_experiment
 from springfem.reproduce._report import markdown_table, write_csv
 from springfem.runs import host
 from springfem.runs.executor import DaskExecutor
@@ -68,6 +68,10 @@ def add_parser(subparsers):
                    help="scalability only: the sheet sides n (default 8 16 32 64)")
     p.add_argument("--realisations", metavar="K", type=int, default=None,
                    help="scalability only: realisations per sheet and size (default 8)")
+    p.add_argument("--fresh", action="store_true",
+                   help=f"{', '.join(RESUMABLE)}: discard the realisations kept in "
+                        f"DIR/EXPERIMENT/{RUNS} by an earlier run (by default they are read "
+                        "back and only the missing ones run)")
     p.add_argument("--quiet", "-q", action="store_true",
                    help="no progress and no messages on stderr, only warnings and errors")
     return p
@@ -104,7 +108,7 @@ def _run_one(name, args, executor):
     with stage(name, unit="run") as bar:
         options = {k: getattr(args, k) for k in OPTIONS.get(name, ())}
         report = run_experiment(name, args.out, quick=args.quick, executor=executor,
-                                callback=counted(bar), **options)
+                                callback=counted(bar), fresh=args.fresh, **options)
     text = report.text()
     md = Path(args.out) / name / f"{name}.md"
     write_atomic(md, (text + "\n").encode())

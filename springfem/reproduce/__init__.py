@@ -25,7 +25,7 @@ from springfem.reproduce.shaping import eta_size, minimisers, puckered_variants,
 from springfem.reproduce.static import bulk_modulus_experiment, floppy_experiment
 from springfem.solvers.threads import blas_threads
 
-__all__ = ["EXPERIMENTS", "STUDY", "Report", "run_experiment"]
+__all__ = ["EXPERIMENTS", "STUDY", "RESUMABLE", "Report", "run_experiment"]
 
 #: Experiment name -> (function, one-line help), in the order ``all`` runs them.
 EXPERIMENTS = {
@@ -52,9 +52,21 @@ STUDY = ("eta-size", "puckered-variants", "random-ensemble", "hysteresis", "spri
 #: Options of single experiments (``run_experiment(..., **options)``).
 OPTIONS = {"scalability": ("sizes", "realisations")}
 
+#: Experiments that keep every realisation in a results directory ``out_dir / name / RUNS``
+#: as it finishes, and read back those it holds when run again.
+RESUMABLE = ("scalability", "weak-curvature", "compound")
+#: The results directory of a resumable experiment, inside its output folder.
+RUNS = "runs"
 
-def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None, **options):
+
+def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None, fresh=False,
+                   **options):
     """Run one experiment by name into ``out_dir / name``; return its Report.
+
+    The :data:`RESUMABLE` experiments (hours at their full sizes) keep every realisation in
+    the results directory ``out_dir / name / runs`` (:class:`springfem.runs.store.Store`)
+    and read back the ones it holds, so that a run stopped part-way resumes where it stopped;
+    ``fresh=True`` discards what it holds first.
 
     OpenBLAS runs on one thread meanwhile (restored afterwards): the sheets are small, and
     BLAS threads slowed these runs several-fold on a loaded machine
@@ -75,6 +87,16 @@ def run_experiment(name, out_dir, *, quick=False, executor=None, callback=None, 
     if unknown:
         raise ValueError(f"experiment {name!r} takes no option {', '.join(unknown)}")
     fn = EXPERIMENTS[name][0]
-    with blas_threads(1):
-        return fn(Path(out_dir) / name, quick=quick, executor=executor, callback=callback,
-                  **options)
+    out = Path(out_dir) / name
+    store = None
+    if name in RESUMABLE:
+        from springfem.runs.store import Store
+
+        store = Store.open(out / RUNS, {"reproduce": name}, fresh=fresh)
+        options["store"] = store
+    try:
+        with blas_threads(1):
+            return fn(out, quick=quick, executor=executor, callback=callback, **options)
+    finally:
+        if store is not None:
+            store.close()

@@ -31,7 +31,7 @@ from scipy.stats import qmc
 from springfem import lattices
 from springfem.protocols.shape import shape
 from springfem.runs import ensemble
-from springfem.runs.store import Store, task_id
+from springfem.runs.store import Store
 
 __all__ = ["FAMILIES", "PLAIN", "design", "design_task", "candidates"]
 
@@ -205,21 +205,11 @@ def _params_of(row):
 
 
 def _evaluate(cand, n, goal, seeds, executor, store):
-    """Mean eta of one candidate over ``seeds``; tasks with a record in ``store`` are read."""
+    """Mean eta of one candidate over ``seeds``; tasks with a record in ``store`` are read,
+    the others written there as they finish."""
     base = {**cand, "n": n, **{k: v for k, v in goal.items() if v is not None}}
     tasks = [{**base, "seed": s} for s in seeds]
-    results, todo = {}, []
-    for t in tasks:
-        rec = store.record(task_id(t)) if store is not None else None
-        if rec is not None:
-            results[task_id(t)] = rec
-        else:
-            todo.append(t)
-    for t, r in zip(todo, ensemble.run(design_task, todo, executor=executor, merge=False)):
-        if store is not None:
-            store.write_record(t, r)
-        results[task_id(t)] = r
-    etas = [results[task_id(t)]["eta"] for t in tasks]
-    s = ensemble.stats(etas)
+    results = ensemble.run(design_task, tasks, executor=executor, merge=False, store=store)
+    s = ensemble.stats([r["eta"] for r in results])
     return {**cand, "eta_mean": s["mean"], "eta_se": s["se"],
-            "converged": sum(bool(results[task_id(t)]["converged"]) for t in tasks)}
+            "converged": sum(bool(r["converged"]) for r in results)}

@@ -249,15 +249,16 @@ def _plot_scalability(plt, summary, kappa):
 
 @timed
 def scalability(out_dir, *, quick=False, executor=None, callback=None, sizes=None,
-                realisations=None):
+                realisations=None, store=None):
     """eta against n for the proposed families, at fixed angle and at fixed curvature.
 
     ``sizes`` (default 8, 16, 32, 64) and ``realisations`` per group (default 8) override
-    the full run's settings.
+    the full run's settings; ``store`` (a :class:`springfem.runs.store.Store`) keeps every
+    shaping as it finishes and reads back those it holds (:func:`springfem.runs.ensemble.run`).
     """
     params, kappa = _scalability_params(quick, sizes, realisations)
     rows = _both_readings(ensemble.run(proposal_task, params, executor=executor,
-                                       callback=callback))
+                                       callback=callback, store=store))
 
     def angles(summary):
         for s in summary:
@@ -305,9 +306,9 @@ def _plot_weak(plt, summary):
 
 
 @timed
-def weak_curvature(out_dir, *, quick=False, executor=None, callback=None):
+def weak_curvature(out_dir, *, quick=False, executor=None, callback=None, store=None):
     """eta against the cylinder's angle for pyramids of three heights."""
-    rows = ensemble.run(proposal_task, _weak_params(quick), executor=executor,
+    rows = ensemble.run(proposal_task, _weak_params(quick), executor=executor, store=store,
                         callback=callback)
     return _ensemble_report(
         out_dir, "weak-curvature", "eta vs cylinder angle, puckered sheets with the default "
@@ -347,9 +348,9 @@ def _plot_compound(plt, summary):
 
 
 @timed
-def compound(out_dir, *, quick=False, executor=None, callback=None):
+def compound(out_dir, *, quick=False, executor=None, callback=None, store=None):
     """Sphere caps and saddles of several curvatures, with and without fold lines."""
-    rows = ensemble.run(proposal_task, _compound_params(quick), executor=executor,
+    rows = ensemble.run(proposal_task, _compound_params(quick), executor=executor, store=store,
                         callback=callback)
     return _ensemble_report(
         out_dir, "compound", "sphere caps and saddles with and without fold lines, puckered "

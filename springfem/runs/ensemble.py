@@ -22,12 +22,16 @@ Examples
 from __future__ import annotations
 
 import itertools
+import json
+import logging
 import math
 from collections.abc import Mapping
 
 import numpy as np
 
 __all__ = ["grid", "run", "stats", "summarise", "STATS"]
+
+_log = logging.getLogger(__name__)
 
 #: The statistics :func:`stats` reports, in column order.
 STATS = ("mean", "se", "std", "min", "max")
@@ -66,7 +70,7 @@ def _resolve(item):
     return result() if callable(result) and not isinstance(item, Mapping) else item
 
 
-def run(task, params, *, executor=None, callback=None, merge=True):
+def run(task, params, *, executor=None, callback=None, merge=True, store=None):
     """Run ``task`` on every parameter dict; return the results in input order.
 
     Parameters
@@ -86,6 +90,11 @@ def run(task, params, *, executor=None, callback=None, merge=True):
     merge : bool
         Return ``{**params, **result}`` per realisation (the result's keys win), so that each
         row carries its parameters; otherwise the bare results.
+    store : springfem.runs.store.Store, optional
+        A results directory: a task whose parameters have a record there is not run again
+        (its result is read back), and every other result is written to it as soon as it
+        is collected, so that a long ensemble stopped part-way resumes where it stopped.
+        Parameter values must then be scalars (numbers, strings, booleans).
 
     Returns
     -------
@@ -101,19 +110,43 @@ def run(task, params, *, executor=None, callback=None, merge=True):
     for k, p in enumerate(params):
         if not isinstance(p, Mapping):
             raise ValueError(f"params[{k}] must be a dict of parameters, got {type(p).__name__}")
-    mapped = map(task, params) if executor is None else executor.map(task, params)
-    rows = []
-    for k, (p, item) in enumerate(zip(params, mapped)):
+    results = [None] * len(params)
+    if store is not None:
+        results = [_stored(store, p) for p in params]
+    todo = [k for k, r in enumerate(results) if r is None]
+    done = len(params) - len(todo)
+    if done:
+        _log.info("%d of %d tasks read back from the results directory %s, %d to run",
+                  done, len(params), store.path, len(todo))
+        if callback is not None:
+            callback(done, len(params))
+    run_params = [params[k] for k in todo]
+    mapped = map(task, run_params) if executor is None else executor.map(task, run_params)
+    collected = 0
+    for k, item in zip(todo, mapped):
         result = _resolve(item)
         if not isinstance(result, Mapping):
             raise ValueError(f"task {getattr(task, '__name__', task)!r} returned "
                              f"{type(result).__name__} for params[{k}], expected a dict")
-        rows.append({**p, **result} if merge else dict(result))
+        results[k] = dict(result)
+        if store is not None:
+            store.write_record(params[k], results[k])
+        collected += 1
         if callback is not None:
-            callback(k + 1, len(params))
-    if len(rows) != len(params):
-        raise ValueError(f"the executor returned {len(rows)} results for {len(params)} tasks")
-    return rows
+            callback(done + collected, len(params))
+    if collected != len(todo):
+        raise ValueError(f"the executor returned {collected} results for {len(todo)} tasks")
+    return [{**p, **r} if merge else r for p, r in zip(params, results)]
+
+
+def _stored(store, params):
+    """The result a results directory holds for ``params``, or None."""
+    from springfem.runs.store import task_id
+
+    row = store.record(task_id(params))
+    if row is None:
+        return None
+    return {**json.loads(row["result_json"]), "time_s": row["time_s"]}
 
 
 def stats(values):

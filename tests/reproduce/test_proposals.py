@@ -69,3 +69,24 @@ def test_sizes_and_realisations_reach_the_scalability_runs(tmp_path):
 ])
 def test_bad_proposal_options_exit_2(argv, tmp_path):
     assert main([*argv, "--out", str(tmp_path)]) == 2
+
+
+def test_a_proposal_experiment_resumes_from_its_results_directory(tmp_path, monkeypatch):
+    calls = []
+    real = proposals.proposal_task
+
+    def recording(params):
+        calls.append(params)
+        return real(params)
+
+    monkeypatch.setattr(proposals, "proposal_task", recording)
+    first = run_experiment("weak-curvature", tmp_path, quick=True)
+    n = len(calls)
+    assert n >= 2 and (tmp_path / "weak-curvature" / "runs" / "manifest.json").is_file()
+    again = run_experiment("weak-curvature", tmp_path, quick=True)
+    assert len(calls) == n  # every shaping read back
+    assert [r["eta"] for r in again.rows] == [r["eta"] for r in first.rows]
+    assert again.table == first.table
+    fresh = run_experiment("weak-curvature", tmp_path, quick=True, fresh=True)
+    assert len(calls) == 2 * n and [r["eta"] for r in fresh.rows] == [r["eta"] for r in
+                                                                       first.rows]

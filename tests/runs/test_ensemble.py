@@ -97,3 +97,33 @@ def test_summarise_groups_in_order_of_first_appearance():
     assert out[1]["eta_mean"] == 2.0 and math.isnan(out[1]["eta_se"])  # NaN left out
     with pytest.raises(ValueError, match="no key"):
         ensemble.summarise(rows, by=["sheet"], values=["energy"])
+
+
+def test_a_stored_ensemble_runs_only_the_tasks_it_does_not_hold(tmp_path):
+    from springfem.runs.store import Store
+
+    ran = []
+
+    def task(params):
+        ran.append(params["x"])
+        return {"x2": params["x"] ** 2, "half": params["x"] / 2, "none": None,
+                "nan": float("nan"), "time_s": 0.5}
+
+    params = ensemble.grid(x=[0, 1, 2, 3], label=["a"])
+    store = Store.open(tmp_path / "runs", {"test": "ensemble"})
+    first = ensemble.run(task, params, store=store)
+    assert ran == [0, 1, 2, 3]
+    done = []
+    again = ensemble.run(task, params, store=store, callback=lambda k, n: done.append((k, n)))
+    assert ran == [0, 1, 2, 3] and done == [(4, 4)]  # nothing ran again
+    for a, b in zip(first, again):
+        assert a.keys() == b.keys() and math.isnan(b["nan"]) and b["none"] is None
+        assert {k: v for k, v in a.items() if k != "nan"} == \
+            {k: v for k, v in b.items() if k != "nan"}
+    # a record removed (a run stopped before that task finished): only that task runs
+    from springfem.runs.store import task_id
+
+    (tmp_path / "runs" / "records" / f"{task_id(params[2])}.parquet").unlink()
+    more = ensemble.run(task, params + [{"x": 9, "label": "a"}], store=store)
+    assert ran == [0, 1, 2, 3, 2, 9] and [r["x2"] for r in more] == [0, 1, 4, 9, 81]
+    store.close()
