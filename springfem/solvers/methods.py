@@ -45,7 +45,8 @@ from springfem.solvers.newton import DirectSubproblem, newton
 from springfem.solvers.plbfgs import plbfgs
 from springfem.solvers.steihaug import SteihaugSubproblem
 
-__all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "PRECONDITIONERS", "register",
+__all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "PRECONDITIONERS",
+           "PROJECTED_MIN_UNKNOWNS", "register",
            "unregister", "get_method", "factor_and_subproblem", "problem_force_unit",
            "BACKEND_OPTIONS", "positive", "nonnegative", "integer", "boolean", "one_of"]
 
@@ -54,7 +55,12 @@ __all__ = ["Option", "Method", "METHODS", "MAXITER", "SUBPROBLEMS", "PRECONDITIO
 SUBPROBLEMS = ("cg", "exact")
 #: What the lagged factor of the ``"cg"`` subproblem factorises (option ``preconditioner``);
 #: the first is the default.
-PRECONDITIONERS = ("shifted", "projected", "projected-bars")
+PRECONDITIONERS = ("auto", "shifted", "projected", "projected-bars")
+#: Unknowns from which ``preconditioner = "auto"`` takes ``"projected-bars"`` (below it
+#: ``"shifted"``): ``springfem bench relax`` (benchmarks/RELAX.md) measured the two equal at
+#: 3e3 unknowns, ``"shifted"`` 1.2-1.4x faster at 300 and ``"projected-bars"`` 1.35x faster
+#: at 3e4 and 2.6x at 3e5.
+PROJECTED_MIN_UNKNOWNS = 10_000
 
 
 # --------------------------------------------------------------------------------------
@@ -270,6 +276,9 @@ def factor_and_subproblem(backend, options, problem):
     options = dict(options)
     kind = options.pop("subproblem", None) or SUBPROBLEMS[0]
     preconditioner = options.pop("preconditioner", None) or PRECONDITIONERS[0]
+    if preconditioner == "auto":
+        large = problem.n >= PROJECTED_MIN_UNKNOWNS and hasattr(problem, "projected_hessian")
+        preconditioner = "projected-bars" if large and kind != "exact" else "shifted"
     lagged = {"refresh": options.pop("refresh", None),
               "maxiter": options.pop("cg_iterations", None)}
     lagged = {k: v for k, v in lagged.items() if v is not None}
@@ -336,6 +345,8 @@ _CG_ITERATIONS = Option("cg_iterations", integer(1), None,
                         "PCG iterations per trust-region subproblem", "40")
 _PRECONDITIONER = Option("preconditioner", one_of(*PRECONDITIONERS), None,
                          "what the lagged factor of the `\"cg\"` subproblem factorises. "
+                         "`\"auto\"`: `\"shifted\"` below 10000 unknowns, "
+                         "`\"projected-bars\"` from 10000; "
                          "`\"shifted\"`: the Hessian plus the smallest shift of a ladder "
                          "that makes it positive definite; `\"projected\"`: the sum of "
                          "the element Hessians, each projected onto the positive "
@@ -343,7 +354,7 @@ _PRECONDITIONER = Option("preconditioner", one_of(*PRECONDITIONERS), None,
                          "indefinite region does not shift the whole sheet; "
                          "`\"projected-bars\"`: only the bars projected (in closed form, "
                          "at no cost), the hinges' Hessians kept, plus the ladder's shift "
-                         "(benchmarks/RELAX.md)", "`\"shifted\"`")
+                         "(benchmarks/RELAX.md)", "`\"auto\"`")
 _NEWTON_OPTIONS = (_RADIUS, _MAX_RADIUS, _SUBPROBLEM, _REFRESH, _CG_ITERATIONS,
                    _PRECONDITIONER)
 

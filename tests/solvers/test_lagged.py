@@ -289,7 +289,7 @@ def test_projected_preconditioner_factorises_the_projected_hessian_at_each_refre
                 assert np.linalg.eigvalsh(P.toarray())[0] > -1e-12
     seen.clear()
     springfem.relax(model, x0, gtol=1e-9)
-    assert seen == []  # the default factorises the shifted Hessian itself
+    assert seen == []  # the default, on 192 unknowns: the shifted Hessian itself
 
 
 def test_projected_preconditioner_refuses_what_it_cannot_serve(sheet):
@@ -309,3 +309,30 @@ def test_projected_preconditioner_refuses_what_it_cannot_serve(sheet):
     cell = periodic.PeriodicProblem(cells.equilateral_cell((2, 2)))
     with pytest.raises(ValueError, match="PeriodicProblem does not give"):
         factor_and_subproblem(DIRECT, {"preconditioner": "projected"}, cell)
+
+
+def test_the_automatic_preconditioner_projects_the_bars_of_large_problems(sheet, monkeypatch):
+    from springfem.analysis import periodic
+    from springfem.energy.problem import Problem
+    from springfem.lattices import cells
+    from springfem.solvers import methods
+
+    _, model, x0 = sheet
+    problem = Problem(model, x0)
+    assert problem.n < methods.PROJECTED_MIN_UNKNOWNS
+    for given in (None, "auto"):
+        _, sub = methods.factor_and_subproblem(DIRECT, {"preconditioner": given}, problem)
+        assert sub.matrix is None
+    monkeypatch.setattr(methods, "PROJECTED_MIN_UNKNOWNS", problem.n)
+    _, sub = methods.factor_and_subproblem(DIRECT, {}, problem)
+    assert sub.matrix.func == problem.projected_hessian and sub.matrix.keywords == {
+        "which": "bars"}
+    _, sub = methods.factor_and_subproblem(DIRECT, {"preconditioner": "shifted"}, problem)
+    assert sub.matrix is None
+    _, exact = methods.factor_and_subproblem(DIRECT, {"subproblem": "exact"}, problem)
+    assert type(exact).__name__ == "DirectSubproblem"
+    # a problem without element Hessians keeps the shifted factor
+    cell = periodic.PeriodicProblem(cells.equilateral_cell((4, 4)))
+    monkeypatch.setattr(methods, "PROJECTED_MIN_UNKNOWNS", 1)
+    _, sub = methods.factor_and_subproblem(DIRECT, {}, cell)
+    assert sub.matrix is None
