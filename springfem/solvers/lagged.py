@@ -10,6 +10,10 @@ so that ``M = (H_j + sigma_j I) / c_j`` is positive definite and dimensionless (
 smaller along soft ones). It is refreshed only when its user says so (a PCG solve needed too
 many iterations or stalled), or when someone else refactorised the shared factor object.
 
+In place of ``H_j`` the factor may be of another matrix of the same iterate, such as the
+sum of its element Hessians projected onto the positive semidefinite cone
+(:class:`LaggedNewtonCG` ``matrix``; :meth:`springfem.Model.projected_hessian`).
+
 The shift is the smallest of a geometric ladder ``sigma, 4 sigma, 16 sigma, ...`` that
 factorises, started at ``SHIFT_START`` times the largest diagonal the first time and at a
 quarter of the last successful shift afterwards (never below the start): ``M`` is positive
@@ -162,9 +166,10 @@ class LaggedNewtonCG:
         ``min(eta_max, sqrt(|g| / force_unit))``, so that the same sheet at any scale takes the
         same steps.
     matrix : callable, optional
-        ``matrix(u) -> A`` (sparse, n x n, symmetric positive semidefinite): the matrix the
-        preconditioner factorises (with its shift ladder) at the unknowns ``u`` of the
-        refresh, in place of the Hessian; e.g. the projected-element Hessian
+        ``matrix(u) -> A`` (sparse, n x n, symmetric; positive semidefinite or nearly so,
+        the shift ladder covering the rest): the matrix the preconditioner factorises at
+        the unknowns ``u`` of the refresh, in place of the Hessian; e.g. the
+        projected-element Hessian
         (:meth:`springfem.energy.problem.Problem.projected_hessian`), which gives each
         region of the sheet its own curvature where ``H + sigma I`` shifts them all by the
         most negative one. :meth:`solve` then needs ``u``.
