@@ -121,7 +121,20 @@ def test_the_table_of_records_from_before_workers(tmp_path, capsys):
     (["--cap-at", "3/bogus=5"], "run 'bogus': unknown method"),
     (["--workers", "0"], "--workers: expected an integer >= 1"),
     (["--runs", "fire-direct"], "'-direct' applies only to flow"),
+    (["--runs", "lbfgs-projected-bars"], "'-projected' applies only to newton and flow"),
 ])
 def test_bad_options_exit_2_naming_them(argv, message, capsys):
     assert main(["bench", "relax", "--sizes", "3", *argv]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_projected_runs_reach_relax_with_their_preconditioner(method_calls):
+    from springfem.bench.relax import one
+
+    for run, kind in (("newton-projected/scipy", "projected"),
+                      ("newton-projected-bars/scipy", "projected-bars"),
+                      ("newton/scipy", None)):
+        r = one(3, run, cap=60)
+        assert r["converged"] and r["minimum"]
+        assert method_calls[-1].get("preconditioner") == kind
+        assert (r["projection_s"] > 0) == (kind is not None)
