@@ -4,7 +4,7 @@
 [--timeout S] [--mem-gb G]`` (default sizes 1e3 1e4 1e5 nodes).
 
 The sheet is ``random(n, n, seed=0)`` with paper bending (n the nearest integer to the square
-root of the node count), relaxed by Newton (its options :data:`RELAX`) from flat plus
+root of the node count), relaxed by Newton (its defaults) from flat plus
 1e-2 a of seeded noise to ``gtol = 1e-10`` in a first process of its own; with ``--cache``,
 a relaxation that stopped at ``maxiter`` is continued from where it stopped at the next
 run. Each method then runs in a fresh process,
@@ -53,8 +53,6 @@ COLUMNS = ("nodes", "unknowns", "method", "backend", "status", "hessian_s", "mod
            "peak_rss_GB", "n_rigid", "n_floppy", "lambda_first", "lambda_last", "max_residual",
            "iterations", "rel_diff", "load_1min")
 METHODS = ("shift-invert", "lobpcg")
-#: Options of the relaxation that makes each sheet.
-RELAX = {"preconditioner": "projected-bars"}
 
 
 def add_arguments(parser):
@@ -103,12 +101,11 @@ def prepare(nodes, cache, before=None):
     path = Path(cache) / f"x-{lat.n_nodes}.npy"
     x0 = np.load(path) if before else flat_start(lat, 1e-2, 0)
     t = time.perf_counter()
-    res = springfem.relax(model, x0, method="newton", gtol=1e-10, **RELAX)
+    res = springfem.relax(model, x0, method="newton", gtol=1e-10)
     np.save(path, res.x)
-    leg = {"relax_s": time.perf_counter() - t, "nit": int(res.nit), **RELAX}
-    legs = (before or {}).get("legs") or ([] if not before else [
-        {"relax_s": before["relax_s"], "nit": before["nit"]}])
-    legs = legs + [leg]
+    legs = [] if not before else (before.get("legs")
+                                  or [{"relax_s": before["relax_s"], "nit": before["nit"]}])
+    legs = legs + [{"relax_s": time.perf_counter() - t, "nit": int(res.nit)}]
     return {"nodes": lat.n_nodes, "relax_s": sum(g["relax_s"] for g in legs),
             "converged": bool(res.converged), "nit": sum(g["nit"] for g in legs),
             "energy": float(res.energy), "peak_rss_GB": _peak_gb(), "legs": legs}

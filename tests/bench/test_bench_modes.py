@@ -52,11 +52,11 @@ def test_a_relaxation_stopped_at_maxiter_is_continued_from_its_state(tmp_path):
     from springfem.solvers.starts import flat_start
 
     lat, model = modes.sheet(64)
-    fresh = springfem.relax(model, flat_start(lat, 1e-2, 0), gtol=1e-10, **modes.RELAX)
+    fresh = springfem.relax(model, flat_start(lat, 1e-2, 0), gtol=1e-10)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         stopped = springfem.relax(model, flat_start(lat, 1e-2, 0), gtol=1e-10,
-                                  maxiter=fresh.nit - 3, **modes.RELAX)
+                                  maxiter=fresh.nit - 3)
     assert not stopped.converged
     np.save(tmp_path / "x-64.npy", stopped.x)
     before = {"nodes": 64, "relax_s": 1.5, "nit": int(stopped.nit), "converged": False}
