@@ -80,7 +80,8 @@ ENSEMBLES = {
 #: drifts along the valley with the integration error, so they do not choose a default.
 FLOPPY = ("random flat",)
 #: Step-error tolerances of the flow per scheme, loose to tight (units of a).
-TOLERANCES = {"rodas4": (1e-2, 1e-3, 1e-4), "euler": (1e-3, 1e-4, 1e-5, 1e-6)}
+TOLERANCES = {"rodas4": (1e-2, 1e-3, 1e-4), "rodas3": (1e-2, 1e-3, 1e-4),
+              "euler": (1e-3, 1e-4, 1e-5, 1e-6)}
 #: Schemes whose ladder stops at the first tolerance at which every realisation of an
 #: ensemble ends in the reference's minimum (the tighter ones cost several times more);
 #: the others run every tolerance of theirs, so the default is measured, not inferred.
@@ -308,7 +309,7 @@ def plot_cost(summary, path):
     # one colour and marker per ensemble, the markers shrinking so that coinciding points
     # (several ensembles at 30/30) stay visible as nested shapes; line style per scheme
     looks = {name: (f"C{i}", "osD^v"[i % 5], 10 - 1.5 * i) for i, name in enumerate(ENSEMBLES)}
-    lines = {"rodas4": "-", "euler": "--"}
+    lines = {"rodas4": "-", "rodas3": "-.", "euler": "--"}
     fig, (top, bottom) = plt.subplots(2, 1, sharex=True, figsize=(8.4, 6.4))
     for (name, scheme), c in curves.items():
         colour, marker, size = looks.get(name, ("k", "x", 6))

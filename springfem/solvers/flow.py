@@ -7,6 +7,9 @@ its embedded order-3 solution estimates the local error, held below ``tol`` latt
 spacings (max-norm), and the step follows as ``(tol / err)^(1/4)`` with Gustafsson's
 predictive control. ``H + I/(gamma dt)`` must be positive definite (on a saddle, dt below
 ``1 / (gamma |lowest eigenvalue|)``): where the factorisation says otherwise dt is cut.
+``scheme="rodas3"`` is its four-stage order-3 sibling (``gamma = 1/2``, embedded order 2,
+Sandu et al. 1997), whose second stage sits at the step's own state: two new gradients a
+step instead of five, for more steps (benchmarks/FIDELITY.md, "RODAS3 beside RODAS4").
 ``scheme="euler"`` keeps the earlier integrator for comparison: linearly implicit Euler
 steps ``(H + I/dt) dx = -g`` with step-doubling error control (two factorisations a step,
 first order, Richardson-extrapolated to second; dt grows as ``sqrt(tol / err)``).
@@ -56,7 +59,7 @@ KICK = 1e-3
 PCG_MIN_UNKNOWNS = 1000
 
 #: Integration schemes of :func:`flow` (option ``scheme``) and the default ``tol`` of each.
-SCHEMES = {"rodas4": 1e-3, "euler": 1e-5}
+SCHEMES = {"rodas4": 1e-3, "rodas3": 1e-4, "euler": 1e-5}
 
 #: Most accepted steps between two basin tests of ``scheme="rodas4"``: after a test that
 #: finds the state outside the minimum's basin the next waits 1, 2, 4, ... steps. The
@@ -87,13 +90,13 @@ def flow(problem, u0, factor, subproblem, *, gtol_abs=1e-10, maxiter=1000, schem
         Gradient max-norm for convergence (absolute: energy / length).
     maxiter : int
         Maximum number of flow steps plus Newton iterations.
-    scheme : {"rodas4", "euler"}
+    scheme : {"rodas4", "rodas3", "euler"}
         The integrator (module docstring).
     tol, rtol : float
         Local error allowed per step: ``tol`` lattice spacings (default: the scheme's, in
         :data:`SCHEMES`) plus ``rtol`` times the step's max-norm. The error estimate is the
-        max-norm of the embedded solution's difference (``rodas4``), or of the difference
-        between one step of dt and two of dt/2 (``euler``).
+        max-norm of the embedded solution's difference (``rodas4``, ``rodas3``), or of the
+        difference between one step of dt and two of dt/2 (``euler``).
     extrapolate : bool
         ``euler`` only: take the Richardson-extrapolated state (default) rather than the two
         half steps.

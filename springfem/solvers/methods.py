@@ -440,13 +440,16 @@ register(Method(
     options=_NEWTON_OPTIONS + (
         Option("scheme", one_of(*SCHEMES), "rodas4",
                "integrator of the flow: `\"rodas4\"`, the L-stable Rosenbrock method of "
-               "order 4 with an embedded order-3 error estimate; `\"euler\"`, linearly "
+               "order 4 with an embedded order-3 error estimate; `\"rodas3\"`, its "
+               "order-3 sibling (embedded order 2), two new gradients a step instead "
+               "of five, but faithful only at a tighter `tol`, where it costs more; "
+               "`\"euler\"`, linearly "
                "implicit Euler steps with step-doubling error control (second order by "
                "extrapolation), slower, kept for comparison"),
         Option("tol", nonnegative, None,
                "local error allowed per flow step, units of a (max-norm); how the "
                "defaults were chosen: benchmarks/FIDELITY.md",
-               "1e-3 with `scheme = \"rodas4\"`, 1e-5 with `\"euler\"`"),
+               "1e-3 with `scheme = \"rodas4\"`, 1e-4 with `\"rodas3\"`, 1e-5 with `\"euler\"`"),
         Option("rtol", nonnegative, 0.0,
                "relative part of the error allowed per step, times the step's max-norm"),
         Option("basin", positive, 1e-2,

@@ -1,4 +1,4 @@
-"""RODAS4: the L-stable Rosenbrock method of order 4 (embedded order 3) for the flow.
+"""RODAS4 and RODAS3: L-stable Rosenbrock methods of order 4 and 3 for the flow.
 
 For the overdamped flow du/dt = f(u) = -g(u), with Jacobian -H, a step of size h from u
 solves six linear systems with the one matrix ``G = H + I/(gamma h)``:
@@ -15,7 +15,9 @@ of ``G`` serves all six stages and no matrix-vector product with the Jacobian is
 One step costs one factorisation (or one lagged-factor PCG set-up), six solves and five new
 gradients, plus the gradient and Hessian of the state taken, which the next step needs.
 Being a Rosenbrock (not a W-) method, its order rests on the exact Jacobian: the Hessian is
-evaluated at every accepted state.
+evaluated at every accepted state. :data:`RODAS3` (four stages, order 3, embedded order 2)
+has the same form; its second stage is taken at the step's own state, so a step costs four
+solves and two new gradients.
 """
 
 from __future__ import annotations
@@ -26,7 +28,7 @@ import numpy as np
 
 from springfem.solvers.linalg import NotPositiveDefinite
 
-__all__ = ["Rosenbrock", "Tableau", "RODAS4", "TABLEAUS", "prepare"]
+__all__ = ["Rosenbrock", "Tableau", "RODAS4", "RODAS3", "TABLEAUS", "prepare"]
 
 #: Diagonal coefficient: the step matrix is H + I / (GAMMA h).
 GAMMA = 0.25
@@ -72,7 +74,16 @@ class Tableau(NamedTuple):
 
 
 RODAS4 = Tableau("rodas4", GAMMA, A, C, M, (0.0,) * 5 + (1.0,), 4)
-TABLEAUS = {t.name: t for t in (RODAS4,)}
+
+#: RODAS3: four stages, order 3 with an embedded order-2 solution, L-stable and stiffly
+#: accurate (Sandu, Verwer, Blom, Spee, Carmichael & Potra, *Atmos. Environ.* 31 (1997)
+#: 3459-3472; coefficients as in the KPP Rosenbrock integrators). Stage 2 is taken at the
+#: step's own state, so a step needs two new gradients where RODAS4 needs five.
+RODAS3 = Tableau("rodas3", 0.5,
+                 ((0.0,), (2.0, 0.0), (2.0, 0.0, 1.0)),
+                 ((4.0,), (1.0, -1.0), (1.0, -1.0, -8.0 / 3.0)),
+                 (2.0, 0.0, 1.0, 1.0), (0.0, 0.0, 0.0, 1.0), 3)
+TABLEAUS = {t.name: t for t in (RODAS4, RODAS3)}
 
 
 class Rosenbrock:
@@ -124,11 +135,14 @@ class Rosenbrock:
         try:
             prepare(self.solver, H, 1.0 / (t.gamma * dt))
             k = [self.solver.solve(-g)]
+            gi, state = g, (0.0,) * len(t.m)
             for a_i, c_i in zip(t.a, t.c):
-                ui = u + sum(a * kj for a, kj in zip(a_i, k) if a)
-                gi = problem.evaluate(ui, 1)[1]
-                if not np.all(np.isfinite(gi)):
-                    return None
+                stage = tuple(a_i) + (0.0,) * (len(t.m) - len(a_i))
+                if stage != state:  # a new stage state (an unchanged one keeps its gradient)
+                    state = stage
+                    gi = problem.evaluate(u + sum(a * kj for a, kj in zip(a_i, k) if a), 1)[1]
+                    if not np.all(np.isfinite(gi)):
+                        return None
                 rhs = -gi + sum((c / dt) * kj for c, kj in zip(c_i, k))
                 k.append(self.solver.solve(rhs))
         except NotPositiveDefinite:

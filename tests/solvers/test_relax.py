@@ -156,13 +156,14 @@ def test_flow_lands_where_the_explicit_flow_goes():
     lat = springfem.lattices.with_edge_springs(springfem.lattices.random(5, 5, seed=3), 0.1)
     model = springfem.Model(lat, bending="paper", C=0.02)
     x0 = flat_start(lat, 0.05, seed=2)
-    res = springfem.relax(model, x0, method="flow")
-    assert res.converged
     x_explicit = _explicit_flow(model, x0, 400.0)
     # The explicit flow takes the decisions (t <= 400); the slow creep along soft modes that
     # follows (to t ~ 3e4) is finished by a tightly controlled implicit flow.
     polished = springfem.relax(model, x_explicit, method="flow", tol=1e-5)
-    assert kabsch(res.x, polished.x)[2] < 1e-6
+    for scheme in ("rodas4", "rodas3"):  # each at its default tol
+        res = springfem.relax(model, x0, method="flow", scheme=scheme)
+        assert res.converged
+        assert kabsch(res.x, polished.x)[2] < 1e-6, scheme
     assert kabsch(springfem.relax(model, x0, subproblem="exact").x, polished.x)[2] > 1e-2
 
 

@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
 from springfem.solvers.linalg import ScipyFactor
-from springfem.solvers.rosenbrock import A, C, M, Rosenbrock
+from springfem.solvers.rosenbrock import RODAS3, RODAS4, A, C, M, Rosenbrock
 
 
 class Quartic:
@@ -100,3 +100,67 @@ def test_step_size_follows_the_fourth_root_of_the_error_ratio():
     assert stepper.next_dt(1.0, 1e-12, 1.0) == stepper.grow_max
     assert stepper.next_dt(1.0, 1e12, 1.0) == stepper.shrink_max  # rejected
     assert stepper.next_dt(1.0, 1e-12, 1.0) == 1.0  # not grown right after a rejection
+
+
+class Counting(Quartic):
+    """A Quartic that counts its gradient evaluations."""
+
+    calls = 0
+
+    def evaluate(self, u, order=2):
+        self.calls += 1
+        return super().evaluate(u, order)
+
+
+def test_rodas3_is_stiffly_accurate_and_reuses_the_state_of_stage_two():
+    # stage 4's state is the solution without k_4; stage 2 is taken at the step's own state
+    assert RODAS3.a[2] == RODAS3.m[:3] and RODAS3.m[3] == 1.0 and not any(RODAS3.a[0])
+    assert RODAS3.e == (0.0, 0.0, 0.0, 1.0)
+
+
+@pytest.mark.parametrize("tableau,new_gradients", [(RODAS4, 5), (RODAS3, 2)])
+def test_a_step_evaluates_one_gradient_per_new_stage_state(tableau, new_gradients):
+    problem = Counting(spd([1.0, 2.0, 3.0]), 1.0)
+    u0 = np.array([0.3, -0.2, 0.1])
+    _, g, H = problem.evaluate(u0)
+    problem.calls = 0
+    Rosenbrock(ScipyFactor(), 1.0, tableau=tableau).propose(problem, u0, g, H, 0.1)
+    assert problem.calls == new_gradients
+
+
+def test_rodas3_local_error_is_fourth_order_against_the_matrix_exponential():
+    Amat = spd([0.3, 1.0, 2.0, 5.0, 10.0, 50.0])
+    problem = Quartic(Amat, 0.0)
+    u0 = np.random.default_rng(1).normal(size=6)
+    errs, ests = [], []
+    for h in H_STEPS:
+        _, g, H = problem.evaluate(u0)
+        du, est, _ = Rosenbrock(ScipyFactor(), 1.0, tableau=RODAS3).propose(problem, u0, g, H, h)
+        errs.append(np.max(np.abs(u0 + du - la.expm(-h * Amat) @ u0)))
+        ests.append(est)
+    # approaching h^4 (order 3) and h^3 (embedded order 2) from below as h lambda -> 0
+    assert abs(orders(errs)[-1] - 4.0) < 0.2 and np.all(np.diff(orders(errs)) > 0)
+    assert abs(orders(ests)[-1] - 3.0) < 0.25 and np.all(np.diff(orders(ests)) > 0)
+    assert np.all(np.array(ests) > np.array(errs))
+
+
+def test_rodas3_nonlinear_local_error_is_fourth_order_against_a_tight_integration():
+    problem = Quartic(spd([0.3, 1.0, 2.0, 5.0, 10.0, 50.0], seed=2), 1.0)
+    u0 = np.random.default_rng(3).normal(size=6)
+    errs = []
+    for h in H_STEPS:
+        exact = solve_ivp(lambda t, u: -problem.evaluate(u, 1)[1], (0.0, h), u0,
+                          method="Radau", rtol=1e-13, atol=1e-15).y[:, -1]
+        _, g, H = problem.evaluate(u0)
+        du, _, _ = Rosenbrock(ScipyFactor(), 1.0, tableau=RODAS3).propose(problem, u0, g, H, h)
+        errs.append(np.max(np.abs(u0 + du - exact)))
+    assert abs(orders(errs)[-1] - 4.0) < 0.2 and np.all(np.diff(orders(errs)) > 0)
+
+
+def test_rodas3_damps_stiff_components_in_one_step():
+    problem = Quartic(np.diag([1e-3, 1e9]), 0.0)
+    _, g, H = problem.evaluate(np.ones(2))
+    du, _, _ = Rosenbrock(ScipyFactor(), 1.0, tableau=RODAS3).propose(problem, np.ones(2), g,
+                                                                      H, 1.0)
+    assert abs(1.0 + du[1]) < 1e-6
+    assert 1.0 + du[0] == pytest.approx(np.exp(-1e-3), rel=1e-8)
