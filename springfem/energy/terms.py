@@ -6,9 +6,7 @@
 
 Examples
 --------
->>> import functools
-
-import numpy as np
+>>> import numpy as np
 >>> terms, hinge = sheet_terms(np.array([[0, 1]]), 1.0, 1.0, bending="paper",
 ...                            hinge_nodes=np.zeros((0, 4), int), k_ref=2.0, a=1.0)
 >>> [t.name for t in terms], hinge["C"] == 2.0 * C_DEFAULT
@@ -23,6 +21,7 @@ import numpy as np
 
 from springfem.elements import bars, hinges
 from springfem.energy.assembly import Term
+from springfem.lattices.validation import STIFFNESS_RANGE
 
 __all__ = ["sheet_terms", "default_C", "default_k_theta", "C_DEFAULT", "K_THETA_DEFAULT",
            "C_DIVISOR"]
@@ -51,6 +50,19 @@ def positive(name, value):
     if not np.all(np.isfinite(value)) or np.any(value <= 0):
         raise ValueError(f"{name} must be positive and finite")
     return float(value) if value.ndim == 0 else value
+
+
+def _in_range(name, value, a):
+    """``value`` (a hinge constant, energy) unless ``value / a^2`` leaves
+    :data:`~springfem.lattices.validation.STIFFNESS_RANGE`; ValueError naming ``name``."""
+    lo, hi = STIFFNESS_RANGE
+    rel = np.asarray(value) / a**2
+    if np.any(rel < lo) or np.any(rel > hi):
+        raise ValueError(f"{name} / a^2 must lie in [{lo:g}, {hi:g}] (a stiffness that far "
+                         f"from 1 overflows or vanishes when squared), got {name} up to "
+                         f"{float(np.max(value)):g} and down to {float(np.min(value)):g} at "
+                         f"a = {a:g}: rescale the units")
+    return value
 
 
 def sheet_terms(springs, stiffness, rest_length, *, bending=None, hinge_nodes=None,
@@ -93,12 +105,12 @@ def sheet_terms(springs, stiffness, rest_length, *, bending=None, hinge_nodes=No
                   psd_kernel=functools.partial(bars.evaluate, psd=True))]
     hinge = {"C": None, "k_theta": None, "theta0": None}
     if bending == "paper":
-        hinge["C"] = positive("C", default_C(k_ref, a) if C is None else C)
+        hinge["C"] = _in_range("C", positive("C", default_C(k_ref, a) if C is None else C), a)
         terms.append(Term("paper hinges", hinge_nodes, hinges.paper_evaluate, (hinge["C"],),
                           {"offset": float(offset)}))
     elif bending == "dihedral":
-        hinge["k_theta"] = positive("k_theta", default_k_theta(k_ref, a)
-                                    if k_theta is None else k_theta)
+        k_theta = default_k_theta(k_ref, a) if k_theta is None else k_theta
+        hinge["k_theta"] = _in_range("k_theta", positive("k_theta", k_theta), a)
         if theta0 is None:
             theta0 = hinges.dihedral_angle(points[hinge_nodes]) if len(hinge_nodes) else 0.0
         hinge["theta0"] = np.broadcast_to(np.asarray(theta0, dtype=float), (len(hinge_nodes),))

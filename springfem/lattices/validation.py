@@ -16,11 +16,14 @@ from scipy.sparse.csgraph import connected_components
 
 from .topology import _edge_keys, _Topology
 
-__all__ = ["LatticeWarning", "ZeroAreaError", "SPACING_RANGE", "ZERO_AREA"]
+__all__ = ["LatticeWarning", "ZeroAreaError", "SPACING_RANGE", "STIFFNESS_RANGE", "ZERO_AREA"]
 
 #: Lattice spacings (and mesh edge lengths) that the energies can take: lengths are
 #: squared, and hinges multiply four of them, so lengths far from 1 overflow or vanish.
 SPACING_RANGE = (1e-50, 1e50)
+#: Spring stiffnesses (and hinge constants over the spacing squared) that the energies can
+#: take: forces are squared in the solvers' norms, so stiffnesses far from 1 overflow.
+STIFFNESS_RANGE = (1e-50, 1e50)
 #: A triangle whose doubled area is at most this times its longest edge squared (its
 #: height over its longest edge) has zero area: its corners are collinear.
 ZERO_AREA = 1e-12
@@ -235,6 +238,12 @@ def _validate_springs(n_nodes, springs, rest_length, stiffness, first=0):
         bad = np.flatnonzero(~(np.isfinite(val) & (val > 0)))
         if len(bad):
             raise ValueError(f"springs {_fmt(bad + first)} have non-positive or non-finite {name}")
+    lo, hi = STIFFNESS_RANGE
+    bad = np.flatnonzero((stiffness < lo) | (stiffness > hi))
+    if len(bad):
+        raise ValueError(f"springs {_fmt(bad + first)} have stiffnesses outside "
+                         f"[{lo:g}, {hi:g}] (forces that far from 1 overflow or vanish when "
+                         "squared): rescale the units")
 
 
 def _check_triangle_inequality(topo, n_nodes, springs, rest_length, mesh):

@@ -23,7 +23,7 @@ from springfem.errors import InputError
 from springfem.lattices import MESH_EDGE
 from springfem.lattices.superlattices import BASES as HIERARCHICAL_BASES
 from springfem.lattices.superlattices import PATTERNS as HIERARCHICAL_PATTERNS
-from springfem.lattices.validation import SPACING_RANGE
+from springfem.lattices.validation import SPACING_RANGE, STIFFNESS_RANGE
 from springfem.protocols.base import Scene, builder_lattice, mesh_lattice
 from springfem.protocols.checks import (
     SceneError,
@@ -195,8 +195,13 @@ def _resolve_energy(t, a, mesh=None):
     bending = choice(f"{where} bending", t.get("bending", saved.get("bending", "none")),
                      BENDINGS)
     check_keys(where, t, _ENERGY_KEYS, bending, "bending")
-    k = positive(f"{where} k", t.get("k", 1.0))
+    k = _stiffness(f"{where} k", t.get("k", 1.0))
     ratio = nonnegative(f"{where} edge_springs", t.get("edge_springs", 0.0))
+    lo, hi = STIFFNESS_RANGE
+    if ratio > 0 and not lo <= ratio * k <= hi:
+        raise SceneError(f"{where} edge_springs", f"expected a ratio whose springs' stiffness "
+                         f"(ratio x k) is in [{lo:g}, {hi:g}], got {show(ratio)} (forces that "
+                         "far from 1 overflow or vanish when squared)")
     if ratio > 0 and mesh is not None and (mesh.spring_kind != MESH_EDGE).any():
         raise SceneError(f"{where} edge_springs", "the mesh already has edge springs (a state "
                                                   "springfem wrote): leave edge_springs out")
@@ -204,10 +209,10 @@ def _resolve_energy(t, a, mesh=None):
     same = saved.get("bending") == bending
     if bending == "paper":
         default = _saved_constant(saved, "C", same, k, C_DEFAULT * k * a**2)
-        out["C"] = positive(f"{where} C", t.get("C", default))
+        out["C"] = _stiffness(f"{where} C", t.get("C", default), a)
     elif bending == "dihedral":
         default = _saved_constant(saved, "k_theta", same, k, K_THETA_DEFAULT * k * a**2)
-        out["k_theta"] = positive(f"{where} k_theta", t.get("k_theta", default))
+        out["k_theta"] = _stiffness(f"{where} k_theta", t.get("k_theta", default), a)
     return out
 
 
@@ -216,6 +221,18 @@ def _saved_constant(saved, name, same, k, default):
     scene takes one value; the Python API takes one per hinge), else ``default``."""
     value = np.asarray(saved.get(name, 0.0))
     return k * float(value) if same and value.ndim == 0 else default
+
+
+def _stiffness(key, v, a=None):
+    """A stiffness (or, with ``a``, a hinge constant over ``a^2``) in
+    :data:`~springfem.lattices.validation.STIFFNESS_RANGE`."""
+    lo, hi = STIFFNESS_RANGE
+    v = positive(key, v)
+    rel, what = (v, "a stiffness") if a is None else (v / a**2, "a value whose ratio to a^2 is")
+    if not lo <= rel <= hi:
+        raise SceneError(key, f"expected {what} in [{lo:g}, {hi:g}], got {show(v)} (forces "
+                              "that far from 1 overflow or vanish when squared): rescale the units")
+    return v
 
 
 def _spacing(key, v):

@@ -203,6 +203,9 @@ CASES = {
         "is not a regular file (a FIFO, a device or a folder): give a mesh file"),
     "spacing-out-of-range": (lambda t: ["run", _scene(t, {"lattice": {"a": 1e-300}})], 2,
                              "[lattice] a: expected a spacing in [1e-50, 1e+50], got 1e-300"),
+    "stiffness-out-of-range": (lambda t: ["run", _scene(t, {"energy": {"k": 1e300}})], 2,
+                               "[energy] k: expected a stiffness in [1e-50, 1e+50], got "
+                               "1e+300"),
     "noise-out-of-range": (lambda t: ["run", _scene(t, {"start": {"noise": 1e300}})], 2,
                            "[start] noise: expected a number in [0, 1000] (the rms height of "
                            "the start, units of a), got 1e+300"),

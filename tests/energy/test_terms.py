@@ -67,3 +67,38 @@ def test_hinge_parameters_are_checked_for_the_periodic_problem_too():
         periodic.PeriodicProblem(cell, bending="paper", C=-1.0)
     with pytest.raises(ValueError, match="k_theta must be positive"):
         periodic.PeriodicProblem(cell, bending="dihedral", k_theta=0.0)
+
+
+def test_stiffness_bounds_follow_the_spacing_and_refuse_overflowing_constants():
+    # hinge constants are bounded relative to a^2, so a sheet in any length unit of the
+    # spacing range is accepted and its energy is the unit sheet's times a^2
+    rng = np.random.default_rng(0)
+    unit = springfem.lattices.equilateral(3, 3)
+    x = unit.points + 0.05 * rng.standard_normal(unit.points.shape)
+    E1 = springfem.Model(unit, bending="paper").energy(x)
+    for a in (1e-30, 1e30):
+        lat = springfem.lattices.equilateral(3, 3, a=a)
+        assert springfem.Model(lat, bending="paper").energy(a * x) / a**2 == pytest.approx(
+            E1, rel=1e-12)
+    with pytest.raises(ValueError, match=r"C / a\^2 must lie in \[1e-50, 1e\+50\]"):
+        springfem.Model(unit, bending="paper", C=1e80)
+    with pytest.raises(ValueError, match=r"k_theta / a\^2 must lie"):
+        springfem.Model(unit, bending="dihedral", k_theta=1e-60)
+    with pytest.raises(ValueError, match=r"stiffnesses outside \[1e-50, 1e\+50\]"):
+        springfem.lattices.Lattice(unit.points, unit.triangles, unit.springs, unit.rest_length,
+                                   1e300)
+
+
+@pytest.mark.parametrize("energy,message", [
+    ({"k": 1e300}, r"\[energy\] k: expected a stiffness in \[1e-50, 1e\+50\]"),
+    ({"k": 1e-4, "edge_springs": 1e-50}, r"\[energy\] edge_springs: .* \(ratio x k\)"),
+    ({"bending": "paper", "C": 1e-60}, r"\[energy\] C: expected a value whose ratio to a\^2"),
+])
+def test_scene_stiffnesses_out_of_range_name_their_key(energy, message):
+    with pytest.raises(scene.SceneError, match=message):
+        scene.load_scene({"lattice": {"type": "equilateral", "rows": 3, "cols": 3},
+                          "energy": energy})
+    # a hinge constant is bounded relative to a^2: 1e-62 is ordinary for a = 1e-30
+    lat = {"type": "equilateral", "rows": 3, "cols": 3, "a": 1e-30}
+    if "C" in energy:
+        scene.load_scene({"lattice": lat, "energy": dict(energy, C=1e-62)})
