@@ -16,7 +16,7 @@ pickle).
 from __future__ import annotations
 
 import distributed
-from distributed.deploy.local import LocalCluster
+from distributed import LocalCluster, SpecCluster
 from distributed.http.routing import RoutingApplication
 
 __all__ = ["Scheduler", "Worker", "Nanny", "Cluster"]
@@ -57,7 +57,23 @@ class Nanny(distributed.Nanny):
         super().__init__(*args, **kwargs)
 
 
-class Cluster(LocalCluster):
+class _SchedulerSpec(SpecCluster):
+    """A SpecCluster whose scheduler is :class:`Scheduler`, serving HTTP as asked.
+
+    :class:`distributed.LocalCluster` builds a scheduler spec naming
+    :class:`distributed.Scheduler` and hands it to SpecCluster's public constructor, which
+    this one sits before in :class:`Cluster`'s method resolution order.
+    """
+
+    def __init__(self, *args, scheduler=None, **kwargs):
+        scheduler = dict(scheduler or {})
+        scheduler["cls"] = Scheduler
+        scheduler["options"] = {**scheduler.get("options", {}),
+                                "serve_http": self._serve_http}
+        super().__init__(*args, scheduler=scheduler, **kwargs)
+
+
+class Cluster(LocalCluster, _SchedulerSpec):
     """A :class:`distributed.LocalCluster` of :class:`Nanny` workers and a :class:`Scheduler`.
 
     ``serve_http`` goes to the scheduler; the other arguments are LocalCluster's.
@@ -66,10 +82,3 @@ class Cluster(LocalCluster):
     def __init__(self, *args, serve_http=False, **kwargs):
         self._serve_http = serve_http
         super().__init__(*args, worker_class=Nanny, **kwargs)
-
-    async def _start(self):
-        # LocalCluster names distributed.Scheduler; the spec is read here, when it starts
-        self.scheduler_spec = {**self.scheduler_spec, "cls": Scheduler,
-                               "options": {**self.scheduler_spec["options"],
-                                           "serve_http": self._serve_http}}
-        await super()._start()
