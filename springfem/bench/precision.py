@@ -78,7 +78,8 @@ def reference_run():
 
 
 #: ``method/backend``; ``newton-exact`` is Newton with ``subproblem="exact"``,
-#: ``flow-direct`` the flow with ``steps="direct"``, ``flow-euler`` with ``scheme="euler"``.
+#: ``flow-direct`` the flow with ``steps="direct"``, ``flow-euler`` with ``scheme="euler"``,
+#: ``flow-rodas3`` with ``scheme="rodas3"``.
 RUNS = ("newton/cholmod", "newton-exact/cholmod", "newton/krylov", "newton-exact/krylov",
         "newton/scipy", "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow/krylov",
         "flow/scipy", "lbfgs", "fire")
@@ -92,8 +93,8 @@ def run_options(run):
         method, kw["subproblem"] = method[:-len("-exact")], "exact"
     elif method.endswith("-direct"):
         method, kw["steps"] = method[:-len("-direct")], "direct"
-    elif method.endswith("-euler"):
-        method, kw["scheme"] = method[:-len("-euler")], "euler"
+    elif method.endswith(("-euler", "-rodas3")):
+        method, _, kw["scheme"] = method.partition("-")
     elif method.endswith(("-projected", "-projected-bars")):
         method, _, kind = method.partition("-")
         kw["preconditioner"] = kind
@@ -114,6 +115,7 @@ STYLES = {
     "flow/cholmod": ("tab:red", "X"),
     "flow-direct/cholmod": ("#ff9896", "*"),
     "flow-euler/cholmod": ("#c5b0d5", "8"),
+    "flow-rodas3/cholmod": ("#dbdb8d", "1"),
     "flow/krylov": ("tab:orange", "<"),
     "flow/scipy": ("tab:brown", ">"),
     "lbfgs": ("tab:green", "h"),

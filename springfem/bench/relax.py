@@ -12,7 +12,8 @@ preconditioner, ``newton-exact`` Newton with the exact shifted-factorisation sub
 (``preconditioner="projected"``), ``newton-projected-bars`` of the Hessian with only its
 bars projected (``"projected-bars"``);
 ``flow`` solves its steps by PCG with a lagged factor, ``flow-direct`` factorises each;
-``flow-euler`` is the flow with ``scheme="euler"`` (linearly implicit Euler steps).
+``flow-euler`` is the flow with ``scheme="euler"`` (linearly implicit Euler steps),
+``flow-rodas3`` with ``scheme="rodas3"``.
 Per run: iterations, factorisations (failed rungs of the shift ladders included), linear
 solves (applications of a factor, or AMG V-cycles), evaluations (energy and gradient, with
 the Hessian assemblies among them), whether the end is a minimum (no Hessian eigenvalue
@@ -60,7 +61,7 @@ from springfem.solvers.starts import flat_start
 RUNS = ["newton-exact/cholmod", "lbfgs", "fire", "newton/cholmod", "newton-projected/cholmod",
         "newton-projected-bars/cholmod", "newton/krylov",
         "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow-euler/cholmod",
-        "newton/scipy"]
+        "flow-rodas3/cholmod", "newton/scipy"]
 #: Runs whose times are the denominators of the ratio columns.
 BASES = {"lbfgs": "vs_lbfgs", "fire": "vs_fire", "newton-exact/cholmod": "vs_exact"}
 

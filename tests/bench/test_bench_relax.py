@@ -121,6 +121,7 @@ def test_the_table_of_records_from_before_workers(tmp_path, capsys):
     (["--cap-at", "3/bogus=5"], "run 'bogus': unknown method"),
     (["--workers", "0"], "--workers: expected an integer >= 1"),
     (["--runs", "fire-direct"], "'-direct' applies only to flow"),
+    (["--runs", "newton-rodas3"], "'-rodas3' applies only to flow"),
     (["--runs", "lbfgs-projected-bars"], "'-projected' applies only to newton and flow"),
 ])
 def test_bad_options_exit_2_naming_them(argv, message, capsys):
@@ -138,3 +139,13 @@ def test_projected_runs_reach_relax_with_their_preconditioner(method_calls):
         assert r["converged"] and r["minimum"]
         assert method_calls[-1].get("preconditioner") == kind
         assert (r["projection_s"] > 0) == (kind is not None)
+
+
+def test_flow_runs_reach_relax_with_their_scheme(method_calls):
+    from springfem.bench.relax import one
+
+    for run, scheme in (("flow-rodas3/scipy", "rodas3"), ("flow-euler/scipy", "euler"),
+                        ("flow/scipy", "rodas4")):
+        r = one(3, run, cap=60)
+        assert r["converged"] and r["minimum"]
+        assert method_calls[-1].get("scheme") == scheme
