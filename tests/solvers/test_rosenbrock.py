@@ -28,9 +28,9 @@ def spd(eigenvalues, seed=0):
     return Q @ np.diag(eigenvalues) @ Q.T
 
 
-def one_step(problem, u0, h):
+def one_step(problem, u0, h, tableau=RODAS4):
     _, g, H = problem.evaluate(u0)
-    du, err, _ = Rosenbrock(ScipyFactor(), 1.0).propose(problem, u0, g, H, h)
+    du, err, _ = Rosenbrock(ScipyFactor(), 1.0, tableau=tableau).propose(problem, u0, g, H, h)
     return u0 + du, err
 
 
@@ -49,28 +49,40 @@ def test_tableau_is_stiffly_accurate():
     assert len(C) == 5 and all(len(row) == i + 1 for i, row in enumerate(C))
 
 
-def test_linear_flow_local_error_is_fifth_order_against_the_matrix_exponential():
+def linear_errors(tableau):
+    """Local errors of one step against the matrix exponential, and their estimates."""
     Amat = spd([0.3, 1.0, 2.0, 5.0, 10.0, 50.0])
     problem = Quartic(Amat, 0.0)
     u0 = np.random.default_rng(1).normal(size=6)
     errs, ests = [], []
     for h in H_STEPS:
-        u1, est = one_step(problem, u0, h)
+        u1, est = one_step(problem, u0, h, tableau)
         errs.append(np.max(np.abs(u1 - la.expm(-h * Amat) @ u0)))
         ests.append(est)
-    assert np.all(orders(errs)[-2:] > 4.6)  # local error ~ h^5 (order 4)
-    assert np.all(np.abs(orders(ests)[-2:] - 4.0) < 0.4)  # embedded order 3: ~ h^4
-    assert np.all(np.array(ests) > np.array(errs))  # the estimate bounds the true error
+    return errs, ests
 
 
-def test_nonlinear_flow_local_error_is_fifth_order_against_a_tight_integration():
+def nonlinear_errors(tableau):
+    """Local errors of one step on a quartic energy against a tight Radau integration."""
     problem = Quartic(spd([0.3, 1.0, 2.0, 5.0, 10.0, 50.0], seed=2), 1.0)
     u0 = np.random.default_rng(3).normal(size=6)
     errs = []
     for h in H_STEPS:
         exact = solve_ivp(lambda t, u: -problem.evaluate(u, 1)[1], (0.0, h), u0,
                           method="Radau", rtol=1e-13, atol=1e-15).y[:, -1]
-        errs.append(np.max(np.abs(one_step(problem, u0, h)[0] - exact)))
+        errs.append(np.max(np.abs(one_step(problem, u0, h, tableau)[0] - exact)))
+    return errs
+
+
+def test_linear_flow_local_error_is_fifth_order_against_the_matrix_exponential():
+    errs, ests = linear_errors(RODAS4)
+    assert np.all(orders(errs)[-2:] > 4.6)  # local error ~ h^5 (order 4)
+    assert np.all(np.abs(orders(ests)[-2:] - 4.0) < 0.4)  # embedded order 3: ~ h^4
+    assert np.all(np.array(ests) > np.array(errs))  # the estimate bounds the true error
+
+
+def test_nonlinear_flow_local_error_is_fifth_order_against_a_tight_integration():
+    errs = nonlinear_errors(RODAS4)
     assert np.all(orders(errs)[-2:] > 4.5)
 
 
@@ -129,15 +141,7 @@ def test_a_step_evaluates_one_gradient_per_new_stage_state(tableau, new_gradient
 
 
 def test_rodas3_local_error_is_fourth_order_against_the_matrix_exponential():
-    Amat = spd([0.3, 1.0, 2.0, 5.0, 10.0, 50.0])
-    problem = Quartic(Amat, 0.0)
-    u0 = np.random.default_rng(1).normal(size=6)
-    errs, ests = [], []
-    for h in H_STEPS:
-        _, g, H = problem.evaluate(u0)
-        du, est, _ = Rosenbrock(ScipyFactor(), 1.0, tableau=RODAS3).propose(problem, u0, g, H, h)
-        errs.append(np.max(np.abs(u0 + du - la.expm(-h * Amat) @ u0)))
-        ests.append(est)
+    errs, ests = linear_errors(RODAS3)
     # approaching h^4 (order 3) and h^3 (embedded order 2) from below as h lambda -> 0
     assert abs(orders(errs)[-1] - 4.0) < 0.2 and np.all(np.diff(orders(errs)) > 0)
     assert abs(orders(ests)[-1] - 3.0) < 0.25 and np.all(np.diff(orders(ests)) > 0)
@@ -145,22 +149,11 @@ def test_rodas3_local_error_is_fourth_order_against_the_matrix_exponential():
 
 
 def test_rodas3_nonlinear_local_error_is_fourth_order_against_a_tight_integration():
-    problem = Quartic(spd([0.3, 1.0, 2.0, 5.0, 10.0, 50.0], seed=2), 1.0)
-    u0 = np.random.default_rng(3).normal(size=6)
-    errs = []
-    for h in H_STEPS:
-        exact = solve_ivp(lambda t, u: -problem.evaluate(u, 1)[1], (0.0, h), u0,
-                          method="Radau", rtol=1e-13, atol=1e-15).y[:, -1]
-        _, g, H = problem.evaluate(u0)
-        du, _, _ = Rosenbrock(ScipyFactor(), 1.0, tableau=RODAS3).propose(problem, u0, g, H, h)
-        errs.append(np.max(np.abs(u0 + du - exact)))
+    errs = nonlinear_errors(RODAS3)
     assert abs(orders(errs)[-1] - 4.0) < 0.2 and np.all(np.diff(orders(errs)) > 0)
 
 
 def test_rodas3_damps_stiff_components_in_one_step():
-    problem = Quartic(np.diag([1e-3, 1e9]), 0.0)
-    _, g, H = problem.evaluate(np.ones(2))
-    du, _, _ = Rosenbrock(ScipyFactor(), 1.0, tableau=RODAS3).propose(problem, np.ones(2), g,
-                                                                      H, 1.0)
-    assert abs(1.0 + du[1]) < 1e-6
-    assert 1.0 + du[0] == pytest.approx(np.exp(-1e-3), rel=1e-8)
+    u1, _ = one_step(Quartic(np.diag([1e-3, 1e9]), 0.0), np.ones(2), 1.0, RODAS3)
+    assert abs(u1[1]) < 1e-6
+    assert u1[0] == pytest.approx(np.exp(-1e-3), rel=1e-8)
