@@ -24,7 +24,7 @@ from springfem.energy.assembly import Term
 from springfem.lattices.validation import STIFFNESS_RANGE
 
 __all__ = ["sheet_terms", "default_C", "default_k_theta", "C_DEFAULT", "K_THETA_DEFAULT",
-           "C_DIVISOR"]
+           "C_DIVISOR", "HINGE_RANGE"]
 
 #: The reference study's paper-hinge constant is ``C = k a^2 / C_DIVISOR``.
 C_DIVISOR = 3000.0
@@ -32,6 +32,10 @@ C_DEFAULT = 1.0 / C_DIVISOR
 """Default paper-hinge constant, in units of k a^2."""
 K_THETA_DEFAULT = 1e-3
 """Default dihedral-hinge stiffness, in units of k a^2 (per rad^2)."""
+#: Hinge constants over ``a^2`` that the energies can take: the spring stiffnesses' range
+#: (:data:`~springfem.lattices.validation.STIFFNESS_RANGE`), its lower end widened so that the
+#: defaults (``C_DEFAULT k a^2``, ``K_THETA_DEFAULT k a^2``) hold for every ``k`` in it.
+HINGE_RANGE = (STIFFNESS_RANGE[0] * min(C_DEFAULT, K_THETA_DEFAULT), STIFFNESS_RANGE[1])
 
 
 def default_C(k, a):
@@ -54,8 +58,8 @@ def positive(name, value):
 
 def _in_range(name, value, a):
     """``value`` (a hinge constant, energy) unless ``value / a^2`` leaves
-    :data:`~springfem.lattices.validation.STIFFNESS_RANGE`; ValueError naming ``name``."""
-    lo, hi = STIFFNESS_RANGE
+    :data:`HINGE_RANGE`; ValueError naming ``name``."""
+    lo, hi = HINGE_RANGE
     rel = np.asarray(value) / a**2
     if np.any(rel < lo) or np.any(rel > hi):
         raise ValueError(f"{name} / a^2 must lie in [{lo:g}, {hi:g}] (a stiffness that far "

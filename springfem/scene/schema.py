@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from springfem.energy.terms import C_DEFAULT, K_THETA_DEFAULT
+from springfem.energy.terms import C_DEFAULT, HINGE_RANGE, K_THETA_DEFAULT
 from springfem.errors import InputError
 from springfem.lattices import MESH_EDGE
 from springfem.lattices.superlattices import BASES as HIERARCHICAL_BASES
@@ -224,9 +224,9 @@ def _saved_constant(saved, name, same, k, default):
 
 
 def _stiffness(key, v, a=None):
-    """A stiffness (or, with ``a``, a hinge constant over ``a^2``) in
-    :data:`~springfem.lattices.validation.STIFFNESS_RANGE`."""
-    lo, hi = STIFFNESS_RANGE
+    """A stiffness in :data:`~springfem.lattices.validation.STIFFNESS_RANGE` or, with ``a``,
+    a hinge constant whose ratio to ``a^2`` is in :data:`~springfem.energy.terms.HINGE_RANGE`."""
+    lo, hi = STIFFNESS_RANGE if a is None else HINGE_RANGE
     v = positive(key, v)
     rel, what = (v, "a stiffness") if a is None else (v / a**2, "a value whose ratio to a^2 is")
     if not lo <= rel <= hi:

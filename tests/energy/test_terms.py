@@ -8,7 +8,7 @@ from springfem import scene
 from springfem.analysis import periodic
 from springfem.elements import hinges
 from springfem.energy import model, terms
-from springfem.lattices import cells
+from springfem.lattices import cells, validation
 
 
 def _recording(monkeypatch, module):
@@ -80,8 +80,13 @@ def test_stiffness_bounds_follow_the_spacing_and_refuse_overflowing_constants():
         lat = springfem.lattices.equilateral(3, 3, a=a)
         assert springfem.Model(lat, bending="paper").energy(a * x) / a**2 == pytest.approx(
             E1, rel=1e-12)
-    with pytest.raises(ValueError, match=r"C / a\^2 must lie in \[1e-50, 1e\+50\]"):
+    with pytest.raises(ValueError, match=r"C / a\^2 must lie in \[3.33333e-54, 1e\+50\]"):
         springfem.Model(unit, bending="paper", C=1e80)
+    # the hinge defaults hold at both ends of the stiffness range
+    lo, hi = validation.STIFFNESS_RANGE
+    for k in (lo, hi):
+        for bending in ("paper", "dihedral"):
+            springfem.Model(springfem.lattices.equilateral(3, 3, k=k), bending=bending)
     with pytest.raises(ValueError, match=r"k_theta / a\^2 must lie"):
         springfem.Model(unit, bending="dihedral", k_theta=1e-60)
     with pytest.raises(ValueError, match=r"stiffnesses outside \[1e-50, 1e\+50\]"):
