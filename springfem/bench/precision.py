@@ -59,6 +59,7 @@ from springfem.scene import (
     relax_options,
 )
 from springfem.solvers import relax
+from springfem.solvers.flow import SCHEMES
 from springfem.solvers.linalg import have_cholmod
 from springfem.solvers.starts import relaxed_flat
 
@@ -78,8 +79,8 @@ def reference_run():
 
 
 #: ``method/backend``; ``newton-exact`` is Newton with ``subproblem="exact"``,
-#: ``flow-direct`` the flow with ``steps="direct"``, ``flow-euler`` with ``scheme="euler"``,
-#: ``flow-rodas3`` with ``scheme="rodas3"``.
+#: ``flow-direct`` the flow with ``steps="direct"``, ``flow-SCHEME`` (``flow-euler``,
+#: ``flow-rodas3``) with that ``scheme`` (:data:`springfem.solvers.flow.SCHEMES`).
 RUNS = ("newton/cholmod", "newton-exact/cholmod", "newton/krylov", "newton-exact/krylov",
         "newton/scipy", "plbfgs/cholmod", "flow/cholmod", "flow-direct/cholmod", "flow/krylov",
         "flow/scipy", "lbfgs", "fire")
@@ -93,7 +94,7 @@ def run_options(run):
         method, kw["subproblem"] = method[:-len("-exact")], "exact"
     elif method.endswith("-direct"):
         method, kw["steps"] = method[:-len("-direct")], "direct"
-    elif method.endswith(("-euler", "-rodas3")):
+    elif method.partition("-")[2] in SCHEMES:
         method, _, kw["scheme"] = method.partition("-")
     elif method.endswith(("-projected", "-projected-bars")):
         method, _, kind = method.partition("-")

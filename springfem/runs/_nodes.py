@@ -65,6 +65,9 @@ class _SchedulerSpec(SpecCluster):
     this one sits before in :class:`Cluster`'s method resolution order.
     """
 
+    #: Whether the scheduler serves HTTP (set by :class:`Cluster` before it starts).
+    _serve_http = False
+
     def __init__(self, *args, scheduler=None, **kwargs):
         scheduler = dict(scheduler or {})
         scheduler["cls"] = Scheduler

@@ -449,7 +449,8 @@ register(Method(
         Option("tol", nonnegative, None,
                "local error allowed per flow step, units of a (max-norm); how the "
                "defaults were chosen: benchmarks/FIDELITY.md",
-               "1e-3 with `scheme = \"rodas4\"`, 1e-4 with `\"rodas3\"`, 1e-5 with `\"euler\"`"),
+               ", ".join(f"{tol:.0e}".replace("e-0", "e-") + f" with `scheme = \"{name}\"`"
+                         for name, tol in SCHEMES.items())),
         Option("rtol", nonnegative, 0.0,
                "relative part of the error allowed per step, times the step's max-norm"),
         Option("basin", positive, 1e-2,

@@ -114,6 +114,7 @@ class Rosenbrock:
 
     def __init__(self, solver, atol, rtol=0.0, tableau=RODAS4):
         self.solver, self.atol, self.rtol, self.tableau = solver, atol, rtol, tableau
+        self._fresh = new_states(tableau)
         self._rejected = False
         self._previous = None  # (dt, scaled error) of the last accepted step
 
@@ -135,11 +136,9 @@ class Rosenbrock:
         try:
             prepare(self.solver, H, 1.0 / (t.gamma * dt))
             k = [self.solver.solve(-g)]
-            gi, state = g, (0.0,) * len(t.m)
-            for a_i, c_i in zip(t.a, t.c):
-                stage = tuple(a_i) + (0.0,) * (len(t.m) - len(a_i))
-                if stage != state:  # a new stage state (an unchanged one keeps its gradient)
-                    state = stage
+            gi = g
+            for a_i, c_i, fresh in zip(t.a, t.c, self._fresh):
+                if fresh:
                     gi = problem.evaluate(u + sum(a * kj for a, kj in zip(a_i, k) if a), 1)[1]
                     if not np.all(np.isfinite(gi)):
                         return None
@@ -175,6 +174,14 @@ class Rosenbrock:
                 shrink = max(shrink, 1.0)
         self._rejected = e > 1.0
         return dt / shrink
+
+
+def new_states(tableau):
+    """Per stage 2..s, whether its state differs from the previous stage's (stage 1's is the
+    step's own): only a new state needs a new gradient, an unchanged one keeps the last."""
+    s = len(tableau.m)
+    states = [(0.0,) * s] + [tuple(a) + (0.0,) * (s - len(a)) for a in tableau.a]
+    return tuple(b != a for a, b in zip(states, states[1:]))
 
 
 def prepare(solver, H, shift):
